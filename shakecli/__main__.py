@@ -1,0 +1,5 @@
+"""``python -m shakecli``."""
+from shakecli.cli import main
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,52 @@
+"""The command line (typer). It parses arguments and dispatches to library functions; domain
+errors become exit codes (INTERFACE.md section 1): 0 pass, 1 criterion failed, 2 bad input,
+3 simulation failed/unstable.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import typer
+
+from shakecli import __version__
+from shakecli.cli_common import DEBUG
+
+app = typer.Typer(
+    name="shakecli",
+    help="Batch analysis and qualification reports for electro-hydraulic shaking tables.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _version_cb(value: bool):
+    if value:
+        typer.echo(f"shakecli {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _root(
+    version: Optional[bool] = typer.Option(None, "--version", callback=_version_cb, is_eager=True, help="Print the version and exit."),
+    debug: bool = typer.Option(False, "--debug", help="Print tracebacks for errors."),
+):
+    """shakecli: electro-hydraulic shaking table and servo valve analysis."""
+    DEBUG["on"] = debug
+
+
+from shakecli import cli_case  # noqa: E402  (registers validate, show, keys)
+
+cli_case.register(app)
+
+from shakecli.cli_notch import notch_app  # noqa: E402
+
+app.add_typer(notch_app, name="notch", help="Design notch filters and track a notch frequency on data.")
+
+from shakecli import cli_analyze  # noqa: E402
+
+cli_analyze.register(app)
+
+
+def main() -> None:  # console-script entry point
+    app()

@@ -1,0 +1,5 @@
+"""`shakecli validate`, `show`, `keys` (being built)."""
+
+
+def register(app):
+    return None

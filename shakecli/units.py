@@ -1,0 +1,152 @@
+"""The one pint registry, and text -> SI float conversion with a dimension check.
+
+pint is used here, at the file boundary, and nowhere else: everything past
+:func:`to_si` is a plain float in SI units (m, kg, s, N, Pa, A, rad).
+
+Conventions beyond pint's defaults:
+
+- ``"g"`` on an acceleration key means standard gravity (9.80665 m/s^2), not gram, and
+  ``"g^2/Hz"`` / ``"g²/Hz"`` on a PSD key means (standard gravity)^2 per hertz;
+- ``"dB"`` values are kept in dB (a float), ``"%"`` values become fractions (``"3 %"`` -> 0.03);
+- a bare number is taken to be SI already; a bare numeric *string* (``"21"``) is refused on a
+  dimensional key, because pint would read it as dimensionless.
+"""
+from __future__ import annotations
+
+import math
+import re
+from functools import lru_cache
+
+import pint
+
+from shakecli.errors import UnitError
+
+#: The single registry of the package.
+ureg = pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
+ureg.define("standard_gravity_g = 9.80665 m/s^2")
+
+#: Dimensions used in the case schema: name -> (pint dimensionality string, SI unit label)
+DIMENSIONS: dict[str, tuple[str | None, str]] = {
+    "pressure": ("[mass] / [length] / [time] ** 2", "Pa"),
+    "length": ("[length]", "m"),
+    "area": ("[length] ** 2", "m²"),
+    "volume": ("[length] ** 3", "m³"),
+    "mass": ("[mass]", "kg"),
+    "density": ("[mass] / [length] ** 3", "kg/m³"),
+    "dynamic_viscosity": ("[mass] / [length] / [time]", "Pa·s"),
+    "time": ("[time]", "s"),
+    "frequency": ("1 / [time]", "Hz"),
+    "current": ("[current]", "A"),
+    "force": ("[mass] * [length] / [time] ** 2", "N"),
+    "velocity": ("[length] / [time]", "m/s"),
+    "acceleration": ("[length] / [time] ** 2", "m/s²"),
+    "stiffness": ("[mass] / [time] ** 2", "N/m"),
+    "damping": ("[mass] / [time]", "N·s/m"),
+    "inertia": ("[mass] * [length] ** 2", "kg·m²"),
+    "rot_damping": ("[mass] * [length] ** 2 / [time]", "N·m·s/rad"),
+    "rot_stiffness": ("[mass] * [length] ** 2 / [time] ** 2", "N·m/rad"),
+    "torque_constant": ("[mass] * [length] ** 2 / [time] ** 2 / [current]", "N·m/A"),
+    "first_moment": ("[mass] * [length]", "kg·m"),
+    "flow": ("[length] ** 3 / [time]", "m³/s"),
+    "flow_gain_pilot": ("[length] ** 2 / [time]", "m²/s"),
+    "flow_pressure": ("[length] ** 4 * [time] / [mass]", "m⁵/(N·s)"),
+    "kp": ("[current] / [length]", "A/m"),
+    "ki": ("[current] / [length] / [time]", "A/(m·s)"),
+    "kv": ("[current] * [time] / [length]", "A·s/m"),
+    "ka": ("[current] * [time] ** 2 / [length]", "A·s²/m"),
+    "psd_accel": ("[length] ** 2 / [time] ** 3", "(m/s²)²/Hz"),
+    "accel_sensitivity": ("[time] ** 2", "m/(m/s²)"),
+    "frequency_rate": ("1 / [time] ** 2", "Hz/s"),
+    "dimensionless": ("", "1"),
+    "fraction": ("", "1"),  # accepts "3 %"
+    "db": (None, "dB"),  # accepts "40 dB" or a number in dB
+}
+
+_G_TOKEN = re.compile(r"(?<![A-Za-z_])g(?![A-Za-z_0-9])")
+
+
+def si_unit(dimension: str) -> str:
+    """SI unit label of a schema dimension (for tables and docs)."""
+    return DIMENSIONS[dimension][1]
+
+
+@lru_cache(maxsize=None)
+def _dimensionality(dimension: str):
+    dim_str = DIMENSIONS[dimension][0]
+    if not dim_str:
+        return ureg.dimensionless.dimensionality
+    return ureg.parse_expression("1").dimensionality if dim_str == "" else ureg.get_dimensionality(dim_str)
+
+
+def _prep(text: str, dimension: str) -> str:
+    s = text.strip().replace("²", "^2").replace("³", "^3").replace("µ", "u").replace("μ", "u")
+    s = s.replace("·", "*")
+    if dimension in ("acceleration", "psd_accel", "accel_sensitivity"):
+        s = _G_TOKEN.sub("standard_gravity_g", s)
+    return s
+
+
+def to_si(value, dimension: str) -> float:
+    """Convert a case-file value to a float in SI units of ``dimension``.
+
+    Parameters
+    ----------
+    value : float, int or str
+        A number (taken as SI) or a string with units (``"21 MPa"``).
+    dimension : str
+        A key of :data:`DIMENSIONS`.
+
+    Returns
+    -------
+    float
+        The value in SI (``db``: in dB; ``fraction``: as a fraction).
+
+    Raises
+    ------
+    UnitError
+        Unknown unit, unparsable text, or a unit of the wrong dimension.
+    """
+    if isinstance(value, bool):
+        raise UnitError("expected a number or a string with units, got a boolean")
+    if isinstance(value, (int, float)):
+        return float(value)
+    if not isinstance(value, str):
+        raise UnitError(f"expected a number or a string with units, got {type(value).__name__}")
+    text = value.strip()
+    if dimension == "db":
+        m = re.fullmatch(r"([-+0-9.eE]+)\s*(dB)?", text)
+        if not m:
+            raise UnitError(f"cannot read {value!r} as a level in dB")
+        try:
+            return float(m.group(1))
+        except ValueError as exc:
+            raise UnitError(f"cannot read {value!r} as a level in dB") from exc
+    try:
+        number = float(text)
+    except ValueError:
+        number = None
+    if number is not None:
+        if DIMENSIONS[dimension][0]:
+            raise UnitError(
+                f"{value!r} has no unit; write a number (SI, {si_unit(dimension)}) or a string with a unit"
+            )
+        return number
+    try:
+        q = ureg.Quantity(_prep(text, dimension))
+    except Exception as exc:  # pint raises several types (UndefinedUnitError, DimensionalityError...)
+        raise UnitError(f"cannot read {value!r} as a quantity ({exc.__class__.__name__}: {exc})") from None
+    if not isinstance(q, ureg.Quantity):
+        return float(q)
+    want = _dimensionality(dimension)
+    if q.dimensionality != want:
+        raise UnitError(
+            f"{value!r} has dimension {q.dimensionality}, expected {dimension} ({si_unit(dimension)})"
+        )
+    mag = q.to_base_units().magnitude
+    if dimension in ("dimensionless", "fraction"):
+        mag = q.to("dimensionless").magnitude
+    return float(mag)
+
+
+def is_finite(x: float) -> bool:
+    return math.isfinite(x)

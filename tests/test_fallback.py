@@ -1,0 +1,27 @@
+"""Run every ``kernel``-marked test again on the pure-Python fallback (``SHAKECLI_NO_JIT=1``).
+
+The same assertions hold for both paths (STYLE.md: one test suite for both paths).
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from shakecli import _jit
+
+
+@pytest.mark.skipif(os.environ.get("SHAKECLI_NO_JIT") == "1", reason="already the fallback run")
+def test_kernel_tests_pass_on_python_fallback():
+    assert _jit.BACKEND == "numba"
+    env = dict(os.environ, SHAKECLI_NO_JIT="1")
+    proc = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-m", "kernel and not slow", "-p", "no:cacheprovider",
+         "--deselect", "tests/test_fallback.py"],
+        env=env, capture_output=True, text=True, timeout=1200,
+    )
+    tail = (proc.stdout + proc.stderr)[-4000:]
+    # exit code 5 = no tests collected: acceptable only while no kernel tests exist
+    assert proc.returncode in (0, 5), tail
