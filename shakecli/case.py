@@ -1,0 +1,539 @@
+"""TOML case file -> validated, frozen dataclasses of SI floats.
+
+The schema lives in :mod:`shakecli.schema`; this module reads a file, converts every value
+once through the pint registry (:func:`shakecli.units.to_si`), checks it, fills defaults and
+derived values, and returns a :class:`Case`. Every problem is collected, so one run of
+``shakecli validate`` lists them all, each as ``file: dotted.key: reason``.
+
+Access is by attribute, mirroring the file: ``case.valve.spool.mass``,
+``case.operating.supply_pressure``. Every resolved value's provenance (given / default /
+derived, or the note from the case's ``[provenance]`` table: paper / inferred / typical /
+calibrated) is in ``case.provenance``.
+"""
+from __future__ import annotations
+
+import difflib
+import hashlib
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, make_dataclass
+from pathlib import Path
+from types import MappingProxyType
+
+from shakecli import schema
+from shakecli.errors import CaseError, UnitError
+from shakecli.schema import CRITERIA, ENV_KEYS, KEYS, REFERENCE, REQUIRED, SINE_KEYS, Key
+from shakecli.units import si_unit, to_si
+
+_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
+
+
+# --------------------------------------------------------------------------------------------
+# dataclasses generated from the schema (one definition: schema.KEYS)
+# --------------------------------------------------------------------------------------------
+def _tree(keys):
+    root: dict = {}
+    for k in keys:
+        parts = k.path.split(".")
+        node = root
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = k
+    return root
+
+
+def _classname(path: str) -> str:
+    return "".join(p.capitalize() for p in re.split(r"[._]", path)) or "Case"
+
+
+def _build_classes(tree, path=""):
+    fields = []
+    classes = {}
+    for name, sub in tree.items():
+        sub_path = f"{path}.{name}" if path else name
+        if isinstance(sub, Key):
+            fields.append((name, object))
+        else:
+            cls, inner = _build_classes(sub, sub_path)
+            classes.update(inner)
+            classes[sub_path] = cls
+            fields.append((name, cls))
+    cls = make_dataclass(_classname(path) + "Params" if path else "CaseParams", fields, frozen=True)
+    return cls, classes
+
+
+_ROOT_TREE = _tree(KEYS)
+_, SECTION_CLASSES = _build_classes(_ROOT_TREE)
+SineTest = make_dataclass("SineTest", [(k.name, object) for k in SINE_KEYS], frozen=True)
+VibrationSource = make_dataclass("VibrationSource", [(k.name, object) for k in ENV_KEYS], frozen=True)
+
+
+@dataclass(frozen=True)
+class Case:
+    """A validated case: SI floats, by attribute, plus provenance and file identity."""
+
+    schema: int
+    case: object
+    operating: object
+    fluid: object
+    valve: object
+    cylinder: object
+    load: object
+    controller: object
+    sensors: object
+    notch: object
+    vibration: object
+    tests: object
+    table: object
+    sine_tests: tuple = ()
+    environment: tuple = ()
+    criteria: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
+    reference: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
+    provenance: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
+    notes: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
+    file: str = "<memory>"
+    sha256: str = ""
+
+    @property
+    def name(self) -> str:
+        return self.case.name
+
+    def get(self, path: str):
+        """Value at a dotted key path (``"valve.spool.mass"``)."""
+        obj = self
+        for p in path.split("."):
+            obj = getattr(obj, p)
+        return obj
+
+    def values(self) -> dict[str, object]:
+        """Flat ``{dotted key: SI value}`` of every schema key."""
+        return {k.path: self.get(k.path) for k in KEYS}
+
+
+# --------------------------------------------------------------------------------------------
+# loading
+# --------------------------------------------------------------------------------------------
+def _suggest(name: str, options) -> str:
+    m = difflib.get_close_matches(name, list(options), n=1, cutoff=0.6)
+    return f" (did you mean '{m[0]}'?)" if m else ""
+
+
+def _check_value(k: Key, raw, problems, fname, path=None):
+    """Convert and check one value; returns the SI value or None (a problem was recorded)."""
+    path = path or k.path
+    if k.dim == "str":
+        if not isinstance(raw, str):
+            problems.append((fname, path, f"expected a string, got {type(raw).__name__}"))
+            return None
+        return raw
+    if k.dim == "enum":
+        if raw not in k.choices:
+            problems.append((fname, path, f"must be one of {', '.join(repr(c) for c in k.choices)}; got {raw!r}{_suggest(str(raw), k.choices)}"))
+            return None
+        return raw
+    if k.dim == "bool":
+        if not isinstance(raw, bool):
+            problems.append((fname, path, "expected true or false"))
+            return None
+        return raw
+    if k.dim == "int":
+        if isinstance(raw, bool) or not isinstance(raw, int):
+            if isinstance(raw, float) and raw.is_integer():
+                raw = int(raw)
+            else:
+                problems.append((fname, path, f"expected an integer, got {raw!r}"))
+                return None
+        if (k.lo is not None and raw < k.lo) or (k.hi is not None and raw > k.hi):
+            problems.append((fname, path, f"{raw} is outside the allowed range [{k.lo}, {k.hi}]"))
+            return None
+        return raw
+    if k.dim.endswith("_list"):
+        if not isinstance(raw, list):
+            problems.append((fname, path, "expected a list of values"))
+            return None
+        out = []
+        for i, item in enumerate(raw):
+            v = _check_number(k, k.dim[: -len("_list")], item, problems, fname, f"{path}[{i}]")
+            if v is None:
+                return None
+            out.append(v)
+        return tuple(out)
+    return _check_number(k, k.dim, raw, problems, fname, path)
+
+
+def _check_number(k: Key, dim, raw, problems, fname, path):
+    try:
+        v = to_si(raw, dim)
+    except UnitError as exc:
+        problems.append((fname, path, str(exc)))
+        return None
+    if not math.isfinite(v):
+        problems.append((fname, path, f"must be finite, got {raw!r}"))
+        return None
+    unit = si_unit(dim)
+    if k.check == "positive" and v <= 0:
+        problems.append((fname, path, f"must be positive, got {raw!r}"))
+        return None
+    if k.check == "nonneg" and v < 0:
+        problems.append((fname, path, f"must not be negative, got {raw!r}"))
+        return None
+    if k.check == "fraction01" and not (0 < v <= 1):
+        problems.append((fname, path, f"must be in (0, 1], got {raw!r}"))
+        return None
+    if (k.lo is not None and v < k.lo) or (k.hi is not None and v > k.hi):
+        problems.append((fname, path, f"{raw!r} = {v:.4g} {unit} is outside the plausible range "
+                                      f"[{k.lo:.4g}, {k.hi:.4g}] {unit}; check the unit"))
+        return None
+    return v
+
+
+def _walk_unknown(doc: dict, tree: dict, prefix: str, fname: str, problems: list, allowed_extra=()):
+    for name, val in doc.items():
+        path = f"{prefix}.{name}" if prefix else name
+        if path in allowed_extra:
+            continue
+        if name not in tree:
+            problems.append((fname, path, f"unknown key{_suggest(name, tree.keys())}"))
+            continue
+        sub = tree[name]
+        if isinstance(sub, Key):
+            if isinstance(val, dict):
+                problems.append((fname, path, "expected a value, got a table"))
+        else:
+            if not isinstance(val, dict):
+                problems.append((fname, path, "expected a table"))
+            else:
+                _walk_unknown(val, sub, path, fname, problems, allowed_extra)
+
+
+def _lookup(doc: dict, path: str):
+    node = doc
+    for p in path.split("."):
+        if not isinstance(node, dict) or p not in node:
+            return None, False
+        node = node[p]
+    return node, True
+
+
+def _read_items(doc, section_path, keys, fname, problems):
+    """Arrays of tables: [[tests.sine]], [[vibration.environment]]."""
+    raw, present = _lookup(doc, section_path)
+    if not present:
+        return []
+    if not isinstance(raw, list) or not all(isinstance(i, dict) for i in raw):
+        problems.append((fname, section_path, "expected an array of tables ([[...]])"))
+        return []
+    by_name = {k.name: k for k in keys}
+    items = []
+    for idx, item in enumerate(raw):
+        vals = {}
+        for name in item:
+            if name not in by_name:
+                problems.append((fname, f"{section_path}[{idx}].{name}", f"unknown key{_suggest(name, by_name)}"))
+        for k in keys:
+            p = f"{section_path}[{idx}].{k.name}"
+            if k.name in item:
+                vals[k.name] = _check_value(k, item[k.name], problems, fname, p)
+            elif k.required:
+                problems.append((fname, p, "missing required key"))
+                vals[k.name] = None
+            else:
+                vals[k.name] = k.default
+        items.append(vals)
+    return items
+
+
+def load_case(path, text: str | None = None) -> Case:
+    """Read, validate and resolve a case file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML file (its name is used in messages; its bytes give ``sha256``).
+    text : str, optional
+        The file's text, if already read (for tests).
+
+    Raises
+    ------
+    CaseError
+        With every problem found, each ``(file, dotted key, reason)``.
+    """
+    fname = str(path)
+    if text is None:
+        try:
+            data = Path(path).read_bytes()
+        except FileNotFoundError:
+            raise CaseError([(fname, "-", "file not found")]) from None
+        except OSError as exc:
+            raise CaseError([(fname, "-", f"cannot read: {exc.strerror}")]) from None
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError:
+            raise CaseError([(fname, "-", "not UTF-8 text")]) from None
+    else:
+        data = text.encode()
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CaseError([(fname, "-", f"TOML syntax error: {exc}")]) from None
+    return resolve(doc, fname, hashlib.sha256(data).hexdigest(), base_dir=Path(fname).parent)
+
+
+def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path | None = None) -> Case:
+    """Validate a parsed TOML document and build the :class:`Case` (see :func:`load_case`)."""
+    problems: list[tuple[str, str, str]] = []
+    extra = {"tests.sine", "vibration.environment", "criteria", "reference", "provenance"}
+    tree = {**_ROOT_TREE}
+    tree.setdefault("tests", {})
+    for e in extra:  # allowed sections handled elsewhere
+        top, _, rest = e.partition(".")
+        if rest:
+            tree[top] = {**tree.get(top, {}), rest: {}}
+        else:
+            tree[top] = {}
+    _walk_unknown(doc, tree, "", fname, problems, allowed_extra=extra)
+
+    values: dict[str, object] = {}
+    source: dict[str, str] = {}
+    for k in KEYS:
+        raw, present = _lookup(doc, k.path)
+        if present and not isinstance(raw, dict):
+            values[k.path] = _check_value(k, raw, problems, fname)
+            source[k.path] = "given"
+        elif k.required:
+            problems.append((fname, k.path, "missing required key"))
+            values[k.path] = None
+        else:
+            values[k.path] = k.default
+            source[k.path] = "default" if k.default is not None else "derived"
+    if values.get("schema") not in (None, 1):
+        problems.append((fname, "schema", "unsupported schema version (expected 1)"))
+
+    sines = _read_items(doc, "tests.sine", SINE_KEYS, fname, problems)
+    envs = _read_items(doc, "vibration.environment", ENV_KEYS, fname, problems)
+    criteria = _read_criteria(doc, fname, problems)
+    reference = _read_reference(doc, fname, problems)
+    notes = _read_provenance(doc, fname, problems)
+
+    if not problems:
+        _derive(values, source, fname, problems)
+        _cross_check(values, sines, envs, fname, problems, base_dir)
+    if problems:
+        raise CaseError(problems)
+
+    for path, note in notes.items():
+        if path in source and source[path] == "given":
+            source[path] = note.split(":", 1)[0].strip().lower() or "given"
+
+    def build(tree_node, prefix, cls_key):
+        kwargs = {}
+        for name, sub in tree_node.items():
+            p = f"{prefix}.{name}" if prefix else name
+            if isinstance(sub, Key):
+                kwargs[name] = values[p]
+            else:
+                kwargs[name] = build(sub, p, p)
+        return SECTION_CLASSES[cls_key](**kwargs) if cls_key else kwargs
+
+    top = build(_ROOT_TREE, "", "")
+    return Case(
+        **top,
+        sine_tests=tuple(SineTest(**s) for s in sines),
+        environment=tuple(VibrationSource(**e) for e in envs),
+        criteria=MappingProxyType(criteria),
+        reference=MappingProxyType(reference),
+        provenance=MappingProxyType(source),
+        notes=MappingProxyType(notes),
+        file=fname,
+        sha256=sha256,
+    )
+
+
+def _read_criteria(doc, fname, problems):
+    raw, present = _lookup(doc, "criteria")
+    out = {}
+    if not present:
+        return out
+    if not isinstance(raw, dict):
+        problems.append((fname, "criteria", "expected a table"))
+        return out
+    for name, val in raw.items():
+        if name not in CRITERIA:
+            problems.append((fname, f"criteria.{name}", f"unknown criterion{_suggest(name, CRITERIA)}"))
+            continue
+        k = Key(f"criteria.{name}", CRITERIA[name][0], None, "", CRITERIA[name][1], check="nonneg")
+        v = _check_value(k, val, problems, fname)
+        if v is not None:
+            out[name] = v
+    return out
+
+
+def _read_reference(doc, fname, problems):
+    raw, present = _lookup(doc, "reference")
+    out = {}
+    if not present:
+        return out
+    if not isinstance(raw, dict):
+        problems.append((fname, "reference", "expected a table"))
+        return out
+    for name, val in raw.items():
+        path = f"reference.{name}"
+        if name not in REFERENCE:
+            problems.append((fname, path, f"unknown reference figure{_suggest(name, REFERENCE)}"))
+            continue
+        vals = val if isinstance(val, list) else [val]
+        if not (1 <= len(vals) <= 2) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in vals):
+            problems.append((fname, path, "expected a finite number or a [low, high] range"))
+            continue
+        out[name] = tuple(float(v) for v in vals)
+    return out
+
+
+def _read_provenance(doc, fname, problems):
+    raw, present = _lookup(doc, "provenance")
+    out = {}
+    if not present:
+        return out
+    if not isinstance(raw, dict):
+        problems.append((fname, "provenance", "expected a table of \"dotted.key\" = \"note\""))
+        return out
+    known = schema.key_index()
+
+    def flat(d, prefix=""):
+        for k, v in d.items():
+            p = f"{prefix}.{k}" if prefix else k
+            if isinstance(v, dict):
+                yield from flat(v, p)
+            else:
+                yield p, v
+
+    for path, note in flat(raw):
+        if path not in known:
+            problems.append((fname, f"provenance.{path}", f"names no case key{_suggest(path, known)}"))
+        elif not isinstance(note, str) or not note.split(":", 1)[0].strip().lower() in ("paper", "inferred", "typical", "calibrated", "given"):
+            problems.append((fname, f"provenance.{path}", "note must start with paper:, inferred:, typical: or calibrated:"))
+        else:
+            out[path] = note
+    return out
+
+
+def _derive(v, source, fname, problems):
+    """Fill derived values (MODEL.md §2.4, §3) where the case leaves them out."""
+    if v["valve.spool.area_gradient"] is None:
+        q_n = v["valve.catalog.rated_flow"]
+        if q_n is None:
+            problems.append((fname, "valve.spool.area_gradient", "missing: give area_gradient or valve.catalog.rated_flow"))
+            return
+        v["valve.spool.area_gradient"] = q_n / (
+            v["valve.spool.discharge_coefficient"] * math.sqrt(v["valve.catalog.rated_pressure_drop"] / v["fluid.density"])
+            * v["valve.max_spool_stroke"])
+        source["valve.spool.area_gradient"] = "derived"
+    if v["valve.catalog.rated_flow"] is None:
+        v["valve.catalog.rated_flow"] = (v["valve.spool.discharge_coefficient"] * v["valve.spool.area_gradient"]
+                                         * v["valve.max_spool_stroke"]
+                                         * math.sqrt(v["valve.catalog.rated_pressure_drop"] / v["fluid.density"]))
+        source["valve.catalog.rated_flow"] = "derived"
+    if v["valve.spool.null_flow_pressure_coefficient"] is None:
+        v["valve.spool.null_flow_pressure_coefficient"] = (
+            math.pi * v["valve.spool.radial_clearance"] ** 2 * v["valve.spool.area_gradient"] / (32.0 * v["fluid.viscosity"]))
+        source["valve.spool.null_flow_pressure_coefficient"] = "derived"
+    if v["cylinder.volume_retract"] is None:
+        v["cylinder.volume_retract"] = v["cylinder.volume_extend"]
+        source["cylinder.volume_retract"] = "derived"
+    for c in ("cylinder.chamber_volume_1", "cylinder.chamber_volume_2"):
+        if v[c] is None:
+            v[c] = v["cylinder.volume_extend"] / 2.0
+            source[c] = "derived"
+    if v["controller.current_limit"] is None:
+        v["controller.current_limit"] = v["valve.rated_current"]
+        source["controller.current_limit"] = "derived"
+    if v["load.stiction_friction"] is None:
+        v["load.stiction_friction"] = v["load.coulomb_friction"]
+        source["load.stiction_friction"] = "derived"
+    if not v["vibration.spring_tube_family"]:
+        ka = v["valve.torque_motor.spring_tube_stiffness"]
+        v["vibration.spring_tube_family"] = (0.5 * ka, ka, 2.0 * ka)
+        source["vibration.spring_tube_family"] = "derived"
+
+
+def _cross_check(v, sines, envs, fname, problems, base_dir):
+    """Combinations that are individually plausible but together infeasible."""
+    ps, pt, pl = v["operating.supply_pressure"], v["operating.return_pressure"], v["operating.load_pressure"]
+    if pt >= ps:
+        problems.append((fname, "operating.return_pressure", f"return pressure {pt:.4g} Pa must be below the supply pressure {ps:.4g} Pa"))
+    if pl >= ps - pt:
+        problems.append((fname, "operating.load_pressure",
+                         f"load pressure {pl/1e6:.4g} MPa must be below supply minus return ({(ps-pt)/1e6:.4g} MPa): the table could not extend"))
+    n = v["cylinder.area_ratio"]
+    if pl <= -(ps - pt) * n:
+        problems.append((fname, "operating.load_pressure",
+                         f"load pressure {pl/1e6:.4g} MPa pulls harder than the annulus can hold (n (p_s - p_t) = {n*(ps-pt)/1e6:.4g} MPa)"))
+    half = v["cylinder.stroke"] / 2.0
+    for c, area in (("cylinder.chamber_volume_1", v["cylinder.piston_area"]), ("cylinder.chamber_volume_2", n * v["cylinder.piston_area"])):
+        if v[c] <= area * half:
+            problems.append((fname, c, f"{v[c]:.4g} m³ is not more than the swept volume of half the stroke ({area*half:.4g} m³): "
+                                       "the chamber would vanish at the end of stroke"))
+    fs = v["controller.sample_rate"]
+    if v["notch.frequency_min"] >= v["notch.frequency_max"]:
+        problems.append((fname, "notch.frequency_min", "must be below notch.frequency_max"))
+    if not (v["notch.frequency_min"] <= v["notch.initial_frequency"] <= v["notch.frequency_max"]):
+        problems.append((fname, "notch.initial_frequency", "must lie within [frequency_min, frequency_max]"))
+    if v["notch.frequency_max"] >= fs / 2:
+        problems.append((fname, "notch.frequency_max", f"must be below half the sample rate ({fs/2:.4g} Hz)"))
+    if v["tests.frequency.f_min"] >= v["tests.frequency.f_max"]:
+        problems.append((fname, "tests.frequency.f_min", "must be below tests.frequency.f_max"))
+    if v["valve.model"] == "catalog" and v["valve.catalog.natural_frequency"] >= fs / 2:
+        problems.append((fname, "valve.catalog.natural_frequency", "must be below half the sample rate"))
+    if v["controller.current_limit"] > 10 * v["valve.rated_current"]:
+        problems.append((fname, "controller.current_limit", "more than 10 x the rated current: check the unit"))
+    if v["load.stiction_friction"] < v["load.coulomb_friction"]:
+        problems.append((fname, "load.stiction_friction", "must not be below load.coulomb_friction"))
+    names = set()
+    for i, s in enumerate(sines):
+        p = f"tests.sine[{i}]"
+        if s["name"] is not None:
+            if not _IDENT.match(s["name"]):
+                problems.append((fname, f"{p}.name", "use letters, digits, '_' or '-' (it becomes a results key)"))
+            if s["name"] in names:
+                problems.append((fname, f"{p}.name", f"duplicate test name {s['name']!r}"))
+            names.add(s["name"])
+        if s["frequency"] is not None and s["frequency"] >= fs / 20:
+            problems.append((fname, f"{p}.frequency", f"must be below f_s/20 = {fs/20:.4g} Hz for a resolved analysis"))
+    for i, e in enumerate(envs):
+        p = f"vibration.environment[{i}]"
+        kind = e["kind"]
+        need = {"sine": ("amplitude", "frequency"), "swept-sine": ("amplitude", "f_start", "f_stop"),
+                "random": ("psd",), "csv": ("file",)}.get(kind, ())
+        for name in need:
+            if e[name] is None:
+                problems.append((fname, f"{p}.{name}", f"required for kind = {kind!r}"))
+        if kind == "random" and e["f_low"] >= e["f_high"]:
+            problems.append((fname, f"{p}.f_low", "must be below f_high"))
+        if kind == "random" and e["f_high"] >= fs / 2:
+            problems.append((fname, f"{p}.f_high", "must be below half the sample rate"))
+        if kind == "csv" and e["file"] is not None and base_dir is not None:
+            if not (Path(base_dir) / e["file"]).is_file():
+                problems.append((fname, f"{p}.file", f"file not found: {e['file']}"))
+
+
+# --------------------------------------------------------------------------------------------
+# reporting helpers for `show` and `keys`
+# --------------------------------------------------------------------------------------------
+def parameter_rows(case: Case) -> list[dict]:
+    """Every resolved schema value: key, value (SI), unit, source, symbol, meaning, note."""
+    rows = []
+    for k in KEYS:
+        val = case.get(k.path)
+        unit = si_unit(k.dim) if k.dim in schema_dims() else ("" if not k.dim.endswith("_list") else si_unit(k.dim[:-5]))
+        rows.append({
+            "key": k.path, "value": list(val) if isinstance(val, tuple) else val, "unit": unit,
+            "source": case.provenance.get(k.path, "default"), "symbol": k.symbol, "meaning": k.meaning,
+            "note": case.notes.get(k.path, ""),
+        })
+    return rows
+
+
+def schema_dims():
+    from shakecli.units import DIMENSIONS
+    return DIMENSIONS

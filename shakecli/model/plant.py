@@ -1,0 +1,403 @@
+"""The assembled nonlinear plant (valve + cylinder + table + body vibration) and its
+linearisation at an operating point. One model, two views: the time-domain engine integrates
+:func:`plant_rhs`; the frequency analyses use :meth:`Plant.linearize` of the same function.
+
+State vector ``x`` (SI):
+
+====  ========  =====================================================
+idx   symbol    meaning
+====  ========  =====================================================
+0     θ         armature angle [rad]
+1     θ'        armature rate [rad/s]
+2     p_Lp      pilot pressure difference [Pa] (state only if V_0 > 0)
+3     x_v       spool displacement [m]
+4     x_v'      spool velocity [m/s]
+5     p_1       chamber 1 (rodless) pressure [Pa]
+6     p_2       chamber 2 (rod side) pressure [Pa]
+7     y         table displacement [m]
+8     y'        table velocity [m/s]
+====  ========  =====================================================
+
+Inputs: coil current ``i`` [A] and the environmental body acceleration ``a_env`` [m/s²]. The
+valve body sees ``a_b = κ y'' + a_env`` (MODEL.md §4); its spool-axis and armature-normal
+projections are ``c_s a_b`` and ``c_a a_b``. The static external force is ``F_ext = A_1 p_L``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from shakecli._jit import njit
+from shakecli.errors import SimulationError
+from shakecli.model import cylinder as cyl
+from shakecli.model import valve as vlv
+
+N_STATES = 9
+STATE_NAMES = ("theta", "theta_dot", "p_Lp", "x_v", "x_v_dot", "p_1", "p_2", "y", "y_dot")
+STATE_UNITS = ("rad", "rad/s", "Pa", "m", "m/s", "Pa", "Pa", "m", "m/s")
+S_THETA, S_OMEGA, S_PLP, S_XV, S_VV, S_P1, S_P2, S_Y, S_V = range(9)
+
+OUTPUT_NAMES = ("x_v", "x_g", "y", "y_dot", "y_ddot", "p_1", "p_2")
+OUTPUT_UNITS = ("m", "m", "m", "m/s", "m/s²", "Pa", "Pa")
+N_OUTPUTS = len(OUTPUT_NAMES)
+INPUT_NAMES = ("i", "a_b")
+
+#: Parameter vector layout (index constants P_<NAME> are module globals, constants to numba)
+PARAM_NAMES = (
+    "model", "J_a", "B_a", "K_a", "K_t", "r", "b", "a", "ma_la",
+    "K_q0", "K_c0", "A_N", "x_f0", "C_df", "V_0",
+    "m_v", "A_v", "B_v", "K_f", "B_f0", "K_f0",
+    "W", "C_d", "K_c", "x_vmax", "dp_lam",
+    "omega_v", "zeta_v", "k_i", "S_a",
+    "p_s", "p_t", "rho", "beta_e",
+    "A_1", "A_2", "C_ip", "C_ep", "V_10", "V_20", "V_min",
+    "m_t", "B_p", "K", "F_c", "F_s", "v_s", "v_eps", "F_ext",
+    "kappa", "c_s", "c_a",
+)
+N_PARAMS = len(PARAM_NAMES)
+P_MODEL = 0
+(P_J_A, P_B_A, P_K_A, P_K_T, P_R, P_B, P_A, P_MA_LA, P_K_Q0, P_K_C0, P_A_N, P_X_F0, P_C_DF, P_V_0,
+ P_M_V, P_A_V, P_B_V, P_K_F, P_B_F0, P_K_F0, P_W, P_C_D, P_K_C, P_X_VMAX, P_DP_LAM, P_OMEGA_V,
+ P_ZETA_V, P_K_I, P_S_A, P_P_S, P_P_T, P_RHO, P_BETA_E, P_A_1, P_A_2, P_C_IP, P_C_EP, P_V_10, P_V_20,
+ P_V_MIN, P_M_T, P_B_P, P_K, P_F_C, P_F_S, P_V_S, P_V_EPS, P_F_EXT, P_KAPPA, P_C_S, P_C_A) = range(1, N_PARAMS)
+
+
+@njit
+def plant_rhs(p, x, i, a_env, dx):
+    """Right-hand side ``x' = f(x, i, a_env)`` of the assembled plant; writes ``dx``.
+
+    Parameters
+    ----------
+    p : parameter vector (layout :data:`PARAM_NAMES`)
+    x : state [SI] (layout in the module docstring); i : coil current [A]
+    a_env : environmental body acceleration [m/s²]
+    dx : output array, same length and dtype as ``x``
+
+    Returns
+    -------
+    y'' : table acceleration [m/s²] (the accelerometer signal)
+    """
+    # --- cylinder and table (they set y'' and with it the valve's body acceleration) -------
+    x_v = x[S_XV]
+    p_1 = x[S_P1]
+    p_2 = x[S_P2]
+    y = x[S_Y]
+    v = x[S_V]
+    q_1, q_2 = cyl.main_stage_flows(x_v, p_1, p_2, p[P_P_S], p[P_P_T], p[P_C_D], p[P_W], p[P_X_VMAX],
+                                    p[P_RHO], p[P_DP_LAM], p[P_K_C])
+    dp_1, dp_2 = cyl.chamber_pressure_rates(q_1, q_2, y, v, p_1, p_2, p[P_A_1], p[P_A_2], p[P_V_10],
+                                            p[P_V_20], p[P_BETA_E], p[P_C_IP], p[P_C_EP], p[P_V_MIN])
+    F_fric = cyl.friction_force(v, p[P_B_P], p[P_F_C], p[P_F_S], p[P_V_S], p[P_V_EPS])
+    acc = cyl.table_acceleration(p_1, p_2, y, v, p[P_A_1], p[P_A_2], p[P_M_T], p[P_K], F_fric, p[P_F_EXT])
+    a_b = p[P_KAPPA] * acc + a_env
+    a_par = p[P_C_S] * a_b
+    a_perp = p[P_C_A] * a_b
+    # --- valve ------------------------------------------------------------------------------
+    model = int(p[P_MODEL])
+    if model == 0:
+        d0, d1, d2, d3, d4, _p = vlv.two_stage_derivatives(
+            x[S_THETA], x[S_OMEGA], x[S_PLP], x_v, x[S_VV], i, a_par, a_perp,
+            p[P_J_A], p[P_B_A], p[P_K_A], p[P_K_T], p[P_R], p[P_B], p[P_MA_LA],
+            p[P_K_Q0], p[P_K_C0], p[P_A_N], p[P_X_F0], p[P_C_DF], p[P_V_0], p[P_BETA_E], p[P_P_S],
+            p[P_M_V], p[P_A_V], p[P_B_V], p[P_K_F], p[P_B_F0], p[P_K_F0])
+        dx[S_THETA] = d0
+        dx[S_OMEGA] = d1
+        dx[S_PLP] = d2
+        dx[S_XV] = d3
+        dx[S_VV] = d4
+    elif model == 1:
+        d3, d4 = vlv.catalog_derivatives(x_v, x[S_VV], i, a_par, p[P_OMEGA_V], p[P_ZETA_V], p[P_K_I], p[P_S_A])
+        dx[S_THETA] = 0.0 * d3
+        dx[S_OMEGA] = 0.0 * d3
+        dx[S_PLP] = 0.0 * d3
+        dx[S_XV] = d3
+        dx[S_VV] = d4
+    else:
+        d0, d1, d3, d4 = vlv.paper_reduced_derivatives(
+            x[S_THETA], x[S_OMEGA], x_v, x[S_VV], i, a_par, a_perp,
+            p[P_J_A], p[P_B_A], p[P_K_A], p[P_K_T], p[P_R], p[P_B], p[P_MA_LA],
+            p[P_M_V], p[P_B_V], p[P_K_F], p[P_B_F0], p[P_K_F0])
+        dx[S_THETA] = d0
+        dx[S_OMEGA] = d1
+        dx[S_PLP] = 0.0 * d0
+        dx[S_XV] = d3
+        dx[S_VV] = d4
+    dx[S_P1] = dp_1
+    dx[S_P2] = dp_2
+    dx[S_Y] = v
+    dx[S_V] = acc
+    return acc
+
+
+@njit
+def plant_outputs(p, x, i, a_env, dx, out):
+    """Outputs (layout :data:`OUTPUT_NAMES`): x_v, x_g = a θ, y, y', y'', p_1, p_2."""
+    acc = plant_rhs(p, x, i, a_env, dx)
+    out[0] = x[S_XV]
+    out[1] = p[P_A] * x[S_THETA]
+    out[2] = x[S_Y]
+    out[3] = x[S_V]
+    out[4] = acc
+    out[5] = x[S_P1]
+    out[6] = x[S_P2]
+
+
+# ---------------------------------------------------------------------------------------------
+def plant_params(case, supply_pressure=None, load_pressure=None, spring_tube_stiffness=None) -> np.ndarray:
+    """Pack a :class:`shakecli.case.Case` into the plant's parameter vector (SI floats).
+
+    The flow forces ``B_f0`` (P 6) and ``K_f0`` (P 7) are evaluated at the case's operating
+    valve drop ``p_s − p_L``, as in the paper; overrides serve sweeps and the Figure 6 family.
+    """
+    v, tm, pl, sp, cat = case.valve, case.valve.torque_motor, case.valve.pilot, case.valve.spool, case.valve.catalog
+    p_s = case.operating.supply_pressure if supply_pressure is None else supply_pressure
+    p_L = case.operating.load_pressure if load_pressure is None else load_pressure
+    dp = max(p_s - p_L, 0.0)
+    W = sp.area_gradient
+    vals = dict(
+        model=float(vlv.MODEL_CODES[v.model]),
+        J_a=tm.armature_inertia, B_a=tm.armature_damping,
+        K_a=tm.spring_tube_stiffness if spring_tube_stiffness is None else spring_tube_stiffness,
+        K_t=tm.torque_constant, r=tm.nozzle_arm, b=tm.feedback_arm, a=tm.air_gap_arm, ma_la=tm.armature_unbalance,
+        K_q0=pl.flow_gain, K_c0=pl.flow_pressure_coefficient, A_N=pl.nozzle_area, x_f0=pl.null_gap,
+        C_df=pl.discharge_coefficient, V_0=pl.end_chamber_volume,
+        m_v=sp.mass, A_v=sp.end_area, B_v=sp.viscous_damping, K_f=sp.feedback_rod_stiffness,
+        B_f0=vlv.transient_flow_damping(sp.damping_length_stable, sp.damping_length_unstable, sp.discharge_coefficient, W, case.fluid.density, dp),
+        K_f0=vlv.steady_flow_stiffness(W, dp),
+        W=W, C_d=sp.discharge_coefficient, K_c=sp.null_flow_pressure_coefficient, x_vmax=v.max_spool_stroke,
+        dp_lam=v.laminar_pressure_drop,
+        omega_v=2 * math.pi * cat.natural_frequency, zeta_v=cat.damping_ratio,
+        k_i=v.max_spool_stroke / v.rated_current, S_a=cat.acceleration_sensitivity,
+        p_s=p_s, p_t=case.operating.return_pressure, rho=case.fluid.density, beta_e=case.fluid.bulk_modulus,
+        A_1=case.cylinder.piston_area, A_2=case.cylinder.area_ratio * case.cylinder.piston_area,
+        C_ip=case.cylinder.internal_leakage, C_ep=case.cylinder.external_leakage,
+        V_10=case.cylinder.chamber_volume_1, V_20=case.cylinder.chamber_volume_2,
+        V_min=0.02 * min(case.cylinder.chamber_volume_1, case.cylinder.chamber_volume_2),
+        m_t=case.load.mass, B_p=case.load.viscous_damping, K=case.load.stiffness,
+        F_c=case.load.coulomb_friction, F_s=case.load.stiction_friction, v_s=case.load.stribeck_velocity,
+        v_eps=case.load.friction_smoothing_velocity, F_ext=case.cylinder.piston_area * p_L,
+        kappa=case.vibration.coupling, c_s=case.vibration.spool_cosine, c_a=case.vibration.armature_cosine,
+    )
+    return np.array([float(vals[n]) for n in PARAM_NAMES], dtype=np.float64)
+
+
+def active_states(p: np.ndarray) -> list[int]:
+    """Indices of the states the valve model actually uses (dead states are dropped from the
+    linear model so it stays minimal)."""
+    model = int(p[P_MODEL])
+    valve = {0: [S_THETA, S_OMEGA] + ([S_PLP] if p[P_V_0] > 0 else []) + [S_XV, S_VV],
+             1: [S_XV, S_VV],
+             2: [S_THETA, S_OMEGA, S_XV, S_VV]}[model]
+    return valve + [S_P1, S_P2, S_Y, S_V]
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """A steady motion of the plant: all derivatives zero except ``y' = v_0`` (at ``y = 0``)."""
+
+    direction: int  #: +1 extend, −1 retract
+    x: np.ndarray  #: state [SI]
+    i: float  #: coil current [A]
+    velocity: float  #: table velocity v_0 [m/s]
+
+    @property
+    def p_1(self):
+        return float(self.x[S_P1])
+
+    @property
+    def p_2(self):
+        return float(self.x[S_P2])
+
+
+class Plant:
+    """The nonlinear plant of a case, with operating points and linearisation.
+
+    Parameters
+    ----------
+    params : parameter vector from :func:`plant_params`
+    """
+
+    def __init__(self, params: np.ndarray):
+        self.p = np.asarray(params, dtype=np.float64)
+
+    @classmethod
+    def from_case(cls, case, **overrides) -> "Plant":
+        return cls(plant_params(case, **overrides))
+
+    def param(self, name: str) -> float:
+        return float(self.p[PARAM_NAMES.index(name)])
+
+    # -- evaluation ---------------------------------------------------------------------------
+    def rhs(self, x, i, a_env=0.0):
+        """``f(x, u)`` as a new array (any dtype, e.g. complex for complex-step)."""
+        x = np.asarray(x)
+        dx = np.zeros_like(x)
+        plant_rhs(self.p, x, i, a_env, dx)
+        return dx
+
+    def outputs(self, x, i, a_env=0.0):
+        x = np.asarray(x)
+        dx = np.zeros_like(x)
+        out = np.zeros(N_OUTPUTS, dtype=x.dtype)
+        plant_outputs(self.p, x, i, a_env, dx, out)
+        return out
+
+    def spool_static_gain(self) -> float:
+        """Static x_v/i of the valve model [m/A] (two-stage: the MODEL.md §2.3 limit formula)."""
+        m = int(self.p[P_MODEL])
+        if m == 1:
+            return self.param("k_i")
+        if m == 2:
+            r, b, K_t, K_a = (self.param(n) for n in ("r", "b", "K_t", "K_a"))
+            return (r + b) * K_t / K_a
+        return vlv.static_spool_gain(*(self.param(n) for n in ("K_t", "K_f", "r", "b", "A_N", "A_v")))
+
+    # -- operating point ---------------------------------------------------------------------
+    def operating_point(self, direction: int, velocity: float | None = None) -> OperatingPoint:
+        """Steady motion of the table in ``direction`` (+1 extend, −1 retract).
+
+        The table moves at ``y' = direction · velocity`` through ``y = 0``. Default speed: the
+        smallest of 1, 2, 5, 10, 20, 50 % of the no-load full-stroke velocity ``q(x_v,max)/A_1`` at
+        which the spool opening has the sign of ``direction`` (MODEL.md §1: extend means
+        ``x_v > 0``) — slow motion near null, where the flow gain is largest and the
+        flow-pressure coefficient smallest, the paper's worst case (§3); with an aiding load and
+        null leakage the very slowest motions need a spool opening of the other sign. The
+        spool opening, current, armature state and chamber pressures follow from setting every
+        derivative but ``y'`` to zero (Levenberg–Marquardt on scaled unknowns, started from the
+        leakage-free pressures of :func:`shakecli.model.cylinder.steady_pressures`). The static
+        load ``F_ext = A_1 p_L`` acts in both directions.
+        """
+        from scipy.optimize import least_squares
+
+        p = self.p
+        d = 1 if direction >= 0 else -1
+        x_vmax = p[P_X_VMAX]
+        n = p[P_A_2] / p[P_A_1]
+        p_L = p[P_F_EXT] / p[P_A_1]
+        p1g, p2g = cyl.steady_pressures(p[P_P_S], p[P_P_T], p_L, n, d)
+        q_full, _ = cyl.main_stage_flows(x_vmax, p[P_P_S] / 2, p[P_P_S] / 2, p[P_P_S], p[P_P_T], p[P_C_D], p[P_W],
+                                         x_vmax, p[P_RHO], p[P_DP_LAM], 0.0)
+        speeds = [f * abs(q_full) / p[P_A_1] for f in (0.01, 0.02, 0.05, 0.1, 0.2, 0.5)] if velocity is None else [abs(velocity)]
+        for v_op in speeds:
+            op = self._steady_motion(d, v_op, p1g, p2g)
+            if op is not None and np.sign(op.x[S_XV]) == d:
+                return op
+        raise SimulationError(
+            f"no steady {'extending' if d > 0 else 'retracting'} motion found at this operating point; "
+            "check the load pressure against the supply and the area ratio")
+
+    def _steady_motion(self, d, v_op, p1g, p2g):
+        from scipy.optimize import least_squares
+
+        p = self.p
+        x_vmax = p[P_X_VMAX]
+        gain = self.spool_static_gain()
+        x_v_guess = d * 0.01 * x_vmax
+        act = [s for s in active_states(p) if s not in (S_Y, S_V)]
+        scale = {S_THETA: 1e-3, S_OMEGA: 1.0, S_PLP: 1e6, S_XV: 1e-4, S_VV: 1e-3, S_P1: 1e7, S_P2: 1e7}
+        rscale = {S_THETA: 1.0, S_OMEGA: 1e3, S_PLP: 1e9, S_XV: 1e-3, S_VV: 1.0, S_P1: 1e9, S_P2: 1e9, S_V: 1.0}
+        x0 = np.zeros(N_STATES)
+        x0[S_XV] = x_v_guess
+        x0[S_P1], x0[S_P2], x0[S_V] = p1g, p2g, d * v_op
+        i_scale = max(abs(x_v_guess / gain), 1e-12)
+        z0 = np.array([x0[s] / scale[s] for s in act] + [x_v_guess / gain / i_scale])
+        resid_states = [s for s in active_states(p) if s != S_Y]
+
+        def unpack(z):
+            x = x0.copy()
+            for k, s in enumerate(act):
+                x[s] = z[k] * scale[s]
+            return x, z[-1] * i_scale
+
+        def resid(z):
+            x, i = unpack(z)
+            dx = self.rhs(x, i)
+            return np.array([dx[s] / rscale[s] for s in resid_states])
+
+        sol = least_squares(resid, z0, xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=4000, method="lm")
+        x, i = unpack(sol.x)
+        res = self.rhs(x, i)
+        bad = max(abs(res[s]) / rscale[s] for s in resid_states)
+        if not np.isfinite(bad) or bad > 1e-6:
+            return None
+        return OperatingPoint(direction=d, x=x, i=float(i), velocity=float(x[S_V]))
+
+    # -- linearisation -----------------------------------------------------------------------
+    def jacobians(self, x, i, a_env=0.0, method: str = "complex-step", h: float | None = None):
+        """Jacobians of the state and output equations at ``(x, i, a_env)``.
+
+        Returns ``(A, B, C, D)`` over *all* 9 states, inputs ``(i, a_env)`` and the outputs
+        :data:`OUTPUT_NAMES`. ``method="complex-step"`` (default) differentiates with a
+        complex perturbation ``f'(x) = Im f(x + jh)/h``, exact to rounding for this smooth
+        model; ``"central"`` uses central finite differences (the independent check).
+        """
+        x = np.asarray(x, dtype=np.float64)
+        u = np.array([i, a_env], dtype=np.float64)
+        xs = np.array([1e-3, 1.0, 1e6, 1e-4, 1e-3, 1e7, 1e7, 1e-3, 1e-2])
+        us = np.array([1e-2, 1.0])
+
+        def fg(xx, uu):
+            return np.concatenate([self.rhs(xx, uu[0], uu[1]), self.outputs(xx, uu[0], uu[1])])
+
+        ny = N_STATES + N_OUTPUTS
+        J = np.zeros((ny, N_STATES + 2))
+        for k in range(N_STATES + 2):
+            sc = xs[k] if k < N_STATES else us[k - N_STATES]
+            if method == "complex-step":
+                hh = (h or 1e-30) * sc
+                xx = x.astype(np.complex128)
+                uu = u.astype(np.complex128)
+                if k < N_STATES:
+                    xx[k] += 1j * hh
+                else:
+                    uu[k - N_STATES] += 1j * hh
+                J[:, k] = fg(xx, uu).imag / hh
+            elif method == "central":
+                hh = (h or 1e-6) * sc
+                xp, xm, up, um = x.copy(), x.copy(), u.copy(), u.copy()
+                if k < N_STATES:
+                    xp[k] += hh
+                    xm[k] -= hh
+                else:
+                    up[k - N_STATES] += hh
+                    um[k - N_STATES] -= hh
+                J[:, k] = (fg(xp, up) - fg(xm, um)) / (2 * hh)
+            else:
+                raise ValueError(method)
+        A = J[:N_STATES, :N_STATES]
+        B = J[:N_STATES, N_STATES:]
+        C = J[N_STATES:, :N_STATES]
+        D = J[N_STATES:, N_STATES:]
+        return A, B, C, D
+
+    def linearize(self, direction: int = 1, op: OperatingPoint | None = None, method: str = "complex-step"):
+        """Linear model at the operating point of ``direction`` as a python-control ``StateSpace``.
+
+        Inputs ``("i", "a_b")`` [A, m/s²]; outputs :data:`OUTPUT_NAMES`; states: the active
+        states of the valve model (dead states removed). The table-position state ``y`` is kept,
+        so current → displacement has its integrator.
+        """
+        import control
+
+        op = op or self.operating_point(direction)
+        A, B, C, D = self.jacobians(op.x, op.i, 0.0, method=method)
+        act = active_states(self.p)
+        A = A[np.ix_(act, act)]
+        B = B[act, :]
+        C = C[:, act]
+        return control.ss(A, B, C, D, inputs=list(INPUT_NAMES), outputs=list(OUTPUT_NAMES),
+                          states=[STATE_NAMES[s] for s in act], name=f"plant_{'extend' if op.direction > 0 else 'retract'}")
+
+
+def hydraulic_mode(sys) -> tuple[float, float]:
+    """Natural frequency [Hz] and damping ratio of the hydraulic mode of a linear plant:
+    the complex pole pair of current → table displacement with the lowest frequency above 1 Hz."""
+    poles = np.linalg.eigvals(np.asarray(sys.A))
+    cands = [pz for pz in poles if pz.imag > 0 and abs(pz) > 2 * math.pi * 1.0]
+    if not cands:
+        return float("nan"), float("nan")
+    pz = min(cands, key=abs)
+    wn = abs(pz)
+    return wn / (2 * math.pi), -pz.real / wn

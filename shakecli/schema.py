@@ -1,0 +1,233 @@
+"""The case-file schema: one definition per key, used by the validator, `shakecli keys`,
+`shakecli show` and `docs/case-file.md` alike.
+
+Each key is a :class:`Key`: dotted path, dimension (a name from
+:data:`shakecli.units.DIMENSIONS`, or ``"str"``, ``"int"``, ``"bool"``, ``"enum"``), default
+(``REQUIRED`` if the key must be given; ``None`` if it is optional with no default, e.g. derived
+when absent), the MODEL.md symbol, a one-line meaning, a plausible range (values outside are an
+error: this is what catches "21 mPa" typed for "21 MPa") and a physical constraint.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+REQUIRED = object()  #: marker: the key has no default and must be given
+
+
+@dataclass(frozen=True)
+class Key:
+    path: str
+    dim: str
+    default: object
+    symbol: str
+    meaning: str
+    lo: float | None = None  #: plausible range, inclusive (SI)
+    hi: float | None = None
+    check: str = ""  #: "positive", "nonneg", "fraction01" (0 < x <= 1), "" (any finite)
+    choices: tuple = ()
+    note: str = ""  #: what happens when absent / how it is derived
+
+    @property
+    def section(self) -> str:
+        return self.path.rsplit(".", 1)[0]
+
+    @property
+    def name(self) -> str:
+        return self.path.rsplit(".", 1)[1]
+
+    @property
+    def required(self) -> bool:
+        return self.default is REQUIRED
+
+
+K = Key
+
+#: Keys of the top-level and the single tables.
+KEYS: tuple[Key, ...] = (
+    K("schema", "int", REQUIRED, "", "Case-file format version; must be 1.", 1, 1),
+    # --- case -------------------------------------------------------------------------------
+    K("case.name", "str", REQUIRED, "", "Short name of the case (report title)."),
+    K("case.description", "str", "", "", "Free-text description."),
+    K("case.reference", "str", "", "", "Source of the case (paper, drawing, test report)."),
+    # --- operating point --------------------------------------------------------------------
+    K("operating.supply_pressure", "pressure", REQUIRED, "p_s", "Supply pressure.", 0.5e6, 70e6, "positive"),
+    K("operating.return_pressure", "pressure", 0.0, "p_t", "Return (tank) pressure.", 0.0, 5e6, "nonneg"),
+    K("operating.load_pressure", "pressure", 0.0, "p_L",
+      "Static load pressure p_L = F_ext/A_1 resisting extension (the same static force acts in both directions).",
+      -70e6, 70e6),
+    # --- fluid --------------------------------------------------------------------------------
+    K("fluid.density", "density", 850.0, "rho", "Oil density.", 600.0, 1300.0, "positive"),
+    K("fluid.bulk_modulus", "pressure", 1.0e9, "beta_e", "Effective bulk modulus (oil, hoses, entrained air).", 5e7, 3e9, "positive"),
+    K("fluid.viscosity", "dynamic_viscosity", 0.03, "mu", "Dynamic viscosity (sets the null leakage K_c).", 1e-4, 5.0, "positive"),
+    # --- valve --------------------------------------------------------------------------------
+    K("valve.model", "enum", "two-stage", "", "Servo-valve model.", choices=("two-stage", "catalog", "paper-reduced")),
+    K("valve.rated_current", "current", REQUIRED, "I_n", "Rated current.", 1e-4, 10.0, "positive"),
+    K("valve.max_spool_stroke", "length", REQUIRED, "x_v,max", "Spool stroke limit (flow saturation).", 1e-5, 1e-2, "positive"),
+    K("valve.laminar_pressure_drop", "pressure", 1e5, "dp_lam",
+      "Orifice pressure drop below which the flow law turns laminar (regularisation of sqrt near 0).", 1.0, 2e6, "positive"),
+    K("valve.torque_motor.armature_inertia", "inertia", 3.5e-7, "J_a", "Armature-flapper inertia about the pivot.", 1e-10, 1e-3, "positive"),
+    K("valve.torque_motor.armature_damping", "rot_damping", 0.05, "B_a", "Armature viscous damping.", 0.0, 10.0, "nonneg"),
+    K("valve.torque_motor.spring_tube_stiffness", "rot_stiffness", 3.3, "K_a", "Net spring-tube (and magnetic) stiffness.", 1e-3, 1e4, "positive"),
+    K("valve.torque_motor.torque_constant", "torque_constant", 0.57, "K_t", "Torque-motor torque constant.", 1e-4, 1e3, "positive"),
+    K("valve.torque_motor.nozzle_arm", "length", 8e-3, "r", "Pivot to nozzle axis (x_f = r theta).", 1e-4, 0.1, "positive"),
+    K("valve.torque_motor.feedback_arm", "length", 1.4e-2, "b", "Nozzle axis to feedback-rod ball (F_i acts at r + b).", 1e-4, 0.1, "positive"),
+    K("valve.torque_motor.air_gap_arm", "length", 1.45e-2, "a", "Pivot to air gap (x_g = a theta).", 1e-4, 0.1, "positive"),
+    K("valve.torque_motor.armature_unbalance", "first_moment", 5e-6, "m_a l_a",
+      "Armature-flapper mass times centre-of-mass offset (vibration torque m_a l_a a_b).", 0.0, 1e-2, "nonneg"),
+    K("valve.pilot.flow_gain", "flow_gain_pilot", 0.15, "K_q0", "Nozzle-flapper flow gain.", 1e-4, 100.0, "positive"),
+    K("valve.pilot.flow_pressure_coefficient", "flow_pressure", 5e-13, "K_c0", "Nozzle-flapper flow-pressure coefficient.", 1e-16, 1e-9, "positive"),
+    K("valve.pilot.nozzle_area", "area", 1.26e-7, "A_N", "Nozzle area (flapper force A_N p_Lp).", 0.0, 1e-4, "nonneg"),
+    K("valve.pilot.null_gap", "length", 4e-5, "x_f0", "Nozzle-flapper null gap.", 1e-6, 1e-3, "positive"),
+    K("valve.pilot.discharge_coefficient", "dimensionless", 0.6, "C_df", "Nozzle discharge coefficient.", 0.1, 1.0, "positive"),
+    K("valve.pilot.end_chamber_volume", "volume", 0.0, "V_0",
+      "Volume of one spool end chamber; 0 = quasi-static pilot (p_Lp algebraic).", 0.0, 1e-4, "nonneg"),
+    K("valve.spool.mass", "mass", 5e-3, "m_v", "Spool mass.", 1e-5, 1.0, "positive"),
+    K("valve.spool.end_area", "area", 1.6e-5, "A_v", "Spool end area.", 1e-8, 1e-2, "positive"),
+    K("valve.spool.viscous_damping", "damping", 3.4e-4, "B_v", "Spool viscous damping.", 0.0, 1e3, "nonneg"),
+    K("valve.spool.feedback_rod_stiffness", "stiffness", 3450.0, "K_f", "Feedback-rod stiffness at the ball.", 1.0, 1e7, "positive"),
+    K("valve.spool.area_gradient", "length", None, "W",
+      "Main-orifice area gradient (the paper's omega).", 1e-5, 1.0, "positive",
+      note="if absent: W = Q_n / (C_d sqrt(dp_n/rho) x_v,max) from valve.catalog.rated_flow"),
+    K("valve.spool.discharge_coefficient", "dimensionless", 0.61, "C_d", "Main-orifice discharge coefficient.", 0.1, 1.0, "positive"),
+    K("valve.spool.radial_clearance", "length", 1e-5, "r_c", "Spool-sleeve radial clearance (null leakage).", 1e-7, 1e-4, "positive"),
+    K("valve.spool.null_flow_pressure_coefficient", "flow_pressure", None, "K_c",
+      "Main-stage null flow-pressure coefficient.", 1e-16, 1e-8, "positive",
+      note="if absent: K_c = pi r_c^2 W / (32 mu)"),
+    K("valve.spool.damping_length_stable", "length", 5e-3, "L_1", "Damping length (stable), transient flow force.", 0.0, 0.2, "nonneg"),
+    K("valve.spool.damping_length_unstable", "length", 4e-3, "L_2", "Damping length (unstable), transient flow force.", 0.0, 0.2, "nonneg"),
+    K("valve.catalog.rated_flow", "flow", None, "Q_n", "Rated flow at rated current and rated valve drop.", 1e-7, 1.0, "positive",
+      note="required for model = catalog, or for two-stage without area_gradient"),
+    K("valve.catalog.rated_pressure_drop", "pressure", 7e6, "dp_n", "Rated valve pressure drop (both lands).", 1e4, 70e6, "positive"),
+    K("valve.catalog.natural_frequency", "frequency", 100.0, "f_v", "Catalog spool natural frequency (omega_v / 2 pi).", 0.1, 1e4, "positive"),
+    K("valve.catalog.damping_ratio", "dimensionless", 0.7, "zeta_v", "Catalog spool damping ratio.", 0.01, 10.0, "positive"),
+    K("valve.catalog.acceleration_sensitivity", "accel_sensitivity", 0.0, "S_a",
+      "Catalog spool displacement per unit body acceleration along the spool.", -1e-3, 1e-3),
+    # --- cylinder -----------------------------------------------------------------------------
+    K("cylinder.piston_area", "area", REQUIRED, "A_1", "Rodless (cap-side) piston area.", 1e-6, 1.0, "positive"),
+    K("cylinder.area_ratio", "dimensionless", 1.0, "n", "Annulus over piston area, n = A_2/A_1 in (0, 1].", 0.0, 1.0, "fraction01"),
+    K("cylinder.internal_leakage", "flow_pressure", 0.0, "C_ip", "Internal (cross-piston) leakage coefficient.", 0.0, 1e-9, "nonneg"),
+    K("cylinder.external_leakage", "flow_pressure", 0.0, "C_ep", "External leakage coefficient.", 0.0, 1e-9, "nonneg"),
+    K("cylinder.volume_extend", "volume", REQUIRED, "V_e", "Equivalent volume of the paper's closed forms, extending.", 1e-8, 1.0, "positive"),
+    K("cylinder.volume_retract", "volume", None, "V_e", "Equivalent volume of the paper's closed forms, retracting.", 1e-8, 1.0, "positive",
+      note="if absent: volume_extend"),
+    K("cylinder.chamber_volume_1", "volume", None, "V_10", "Chamber 1 volume (with line) at y = 0.", 1e-8, 1.0, "positive",
+      note="if absent: volume_extend / 2 (the split that 4 beta A^2 / V_e assumes)"),
+    K("cylinder.chamber_volume_2", "volume", None, "V_20", "Chamber 2 volume (with line) at y = 0.", 1e-8, 1.0, "positive",
+      note="if absent: volume_extend / 2"),
+    K("cylinder.stroke", "length", REQUIRED, "L", "Total piston stroke (y in [-L/2, L/2]).", 1e-4, 10.0, "positive"),
+    # --- load / table ---------------------------------------------------------------------------
+    K("load.mass", "mass", REQUIRED, "m_t", "Moving mass: table, specimen, piston and rod.", 1e-3, 1e6, "positive"),
+    K("load.viscous_damping", "damping", 0.0, "B_p", "Viscous damping of the table.", 0.0, 1e8, "nonneg"),
+    K("load.stiffness", "stiffness", 0.0, "K", "Load spring stiffness.", 0.0, 1e10, "nonneg"),
+    K("load.coulomb_friction", "force", 0.0, "F_c", "Coulomb friction force.", 0.0, 1e6, "nonneg"),
+    K("load.stiction_friction", "force", None, "F_s", "Static (Stribeck peak) friction force.", 0.0, 1e6, "nonneg",
+      note="if absent: coulomb_friction (no Stribeck hump)"),
+    K("load.stribeck_velocity", "velocity", 0.01, "v_s", "Stribeck velocity.", 1e-6, 10.0, "positive"),
+    K("load.friction_smoothing_velocity", "velocity", 1e-3, "v_eps", "Velocity scale of the tanh smoothing of sign(y').", 1e-7, 1.0, "positive"),
+    # --- controller -----------------------------------------------------------------------------
+    K("controller.sample_rate", "frequency", 5000.0, "f_s", "Controller sample rate.", 100.0, 1e6, "positive"),
+    K("controller.kp", "kp", REQUIRED, "K_p", "Position gain: current command per metre of error.", 0.0, 1e6, "nonneg"),
+    K("controller.ki", "ki", 0.0, "K_i", "Integral gain.", 0.0, 1e8, "nonneg"),
+    K("controller.kv", "kv", 0.0, "K_v", "Velocity feedback gain.", 0.0, 1e6, "nonneg"),
+    K("controller.ka", "ka", 0.0, "K_a,fb", "Acceleration feedback gain (accelerometer).", 0.0, 1e4, "nonneg"),
+    K("controller.velocity_feedforward", "kv", 0.0, "K_ff", "Velocity feed-forward gain on the reference.", 0.0, 1e6, "nonneg"),
+    K("controller.amplifier_gain", "dimensionless", 1.0, "K_amp", "Servo amplifier gain i = K_amp u.", 1e-6, 1e6, "positive"),
+    K("controller.current_limit", "current", None, "i_max", "Amplifier current limit.", 1e-5, 100.0, "positive",
+      note="if absent: valve.rated_current"),
+    K("controller.computation_delay", "int", 1, "", "Computation delay in samples.", 0, 10),
+    # --- sensors ----------------------------------------------------------------------------------
+    K("sensors.displacement_noise", "length", 0.0, "", "LVDT noise, RMS.", 0.0, 1e-2, "nonneg"),
+    K("sensors.acceleration_noise", "acceleration", 0.0, "", "Accelerometer noise, RMS.", 0.0, 1e3, "nonneg"),
+    K("sensors.seed", "int", 0, "", "Seed of the sensor noise.", 0, 2**31 - 1),
+    # --- notch ------------------------------------------------------------------------------------
+    K("notch.initial_frequency", "frequency", 45.0, "f_0", "Initial (and fixed-notch) centre frequency.", 1.0, 1e4, "positive"),
+    K("notch.frequency_min", "frequency", 20.0, "f_min", "Lower clamp of the adaptive frequency.", 0.1, 1e4, "positive"),
+    K("notch.frequency_max", "frequency", 200.0, "f_max", "Upper clamp of the adaptive frequency.", 0.1, 1e4, "positive"),
+    K("notch.uncertainty", "frequency", 4.0, "Delta f", "Frequency uncertainty the notch must cover.", 1e-3, 1e3, "positive"),
+    K("notch.rejection", "db", 20.0, "JSR", "Required rejection over the uncertainty band.", 0.1, 120.0, "positive"),
+    K("notch.algorithm", "enum", "regalia", "", "Adaptation algorithm.", choices=("regalia", "least-squares", "joint-process")),
+    K("notch.step_size", "dimensionless", 2e-3, "mu", "Adaptation step size (normalised).", 0.0, 1.0, "nonneg"),
+    K("notch.forgetting", "dimensionless", 0.995, "lambda", "Forgetting factor of the power estimate.", 0.5, 1.0, "positive"),
+    K("notch.warmup", "time", 0.1, "", "Time before adaptation starts.", 0.0, 100.0, "nonneg"),
+    K("notch.adapt_signal", "enum", "notch-input", "", "Signal that drives the adaptation.",
+      choices=("notch-input", "acceleration-error", "valve-current")),
+    # --- vibration ------------------------------------------------------------------------------
+    K("vibration.coupling", "dimensionless", 0.0, "kappa", "Mounting coupling: the valve body sees kappa y''.", -1.0, 1.0),
+    K("vibration.spool_cosine", "dimensionless", 1.0, "", "Direction cosine of the spool axis to the body acceleration.", -1.0, 1.0),
+    K("vibration.armature_cosine", "dimensionless", 1.0, "", "Direction cosine of the armature normal to the body acceleration.", -1.0, 1.0),
+    K("vibration.spring_tube_family", "rot_stiffness_list", (), "K_a",
+      "Spring-tube stiffnesses for the vibration-sensitivity family (paper Figure 6).", 1e-3, 1e4, "positive",
+      note="if empty: 0.5, 1, 2 x spring_tube_stiffness"),
+    # --- tests ----------------------------------------------------------------------------------
+    K("tests.frequency.f_min", "frequency", 1.0, "", "Lowest analysis frequency.", 1e-3, 1e5, "positive"),
+    K("tests.frequency.f_max", "frequency", 200.0, "", "Highest analysis frequency.", 1e-3, 1e5, "positive"),
+    K("tests.frequency.points", "int", 600, "", "Number of log-spaced frequencies.", 10, 100000),
+    K("tests.step.amplitude", "length", 1e-3, "", "Step amplitude (positive extend, negative retract).", 1e-7, 1.0, "positive"),
+    K("tests.step.duration", "time", 1.0, "", "Simulated time of each step run.", 1e-3, 100.0, "positive"),
+    K("table.frequency_max", "frequency", 100.0, "", "Table frequency range.", 0.1, 1e4, "positive"),
+    K("table.amplitude_max", "length", 5e-3, "", "Table displacement amplitude (peak).", 1e-6, 1.0, "positive"),
+    K("table.force_max", "force", 40e3, "", "Maximum driving force.", 1.0, 1e8, "positive"),
+    K("table.rated_load", "mass", 100.0, "", "Rated specimen mass.", 0.0, 1e6, "nonneg"),
+    K("table.positioning_accuracy", "length", 5e-4, "", "Positioning accuracy.", 0.0, 1.0, "nonneg"),
+    K("table.size", "length", 0.5, "", "Table side length.", 0.0, 100.0, "nonneg"),
+    K("table.envelope", "enum", "warn", "", "What a test outside the envelope does.", choices=("warn", "enforce")),
+)
+
+#: Items of the arrays of tables ([[tests.sine]], [[vibration.environment]]): item key -> Key
+SINE_KEYS: tuple[Key, ...] = (
+    K("tests.sine.name", "str", REQUIRED, "", "Test name (the results.json key)."),
+    K("tests.sine.amplitude", "length", REQUIRED, "", "Command amplitude (peak).", 1e-7, 1.0, "positive"),
+    K("tests.sine.frequency", "frequency", REQUIRED, "", "Command frequency (sin(t): 1/(2 pi) Hz).", 1e-3, 1e4, "positive"),
+    K("tests.sine.cycles", "int", 2, "", "Cycles analysed after the transient.", 1, 10000),
+    K("tests.sine.settle_cycles", "int", 1, "", "Cycles discarded as transient.", 0, 10000),
+)
+ENV_KEYS: tuple[Key, ...] = (
+    K("vibration.environment.kind", "enum", REQUIRED, "", "Profile kind.", choices=("sine", "swept-sine", "random", "csv")),
+    K("vibration.environment.amplitude", "acceleration", None, "", "Sine / swept-sine amplitude (peak).", 0.0, 1e4, "nonneg"),
+    K("vibration.environment.frequency", "frequency", None, "", "Sine frequency.", 1e-3, 1e5, "positive"),
+    K("vibration.environment.f_start", "frequency", None, "", "Swept sine start frequency.", 1e-3, 1e5, "positive"),
+    K("vibration.environment.f_stop", "frequency", None, "", "Swept sine stop frequency.", 1e-3, 1e5, "positive"),
+    K("vibration.environment.psd", "psd_accel", None, "", "Random: flat acceleration PSD (e.g. '0.01 g^2/Hz').", 0.0, 1e6, "nonneg"),
+    K("vibration.environment.f_low", "frequency", 5.0, "", "Random: lower band edge.", 1e-3, 1e5, "positive"),
+    K("vibration.environment.f_high", "frequency", 200.0, "", "Random: upper band edge.", 1e-3, 1e5, "positive"),
+    K("vibration.environment.file", "str", None, "", "CSV: file with time and acceleration columns (relative to the case)."),
+    K("vibration.environment.seed", "int", 0, "", "Random: seed.", 0, 2**31 - 1),
+)
+
+#: Acceptance criteria: name -> (dimension, meaning, applies-to)
+CRITERIA: dict[str, tuple[str, str]] = {
+    "thd_max": ("fraction", "Largest THD of the table displacement, adaptive notch, every sine test."),
+    "distortion_max": ("fraction", "Largest IEC 60068-2-6 distortion (displacement), adaptive notch."),
+    "distortion_accel_max": ("fraction", "Largest IEC 60068-2-6 distortion on acceleration, adaptive notch."),
+    "attenuation_min": ("db", "Smallest attenuation at the resonance by the adaptive notch, each direction."),
+    "overshoot_max": ("fraction", "Largest step overshoot, adaptive notch, each direction."),
+    "settling_max": ("time", "Largest 2 % settling time, adaptive notch, each direction."),
+    "bandwidth_min": ("frequency", "Smallest -3 dB bandwidth of the closed loop, adaptive notch."),
+    "gain_margin_min": ("db", "Smallest gain margin, adaptive notch."),
+    "phase_margin_min": ("dimensionless", "Smallest phase margin in degrees, adaptive notch."),
+}
+
+#: Reference figures the report compares against: name -> (results path, meaning)
+REFERENCE: dict[str, tuple[str, str]] = {
+    "kc": ("derived.kc", "Null flow-pressure coefficient K_c [m^5/(N s)]"),
+    "ctc_extend": ("derived.ctc_extend", "Equivalent leakage C_tc extending [m^5/(N s)]"),
+    "ctc_retract": ("derived.ctc_retract", "Equivalent leakage C_tc retracting [m^5/(N s)]"),
+    "kce_extend": ("derived.kce_extend", "Total flow-pressure coefficient K_ce extending [m^5/(N s)]"),
+    "kce_retract": ("derived.kce_retract", "Total flow-pressure coefficient K_ce retracting [m^5/(N s)]"),
+    "kh_extend": ("derived.kh_extend", "Hydraulic stiffness K_h extending [N/m]"),
+    "kh_retract": ("derived.kh_retract", "Hydraulic stiffness K_h retracting [N/m]"),
+    "resonance_hz_min": ("derived.hydraulic_frequency_hz_extend", "Lower edge of the resonance band [Hz]"),
+    "resonance_hz_max": ("derived.hydraulic_frequency_hz_extend", "Upper edge of the resonance band [Hz]"),
+    "attenuation_extend_db": ("frequency.extend.adaptive.attenuation_at_resonance_db", "Peak gain reduction extending [dB]"),
+    "attenuation_retract_db": ("frequency.retract.adaptive.attenuation_at_resonance_db", "Peak gain reduction retracting [dB]"),
+    "thd_sin_t_off_percent": ("sine.sin_t.off.thd_percent", "THD of sin(t) without notch [%]"),
+    "thd_sin_t_adaptive_percent": ("sine.sin_t.adaptive.thd_percent", "THD of sin(t) with the adaptive notch [%]"),
+    "thd_sin_2pi_t_off_percent": ("sine.sin_2pi_t.off.thd_percent", "THD of sin(2 pi t) without notch [%]"),
+    "thd_sin_2pi_t_adaptive_percent": ("sine.sin_2pi_t.adaptive.thd_percent", "THD of sin(2 pi t) with the adaptive notch [%]"),
+}
+
+ALL_SECTIONS = sorted({k.section for k in KEYS if "." in k.path} | {"tests.sine", "vibration.environment", "criteria", "reference", "provenance", "tests"})
+
+
+def key_index() -> dict[str, Key]:
+    return {k.path: k for k in KEYS}
