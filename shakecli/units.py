@@ -9,7 +9,11 @@ Conventions beyond pint's defaults:
   ``"g^2/Hz"`` / ``"g²/Hz"`` on a PSD key means (standard gravity)^2 per hertz;
 - ``"dB"`` values are kept in dB (a float), ``"%"`` values become fractions (``"3 %"`` -> 0.03);
 - a bare number is taken to be SI already; a bare numeric *string* (``"21"``) is refused on a
-  dimensional key, because pint would read it as dimensionless.
+  dimensional key, because pint would read it as dimensionless;
+- a string must start with one number and hold no other: pint would read ``"21,5 MPa"`` as
+  215 MPa and ``"21 MPa 3"`` as 63 MPa, and a unit without a number (``"MPa"``) as 1 MPa;
+- on a frequency key an angular unit is an angular frequency: ``"628 rad/s"`` and
+  ``"6000 rpm"`` are 100 Hz (pint treats the radian as dimensionless and would give 628 Hz).
 """
 from __future__ import annotations
 
@@ -63,6 +67,10 @@ DIMENSIONS: dict[str, tuple[str | None, str]] = {
 }
 
 _G_TOKEN = re.compile(r"(?<![A-Za-z_])g(?![A-Za-z_0-9])")
+_LEADING_NUMBER = re.compile(r"^[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|nan|infinity|inf)",
+                             re.IGNORECASE)
+_EXPONENT = re.compile(r"(?:\^|\*\*)\s*\(?\s*[+-]?\d+(?:\.\d+)?\s*\)?")
+_RECIPROCAL = re.compile(r"(?<![\w.])1\s*/")
 
 
 def si_unit(dimension: str) -> str:
@@ -131,6 +139,14 @@ def to_si(value, dimension: str) -> float:
                 f"{value!r} has no unit; write a number (SI, {si_unit(dimension)}) or a string with a unit"
             )
         return number
+    if "," in text:
+        raise UnitError(f"cannot read {value!r}: use a decimal point, not a comma")
+    lead = _LEADING_NUMBER.match(text)
+    if not lead:
+        raise UnitError(f"cannot read {value!r}: write a number followed by a unit, e.g. '21 MPa'")
+    rest = _RECIPROCAL.sub("", _EXPONENT.sub("", text[lead.end():].replace("²", "^2").replace("³", "^3")))
+    if re.search(r"(?<![A-Za-z_])\d", rest):  # a digit that is not part of a unit name
+        raise UnitError(f"cannot read {value!r}: more than one number (write one number and one unit)")
     try:
         q = ureg.Quantity(_prep(text, dimension))
     except Exception as exc:  # pint raises several types (UndefinedUnitError, DimensionalityError...)
@@ -142,9 +158,18 @@ def to_si(value, dimension: str) -> float:
         raise UnitError(
             f"{value!r} has dimension {q.dimensionality}, expected {dimension} ({si_unit(dimension)})"
         )
-    mag = q.to_base_units().magnitude
+    base = q.to_base_units()
+    mag = base.magnitude
     if dimension in ("dimensionless", "fraction"):
         mag = q.to("dimensionless").magnitude
+    elif dimension in ("frequency", "frequency_rate"):
+        # Hz are cycles per second; pint's radian is dimensionless, so rad/s and rpm would
+        # otherwise pass for Hz, 2 pi too large.
+        rad = dict(base.unit_items()).get("radian", 0)
+        if rad == 1:
+            mag = mag / (2.0 * math.pi)
+        elif rad != 0:
+            raise UnitError(f"{value!r} has an angle to the power {rad}, expected {dimension} ({si_unit(dimension)})")
     return float(mag)
 
 

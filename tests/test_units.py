@@ -1,0 +1,205 @@
+"""The pint boundary (shakecli/units.py): text with units -> SI float, with a dimension check.
+
+Reference values are exact unit definitions (SI, BIPM; standard gravity 9.80665 m/s² by the
+3rd CGPM, 1901), so the tolerances are rounding only.
+"""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from shakecli.errors import ShakeInputError, UnitError
+from shakecli.units import DIMENSIONS, si_unit, to_si
+
+G0 = 9.80665  # standard gravity [m/s²], exact by definition
+
+
+@pytest.mark.parametrize(
+    "text, dim, si",
+    [
+        ("21 MPa", "pressure", 21e6),
+        ("210 bar", "pressure", 21e6),
+        ("3000 psi", "pressure", 3000 * 6894.757293168361),
+        ("10 um", "length", 10e-6),
+        ("10 µm", "length", 10e-6),  # micro sign
+        ("10 μm", "length", 10e-6),  # Greek mu
+        ("14.5 mm", "length", 14.5e-3),
+        ("40 mA", "current", 0.040),
+        ("2.86e-3 m^2", "area", 2.86e-3),
+        ("2.86e-3 m²", "area", 2.86e-3),
+        ("5.5e-4 m³", "volume", 5.5e-4),
+        ("550 cm^3", "volume", 5.5e-4),
+        ("0.55 L", "volume", 5.5e-4),
+        ("5 g", "mass", 5e-3),  # on a mass key "g" stays gram
+        ("850 kg/m^3", "density", 850.0),
+        ("0.624 Pa*s", "dynamic_viscosity", 0.624),
+        ("32 cP", "dynamic_viscosity", 0.032),
+        ("5 kHz", "frequency", 5000.0),
+        ("40 kN", "force", 40e3),
+        ("3.5e-7 kg*m^2", "inertia", 3.5e-7),
+        ("3.3 N*m/rad", "rot_stiffness", 3.3),
+        ("0.57 N*m/A", "torque_constant", 0.57),
+        ("2.8 A/m", "kp", 2.8),
+        ("2.8 mA/mm", "kp", 2.8),
+        ("1000 N*s/m", "damping", 1000.0),
+        ("5e-5 kg*m", "first_moment", 5e-5),
+        ("0.15 m^2/s", "flow_gain_pilot", 0.15),
+        ("5.41e-13 m^5/(N*s)", "flow_pressure", 5.41e-13),
+        ("2 s", "time", 2.0),
+        ("250 ms", "time", 0.25),
+    ],
+)
+def test_strings_with_units_convert_to_si(text, dim, si):
+    assert to_si(text, dim) == pytest.approx(si, rel=1e-12)
+
+
+def test_litres_per_minute():
+    # 1 L/min = 1e-3 m³ / 60 s
+    assert to_si("60 L/min", "flow") == pytest.approx(1e-3, rel=1e-12)
+    assert to_si("63 l/min", "flow") == pytest.approx(63e-3 / 60, rel=1e-12)
+    assert to_si("40 L/min", "flow") == pytest.approx(6.6666666666667e-4, rel=1e-12)
+
+
+def test_g_is_standard_gravity_on_acceleration_keys():
+    assert to_si("0.5 g", "acceleration") == pytest.approx(0.5 * G0, rel=1e-15)
+    assert to_si("1 g", "acceleration") == pytest.approx(G0, rel=1e-15)
+    assert to_si("2g", "acceleration") == pytest.approx(2 * G0, rel=1e-15)
+    # PSD: (standard gravity)² per hertz, with ^2 or ²
+    assert to_si("0.01 g^2/Hz", "psd_accel") == pytest.approx(0.01 * G0 ** 2, rel=1e-15)
+    assert to_si("0.01 g²/Hz", "psd_accel") == pytest.approx(0.01 * G0 ** 2, rel=1e-15)
+    # spool acceleration sensitivity in m per (m/s²): 1 mm/g = 1e-3/9.80665 s²
+    assert to_si("1 mm/g", "accel_sensitivity") == pytest.approx(1e-3 / G0, rel=1e-15)
+    # ordinary acceleration units still work, and "g" is not substituted inside other names
+    assert to_si("9.80665 m/s^2", "acceleration") == pytest.approx(G0, rel=1e-15)
+    assert to_si("1 kg", "mass") == 1.0
+
+
+def test_g_means_gram_on_mass_keys_and_is_refused_where_it_makes_no_sense():
+    assert to_si("5 g", "mass") == pytest.approx(5e-3, rel=1e-15)
+    with pytest.raises(UnitError, match="dimension"):
+        to_si("0.5 g", "pressure")  # gram is not a pressure
+    with pytest.raises(UnitError, match="dimension"):
+        to_si("2 g", "accel_sensitivity")  # an acceleration is not m/(m/s²)
+
+
+def test_decibel_is_kept_in_decibel():
+    assert to_si("40 dB", "db") == 40.0
+    assert to_si("40dB", "db") == 40.0
+    assert to_si("-3 dB", "db") == -3.0
+    assert to_si("20", "db") == 20.0
+    assert to_si(39.5, "db") == 39.5
+    with pytest.raises(UnitError, match="dB"):
+        to_si("3 %", "db")
+    with pytest.raises(UnitError, match="dB"):
+        to_si("40 Hz", "db")
+
+
+def test_percent_becomes_a_fraction():
+    assert to_si("3 %", "fraction") == pytest.approx(0.03, rel=1e-15)
+    assert to_si("100 %", "fraction") == pytest.approx(1.0, rel=1e-15)
+    assert to_si("0.5 %", "dimensionless") == pytest.approx(0.005, rel=1e-15)
+    assert to_si(0.03, "fraction") == 0.03
+    assert to_si("0.03", "fraction") == 0.03  # a bare string is fine on a dimensionless key
+    with pytest.raises(UnitError, match="dimension"):
+        to_si("3 MPa", "fraction")
+
+
+@pytest.mark.parametrize("dim", ["pressure", "length", "mass", "frequency", "current", "flow", "acceleration"])
+def test_bare_numeric_string_is_refused_on_a_dimensional_key(dim):
+    with pytest.raises(UnitError, match="no unit"):
+        to_si("21", dim)
+    # a TOML number (not a string) is SI already
+    assert to_si(21, dim) == 21.0
+    assert to_si(2.5e-3, dim) == 2.5e-3
+
+
+@pytest.mark.parametrize(
+    "text, dim",
+    [
+        ("21 mm", "pressure"),
+        ("21 MPa", "length"),
+        ("400 N", "mass"),
+        ("40 mA", "frequency"),
+        ("60 L", "flow"),  # a volume, not a flow
+        ("0.5 m/s", "acceleration"),
+        ("21 degC", "pressure"),
+        ("3450 N", "stiffness"),
+        ("5 kHz", "time"),
+    ],
+)
+def test_wrong_dimension_is_refused_and_names_the_expected_dimension(text, dim):
+    with pytest.raises(UnitError) as info:
+        to_si(text, dim)
+    msg = str(info.value)
+    assert "dimension" in msg and dim in msg and si_unit(dim) in msg
+
+
+@pytest.mark.parametrize("text", ["21 MPaa", "21 megapascalz", "twenty-one MPa", "", "21 MPa)"])
+def test_unreadable_text_is_refused(text):
+    with pytest.raises(UnitError, match="cannot read"):
+        to_si(text, "pressure")
+
+
+def test_milli_pascal_is_millipascal_not_megapascal():
+    # pint reads "mPa" as millipascal; the case validator's plausible range then catches it
+    assert to_si("21 mPa", "pressure") == pytest.approx(0.021, rel=1e-12)
+
+
+def test_decimal_comma_and_extra_numbers_are_refused():
+    # pint alone would read "21,5 MPa" as 215 MPa and "0,5 mm" as 5 mm (silently 10x)
+    with pytest.raises(UnitError, match="decimal point"):
+        to_si("21,5 MPa", "pressure")
+    with pytest.raises(UnitError, match="decimal point"):
+        to_si("0,5 mm", "length")
+    # ... and "21 MPa 3" as 63 MPa (implicit multiplication)
+    with pytest.raises(UnitError, match="more than one number"):
+        to_si("21 MPa 3", "pressure")
+    with pytest.raises(UnitError, match="more than one number"):
+        to_si("21 MPa*3", "pressure")
+    # a unit without a number would be 1 of that unit
+    with pytest.raises(UnitError, match="number followed by a unit"):
+        to_si("MPa", "pressure")
+    # exponents and reciprocal units are not extra numbers
+    assert to_si("10 1/s", "frequency") == 10.0
+    assert to_si("1e-3 m/(m/s^2)", "accel_sensitivity") == pytest.approx(1e-3)
+    assert to_si("5.41e-13 m**5/(N*s)", "flow_pressure") == pytest.approx(5.41e-13)
+    assert to_si(".5 mm", "length") == pytest.approx(5e-4)
+
+
+def test_angular_frequency_units_on_frequency_keys():
+    # Hz counts cycles: 2 pi rad/s = 1 Hz, 6000 rpm = 100 Hz (pint alone gives 2 pi too much)
+    assert to_si("628.3185307179586 rad/s", "frequency") == pytest.approx(100.0, rel=1e-12)
+    assert to_si("6000 rpm", "frequency") == pytest.approx(100.0, rel=1e-12)
+    assert to_si("1 cycle/s", "frequency") == pytest.approx(1.0, rel=1e-12)
+    assert to_si("360 deg/s", "frequency") == pytest.approx(1.0, rel=1e-12)
+    assert to_si("100 Hz", "frequency") == 100.0
+    assert to_si("2 rad/s^2", "frequency_rate") == pytest.approx(1 / math.pi, rel=1e-12)
+    with pytest.raises(UnitError, match="angle"):
+        to_si("1 rad^2/s", "frequency")
+
+
+def test_non_finite_text_passes_through_for_the_validator_to_name():
+    # to_si converts; the case validator (not the unit layer) refuses non-finite values
+    assert math.isnan(to_si("nan MPa", "pressure"))
+    assert to_si("inf Pa", "pressure") == math.inf
+    assert to_si("1e400 Pa", "pressure") == math.inf
+
+
+@pytest.mark.parametrize("bad", [True, None, [21e6], {"v": 1}])
+def test_non_numbers_are_refused(bad):
+    with pytest.raises(UnitError):
+        to_si(bad, "pressure")
+
+
+def test_unit_errors_are_input_errors_and_every_dimension_has_an_si_label():
+    assert issubclass(UnitError, ShakeInputError)  # -> exit 2 at the CLI edge
+    assert UnitError.exit_code == 2
+    for name in DIMENSIONS:
+        assert si_unit(name)
+    # a unit string in the SI label of each physical dimension converts to 1.0 (round trip)
+    for name, text in [("pressure", "1 Pa"), ("stiffness", "1 N/m"), ("damping", "1 N*s/m"),
+                       ("inertia", "1 kg*m^2"), ("flow", "1 m^3/s"), ("kp", "1 A/m"), ("ki", "1 A/(m*s)"),
+                       ("kv", "1 A*s/m"), ("ka", "1 A*s^2/m"), ("psd_accel", "1 m^2/s^3"),
+                       ("rot_damping", "1 N*m*s/rad"), ("frequency_rate", "1 Hz/s")]:
+        assert to_si(text, name) == pytest.approx(1.0, rel=1e-12), name
