@@ -288,6 +288,16 @@ class Plant:
             f"no steady {'extending' if d > 0 else 'retracting'} motion found at this operating point; "
             "check the load pressure against the supply and the area ratio")
 
+    def standstill(self) -> OperatingPoint:
+        """The table at rest at ``y = 0`` holding the static load ``A_1 p_L`` (the current
+        balances the load and the null leakage)."""
+        n = self.p[P_A_2] / self.p[P_A_1]
+        p1g, p2g = cyl.steady_pressures(self.p[P_P_S], self.p[P_P_T], self.p[P_F_EXT] / self.p[P_A_1], n, 1)
+        op = self._steady_motion(1, 0.0, p1g, p2g)
+        if op is None:
+            raise SimulationError("the table cannot be held at rest at this operating point (no equilibrium found)")
+        return OperatingPoint(direction=0, x=op.x, i=op.i, velocity=0.0)
+
     def _steady_motion(self, d, v_op, p1g, p2g):
         from scipy.optimize import least_squares
 

@@ -1,0 +1,214 @@
+"""The closed-loop simulation engine (MODEL.md §5): digital controller at ``f_s``, one-sample
+computation delay, zero-order hold, amplifier with current limit, the notch between controller
+and amplifier (off / fixed / adaptive), seeded sensor noise, and the nonlinear plant
+integrated between samples by :func:`shakecli.kernels.run_loop`.
+
+Integrator (why it is accurate and fast): the stiff part of the plant is the servo valve
+(armature and spool poles near 1e5 rad/s), and for a given coil current and body acceleration
+the valve equations (2.1)–(2.3) are linear in the valve states. The engine takes the valve
+block of the complex-step Jacobian of the *same* :func:`shakecli.model.plant.plant_rhs` (and
+checks that it is state-independent), advances the valve exactly with its matrix exponential,
+and integrates the hydraulics and the table with RK4 on ``plant_rhs``. The step is therefore
+limited by the hydraulic dynamics only (tens to a few thousand rad/s), not by the valve: two
+sub-steps per 5 kHz sample keep ``h |λ_hyd| ≲ 0.4``, well inside RK4's stability region (2.78).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+from shakecli import kernels as K
+from shakecli.errors import SimulationError
+from shakecli.model import plant as pl
+from shakecli.model.plant import Plant
+
+NOTCH_MODES = ("off", "fixed", "adaptive")
+ADAPT_CODES = {"notch-input": K.ADAPT_NOTCH_INPUT, "acceleration-error": K.ADAPT_ACCEL_ERROR,
+               "valve-current": K.ADAPT_VALVE_CURRENT}
+STATUS_TEXT = {K.STATUS_OK: "ok", K.STATUS_NONFINITE: "diverged (non-finite state)",
+               K.STATUS_STROKE: "left the cylinder stroke", K.STATUS_PRESSURE: "chamber pressure diverged"}
+
+
+@dataclass(frozen=True)
+class ValvePropagator:
+    """Exact discretisation of the (linear) valve block over sub-step ``h`` and ``h/2``."""
+
+    vidx: np.ndarray
+    Phi_h: np.ndarray
+    Gam_h: np.ndarray
+    Phi_2: np.ndarray
+    Gam_2: np.ndarray
+
+
+def valve_propagator(plant: Plant, h: float) -> ValvePropagator:
+    """Valve block ``z' = A_z z + B_z [i, a_b]`` of the plant Jacobian, and its exact
+    zero-order-hold discretisation (Van Loan: ``expm([[A, B], [0, 0]] τ)``) for τ = h, h/2.
+
+    Raises SimulationError if the valve block depends on the state (the split would not be exact).
+    """
+    act = pl.active_states(plant.p)
+    vidx = np.array([s for s in act if s < pl.S_P1], dtype=np.int64)
+    x_a = np.zeros(pl.N_STATES)
+    x_a[pl.S_P1] = x_a[pl.S_P2] = 0.5 * plant.param("p_s")
+    x_b = x_a.copy()
+    x_b[vidx] = np.linspace(1e-4, 3e-4, len(vidx)) * np.array([1e-0 if s != pl.S_PLP else 1e9 for s in vidx])
+    A1, B1, _, _ = plant.jacobians(x_a, 0.0, 0.0)
+    A2, B2, _, _ = plant.jacobians(x_b, 1e-3, 1.0)
+    Az = A1[np.ix_(vidx, vidx)]
+    Bz = B1[vidx, :]
+    if not (np.allclose(Az, A2[np.ix_(vidx, vidx)], rtol=1e-9, atol=0) and np.allclose(Bz, B2[vidx, :], rtol=1e-9, atol=0)):
+        raise SimulationError("the valve model is not linear in its states; the split integrator does not apply")
+    nv = len(vidx)
+
+    def disc(tau):
+        M = np.zeros((nv + 2, nv + 2))
+        M[:nv, :nv] = Az
+        M[:nv, nv:] = Bz
+        E = scipy.linalg.expm(M * tau)
+        return np.ascontiguousarray(E[:nv, :nv]), np.ascontiguousarray(E[:nv, nv:])
+
+    Phi_h, Gam_h = disc(h)
+    Phi_2, Gam_2 = disc(h / 2)
+    return ValvePropagator(vidx, Phi_h, Gam_h, Phi_2, Gam_2)
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Time series of one run, sampled at the controller rate (SI units)."""
+
+    t: np.ndarray  #: time [s]
+    ref: np.ndarray  #: reference displacement [m] (open loop: current command [A])
+    y: np.ndarray  #: table displacement [m]
+    x_v: np.ndarray  #: spool displacement [m]
+    i: np.ndarray  #: coil current [A]
+    acc: np.ndarray  #: table acceleration [m/s²]
+    p_1: np.ndarray  #: chamber 1 pressure [Pa]
+    p_2: np.ndarray  #: chamber 2 pressure [Pa]
+    u: np.ndarray  #: controller output after the notch [A]
+    notch_hz: np.ndarray  #: notch centre frequency [Hz] (NaN if off)
+    x_g: np.ndarray  #: armature displacement at the air gap [m]
+    status: int = K.STATUS_OK
+    k_fail: int = -1
+    n_saturated: int = 0
+    notch: str = "off"
+    warnings: tuple = field(default_factory=tuple)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == K.STATUS_OK
+
+    @property
+    def message(self) -> str:
+        if self.ok:
+            return "ok"
+        return f"{STATUS_TEXT[self.status]} at t = {self.t[self.k_fail]:.4g} s"
+
+    def trimmed(self):
+        """The samples before a failure (all of them if the run was ok)."""
+        return self if self.ok else _cut(self, max(self.k_fail, 0))
+
+
+def _cut(r: SimResult, k: int) -> SimResult:
+    kw = {f: getattr(r, f)[:k] for f in ("t", "ref", "y", "x_v", "i", "acc", "p_1", "p_2", "u", "notch_hz", "x_g")}
+    return SimResult(**kw, status=r.status, k_fail=r.k_fail, n_saturated=r.n_saturated, notch=r.notch, warnings=r.warnings)
+
+
+def notch_config(case, mode: str, f0: float | None = None):
+    """The :class:`shakecli.notch.TrackerConfig` of the case's ``[notch]`` for ``mode``."""
+    from shakecli.notch import TrackerConfig
+
+    n = case.notch
+    return TrackerConfig(
+        fs=case.controller.sample_rate, f_init=n.initial_frequency if f0 is None else f0,
+        f_min=n.frequency_min, f_max=n.frequency_max, algorithm=n.algorithm,
+        adaptive=(mode == "adaptive"), uncertainty_hz=n.uncertainty, rejection_db=n.rejection,
+        step_size=n.step_size, forgetting=n.forgetting, warmup_s=n.warmup,
+    )
+
+
+class Engine:
+    """Closed-loop simulator of one case (reuses the plant, propagators and compiled kernel).
+
+    Parameters
+    ----------
+    case : the validated case
+    n_sub : sub-steps per controller sample (default 2)
+    plant : optional pre-built plant (e.g. for sweeps or a spring-tube family)
+    """
+
+    def __init__(self, case, n_sub: int = 2, plant: Plant | None = None):
+        self.case = case
+        self.plant = plant or Plant.from_case(case)
+        self.fs = case.controller.sample_rate
+        self.Ts = 1.0 / self.fs
+        self.n_sub = int(n_sub)
+        self.prop = valve_propagator(self.plant, self.Ts / self.n_sub)
+        self._x0 = None
+        self._i0 = None
+
+    # -- initial state ----------------------------------------------------------------------
+    def equilibrium(self):
+        """Standstill at ``y = 0`` holding the static load: (state, current).
+
+        The loop starts there; the controller's integrator (or, for P control, a null-bias trim
+        of the same value) holds the current that balances the load and the null leakage.
+        """
+        if self._x0 is None:
+            op = self.plant.standstill()
+            self._x0, self._i0 = op.x.copy(), op.i
+        return self._x0.copy(), self._i0
+
+    # -- one run ------------------------------------------------------------------------------
+    def simulate(self, ref, *, notch: str = "off", a_env=None, open_loop: bool = False, seed: int | None = None,
+                 f0: float | None = None, x0=None) -> SimResult:
+        """Run the loop over the reference ``ref`` (one value per controller sample).
+
+        Parameters
+        ----------
+        ref : table displacement reference [m] per sample (open loop: coil current [A])
+        notch : "off", "fixed" or "adaptive"
+        a_env : environmental body acceleration per sample [m/s²] (default zero)
+        seed : sensor-noise seed (default the case's ``sensors.seed``)
+        f0 : notch initial/fixed frequency [Hz] (default the case's)
+        """
+        from shakecli.notch import tracker_arrays
+
+        if notch not in NOTCH_MODES:
+            raise ValueError(f"notch must be one of {NOTCH_MODES}")
+        case = self.case
+        ref = np.ascontiguousarray(ref, dtype=np.float64)
+        n = len(ref)
+        a_env = np.zeros(n) if a_env is None else np.ascontiguousarray(a_env, dtype=np.float64)
+        rng = np.random.default_rng(case.sensors.seed if seed is None else seed)
+        s = case.sensors
+        noise_y = rng.standard_normal(n) * s.displacement_noise if s.displacement_noise > 0 else np.zeros(n)
+        noise_a = rng.standard_normal(n) * s.acceleration_noise if s.acceleration_noise > 0 else np.zeros(n)
+        if x0 is None:
+            x, i0 = self.equilibrium()
+        else:
+            x, i0 = np.array(x0, dtype=np.float64), 0.0
+        c = np.zeros(K.N_CTRL)
+        ct = case.controller
+        c[K.C_KP], c[K.C_KI], c[K.C_KV], c[K.C_KA], c[K.C_KFF] = ct.kp, ct.ki, ct.kv, ct.ka, ct.velocity_feedforward
+        c[K.C_KAMP], c[K.C_IMAX], c[K.C_TS] = ct.amplifier_gain, ct.current_limit, self.Ts
+        c[K.C_DELAY] = ct.computation_delay
+        c[K.C_OPEN] = 1.0 if open_loop else 0.0
+        c[K.C_NOTCH] = 0.0 if (notch == "off" or open_loop) else 1.0
+        c[K.C_ADAPT] = ADAPT_CODES[case.notch.adapt_signal]
+        c[K.C_YMAX] = case.cylinder.stroke / 2
+        c[K.C_PMAX] = 3.0 * case.operating.supply_pressure
+        c[K.C_NSUB] = self.n_sub
+        c_bias = 0.0 if open_loop else i0 / ct.amplifier_gain
+        npar, nst = tracker_arrays(notch_config(case, "fixed" if notch == "off" else notch, f0))
+        rec = np.full((n, K.N_REC), np.nan)
+        ubuf = np.full(ct.computation_delay + 1, c_bias)
+        status, k_fail, n_sat = K.run_loop(self.plant.p, c, self.prop.vidx, self.prop.Phi_h, self.prop.Gam_h,
+                                           self.prop.Phi_2, self.prop.Gam_2, x, ref, a_env, noise_y, noise_a,
+                                           npar, nst, rec, ubuf, c_bias)
+        t = np.arange(n) * self.Ts + self.Ts
+        return SimResult(t=t, ref=ref, y=rec[:, K.R_Y], x_v=rec[:, K.R_XV], i=rec[:, K.R_I], acc=rec[:, K.R_ACC],
+                         p_1=rec[:, K.R_P1], p_2=rec[:, K.R_P2], u=rec[:, K.R_U], notch_hz=rec[:, K.R_F0],
+                         x_g=rec[:, K.R_XG], status=int(status), k_fail=int(k_fail), n_saturated=int(n_sat), notch=notch)

@@ -1,0 +1,213 @@
+"""The compiled closed-loop simulation loop (numba; pure Python under ``SHAKECLI_NO_JIT=1``).
+
+Integration scheme (documented in :mod:`shakecli.engine`): the servo valve (2.1)–(2.3) is
+*linear* in its own states for given coil current and body acceleration (the flow forces are
+evaluated at the operating valve drop), and it is the stiff part of the plant (poles near
+1e5 rad/s). So each sub-step of length ``h`` advances
+
+- the valve states exactly, ``z(t+τ) = Φ(τ) z(t) + Γ_i(τ) i + Γ_a(τ) a_b`` for τ = h/2 and h
+  (matrix exponentials of the valve block of the plant Jacobian, computed once per run), and
+- the hydraulic and table states (p_1, p_2, y, y') with classical RK4 on :func:`plant_rhs`,
+  fed with the exact spool trajectory at the stage times.
+
+With the coil current held (ZOH) over the controller sample and the body acceleration held over
+a sub-step, the scheme is 4th order in the hydraulics and exact in the valve; with ``κ ≠ 0`` the
+valve's body acceleration lags by one sub-step (1st order in that coupling).
+
+No allocation inside the loop: all work arrays are passed in.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from shakecli._jit import njit
+from shakecli.model.plant import N_STATES, P_A, P_KAPPA, S_P1, S_P2, S_THETA, S_XV, S_Y, plant_rhs
+from shakecli.notch import notch_frequency_hz, notch_step
+
+STATUS_OK = 0
+STATUS_NONFINITE = 1
+STATUS_STROKE = 2
+STATUS_PRESSURE = 3
+
+# controller parameter vector layout
+C_KP, C_KI, C_KV, C_KA, C_KFF, C_KAMP, C_IMAX, C_TS, C_DELAY, C_OPEN, C_NOTCH, C_ADAPT, C_YMAX, C_PMAX, C_NSUB = range(15)
+N_CTRL = 15
+ADAPT_NOTCH_INPUT = 0
+ADAPT_ACCEL_ERROR = 1
+ADAPT_VALVE_CURRENT = 2
+
+# recorded channels
+R_Y, R_XV, R_I, R_ACC, R_P1, R_P2, R_U, R_F0, R_XG, R_YMEAS = range(10)
+N_REC = 10
+
+
+@njit
+def _substep(p, x, i, a_env, a_b, h, vidx, nv, Phi_h, Gam_h, Phi_2, Gam_2, xs, dx, k1, k2, k3, k4, z0, zh, zf):
+    """Advance ``x`` by one sub-step ``h`` in place. On entry ``k1`` holds the hydraulic part of
+    ``f(x)`` (the caller evaluated it, and with it the table acceleration)."""
+    for m in range(nv):
+        z0[m] = x[vidx[m]]
+    for m in range(nv):
+        s_h = Gam_2[m, 0] * i + Gam_2[m, 1] * a_b
+        s_f = Gam_h[m, 0] * i + Gam_h[m, 1] * a_b
+        for q in range(nv):
+            s_h += Phi_2[m, q] * z0[q]
+            s_f += Phi_h[m, q] * z0[q]
+        zh[m] = s_h
+        zf[m] = s_f
+    # RK4 over the hydraulic states (p_1, p_2, y, y') with the exact spool trajectory
+    for q in range(N_STATES):
+        xs[q] = x[q]
+    for m in range(nv):
+        xs[vidx[m]] = zh[m]
+    for q in range(4):
+        xs[S_P1 + q] = x[S_P1 + q] + 0.5 * h * k1[q]
+    plant_rhs(p, xs, i, a_env, dx)
+    for q in range(4):
+        k2[q] = dx[S_P1 + q]
+    for q in range(4):
+        xs[S_P1 + q] = x[S_P1 + q] + 0.5 * h * k2[q]
+    plant_rhs(p, xs, i, a_env, dx)
+    for q in range(4):
+        k3[q] = dx[S_P1 + q]
+    for m in range(nv):
+        xs[vidx[m]] = zf[m]
+    for q in range(4):
+        xs[S_P1 + q] = x[S_P1 + q] + h * k3[q]
+    plant_rhs(p, xs, i, a_env, dx)
+    for q in range(4):
+        k4[q] = dx[S_P1 + q]
+    for q in range(4):
+        x[S_P1 + q] = x[S_P1 + q] + h / 6.0 * (k1[q] + 2.0 * k2[q] + 2.0 * k3[q] + k4[q])
+    for m in range(nv):
+        x[vidx[m]] = zf[m]
+
+
+@njit
+def _derivative(p, x, i, a_env, dx, k1):
+    """``f(x)``: stores the hydraulic part in ``k1``; returns the table acceleration."""
+    acc = plant_rhs(p, x, i, a_env, dx)
+    for q in range(4):
+        k1[q] = dx[S_P1 + q]
+    return acc
+
+
+@njit
+def run_loop(p, c, vidx, Phi_h, Gam_h, Phi_2, Gam_2, x, ref, a_env, noise_y, noise_a,
+             notch_p, notch_s, rec, ubuf, u_bias):
+    """Closed (or open) loop over ``len(ref)`` controller samples; fills ``rec`` (n × N_REC).
+
+    Parameters
+    ----------
+    p : plant parameter vector; c : controller vector (layout ``C_*``)
+    vidx : int array of the valve state indices; Phi_*, Gam_* : valve propagators for h, h/2
+    x : initial state, advanced in place
+    ref : reference table displacement per sample [m] (open loop: coil current command [A])
+    a_env : environmental body acceleration per sample [m/s²]
+    noise_y, noise_a : sensor noise per sample [m], [m/s²]
+    notch_p, notch_s : notch parameter and state vectors (:mod:`shakecli.notch`)
+    rec : output array (n × N_REC); ubuf : delay line (length ≥ delay + 1)
+    u_bias : null-bias trim added after the notch [A] (holds the static load at the start)
+
+    Returns
+    -------
+    (status, k_fail, n_sat) — status code (``STATUS_*``), sample index of a failure (or −1),
+    and the number of samples with the amplifier current limit hit.
+    """
+    n = ref.shape[0]
+    nv = vidx.shape[0]
+    Ts = c[C_TS]
+    n_sub = int(c[C_NSUB])
+    h = Ts / n_sub
+    delay = int(c[C_DELAY])
+    open_loop = c[C_OPEN] > 0.5
+    notch_on = c[C_NOTCH] > 0.5
+    adapt = int(c[C_ADAPT])
+    i_max = c[C_IMAX]
+    xs = np.empty(N_STATES)
+    dx = np.empty(N_STATES)
+    k1 = np.empty(4)
+    k2 = np.empty(4)
+    k3 = np.empty(4)
+    k4 = np.empty(4)
+    z0 = np.empty(nv)
+    zh = np.empty(nv)
+    zf = np.empty(nv)
+    for q in range(ubuf.shape[0]):
+        ubuf[q] = u_bias
+    acc = _derivative(p, x, u_bias * c[C_KAMP], a_env[0], dx, k1)
+    integ = 0.0
+    y_prev = x[S_Y]
+    i_now = 0.0
+    n_sat = 0
+    r_prev = ref[0]
+    r_prev2 = ref[0]
+    for k in range(n):
+        # --- sensors (sampled at the start of the period) -------------------------------------
+        y_meas = x[S_Y] + noise_y[k]
+        a_meas = acc + noise_a[k]
+        if open_loop:
+            u = ref[k]
+        else:
+            e = ref[k] - y_meas
+            integ += c[C_KI] * e * Ts
+            v_meas = (y_meas - y_prev) / Ts if k > 0 else 0.0
+            v_ref = (ref[k] - r_prev) / Ts if k > 0 else 0.0
+            u = c[C_KP] * e + integ + c[C_KFF] * v_ref - c[C_KV] * v_meas - c[C_KA] * a_meas
+            if notch_on:
+                if adapt == ADAPT_ACCEL_ERROR:
+                    a_ref = (ref[k] - 2.0 * r_prev + r_prev2) / (Ts * Ts) if k > 1 else 0.0
+                    v_ad = a_ref - a_meas
+                elif adapt == ADAPT_VALVE_CURRENT:
+                    v_ad = i_now
+                else:
+                    v_ad = u
+                u = notch_step(notch_p, notch_s, u, v_ad)
+            u += u_bias
+        y_prev = y_meas
+        r_prev2 = r_prev
+        r_prev = ref[k]
+        # --- computation delay and amplifier ----------------------------------------------------
+        for q in range(delay, 0, -1):
+            ubuf[q] = ubuf[q - 1]
+        ubuf[0] = u
+        i_cmd = c[C_KAMP] * ubuf[delay] if not open_loop else ubuf[delay]
+        if i_cmd > i_max:
+            i_cmd = i_max
+            n_sat += 1
+        elif i_cmd < -i_max:
+            i_cmd = -i_max
+            n_sat += 1
+        i_now = i_cmd
+        # --- plant over one sample (ZOH current) ------------------------------------------------
+        for _s in range(n_sub):
+            if _s > 0:
+                acc = _derivative(p, x, i_cmd, a_env[k], dx, k1)
+            a_b = p[P_KAPPA] * acc + a_env[k]  # the valve sees κ y'' (held over the sub-step)
+            _substep(p, x, i_cmd, a_env[k], a_b, h, vidx, nv, Phi_h, Gam_h, Phi_2, Gam_2,
+                     xs, dx, k1, k2, k3, k4, z0, zh, zf)
+        acc = _derivative(p, x, i_cmd, a_env[k], dx, k1)
+        rec[k, R_Y] = x[S_Y]
+        rec[k, R_XV] = x[S_XV]
+        rec[k, R_I] = i_cmd
+        rec[k, R_ACC] = acc
+        rec[k, R_P1] = x[S_P1]
+        rec[k, R_P2] = x[S_P2]
+        rec[k, R_U] = u
+        rec[k, R_F0] = notch_frequency_hz(notch_p, notch_s, 0) if notch_on else math.nan
+        rec[k, R_XG] = p[P_A] * x[S_THETA]
+        rec[k, R_YMEAS] = y_meas
+        # --- divergence checks ------------------------------------------------------------------
+        ok = True
+        for q in range(N_STATES):
+            if not math.isfinite(x[q]):
+                ok = False
+        if not ok:
+            return STATUS_NONFINITE, k, n_sat
+        if abs(x[S_Y]) > c[C_YMAX]:
+            return STATUS_STROKE, k, n_sat
+        if abs(x[S_P1]) > c[C_PMAX] or abs(x[S_P2]) > c[C_PMAX]:
+            return STATUS_PRESSURE, k, n_sat
+    return STATUS_OK, -1, n_sat
