@@ -1,5 +1,277 @@
-"""`shakecli analyze` (placeholder until the metrics module lands)."""
+"""`shakecli analyze DATA.csv --kind sine|step`: the engine's metrics on measured data.
+
+A thin edge over :mod:`shakecli.metrics` (INTERFACE.md section 1): it reads the log with
+:func:`shakecli.metrics.read_measured_columns`, calls :func:`shakecli.metrics.step_metrics` or
+:func:`shakecli.metrics.sine_metrics`, and prints
+
+- with ``--json``: the ``step`` or ``sine`` keys of ``results.json`` (INTERFACE.md section 3) to
+  stdout and nothing else;
+- otherwise: a small table to stderr.
+
+Notes (an estimated fundamental, the window used...) always go to stderr. Bad input exits with
+code 2 and a one-line message naming the file or the option.
+"""
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from shakecli import metrics
+from shakecli.cli_common import err_console, guarded, print_json
+from shakecli.errors import DataError, OptionError, UnitError
+
+KINDS = ("sine", "step")
+QUANTITIES = ("displacement", "acceleration", "other")
 
 
-def register(app):
-    return None
+def _number(option: str, text: Optional[str], dimension: Optional[str] = None) -> Optional[float]:
+    """Parse an option value: a plain number (SI, or signal units) or, with a dimension, a
+    string with units (``"2 Hz"``)."""
+    if text is None:
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        if dimension is None:
+            raise OptionError(f"{option}: not a number: {text!r}") from None
+        from shakecli.units import to_si
+
+        try:
+            value = to_si(text, dimension)
+        except UnitError as exc:
+            raise OptionError(f"{option}: {exc}") from None
+    if not math.isfinite(value):
+        raise OptionError(f"{option}: must be finite, got {text!r}")
+    return value
+
+
+def _check_kind_options(kind, given: dict) -> None:
+    only = {
+        "sine": ("--fundamental", "--settle-time", "--max-harmonic-hz", "--quantity"),
+        "step": ("--initial", "--final", "--step-time"),
+    }
+    other = "step" if kind == "sine" else "sine"
+    for opt in only[other]:
+        if given.get(opt) is not None:
+            raise OptionError(f"{opt}: only valid with --kind {other}")
+
+
+def _step_time_from_reference(t, r, name, path) -> tuple[float, float]:
+    """Step time (first sample past half the reference's step) and the reference's final value."""
+    n_tail = max(1, int(round(0.05 * (r.size - 1))))
+    r_end = float(np.mean(r[-n_tail:]))
+    r0 = float(r[0])
+    span = r_end - r0
+    if abs(span) <= 1e-12 * max(1.0, abs(r0), abs(r_end)):
+        raise DataError(f"{path}: column '{name}': the reference has no step (it starts and ends at {r0:.6g})")
+    k = int(np.flatnonzero(np.abs(r - r0) >= 0.5 * abs(span))[0])
+    return float(t[k]), r_end
+
+
+def _fmt(v, digits=5) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "—"
+    if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
+        return str(v)
+    return f"{v:.{digits}g}"
+
+
+def _table(title: str, rows) -> Table:
+    tab = Table(title=title, show_header=True, header_style="bold")
+    tab.add_column("quantity")
+    tab.add_column("value", justify="right")
+    tab.add_column("unit")
+    for name, value, unit in rows:
+        tab.add_row(name, _fmt(value), unit)
+    return tab
+
+
+def _note(text: str) -> None:
+    err_console.print(f"note: {text}", markup=False)
+
+
+@guarded
+def analyze(
+    data: str = typer.Argument(..., metavar="DATA.csv", help="Measured log: a time column [s] and a signal column."),
+    kind: Optional[str] = typer.Option(None, "--kind", help="Which test the log is: sine or step."),
+    fundamental: Optional[str] = typer.Option(
+        None, "--fundamental", help="Sine: fundamental frequency, e.g. 1 or '1 Hz'. Estimated from the spectrum if left out."
+    ),
+    time_column: Optional[str] = typer.Option(
+        None, "--time-column", help="Time column [s]: name or 0-based index. Default: the first column."
+    ),
+    signal_column: Optional[str] = typer.Option(
+        None, "--signal-column", help="Signal column: name or 0-based index. Default: the second column."
+    ),
+    reference_column: Optional[str] = typer.Option(
+        None,
+        "--reference-column",
+        help="The command. Sine: amplitude ratio and phase lag against it. Step: the step time and the commanded value.",
+    ),
+    initial: Optional[str] = typer.Option(None, "--initial", help="Step: value before the step (signal units)."),
+    final: Optional[str] = typer.Option(None, "--final", help="Step: steady-state value (signal units)."),
+    step_time: Optional[str] = typer.Option(
+        None, "--step-time", help="Step: time of the step [s]. Default: from the reference column, else the first sample."
+    ),
+    settle_time: Optional[str] = typer.Option(None, "--settle-time", help="Sine: leading time skipped as transient [s]."),
+    max_harmonic_hz: Optional[str] = typer.Option(
+        None, "--max-harmonic-hz", help="Sine: THD analysis bandwidth [Hz] (default 500 Hz)."
+    ),
+    quantity: Optional[str] = typer.Option(
+        None,
+        "--quantity",
+        help="Sine: what the signal is, displacement (default), acceleration or other; sets distortion_accel_percent.",
+    ),
+    json_out: bool = typer.Option(False, "--json", help="Print the results.json keys to stdout and nothing else."),
+):
+    """Compute the step or sine metrics of the engine on measured test data."""
+    if kind is None:
+        raise OptionError("--kind: required: sine or step")
+    kind = kind.strip().lower()
+    if kind not in KINDS:
+        raise OptionError(f"--kind: must be sine or step, got {kind!r}")
+    _check_kind_options(
+        kind,
+        {
+            "--fundamental": fundamental,
+            "--settle-time": settle_time,
+            "--max-harmonic-hz": max_harmonic_hz,
+            "--quantity": quantity,
+            "--initial": initial,
+            "--final": final,
+            "--step-time": step_time,
+        },
+    )
+    extra = (reference_column,) if reference_column is not None else ()
+    if kind == "step":
+        y_initial = _number("--initial", initial)
+        y_final = _number("--final", final)
+        t_step = _number("--step-time", step_time, "time")
+        t, signals, fs, names = metrics.read_measured_columns(
+            data, extra, time_col=time_column, signal_col=signal_column
+        )
+        y = signals[0]
+        reference = None
+        if reference_column is not None:
+            ts_ref, reference = _step_time_from_reference(t, signals[1], names[2], data)
+            if t_step is None:
+                t_step = ts_ref
+                _note(f"step time {t_step:.6g} s and commanded value {reference:.6g} from column '{names[2]}'")
+        if t_step is None:
+            t_step = float(t[0])
+        if not t[0] <= t_step < t[-1]:
+            raise OptionError(f"--step-time: {t_step:.6g} s is outside the record of {data} [{t[0]:.6g}, {t[-1]:.6g}] s")
+        try:
+            res = metrics.step_metrics(
+                t, y, y_initial=y_initial, y_final=y_final, reference=reference, step_time=t_step
+            )
+        except DataError as exc:
+            raise DataError(f"{data}: {exc}") from None
+        if json_out:
+            print_json(res.to_dict())
+            return
+        err_console.print(
+            _table(
+                f"step: {data} (column '{names[1]}', {fs:.6g} Hz)",
+                [
+                    ("rise time (10–90 %)", res.rise_time_s, "s"),
+                    ("overshoot", res.overshoot_percent, "%"),
+                    ("settling time (2 %)", res.settling_time_s, "s"),
+                    ("peak time", res.peak_time_s, "s"),
+                    ("steady-state error", res.steady_state_error, "signal"),
+                    ("initial value", res.initial_value, "signal"),
+                    ("final value", res.final_value, "signal"),
+                    ("peak value", res.peak_value, "signal"),
+                    ("undershoot", res.undershoot_percent, "%"),
+                    ("step time", res.step_time_s, "s"),
+                ],
+            )
+        )
+        if not math.isfinite(res.steady_state_error):
+            _note("steady-state error needs a target: give --reference-column or --final")
+        return
+
+    # sine
+    f1 = _number("--fundamental", fundamental, "frequency")
+    if f1 is not None and not f1 > 0:
+        raise OptionError(f"--fundamental: must be > 0 Hz, got {fundamental!r}")
+    t_settle = _number("--settle-time", settle_time, "time")
+    if t_settle is not None and t_settle < 0:
+        raise OptionError(f"--settle-time: must be >= 0 s, got {settle_time!r}")
+    f_max = _number("--max-harmonic-hz", max_harmonic_hz, "frequency")
+    if f_max is None:
+        f_max = 500.0
+    elif not f_max > 0:
+        raise OptionError(f"--max-harmonic-hz: must be > 0 Hz, got {max_harmonic_hz!r}")
+    qty = "displacement" if quantity is None else quantity.strip().lower()
+    if qty not in QUANTITIES:
+        raise OptionError(f"--quantity: must be displacement, acceleration or other, got {quantity!r}")
+
+    t, signals, fs, names = metrics.read_measured_columns(data, extra, time_col=time_column, signal_col=signal_column)
+    y = signals[0]
+    reference = signals[1] if reference_column is not None else None
+    if f1 is None:
+        try:
+            f1 = metrics.estimate_fundamental(t, y)
+        except DataError as exc:
+            raise DataError(f"{data}: {exc}") from None
+        _note(f"no --fundamental given: estimated {f1:.7g} Hz from the spectrum of column '{names[1]}'")
+    elif f1 >= fs / 2:
+        raise OptionError(f"--fundamental: {f1:.6g} Hz is not below the Nyquist frequency {fs / 2:.6g} Hz of {data}")
+    if f_max < 2 * f1:
+        raise OptionError(f"--max-harmonic-hz: {f_max:.6g} Hz is below the second harmonic ({2 * f1:.6g} Hz)")
+    try:
+        res = metrics.sine_metrics(t, y, f1, reference=reference, settle_time=t_settle, max_harmonic_hz=f_max)
+        accel = None
+        distortion = res.distortion_percent
+        if qty == "displacement":
+            accel = metrics.acceleration_distortion(t, y, f1, settle_time=t_settle, max_frequency_hz=f_max)
+        elif qty == "acceleration":
+            accel, distortion = res.distortion_percent, None
+    except DataError as exc:
+        raise DataError(f"{data}: {exc}") from None
+    out = res.to_dict(distortion_accel_percent=accel)
+    out["distortion_percent"] = None if distortion is None else out["distortion_percent"]
+    _note(
+        f"analysed the last {res.cycles_used} whole cycle(s) of {f1:.6g} Hz, "
+        f"{'coherent, rectangular' if res.coherent else res.window} window; "
+        f"thd_percent sums harmonics 2..{res.harmonics_used} (up to {f_max:.6g} Hz), "
+        f"thd5 harmonics 2..6 (MATLAB thd)"
+    )
+    if qty == "displacement":
+        _note(f"distortion_accel_percent: the acceleration's IEC distortion from the displacement (f^4 weighting up to {f_max:.6g} Hz)")
+    elif qty == "acceleration":
+        _note("--quantity acceleration: thd and distortion_accel_percent are of the acceleration; distortion_percent (displacement) is null")
+    if json_out:
+        print_json(out)
+        return
+    err_console.print(
+        _table(
+            f"sine: {data} (column '{names[1]}', {fs:.6g} Hz)",
+            [
+                ("fundamental", f1, "Hz"),
+                (f"THD, harmonics 2..{res.harmonics_used}", res.thd_percent, "%"),
+                ("THD, harmonics 2..6 (MATLAB thd)", res.thd5_percent, "%"),
+                ("IEC 60068-2-6 distortion", out["distortion_percent"], "%"),
+                ("acceleration distortion", out["distortion_accel_percent"], "%"),
+                ("amplitude", res.amplitude, "signal"),
+                ("phase", res.phase_deg, "deg"),
+                ("amplitude ratio", res.amplitude_ratio, "1"),
+                ("phase lag", res.phase_lag_deg, "deg"),
+                ("DC", res.dc, "signal"),
+                ("whole cycles analysed", res.cycles_used, "1"),
+            ],
+        )
+    )
+
+
+def register(app) -> None:
+    """Add the ``analyze`` command to the typer app."""
+    app.command(
+        "analyze",
+        help="Compute the step or sine metrics on measured data: a CSV log with a time column and a signal column.",
+    )(analyze)

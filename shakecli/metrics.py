@@ -533,9 +533,10 @@ def _analyse(t, y, f1, *, settle_time=None, settle_cycles=None, k_max=6, method=
             else:
                 window = "rectangular"
             sw = float(np.sum(w))
-            c = _harmonic_dft(ys * w, ts[0], fs, f1, k_max) / sw
+            dc = float(np.sum(w * ys) / sw)
+            c = _harmonic_dft((ys - dc) * w, ts[0], fs, f1, k_max) / sw
             c[1:] *= 2.0
-            dc = c[0].real
+            c[0] = dc
             power = float(np.sum(w * (ys - dc) ** 2) / sw)
         amps = np.abs(c[1:])
     elif method == "bands":
@@ -910,10 +911,16 @@ def estimate_fundamental(t, y, *, f_min_hz=None, f_max_hz=None) -> float:
 
     Notes
     -----
-    Hann-windowed, 8x zero-padded periodogram; its largest peak in the range is refined by
-    maximising ``|sum_n w_n (y_n - mean) exp(-j 2 pi f t_n)|`` over +-1 padded bin (bounded
-    Brent search), which for a clean record is accurate to well below 1e-6 relative. The
-    largest peak is the fundamental unless a harmonic or another tone is larger.
+    1. Hann-windowed, 8x zero-padded periodogram; its largest peak in the range, refined by
+       maximising ``|sum_n w_n (y_n - mean) exp(-j 2 pi f t_n)|`` over +-1 padded bin (bounded
+       Brent search).
+    2. When the record holds at least 2 cycles, two phase-slope corrections: the phase of the
+       fundamental is measured (as in :func:`sine_metrics`) over the first and the second half of
+       the record, and ``f += (phi_2 - phi_1) / (2 pi (t_2 - t_1))`` with ``t_i`` the centres of
+       the two windows. This removes the bias that the harmonics' leakage leaves in step 1
+       (about 1e-4 bin); for a clean periodic record the result is exact to ~1e-9 relative.
+
+    The largest peak is the fundamental unless a harmonic or another tone is larger.
     """
     from scipy.optimize import minimize_scalar
 
@@ -939,8 +946,22 @@ def estimate_fundamental(t, y, *, f_min_hz=None, f_max_hz=None) -> float:
 
     df = fs / nfft
     out = minimize_scalar(neg_mag, bounds=(max(f[i] - df, df / 10), f[i] + df), method="bounded",
-                          options={"xatol": df * 1e-7})
-    return float(out.x)
+                          options={"xatol": df * 1e-6})
+    f1 = float(out.x)
+
+    half = n // 2
+    for _ in range(2):
+        if n * f1 / fs < 2:
+            break
+        parts = []
+        for sl in (slice(0, half), slice(half, n)):
+            r = _analyse(t[sl], y[sl], f1, k_max=1)
+            centre = float(np.sum(r["w"] * r["ts"]) / np.sum(r["w"]))
+            parts.append((np.angle(r["c"][1]), centre))
+        (p1, c1), (p2, c2) = parts
+        dphi = (p2 - p1 + np.pi) % (2 * np.pi) - np.pi
+        f1 = f1 + float(dphi / (2 * np.pi * (c2 - c1)))
+    return f1
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1008,8 +1029,11 @@ def resonance(f_hz, H, *, min_prominence_db=0.01):
     Rule: among the interior local maxima of ``|H|`` in dB whose prominence (scipy
     ``find_peaks``) is at least ``min_prominence_db`` and whose gain exceeds the gain at the
     lowest frequency (the low-frequency plateau) by at least ``min_prominence_db``, take the
-    largest. Refine it with the parabola through the three samples around it in
-    (``log10 f``, dB). For a second-order system ``1 / (1 + 2 zeta s/w_n + (s/w_n)^2)`` this
+    largest. Refine it on ``1/|H|^2`` as a function of ``f^2``, interpolated with a not-a-knot
+    cubic spline through up to 7 samples around the largest one: for a second-order resonance
+    ``1/|H|^2 = (1 - u)^2 + 4 zeta^2 u`` with ``u = (f/f_n)^2`` is a parabola, which the
+    spline reproduces, so the refinement is exact there on any grid and close for a response
+    dominated by one mode (1e-5 relative at 33 points per decade in the tests). For a second-order system ``1 / (1 + 2 zeta s/w_n + (s/w_n)^2)`` this
     gives ``f_r = f_n sqrt(1 - 2 zeta^2)`` and ``|H|max = 1 / (2 zeta sqrt(1 - zeta^2))`` for
     ``zeta < 1/sqrt 2`` (e.g. Ogata, *Modern Control Engineering*, resonant peak and frequency).
     """
@@ -1022,8 +1046,23 @@ def resonance(f_hz, H, *, min_prominence_db=0.01):
     if peaks.size == 0:
         return math.nan, math.nan
     i = int(peaks[np.argmax(db[peaks])])
-    lf, pk = _parabolic_peak(np.log10(f), db, i)
-    return float(10.0**lf), float(pk)
+    # 1/|H|^2 of a second-order resonance is exactly a parabola in f^2: refine there, with a
+    # not-a-knot cubic spline through up to 7 samples around the peak (which reproduces a
+    # parabola exactly), minimised between the two neighbours of the largest sample
+    from scipy.interpolate import CubicSpline
+    from scipy.optimize import minimize_scalar
+
+    lo, hi = max(0, i - 3), min(f.size, i + 4)
+    u, g = f[lo:hi] ** 2, 1.0 / np.abs(h[lo:hi]) ** 2
+    if u.size < 4:
+        return float(f[i]), float(db[i])
+    spline = CubicSpline(u, g)
+    j = i - lo
+    span = u[j + 1] - u[j - 1]
+    out = minimize_scalar(spline, bounds=(u[j - 1], u[j + 1]), method="bounded", options={"xatol": span * 1e-12})
+    if not (out.fun > 0 and out.fun <= g[j]):
+        return float(f[i]), float(db[i])
+    return float(math.sqrt(out.x)), float(-10.0 * math.log10(out.fun))
 
 
 def bandwidth_3db(f_hz, H, ref="dc", *, drop_db=3.0):
