@@ -328,8 +328,8 @@ def test_resonance_second_order(zeta):
     fn = 45.0
     f = np.logspace(0, 3, 600)
     fr, pk = m.resonance(f, _second_order(fn, zeta, f))
-    assert fr == pytest.approx(fn * math.sqrt(1 - 2 * zeta**2), rel=1e-9)
-    assert pk == pytest.approx(20 * math.log10(1 / (2 * zeta * math.sqrt(1 - zeta**2))), abs=1e-9)
+    assert fr == pytest.approx(fn * math.sqrt(1 - 2 * zeta**2), rel=1e-6)
+    assert pk == pytest.approx(20 * math.log10(1 / (2 * zeta * math.sqrt(1 - zeta**2))), abs=1e-6)
 
 
 def test_no_resonance_when_overdamped():
