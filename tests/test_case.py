@@ -1,0 +1,365 @@
+"""Case files: loading, defaults, derived values, provenance, and the paper's closed forms.
+
+Reference values: the paper's §3 numbers (Wang et al., Machines 2025, 13, 913; MODEL.md §3 table,
+P 23–30) and MODEL.md formulas; see tests/data/README.md ("Foundation").
+"""
+from __future__ import annotations
+
+import copy
+import math
+import re
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from shakecli import schema
+from shakecli.case import load_case, parameter_rows, resolve
+from shakecli.errors import CaseError
+from shakecli.model.derived import derived_quantities
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = ROOT / "cases" / "paper-14mpa.toml"
+CATALOG = ROOT / "cases" / "catalog-symmetric.toml"
+
+#: The paper's published §3 values (MODEL.md §3 table).
+PAPER_VALUES = {
+    "kc": 5.41e-13,
+    "ctc_extend": 5.5e-13,
+    "ctc_retract": 2.7e-13,
+    "kce_extend": 10.9e-13,
+    "kce_retract": 8.11e-13,
+    "kh_extend": 4.88e7,
+}
+PAPER_KH_RETRACT = 3e7
+
+
+def paper_doc() -> dict:
+    return tomllib.loads(PAPER.read_text(encoding="utf-8"))
+
+
+def with_changes(doc: dict, **changes) -> dict:
+    """Copy of ``doc`` with ``{"dotted.key": value}`` set (``None`` deletes the key)."""
+    doc = copy.deepcopy(doc)
+    for path, value in changes.items():
+        parts = path.split(".")
+        node = doc
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        if value is None:
+            node.pop(parts[-1], None)
+        else:
+            node[parts[-1]] = value
+    return doc
+
+
+def problems_of(doc: dict) -> list[tuple[str, str, str]]:
+    with pytest.raises(CaseError) as info:
+        resolve(doc, "x.toml")
+    return info.value.problems
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_case(PAPER)
+
+
+@pytest.fixture(scope="module")
+def paper_derived(paper):
+    return derived_quantities(paper)
+
+
+# ------------------------------------------------------------------------------------------
+# the paper case: SI values and the paper's closed forms
+# ------------------------------------------------------------------------------------------
+def test_paper_case_values_are_si(paper):
+    assert paper.operating.supply_pressure == pytest.approx(21e6)
+    assert paper.operating.load_pressure == pytest.approx(14e6)
+    assert paper.valve.rated_current == pytest.approx(0.040)
+    assert paper.valve.torque_motor.nozzle_arm == pytest.approx(8e-3)
+    assert paper.valve.torque_motor.feedback_arm == pytest.approx(1.4e-2)
+    assert paper.valve.spool.radial_clearance == pytest.approx(10e-6)
+    assert paper.valve.spool.end_area == pytest.approx(1.6e-5)
+    assert paper.cylinder.volume_extend == pytest.approx(5.5e-4)
+    assert paper.cylinder.volume_retract == pytest.approx(4.1e-4)
+    assert paper.valve.spool.mass == pytest.approx(5e-3)  # "5 g" on a mass key is gram
+    assert paper.tests.step.duration == pytest.approx(2.0)
+    assert paper.sine_tests[0].frequency == pytest.approx(1 / (2 * math.pi))  # sin(t)
+    assert paper.criteria["thd_max"] == pytest.approx(0.03)  # "3 %"
+    assert paper.criteria["attenuation_min"] == pytest.approx(30.0)  # dB kept in dB
+    assert paper.reference["kh_retract"] == (3e7,)
+    assert paper.reference["resonance_hz_min"] == (40.0,)
+
+
+@pytest.mark.parametrize("name", sorted(PAPER_VALUES))
+def test_paper_derived_values_within_2_percent(paper_derived, name):
+    """Paper §3: K_c, C_tc, K_ce (both directions) and the extend K_h, each within 2 %."""
+    assert paper_derived[name] == pytest.approx(PAPER_VALUES[name], rel=0.02)
+
+
+def test_paper_closed_forms_recomputed_by_hand(paper, paper_derived):
+    """The derived block is the MODEL.md §3 formulas on the case's own values."""
+    c = paper
+    n, C_ip, C_ep = c.cylinder.area_ratio, c.cylinder.internal_leakage, c.cylinder.external_leakage
+    kc = math.pi * c.valve.spool.radial_clearance ** 2 * c.valve.spool.area_gradient / (32 * c.fluid.viscosity)
+    ctc_e = (1 + n ** 2) / (1 + n ** 3) * C_ip + 1 / (1 + n ** 3) * C_ep
+    ctc_r = n * (1 + n ** 2) / (1 + n ** 3) * C_ip + n ** 3 / (1 + n ** 3) * C_ep
+    kh_e = 4 * c.fluid.bulk_modulus * c.cylinder.piston_area ** 2 / c.cylinder.volume_extend
+    expect = {"kc": kc, "ctc_extend": ctc_e, "ctc_retract": ctc_r, "kce_extend": kc + ctc_e,
+              "kce_retract": kc + ctc_r, "kh_extend": kh_e}
+    for k, v in expect.items():
+        assert paper_derived[k] == pytest.approx(v, rel=1e-12), k
+    # the case has no K_c of its own: it is derived from r_c, W and mu
+    assert c.provenance["valve.spool.null_flow_pressure_coefficient"] == "derived"
+
+
+def test_paper_kh_retract_follows_the_papers_formula_not_its_number(paper, paper_derived):
+    """The paper prints K_h = 3e7 N/m retracting (V_e = 4.1e-4 m³) with the formula
+    4 β_e A_1² / V_e. That formula, with the β_e and A_1 that give its own extend value
+    4.88e7, gives 6.54e7: we report the formula's value and the mismatch, we do not fit it."""
+    beta, A_1 = paper.fluid.bulk_modulus, paper.cylinder.piston_area
+    formula = 4 * beta * A_1 ** 2 / 4.1e-4
+    assert paper.cylinder.volume_retract == pytest.approx(4.1e-4)
+    assert paper_derived["kh_retract"] == pytest.approx(formula, rel=1e-12)
+    assert paper_derived["kh_retract"] == pytest.approx(6.54e7, rel=0.01)
+    # it is not the paper's number: more than twice it
+    assert paper_derived["kh_retract"] / PAPER_KH_RETRACT > 2.1
+    assert paper_derived["kh_retract"] != pytest.approx(PAPER_KH_RETRACT, rel=0.5)
+    # and the ratio to the extend value is just the volume ratio 5.5/4.1
+    assert paper_derived["kh_retract"] / paper_derived["kh_extend"] == pytest.approx(5.5 / 4.1, rel=1e-12)
+
+
+def test_a_plausible_origin_of_the_papers_retract_kh(paper):
+    """2 β_e A_1² (1 + n²) / V_e with V_e = 5.5e-4 m³ — the general-position stiffness
+    β_e (A_1²/V_1 + A_2²/V_2) with V_1 = V_2 = 2.75e-4 m³ — gives ≈ 3.0e7 N/m, the paper's
+    retract number (see tests/data/README.md)."""
+    beta, A_1, n = paper.fluid.bulk_modulus, paper.cylinder.piston_area, paper.cylinder.area_ratio
+    V_e = 5.5e-4
+    k_sym = 2 * beta * A_1 ** 2 * (1 + n ** 2) / V_e
+    A_2 = n * A_1
+    k_gen = beta * (A_1 ** 2 / 2.75e-4 + A_2 ** 2 / 2.75e-4)
+    assert k_sym == pytest.approx(k_gen, rel=1e-12)
+    assert k_gen == pytest.approx(PAPER_KH_RETRACT, rel=0.02)
+    # with n = 0.5 exactly (the area ratio the C_tc pair suggests) it is 3.05e7: still within 2 %
+    assert 2 * beta * A_1 ** 2 * 1.25 / V_e == pytest.approx(PAPER_KH_RETRACT, rel=0.02)
+    # the case's mid-stroke chambers are exactly that split, so the nonlinear model carries it
+    assert paper.cylinder.chamber_volume_1 == pytest.approx(2.75e-4)
+    assert paper.cylinder.chamber_volume_2 == pytest.approx(2.75e-4)
+
+
+def test_area_ratio_fits_both_ctc_values(paper):
+    """MODEL.md §3: both C_tc values are met by n ≈ 0.5; the case's 0.49 is the best fit."""
+    def err(n):
+        e = (1 + n ** 2) / (1 + n ** 3) * 5e-13 / 5.5e-13 - 1
+        r = n * (1 + n ** 2) / (1 + n ** 3) * 5e-13 / 2.7e-13 - 1
+        return e * e + r * r
+
+    grid = [0.40 + 0.001 * k for k in range(201)]
+    best = min(grid, key=err)
+    assert best == pytest.approx(paper.cylinder.area_ratio, abs=0.01)
+    assert best == pytest.approx(0.5, abs=0.02)
+
+
+def test_inferred_values_reproduce_what_they_were_inferred_from(paper):
+    """MODEL.md §8: A_1 from 40 kN at 14 MPa; β_e from K_h = 4.88e7; viscosity from K_c."""
+    assert paper.cylinder.piston_area * 14e6 == pytest.approx(40e3, rel=0.005)
+    assert 4 * paper.fluid.bulk_modulus * paper.cylinder.piston_area ** 2 / 5.5e-4 == pytest.approx(4.88e7, rel=0.005)
+    # rated flow from W: 40 L/min at 7 MPa with 0.35 mm stroke
+    assert paper.valve.catalog.rated_flow == pytest.approx(40e-3 / 60, rel=0.01)
+    assert paper.provenance["valve.catalog.rated_flow"] == "derived"
+
+
+# ------------------------------------------------------------------------------------------
+# provenance
+# ------------------------------------------------------------------------------------------
+KINDS = {"given", "default", "derived", "paper", "inferred", "typical", "calibrated"}
+
+
+def test_paper_case_provenance(paper):
+    src = paper.provenance
+    assert set(src.values()) <= KINDS
+    # MODEL.md §8: what the paper does not give is marked inferred
+    for key in ("cylinder.area_ratio", "cylinder.piston_area", "fluid.bulk_modulus", "load.mass"):
+        assert src[key] == "inferred", key
+    for key in ("valve.torque_motor.armature_inertia", "valve.torque_motor.torque_constant", "valve.pilot.flow_gain",
+                "valve.spool.mass"):
+        assert src[key] == "typical", key
+    assert src["controller.kp"] == "calibrated"
+    # paper values are given in the file; values the file leaves out are defaults or derived
+    assert src["operating.supply_pressure"] == "given"
+    assert src["load.stribeck_velocity"] == "default"
+    assert src["cylinder.chamber_volume_1"] == "derived"
+    assert src["controller.current_limit"] == "given"
+    assert paper.notes["load.mass"].startswith("inferred:")
+    rows = {r["key"]: r for r in parameter_rows(paper)}
+    assert set(rows) == {k.path for k in schema.KEYS}
+    assert rows["fluid.bulk_modulus"]["source"] == "inferred"
+    assert rows["fluid.bulk_modulus"]["unit"] == "Pa"
+    assert rows["fluid.bulk_modulus"]["value"] == pytest.approx(8.2e8)
+    assert "K_h" in rows["fluid.bulk_modulus"]["note"]
+
+
+def _assignments(text: str):
+    """(section, key, comment) of every `key = value` line of a TOML file."""
+    section = ""
+    for line in text.splitlines():
+        s = line.strip()
+        m = re.match(r"^\[\[?\s*([^\]]+?)\s*\]\]?", s)
+        if m:
+            section = m.group(1)
+            continue
+        m = re.match(r'^("?[A-Za-z_][\w.\-]*"?)\s*=\s*(.*)$', s)
+        if m:
+            comment = m.group(2).split("#", 1)[1].strip() if "#" in m.group(2) else ""
+            yield section, m.group(1), comment
+
+
+def test_catalog_case_every_value_has_a_provenance_comment():
+    text = CATALOG.read_text(encoding="utf-8")
+    lines = [a for a in _assignments(text) if a[0] not in ("case", "provenance")]
+    assert len(lines) > 50
+    missing = [f"[{s}] {k}" for s, k, c in lines
+               if not re.match(r"^(typical|inferred|paper|calibrated|standard|choice):", c)]
+    assert not missing, missing
+
+
+def test_catalog_case_resolves_as_a_symmetric_catalog_table():
+    c = load_case(CATALOG)
+    assert c.valve.model == "catalog"
+    assert c.cylinder.area_ratio == 1.0
+    assert c.valve.catalog.rated_flow == pytest.approx(63e-3 / 60)
+    assert c.valve.catalog.natural_frequency == 100.0
+    assert c.valve.catalog.damping_ratio == 0.7
+    # W derived from rated flow (MODEL.md §2.4): W x_v,max = Q_n / (C_d sqrt(dp_n / rho))
+    W = 63e-3 / 60 / (0.61 * math.sqrt(7e6 / 870) * 0.5e-3)
+    assert c.valve.spool.area_gradient == pytest.approx(W, rel=1e-12)
+    assert c.provenance["valve.spool.area_gradient"] == "derived"
+    assert c.provenance["valve.spool.null_flow_pressure_coefficient"] == "inferred"
+    # the piston area is the annulus of a 50 mm bore with a 32 mm rod
+    assert c.cylinder.piston_area == pytest.approx(math.pi / 4 * (0.050 ** 2 - 0.032 ** 2), rel=1e-4)
+    # chamber volumes: half-stroke swept volume plus 20 cm³ of manifold each, summing to V_e
+    assert c.cylinder.chamber_volume_1 == pytest.approx(c.cylinder.piston_area * 0.05 + 20e-6, rel=0.01)
+    assert c.cylinder.chamber_volume_1 + c.cylinder.chamber_volume_2 == pytest.approx(c.cylinder.volume_extend)
+    assert c.environment[0].amplitude == pytest.approx(0.05 * 9.80665)
+    assert c.criteria["distortion_accel_max"] == pytest.approx(0.25)
+    assert set(c.provenance.values()) <= KINDS
+    assert "paper" not in c.case.reference.lower().replace("not from a publication", "")
+
+
+# ------------------------------------------------------------------------------------------
+# defaults and derivations
+# ------------------------------------------------------------------------------------------
+def test_defaults_and_derived_values_fill_what_the_file_leaves_out():
+    doc = with_changes(paper_doc(), **{"cylinder.volume_retract": None, "controller.current_limit": None,
+                                       "valve.spool.area_gradient": None, "valve.catalog.rated_flow": "60 L/min"})
+    c = resolve(doc)
+    assert c.cylinder.volume_retract == c.cylinder.volume_extend
+    assert c.provenance["cylinder.volume_retract"] == "derived"
+    assert c.controller.current_limit == c.valve.rated_current
+    assert c.load.stiction_friction == c.load.coulomb_friction
+    assert c.vibration.spring_tube_family == pytest.approx((1.65, 3.3, 6.6))
+    W = 1e-3 / (0.61 * math.sqrt(7e6 / 850) * 0.35e-3)
+    assert c.valve.spool.area_gradient == pytest.approx(W, rel=1e-12)
+    assert c.fluid.density == 850.0
+    for k in schema.KEYS:
+        if k.path not in ("valve.spool.area_gradient",) and c.provenance[k.path] == "default":
+            assert c.get(k.path) == k.default, k.path
+
+
+def test_given_null_flow_pressure_coefficient_is_used_as_is():
+    c = resolve(with_changes(paper_doc(), **{"valve.spool.null_flow_pressure_coefficient": "6e-13 m^5/(N*s)"}))
+    assert c.valve.spool.null_flow_pressure_coefficient == pytest.approx(6e-13)
+    assert derived_quantities(c)["kc"] == pytest.approx(6e-13)
+
+
+def test_every_problem_is_collected_with_file_and_key():
+    doc = with_changes(paper_doc(), **{"load.mass": -1.0, "operating.supply_pressure": "21 mPa",
+                                       "valve.model": "two_stage", "cylinder.volum_extend": "1 L"})
+    probs = problems_of(doc)
+    keys = {k for _, k, _ in probs}
+    assert {"load.mass", "operating.supply_pressure", "valve.model", "cylinder.volum_extend"} <= keys
+    assert all(f == "x.toml" for f, _, _ in probs)
+    reasons = {k: r for _, k, r in probs}
+    assert "positive" in reasons["load.mass"]
+    assert "plausible range" in reasons["operating.supply_pressure"] and "check the unit" in reasons["operating.supply_pressure"]
+    assert "did you mean 'two-stage'" in reasons["valve.model"]
+    assert "did you mean 'volume_extend'" in reasons["cylinder.volum_extend"]
+    # str(CaseError) is one "file: key: reason" line per problem
+    with pytest.raises(CaseError) as info:
+        resolve(doc, "x.toml")
+    lines = str(info.value).splitlines()
+    assert len(lines) == len(probs)
+    assert all(line.startswith("x.toml: ") for line in lines)
+
+
+@pytest.mark.parametrize(
+    "changes, key, phrase",
+    [
+        ({"operating.load_pressure": "21 MPa"}, "operating.load_pressure", "below supply"),
+        ({"operating.load_pressure": "-11 MPa"}, "operating.load_pressure", "annulus"),
+        ({"cylinder.area_ratio": 1.2}, "cylinder.area_ratio", "(0, 1]"),
+        ({"cylinder.area_ratio": 0.0}, "cylinder.area_ratio", "(0, 1]"),
+        ({"cylinder.chamber_volume_1": "5e-5 m^3"}, "cylinder.chamber_volume_1", "swept volume"),
+        ({"notch.frequency_min": "300 Hz"}, "notch.frequency_min", "below notch.frequency_max"),
+        ({"controller.current_limit": "1 A"}, "controller.current_limit", "10 x the rated current"),
+        ({"fluid.bulk_modulus": math.nan}, "fluid.bulk_modulus", "finite"),
+        ({"load.mass": math.inf}, "load.mass", "finite"),
+        ({"load.mass": "400"}, "load.mass", "no unit"),
+        ({"load.mass": "400 N"}, "load.mass", "dimension"),
+        ({"schema": 2}, "schema", "range"),
+    ],
+)
+def test_infeasible_and_implausible_values_name_their_key(changes, key, phrase):
+    probs = problems_of(with_changes(paper_doc(), **changes))
+    hits = [r for _, k, r in probs if k == key]
+    assert hits, probs
+    assert any(phrase in r for r in hits), hits
+
+
+def test_load_pressure_just_inside_the_limits_is_accepted():
+    c = resolve(with_changes(paper_doc(), **{"operating.load_pressure": "20.9 MPa"}))
+    assert c.operating.load_pressure == pytest.approx(20.9e6)
+    c = resolve(with_changes(paper_doc(), **{"operating.load_pressure": "-10 MPa"}))  # n p_s = 10.29 MPa
+    assert c.operating.load_pressure == pytest.approx(-10e6)
+
+
+def test_unknown_keys_get_did_you_mean_at_every_level():
+    doc = paper_doc()
+    doc["sensor"] = {"seed": 1}
+    doc["valve"]["spool"]["masss"] = "5 g"
+    doc["tests"]["sine"][0]["amplitud"] = "1 mm"
+    doc["criteria"]["thd_maximum"] = "3 %"
+    doc["reference"]["kh_extnd"] = 4.88e7
+    doc["provenance"]["load.mas"] = "typical: x"
+    reasons = {k: r for _, k, r in problems_of(doc)}
+    assert "did you mean 'sensors'" in reasons["sensor"]
+    assert "did you mean 'mass'" in reasons["valve.spool.masss"]
+    assert "did you mean 'amplitude'" in reasons["tests.sine[0].amplitud"]
+    assert "did you mean 'thd_max'" in reasons["criteria.thd_maximum"]
+    assert "did you mean 'kh_extend'" in reasons["reference.kh_extnd"]
+    assert "did you mean 'load.mass'" in reasons["provenance.load.mas"]
+
+
+def test_load_case_file_errors(tmp_path):
+    with pytest.raises(CaseError) as info:
+        load_case(tmp_path / "missing.toml")
+    assert info.value.problems[0][2] == "file not found"
+    bad = tmp_path / "bad.toml"
+    bad.write_text('schema = 1\n[case\nname = "x"\n')
+    with pytest.raises(CaseError) as info:
+        load_case(bad)
+    (f, k, r), = info.value.problems
+    assert f == str(bad) and "TOML syntax error" in r and "line 2" in r
+    raw = tmp_path / "latin1.toml"
+    raw.write_bytes(b'schema = 1\n[case]\nname = "Pr\xfcfstand"\n')
+    with pytest.raises(CaseError, match="not UTF-8"):
+        load_case(raw)
+
+
+def test_sha256_and_file_identity():
+    import hashlib
+
+    c = load_case(PAPER)
+    assert c.sha256 == hashlib.sha256(PAPER.read_bytes()).hexdigest()
+    assert c.file == str(PAPER)
+    assert c.name == "paper-14mpa"
