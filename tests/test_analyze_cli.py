@@ -1,0 +1,204 @@
+"""`shakecli analyze` at the typer edge (CliRunner against shakecli.cli.app).
+
+The numbers must be those of the library calls on the same data; bad input exits 2 with one
+line naming the file or the option; with --json stdout holds only the JSON.
+"""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy import signal as ss
+from typer.testing import CliRunner
+
+from shakecli import metrics as m
+from shakecli.cli import app
+
+runner = CliRunner()
+
+
+def _run(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def _write(path, header, columns, fmt="%.9g"):
+    np.savetxt(path, np.column_stack(columns), delimiter=",", header=header, comments="", fmt=fmt)
+    return path
+
+
+@pytest.fixture
+def sine_csv(tmp_path):
+    fs, f1 = 1000.0, 2.0
+    t = np.arange(5000) / fs
+    w = 2 * np.pi * f1
+    x = 1e-3 * (np.sin(w * t - 0.2) + 0.1 * np.sin(3 * w * t) + 0.05 * np.sin(5 * w * t)) + 2e-4
+    cmd = 1.25e-3 * np.sin(w * t)
+    return _write(tmp_path / "sine.csv", "time,disp,cmd", [t, x, cmd], fmt="%.12g")
+
+
+@pytest.fixture
+def step_csv(tmp_path):
+    t = np.arange(0.0, 60.0, 0.01)
+    _, y = ss.step(([1, 5, 5], [1, 1.65, 5, 6.5, 2]), T=t)
+    cmd = np.full_like(t, 2.5)
+    return _write(tmp_path / "step.csv", "t,y,r", [t, y, cmd], fmt="%.12g")
+
+
+def _json(result):
+    assert result.exit_code == 0, result.stderr
+    return json.loads(result.stdout)  # fails unless stdout is exactly one JSON document
+
+
+def test_sine_json_matches_library(sine_csv):
+    res = _run("analyze", sine_csv, "--kind", "sine", "--fundamental", "2", "--reference-column", "cmd", "--json")
+    out = _json(res)
+    assert list(out) == list(m.SINE_KEYS)
+    t, (y, r), _, _ = m.read_measured_columns(sine_csv, ["cmd"], signal_col="disp")
+    lib = m.sine_metrics(t, y, 2.0, reference=r)
+    assert out["thd_percent"] == pytest.approx(lib.thd_percent, rel=1e-12)
+    assert out["thd_percent"] == pytest.approx(100 * math.hypot(0.1, 0.05), abs=0.01)
+    assert out["distortion_percent"] == pytest.approx(lib.distortion_percent, rel=1e-12)
+    assert out["amplitude_ratio"] == pytest.approx(0.8, rel=1e-6)
+    assert out["phase_lag_deg"] == pytest.approx(math.degrees(0.2), abs=1e-4)
+    # displacement -> acceleration: harmonics weighted by k^2: sqrt((9*0.1)^2 + (25*0.05)^2)
+    assert out["distortion_accel_percent"] == pytest.approx(100 * math.hypot(0.9, 1.25), abs=0.01)
+    assert out["distortion_accel_percent"] == pytest.approx(m.acceleration_distortion(t, y, 2.0), rel=1e-12)
+    assert out["notch_frequency_hz"] is None
+
+
+def test_sine_estimates_the_fundamental(sine_csv):
+    res = _run("analyze", sine_csv, "--kind", "sine", "--signal-column", "1", "--json")
+    out = _json(res)
+    assert "estimated" in res.stderr and "spectrum" in res.stderr
+    assert out["thd_percent"] == pytest.approx(100 * math.hypot(0.1, 0.05), abs=0.01)
+    assert out["amplitude_ratio"] is None and out["phase_lag_deg"] is None
+
+
+def test_sine_quantity_acceleration(sine_csv):
+    out = _json(_run("analyze", sine_csv, "--kind", "sine", "--fundamental", "2 Hz", "--quantity", "acceleration", "--json"))
+    assert out["distortion_percent"] is None
+    assert out["distortion_accel_percent"] == pytest.approx(100 * math.hypot(0.1, 0.05), abs=0.01)
+
+
+def test_sine_human_output_goes_to_stderr(sine_csv):
+    res = _run("analyze", sine_csv, "--kind", "sine", "--fundamental", "2")
+    assert res.exit_code == 0
+    assert res.stdout == ""
+    assert "THD" in res.stderr and "MATLAB thd" in res.stderr
+
+
+def test_step_json_matches_library(step_csv):
+    res = _run("analyze", step_csv, "--kind", "step", "--initial", "0", "--final", "2.5", "--json")
+    out = _json(res)
+    assert list(out) == list(m.STEP_KEYS)
+    t, y, _ = m.read_measured_csv(step_csv)
+    lib = m.step_metrics(t, y, y_initial=0.0, y_final=2.5, step_time=t[0])
+    for key in m.STEP_KEYS:
+        assert out[key] == pytest.approx(getattr(lib, key), rel=1e-12), key
+    # the MATLAB stepinfo example (tests/data/README.md, Metrics)
+    assert out["rise_time_s"] == pytest.approx(3.8456, rel=0.005)
+    assert out["settling_time_s"] == pytest.approx(27.9762, rel=0.005)
+    assert out["overshoot_percent"] == pytest.approx(7.4915, rel=0.005)
+
+
+def test_step_reference_column_gives_step_time_and_error(tmp_path):
+    t = np.arange(-1.0, 5.0, 0.001)
+    r = np.where(t >= 0.0, -3e-3, 0.0)  # retract by 3 mm at t = 0
+    y = np.where(t >= 0.0, -2.97e-3 * (1 - np.exp(-np.clip(t, 0, None) / 0.1)), 0.0)
+    p = _write(tmp_path / "retract.csv", "time,x,ref", [t, y, r], fmt="%.12g")
+    res = _run("analyze", p, "--kind", "step", "--signal-column", "x", "--reference-column", "ref", "--json")
+    out = _json(res)
+    assert "step time" in res.stderr
+    assert out["rise_time_s"] == pytest.approx(math.log(9) * 0.1, rel=1e-3)
+    assert out["settling_time_s"] == pytest.approx(math.log(50) * 0.1, rel=1e-3)
+    assert out["steady_state_error"] == pytest.approx(-3e-3 - (-2.97e-3), abs=1e-9)
+    assert out["overshoot_percent"] == pytest.approx(0.0, abs=1e-6)
+
+
+def _bad_rows(tmp_path, mutate, name="bad.csv"):
+    rows = [f"{i / 1000:.6f},{math.sin(2 * math.pi * 5 * i / 1000):.6f}" for i in range(1000)]
+    mutate(rows)
+    p = tmp_path / name
+    p.write_text("time,disp\n" + "\n".join(rows) + "\n")
+    return p
+
+
+BAD_DATA = {
+    "non-uniform": (lambda r: r.__setitem__(100, "0.100300,0.0"), "data row 101: time is not uniformly sampled"),
+    "gap": (lambda r: r.__delitem__(slice(200, 210)), "data row 201: gap in time"),
+    "nan": (lambda r: r.__setitem__(50, "0.050000,NaN"), "column 'disp', data row 51: not a finite number"),
+    "text": (lambda r: r.__setitem__(50, "0.050000,oops"), "column 'disp', data row 51: not a finite number ('oops')"),
+    "non-monotonic": (lambda r: r.__setitem__(300, "0.250000,0.0"), "data row 301: time is not increasing"),
+    "too short": (lambda r: r.__delitem__(slice(5, None)), "only 5 data rows"),
+}
+
+
+@pytest.mark.parametrize("kind", ["sine", "step"])
+@pytest.mark.parametrize("case", BAD_DATA)
+def test_bad_data_exits_2_with_one_line(tmp_path, case, kind):
+    mutate, pattern = BAD_DATA[case]
+    p = _bad_rows(tmp_path, mutate)
+    res = _run("analyze", p, "--kind", kind, "--json")
+    assert res.exit_code == 2
+    assert res.stdout == ""
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert lines[0].startswith("shakecli: error: ")
+    assert str(p) in lines[0] and pattern in lines[0]
+    assert "Traceback" not in res.stderr
+
+
+@pytest.mark.parametrize(
+    "args,pattern",
+    [
+        (["--signal-column", "accel"], "no signal column 'accel' (columns: time, disp)"),
+        (["--reference-column", "cmd"], "no reference column 'cmd'"),
+        (["--time-column", "7"], "no time column 7"),
+    ],
+)
+def test_missing_column(tmp_path, args, pattern):
+    p = _bad_rows(tmp_path, lambda r: None, name="good.csv")
+    res = _run("analyze", p, "--kind", "sine", *args)
+    assert res.exit_code == 2 and res.stdout == ""
+    assert len(res.stderr.strip().splitlines()) == 1
+    assert str(p) in res.stderr and pattern in res.stderr
+
+
+def test_missing_file(tmp_path):
+    res = _run("analyze", tmp_path / "nope.csv", "--kind", "step", "--json")
+    assert res.exit_code == 2 and res.stdout == ""
+    assert res.stderr.strip() == f"shakecli: error: {tmp_path / 'nope.csv'}: no such file"
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        ([], "--kind: required: sine or step"),
+        (["--kind", "random"], "--kind: must be sine or step, got 'random'"),
+        (["--kind", "sine", "--fundamental", "abc"], "--fundamental: cannot read 'abc'"),
+        (["--kind", "sine", "--fundamental", "2 mm"], "--fundamental: '2 mm' has dimension"),
+        (["--kind", "sine", "--fundamental", "-2"], "--fundamental: must be > 0 Hz"),
+        (["--kind", "sine", "--fundamental", "700"], "--fundamental: 700 Hz is not below the Nyquist frequency 500 Hz"),
+        (["--kind", "step", "--fundamental", "2"], "--fundamental: only valid with --kind sine"),
+        (["--kind", "sine", "--final", "1"], "--final: only valid with --kind step"),
+        (["--kind", "step", "--initial", "x"], "--initial: not a number: 'x'"),
+        (["--kind", "step", "--step-time", "9"], "--step-time: 9 s is outside the record"),
+        (["--kind", "sine", "--quantity", "force"], "--quantity: must be displacement, acceleration or other"),
+    ],
+)
+def test_bad_options_exit_2(tmp_path, args, message):
+    p = _bad_rows(tmp_path, lambda r: None, name="good.csv")
+    res = _run("analyze", p, *args, "--json")
+    assert res.exit_code == 2 and res.stdout == ""
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert message in lines[0]
+
+
+def test_step_without_a_step_is_bad_data(tmp_path):
+    p = _bad_rows(tmp_path, lambda r: r.__setitem__(slice(0, None), [f"{i / 1000:.6f},1.0" for i in range(1000)]))
+    res = _run("analyze", p, "--kind", "step")
+    assert res.exit_code == 2
+    assert str(p) in res.stderr and "no step" in res.stderr
