@@ -87,13 +87,23 @@ def _jf(x):
     return x if math.isfinite(x) else None
 
 
+class _Frame:
+    """``to_frame()`` for the result dataclasses (STYLE.md: results are data)."""
+
+    def to_frame(self):
+        """One-row :class:`pandas.DataFrame` of every field (``nan``/``inf`` -> ``None``)."""
+        import pandas as pd
+
+        return pd.DataFrame([self.as_dict()])
+
+
 # ---------------------------------------------------------------------------------------------
 # Step response
 # ---------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
-class StepMetrics:
+class StepMetrics(_Frame):
     """Step-response characteristics (MATLAB ``stepinfo`` semantics).
 
     Attributes
@@ -347,7 +357,7 @@ def step_metrics(
 
 
 @dataclass(frozen=True)
-class SineMetrics:
+class SineMetrics(_Frame):
     """Distortion, amplitude and phase of a (steady) sine response.
 
     Attributes
@@ -382,8 +392,8 @@ class SineMetrics:
     dc : float
         Mean (DC) value over the analysis window. [signal unit]
     coherent : bool
-        Whether the window holds an integer number of samples per whole-cycle window (then a
-        rectangular window and FFT bins are exact).
+        Whether the whole-cycle window holds an integer number of samples (then a rectangular
+        window and FFT bins are exact).
     method : str
         ``"dft"`` or ``"bands"`` (see :func:`sine_metrics`).
     window : str
@@ -439,7 +449,7 @@ class SineMetrics:
         return out
 
 
-def _uniform_fs(t, rel_tol=1e-3):
+def _uniform_fs(t, rel_tol=0.01):
     """Sample rate of a uniformly sampled time axis; DataError otherwise."""
     dt = np.diff(t)
     dt_mean = (t[-1] - t[0]) / (t.size - 1)
@@ -687,12 +697,15 @@ def sine_metrics(
 
     - Coherent record (``C fs / f1`` an integer): rectangular window, the harmonics are FFT bins
       ``k C`` and the results are exact.
-    - Otherwise (a non-integer number of samples per cycle, or a fundamental between FFT bins):
-      the DFT is evaluated *at the exact harmonic frequencies* ``k f1`` (chirp-z transform) over
-      the same whole-cycle window, with a periodic Hann window when ``C >= 2``. Over whole cycles
-      the Hann kernel is zero at the other harmonics, so the only error is the leakage caused by
-      the window being up to half a sample off a whole number of cycles, which Hann keeps
-      below 1e-6 of the fundamental.
+    - Otherwise (a non-integer number of samples per cycle, or a fundamental between FFT bins),
+      with ``C >= 2``: a Hann window of exactly ``C / f1`` seconds ending at the last sample,
+      evaluated at the sample times (its ends fall between samples), and the DFT evaluated *at
+      the exact harmonic frequencies* ``k f1`` (chirp-z transform) after removing the
+      window-weighted mean. Over whole cycles the Hann kernel is zero at DC and at every other
+      harmonic, and because the window and its slope vanish at both ends the sums are
+      high-order quadratures of the continuous-time integrals: the tests reach 1e-8 % on THD.
+      With a single cycle (``C = 1``) a rectangular window of ``round(fs / f1)`` samples is
+      used instead (the Hann kernel is not zero one bin away).
 
     With the complex amplitudes ``c_k`` (``y ~ c_0 + sum Re(c_k exp(j 2 pi k f1 t))``) and
     ``A_k = |c_k|``:
@@ -1211,7 +1224,7 @@ def interp_response(f_hz, H, f):
 
 
 @dataclass(frozen=True)
-class Margins:
+class Margins(_Frame):
     """Gain and phase margins of a loop transfer function.
 
     Attributes

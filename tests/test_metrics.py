@@ -493,3 +493,16 @@ def test_read_measured_csv_missing(tmp_path):
         m.read_measured_csv(p, signal_col="disp")
     with pytest.raises(DataError, match="no time column 5"):
         m.read_measured_csv(p, time_col=5)
+
+
+def test_results_are_data():
+    t = np.linspace(0.0, 5.0, 501)
+    r = m.step_metrics(t, 1 - np.exp(-t), y_final=1.0)
+    frame = r.to_frame()
+    assert frame.shape[0] == 1 and frame["rise_time_s"].iloc[0] == pytest.approx(r.rise_time_s)
+    ts = np.arange(1000) / 1000.0
+    s = m.sine_metrics(ts, np.sin(2 * np.pi * 5 * ts), 5.0)
+    import json
+
+    json.dumps(s.as_dict(), allow_nan=False)  # nan -> None, tuples -> lists
+    json.dumps(r.as_dict(), allow_nan=False)
