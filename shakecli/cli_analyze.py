@@ -96,13 +96,13 @@ def _note(text: str) -> None:
 
 @guarded
 def analyze(
-    data: str = typer.Argument(..., metavar="DATA.csv", help="Measured log: a time column [s] and a signal column."),
+    data: str = typer.Argument(..., metavar="DATA.csv", help="Measured log: a time column (s) and a signal column."),
     kind: Optional[str] = typer.Option(None, "--kind", help="Which test the log is: sine or step."),
     fundamental: Optional[str] = typer.Option(
         None, "--fundamental", help="Sine: fundamental frequency, e.g. 1 or '1 Hz'. Estimated from the spectrum if left out."
     ),
     time_column: Optional[str] = typer.Option(
-        None, "--time-column", help="Time column [s]: name or 0-based index. Default: the first column."
+        None, "--time-column", help="Time column (seconds): name or 0-based index. Default: the first column."
     ),
     signal_column: Optional[str] = typer.Option(
         None, "--signal-column", help="Signal column: name or 0-based index. Default: the second column."
@@ -115,11 +115,11 @@ def analyze(
     initial: Optional[str] = typer.Option(None, "--initial", help="Step: value before the step (signal units)."),
     final: Optional[str] = typer.Option(None, "--final", help="Step: steady-state value (signal units)."),
     step_time: Optional[str] = typer.Option(
-        None, "--step-time", help="Step: time of the step [s]. Default: from the reference column, else the first sample."
+        None, "--step-time", help="Step: time of the step (s). Default: from the reference column, else the first sample."
     ),
-    settle_time: Optional[str] = typer.Option(None, "--settle-time", help="Sine: leading time skipped as transient [s]."),
+    settle_time: Optional[str] = typer.Option(None, "--settle-time", help="Sine: leading time skipped as transient (s)."),
     max_harmonic_hz: Optional[str] = typer.Option(
-        None, "--max-harmonic-hz", help="Sine: THD analysis bandwidth [Hz] (default 500 Hz)."
+        None, "--max-harmonic-hz", help="Sine: THD analysis bandwidth (Hz) (default 500 Hz)."
     ),
     quantity: Optional[str] = typer.Option(
         None,
