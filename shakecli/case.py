@@ -445,6 +445,9 @@ def _derive(v, source, fname, problems):
         if v[c] is None:
             v[c] = v["cylinder.volume_extend"] / 2.0
             source[c] = "derived"
+    if v["notch.fixed_frequency"] is None:
+        v["notch.fixed_frequency"] = v["notch.initial_frequency"]
+        source["notch.fixed_frequency"] = "derived"
     if v["controller.current_limit"] is None:
         v["controller.current_limit"] = v["valve.rated_current"]
         source["controller.current_limit"] = "derived"
@@ -479,6 +482,8 @@ def _cross_check(v, sines, envs, fname, problems, base_dir):
         problems.append((fname, "notch.frequency_min", "must be below notch.frequency_max"))
     if not (v["notch.frequency_min"] <= v["notch.initial_frequency"] <= v["notch.frequency_max"]):
         problems.append((fname, "notch.initial_frequency", "must lie within [frequency_min, frequency_max]"))
+    if not (v["notch.frequency_min"] <= v["notch.fixed_frequency"] <= v["notch.frequency_max"]):
+        problems.append((fname, "notch.fixed_frequency", "must lie within [frequency_min, frequency_max]"))
     if v["notch.frequency_max"] >= fs / 2:
         problems.append((fname, "notch.frequency_max", f"must be below half the sample rate ({fs/2:.4g} Hz)"))
     if v["tests.frequency.f_min"] >= v["tests.frequency.f_max"]:

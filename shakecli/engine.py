@@ -121,11 +121,14 @@ def notch_config(case, mode: str, f0: float | None = None):
     from shakecli.notch import TrackerConfig
 
     n = case.notch
+    if f0 is None:
+        f0 = n.initial_frequency if mode == "adaptive" else n.fixed_frequency
     return TrackerConfig(
-        fs=case.controller.sample_rate, f_init=n.initial_frequency if f0 is None else f0,
+        fs=case.controller.sample_rate, f_init=f0,
         f_min=n.frequency_min, f_max=n.frequency_max, algorithm=n.algorithm,
         adaptive=(mode == "adaptive"), uncertainty_hz=n.uncertainty, rejection_db=n.rejection,
         step_size=n.step_size, forgetting=n.forgetting, warmup_s=n.warmup,
+        freeze_ratio=n.freeze_ratio, slew_hz_per_s=n.slew_limit,
     )
 
 

@@ -141,6 +141,8 @@ KEYS: tuple[Key, ...] = (
     K("sensors.seed", "int", 0, "", "Seed of the sensor noise.", 0, 2**31 - 1),
     # --- notch ------------------------------------------------------------------------------------
     K("notch.initial_frequency", "frequency", 45.0, "f_0", "Initial (and fixed-notch) centre frequency.", 1.0, 1e4, "positive"),
+    K("notch.fixed_frequency", "frequency", None, "f_0,fixed", "Centre frequency of the fixed notch.", 1.0, 1e4, "positive",
+      note="if absent: initial_frequency"),
     K("notch.frequency_min", "frequency", 20.0, "f_min", "Lower clamp of the adaptive frequency.", 0.1, 1e4, "positive"),
     K("notch.frequency_max", "frequency", 200.0, "f_max", "Upper clamp of the adaptive frequency.", 0.1, 1e4, "positive"),
     K("notch.uncertainty", "frequency", 4.0, "Delta f", "Frequency uncertainty the notch must cover.", 1e-3, 1e3, "positive"),
@@ -149,6 +151,9 @@ KEYS: tuple[Key, ...] = (
     K("notch.step_size", "dimensionless", 2e-3, "mu", "Adaptation step size (normalised).", 0.0, 1.0, "nonneg"),
     K("notch.forgetting", "dimensionless", 0.995, "lambda", "Forgetting factor of the power estimate.", 0.5, 1.0, "positive"),
     K("notch.warmup", "time", 0.1, "", "Time before adaptation starts.", 0.0, 100.0, "nonneg"),
+    K("notch.freeze_ratio", "dimensionless", 0.02, "",
+      "Adapt only while the narrow-band power exceeds this fraction of the adaptation input's power.", 0.0, 1.0, "nonneg"),
+    K("notch.slew_limit", "frequency_rate", 100.0, "", "Largest rate of change of the notch frequency.", 1e-3, 1e6, "positive"),
     K("notch.adapt_signal", "enum", "notch-input", "", "Signal that drives the adaptation.",
       choices=("notch-input", "acceleration-error", "valve-current")),
     # --- vibration ------------------------------------------------------------------------------

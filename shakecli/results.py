@@ -1,0 +1,252 @@
+"""Results as data: frozen dataclasses -> pandas DataFrames -> ``results.json``.
+
+``CaseResults.to_json()`` gives exactly the keys of INTERFACE.md §3; every report table is a
+DataFrame from :meth:`CaseResults.tables`. The report layer reads these objects and never runs a
+simulation.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
+import pandas as pd
+
+DIRECTIONS = ("extend", "retract")
+MODES = ("off", "fixed", "adaptive")
+
+FREQ_KEYS = ("resonance_hz", "peak_db", "bandwidth_3db_hz", "bandwidth_90deg_hz", "gain_margin_db",
+             "phase_margin_deg", "attenuation_at_resonance_db", "peak_reduction_db", "notch_frequency_hz")
+STEP_KEYS = ("rise_time_s", "overshoot_percent", "settling_time_s", "peak_time_s", "steady_state_error")
+SINE_KEYS = ("thd_percent", "distortion_percent", "distortion_accel_percent", "amplitude_ratio", "phase_lag_deg",
+             "notch_frequency_hz")
+VALVE_KEYS = ("rated_flow", "flow_gain", "linearity_percent", "hysteresis_percent", "symmetry_percent",
+              "null_bias_percent", "null_leakage", "pressure_gain", "threshold_percent", "bandwidth_3db_hz",
+              "bandwidth_90deg_hz", "step_time_s")
+
+
+def _num(x):
+    if x is None:
+        return None
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
+
+
+@dataclass(frozen=True)
+class FrequencyFigures:
+    """Frequency-response figures of one direction and notch mode (MODEL.md §7.1)."""
+
+    resonance_hz: float | None
+    peak_db: float | None
+    bandwidth_3db_hz: float | None
+    bandwidth_90deg_hz: float | None
+    gain_margin_db: float | None
+    phase_margin_deg: float | None
+    attenuation_at_resonance_db: float | None
+    peak_reduction_db: float | None
+    notch_frequency_hz: float | None
+    path: str = ""  #: the transfer the figures were computed on ("reference -> y (closed loop)", ...)
+    stable: bool = True  #: linearised closed loop stable
+    closed_loop_poles_hz: tuple = ()  #: unstable closed-loop poles as (frequency Hz, growth 1/s)
+
+    def to_dict(self):
+        return {k: _num(getattr(self, k)) for k in FREQ_KEYS}
+
+
+@dataclass(frozen=True)
+class StepFigures:
+    rise_time_s: float | None
+    overshoot_percent: float | None
+    settling_time_s: float | None
+    peak_time_s: float | None
+    steady_state_error: float | None
+    initial_value: float | None = None
+    final_value: float | None = None
+    amplitude: float | None = None
+
+    def to_dict(self):
+        return {k: _num(getattr(self, k)) for k in STEP_KEYS}
+
+
+@dataclass(frozen=True)
+class SineFigures:
+    thd_percent: float | None
+    distortion_percent: float | None
+    distortion_accel_percent: float | None
+    amplitude_ratio: float | None
+    phase_lag_deg: float | None
+    notch_frequency_hz: float | None
+    thd5_percent: float | None = None
+    harmonics_used: int | None = None
+    fundamental_hz: float | None = None
+    amplitude: float | None = None
+
+    def to_dict(self):
+        return {k: _num(getattr(self, k)) for k in SINE_KEYS}
+
+
+@dataclass(frozen=True)
+class BodeCurve:
+    """One frequency response: ``direction`` ('extend'/'retract'), ``mode`` (off/fixed/adaptive),
+    ``path`` ("closed loop", "loop", "plant", "valve", ...), frequency [Hz], complex response,
+    and the unit of |H| (e.g. "m/m", "m/A")."""
+
+    direction: str
+    mode: str
+    path: str
+    f_hz: np.ndarray
+    response: np.ndarray
+    unit: str = ""
+
+
+@dataclass(frozen=True)
+class SensitivityCurve:
+    """Vibration sensitivity (paper Figure 6): output ('x_g', 'x_v', 'y') per unit body
+    acceleration, for one spring-tube stiffness K_a [N·m/rad]; response in m/(m/s²)."""
+
+    output: str
+    spring_tube_stiffness: float
+    f_hz: np.ndarray
+    response: np.ndarray
+
+
+@dataclass(frozen=True)
+class Trace:
+    """A time-domain run kept for plots: ``kind`` 'step' or 'sine', ``name`` the direction or the
+    sine test name, ``mode`` the notch mode; SI arrays at the controller rate."""
+
+    kind: str
+    name: str
+    mode: str
+    t: np.ndarray
+    ref: np.ndarray
+    y: np.ndarray
+    acc: np.ndarray
+    i: np.ndarray
+    notch_hz: np.ndarray
+    status: str = "ok"
+
+
+@dataclass(frozen=True)
+class CriterionResult:
+    name: str  #: e.g. "thd_max[sin_t.adaptive]"
+    value: float | None
+    limit: float
+    passed: bool
+    unit: str = ""
+
+    def to_dict(self):
+        return {"name": self.name, "value": _num(self.value), "limit": _num(self.limit), "passed": bool(self.passed)}
+
+
+@dataclass(frozen=True)
+class ReferenceRow:
+    quantity: str
+    paper: float | tuple
+    shakecli: float | None
+    difference: float | None  #: relative difference (shakecli − paper)/paper, or distance to a range
+    note: str = ""
+
+    def to_dict(self):
+        paper = list(self.paper) if isinstance(self.paper, tuple) and len(self.paper) > 1 else (
+            self.paper[0] if isinstance(self.paper, tuple) else self.paper)
+        return {"quantity": self.quantity, "paper": paper, "shakecli": _num(self.shakecli), "difference": _num(self.difference)}
+
+
+@dataclass(frozen=True)
+class EnvelopeViolation:
+    test: str
+    quantity: str
+    value: float
+    limit: float
+
+    def to_dict(self):
+        return {"test": self.test, "quantity": self.quantity, "value": _num(self.value), "limit": _num(self.limit)}
+
+
+@dataclass(frozen=True)
+class CaseResults:
+    """Everything ``shakecli run`` computed for one case."""
+
+    shakecli_version: str
+    schema: int
+    case_name: str
+    case_file: str
+    sha256: str
+    description: str = ""
+    reference_text: str = ""
+    derived: dict = field(default_factory=dict)
+    parameters: list = field(default_factory=list)  #: rows of shakecli.case.parameter_rows
+    frequency: dict = field(default_factory=dict)  #: direction -> mode -> FrequencyFigures
+    step: dict = field(default_factory=dict)  #: direction -> mode -> StepFigures
+    sine: dict = field(default_factory=dict)  #: test name -> mode -> SineFigures
+    valve: dict | None = None
+    bode: list = field(default_factory=list)  #: BodeCurve
+    sensitivity: list = field(default_factory=list)  #: SensitivityCurve
+    traces: list = field(default_factory=list)  #: Trace
+    envelope: list = field(default_factory=list)  #: EnvelopeViolation
+    criteria: list = field(default_factory=list)  #: CriterionResult
+    reference: list = field(default_factory=list)  #: ReferenceRow
+    warnings: list = field(default_factory=list)  #: str
+    timings: dict = field(default_factory=dict)  #: analysis -> wall seconds (not in results.json)
+
+    @property
+    def passed(self) -> bool:
+        return all(c.passed for c in self.criteria)
+
+    def to_json(self) -> dict:
+        """The ``results.json`` document (INTERFACE.md §3)."""
+        return {
+            "shakecli_version": self.shakecli_version,
+            "schema": self.schema,
+            "case": {"name": self.case_name, "file": self.case_file, "sha256": self.sha256},
+            "passed": self.passed,
+            "warnings": list(self.warnings),
+            "derived": {k: _num(v) for k, v in self.derived.items()},
+            "frequency": {d: {m: f.to_dict() for m, f in modes.items()} for d, modes in self.frequency.items()},
+            "step": {d: {m: s.to_dict() for m, s in modes.items()} for d, modes in self.step.items()},
+            "sine": {n: {m: s.to_dict() for m, s in modes.items()} for n, modes in self.sine.items()},
+            "valve": None if self.valve is None else {k: _num(self.valve.get(k)) for k in VALVE_KEYS},
+            "envelope": {"violations": [v.to_dict() for v in self.envelope]},
+            "criteria": [c.to_dict() for c in self.criteria],
+            "reference": [r.to_dict() for r in self.reference],
+        }
+
+    def tables(self) -> dict[str, pd.DataFrame]:
+        """One DataFrame per report table (also written as ``tables/<name>.csv``)."""
+        out = {}
+        out["parameters"] = pd.DataFrame(self.parameters)
+        out["derived"] = pd.DataFrame([{"quantity": k, "value": v} for k, v in self.derived.items()])
+        rows = []
+        for d, modes in self.frequency.items():
+            for m, f in modes.items():
+                rows.append({"direction": d, "notch": m, **f.to_dict(), "path": f.path, "stable": f.stable})
+        out["frequency"] = pd.DataFrame(rows)
+        rows = [{"direction": d, "notch": m, **s.to_dict()} for d, modes in self.step.items() for m, s in modes.items()]
+        out["step"] = pd.DataFrame(rows)
+        rows = [{"test": n, "notch": m, **s.to_dict(), "thd5_percent": s.thd5_percent, "harmonics_used": s.harmonics_used}
+                for n, modes in self.sine.items() for m, s in modes.items()]
+        out["sine"] = pd.DataFrame(rows)
+        out["reference"] = pd.DataFrame([r.to_dict() | {"note": r.note} for r in self.reference])
+        out["criteria"] = pd.DataFrame([c.to_dict() for c in self.criteria])
+        out["envelope"] = pd.DataFrame([v.to_dict() for v in self.envelope], columns=["test", "quantity", "value", "limit"])
+        if self.valve is not None:
+            out["valve"] = pd.DataFrame([{"quantity": k, "value": _num(self.valve.get(k))} for k in VALVE_KEYS])
+        return out
+
+
+def flatten(doc: dict, prefix: str = "") -> dict:
+    """Flatten the scalar metrics of a results.json document to dotted keys
+    (``frequency.extend.adaptive.attenuation_at_resonance_db``) — the sweep table's columns."""
+    out = {}
+    for k, v in doc.items():
+        key = f"{prefix}.{k}" if prefix else k
+        if isinstance(v, dict):
+            out.update(flatten(v, key))
+        elif isinstance(v, (int, float)) or v is None:
+            if not isinstance(v, bool):
+                out[key] = v
+    return out
