@@ -1,0 +1,532 @@
+"""Physics of shakecli.model: valve static gain, linearisation, hydraulic mode, symmetry.
+
+Reference values and where they come from: tests/data/README.md ("Foundation"). The plant is
+the one nonlinear model (shakecli.model.plant.plant_rhs); every linear figure here is its
+complex-step linearisation, checked against central differences of the same function and
+against the closed forms of MODEL.md §2.3 and §3.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from pathlib import Path
+
+import control
+import numpy as np
+import pytest
+
+from shakecli.case import load_case, resolve
+from shakecli.model import cylinder as cyl
+from shakecli.model import valve as vlv
+from shakecli.model.derived import derived_quantities
+from shakecli.model.plant import (
+    N_STATES,
+    OUTPUT_NAMES,
+    P_C_D,
+    P_DP_LAM,
+    P_K_C,
+    P_K_F0,
+    PARAM_NAMES,
+    P_P_S,
+    P_P_T,
+    P_RHO,
+    P_W,
+    P_X_VMAX,
+    S_OMEGA,
+    S_P1,
+    S_P2,
+    S_PLP,
+    S_THETA,
+    S_V,
+    S_VV,
+    S_XV,
+    S_Y,
+    Plant,
+    active_states,
+    hydraulic_mode,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = ROOT / "cases" / "paper-14mpa.toml"
+CATALOG = ROOT / "cases" / "catalog-symmetric.toml"
+TWO_PI = 2 * math.pi
+
+#: scales of the states [rad, rad/s, Pa, m, m/s, Pa, Pa, m, m/s] and inputs [A, m/s²]
+X_SCALE = np.array([1e-3, 1.0, 1e6, 1e-4, 1e-3, 1e7, 1e7, 1e-3, 1e-2])
+U_SCALE = np.array([1e-2, 1.0])
+
+
+def paper_doc() -> dict:
+    return tomllib.loads(PAPER.read_text(encoding="utf-8"))
+
+
+def case_with(**changes):
+    """The paper case with ``{"section.key": value}`` changed (dots address the TOML tables)."""
+    doc = copy.deepcopy(paper_doc())
+    for path, value in changes.items():
+        parts = path.split(".")
+        node = doc
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = value
+    return resolve(doc, "<test>")
+
+
+#: The valve models and pilot variants every linearisation test runs on.
+VALVE_VARIANTS = {
+    "two-stage V0=0": {},
+    "two-stage V0>0": {"valve.pilot.end_chamber_volume": "0.1 cm^3"},
+    "catalog": {"valve.model": "catalog", "valve.catalog.natural_frequency": "100 Hz",
+                "valve.catalog.acceleration_sensitivity": "1e-5 m/(m/s^2)"},
+    "paper-reduced": {"valve.model": "paper-reduced"},
+}
+
+
+# ------------------------------------------------------------------------------------------
+# valve static gain (MODEL.md §2.3)
+# ------------------------------------------------------------------------------------------
+@pytest.mark.kernel
+def test_static_spool_gain_in_the_quasi_static_limit():
+    """MODEL.md §2.3: with V_0 = 0, K_f0 = 0 and K_q0/K_c0 → ∞ the steady spool gain is
+    x_v/i = K_t / (K_f [(r + b) + r A_N/A_v]), a fraction of a percent from K_t/((r + b) K_f).
+
+    The limit is taken as K_q0 = 100 m²/s, K_c0 = 1e-16 m⁵/(N·s) (ratio 1e18, the ends of the
+    plausible ranges) and K_f0 = 0 set in the parameter vector (K_f0 = 0.43 W (p_s − p_L) is
+    not a case key). Checked on the steady operating point and on the DC gain of the
+    linearised valve block.
+    """
+    case = case_with(**{"valve.pilot.end_chamber_volume": 0.0, "valve.pilot.flow_gain": 100.0,
+                        "valve.pilot.flow_pressure_coefficient": 1e-16})
+    plant = Plant.from_case(case)
+    plant.p[P_K_F0] = 0.0
+    tm, sp, pil = case.valve.torque_motor, case.valve.spool, case.valve.pilot
+    K_t, K_f, r, b = tm.torque_constant, sp.feedback_rod_stiffness, tm.nozzle_arm, tm.feedback_arm
+    exact = K_t / (K_f * ((r + b) + r * pil.nozzle_area / sp.end_area))
+    simple = K_t / ((r + b) * K_f)
+    assert vlv.static_spool_gain(K_t, K_f, r, b, pil.nozzle_area, sp.end_area) == pytest.approx(exact, rel=1e-14)
+
+    for d in (1, -1):
+        op = plant.operating_point(d)
+        gain_op = op.x[S_XV] / op.i
+        assert gain_op == pytest.approx(exact, rel=1e-6)
+        # linearised DC gain of current -> spool: the valve block alone (with kappa = 0 the
+        # cylinder does not act back on the valve, so the Jacobian is block triangular)
+        A, B, C, D = plant.jacobians(op.x, op.i)
+        valve = [S_THETA, S_OMEGA, S_XV, S_VV]
+        cyl_states = [S_P1, S_P2, S_Y, S_V]
+        assert np.all(A[np.ix_(valve, cyl_states)] == 0.0)
+        x_dc = np.linalg.solve(A[np.ix_(valve, valve)], -B[valve, 0])
+        gain_lin = x_dc[valve.index(S_XV)]
+        assert gain_lin == pytest.approx(exact, rel=1e-6)
+        print(f"\nstatic spool gain {'extend' if d > 0 else 'retract'}: operating point {gain_op:.9e}, "
+              f"linearised {gain_lin:.9e}, K_t/(K_f[(r+b)+rA_N/A_v]) {exact:.9e} m/A; "
+              f"K_t/((r+b)K_f) {simple:.9e} ({(gain_op / simple - 1) * 100:+.3f} %)")
+    # within a fraction of a percent of the simple formula, and not equal to it: the nozzle
+    # term r A_N/A_v / (r + b) = 0.29 % is really there
+    assert abs(exact / simple - 1) < 5e-3
+    assert exact / simple - 1 == pytest.approx(-(r * pil.nozzle_area / sp.end_area) / (r + b + r * pil.nozzle_area / sp.end_area), rel=1e-12)
+    assert abs(exact / simple - 1) > 2e-3
+
+
+@pytest.mark.kernel
+def test_static_spool_gain_approaches_the_limit_as_the_pilot_gain_grows():
+    """The gap to the limit shrinks in proportion to K_c0/K_q0 (the armature angle needed to
+    hold the pilot pressure is θ = K_c0 p_Lp / (K_q0 r))."""
+    gaps = []
+    for K_c0 in (5e-13, 5e-14, 5e-15):
+        case = case_with(**{"valve.pilot.end_chamber_volume": 0.0, "valve.pilot.flow_pressure_coefficient": K_c0})
+        plant = Plant.from_case(case)
+        plant.p[P_K_F0] = 0.0
+        op = plant.operating_point(1)
+        gaps.append(abs(op.x[S_XV] / op.i / plant.spool_static_gain() - 1))
+    assert gaps[0] > gaps[1] > gaps[2]
+    assert gaps[0] / gaps[1] == pytest.approx(10, rel=0.05)
+    assert gaps[1] / gaps[2] == pytest.approx(10, rel=0.05)
+    assert gaps[0] < 0.01  # the paper's K_q0/K_c0 is already within 1 % of the limit
+
+
+@pytest.mark.kernel
+def test_catalog_valve_static_gain_is_stroke_over_rated_current():
+    case = case_with(**{"valve.model": "catalog"})
+    plant = Plant.from_case(case)
+    op = plant.operating_point(1)
+    assert op.x[S_XV] / op.i == pytest.approx(case.valve.max_spool_stroke / case.valve.rated_current, rel=1e-9)
+
+
+# ------------------------------------------------------------------------------------------
+# complex-step linearisation == central differences of the nonlinear right-hand side
+# ------------------------------------------------------------------------------------------
+def _central_differences(plant: Plant, x, u, rel_step=1e-6):
+    """Independent central differences of plant.rhs / plant.outputs (not Plant.jacobians)."""
+    cols = []
+    for k in range(N_STATES + 2):
+        xp, xm, up, um = x.copy(), x.copy(), u.copy(), u.copy()
+        if k < N_STATES:
+            h = rel_step * X_SCALE[k]
+            xp[k] += h
+            xm[k] -= h
+        else:
+            h = rel_step * U_SCALE[k - N_STATES]
+            up[k - N_STATES] += h
+            um[k - N_STATES] -= h
+        fp = np.concatenate([plant.rhs(xp, *up), plant.outputs(xp, *up)])
+        fm = np.concatenate([plant.rhs(xm, *um), plant.outputs(xm, *um)])
+        cols.append((fp - fm) / (2 * h))
+    J = np.array(cols).T
+    return J[:N_STATES, :N_STATES], J[:N_STATES, N_STATES:], J[N_STATES:, :N_STATES], J[N_STATES:, N_STATES:]
+
+
+def _scaled_gap(J_cs, J_fd, in_scale, out_scale):
+    """Largest |J_cs − J_fd| relative to the row's largest scaled entry, and the largest
+    entry-wise relative gap among entries above 1e-4 of their row's largest."""
+    S_cs = J_cs * in_scale[None, :] / out_scale[:, None]
+    S_fd = J_fd * in_scale[None, :] / out_scale[:, None]
+    row = np.max(np.abs(S_cs), axis=1, keepdims=True)
+    row[row == 0] = 1.0
+    gap_row = np.max(np.abs(S_cs - S_fd) / row)
+    big = np.abs(S_cs) > 1e-4 * row
+    gap_entry = np.max(np.abs(S_cs - S_fd)[big] / np.abs(S_cs)[big]) if big.any() else 0.0
+    return gap_row, gap_entry
+
+
+def _states_to_check(plant, op):
+    """The operating point, and an off-equilibrium state in which every term is active
+    (spool open, pressures unbalanced, table off centre and moving, armature deflected)."""
+    x_off = op.x.copy()
+    x_off[S_THETA] += 2e-4
+    x_off[S_OMEGA] = 0.3
+    x_off[S_XV] = 0.3 * plant.param("x_vmax") * (1 if op.direction > 0 else -1)
+    x_off[S_VV] = 2e-3
+    x_off[S_P1] *= 0.9
+    x_off[S_P2] *= 1.1
+    x_off[S_Y] = 4e-3
+    x_off[S_V] = 0.03
+    if plant.param("V_0") > 0:
+        x_off[S_PLP] = 2e5
+    return {"operating point": (op.x, op.i), "off equilibrium": (x_off, 1.3 * op.i + 1e-3)}
+
+
+@pytest.mark.kernel
+@pytest.mark.parametrize("variant", list(VALVE_VARIANTS))
+def test_complex_step_linearisation_equals_central_differences(variant):
+    case = case_with(**VALVE_VARIANTS[variant], **{"vibration.coupling": 1.0, "vibration.spool_cosine": 0.8,
+                                                    "vibration.armature_cosine": 0.6})
+    plant = Plant.from_case(case)
+    out_scale_x = np.abs(X_SCALE) * 1e3  # rates: a state scale per ms
+    out_scale_y = np.array([1e-4, 1e-4, 1e-3, 1e-2, 10.0, 1e7, 1e7])
+    worst = 0.0
+    for d in (1, -1):
+        op = plant.operating_point(d)
+        for where, (x, i) in _states_to_check(plant, op).items():
+            A, B, C, D = plant.jacobians(x, i, 0.5)  # complex step, a_env = 0.5 m/s²
+            Af, Bf, Cf, Df = _central_differences(plant, np.asarray(x, float), np.array([i, 0.5]))
+            act = active_states(plant.p)
+            for name, Jc, Jf, ins, outs in (
+                ("A", A[np.ix_(act, act)], Af[np.ix_(act, act)], X_SCALE[act], out_scale_x[act]),
+                ("B", B[act], Bf[act], U_SCALE, out_scale_x[act]),
+                ("C", C[:, act], Cf[:, act], X_SCALE[act], out_scale_y),
+                ("D", D, Df, U_SCALE, out_scale_y),
+            ):
+                gap_row, gap_entry = _scaled_gap(Jc, Jf, ins, outs)
+                worst = max(worst, gap_entry)
+                assert gap_row < 1e-6, (variant, d, where, name, gap_row)
+                assert gap_entry < 1e-5, (variant, d, where, name, gap_entry)
+            # the package's own central-difference path agrees too
+            Ac, Bc, Cc, Dc = plant.jacobians(x, i, 0.5, method="central")
+            assert _scaled_gap(A[np.ix_(act, act)], Ac[np.ix_(act, act)], X_SCALE[act], out_scale_x[act])[0] < 1e-6
+    assert np.all(np.isfinite(A)) and np.all(np.isfinite(C))
+    print(f"\n{variant}: complex step vs central differences, worst entry-wise relative gap {worst:.2e}")
+
+
+@pytest.mark.kernel
+def test_complex_step_is_insensitive_to_its_step():
+    """Complex step has no subtractive cancellation: h = 1e-30 and 1e-10 agree to rounding."""
+    plant = Plant.from_case(load_case(PAPER))
+    op = plant.operating_point(1)
+    A1 = plant.jacobians(op.x, op.i, h=1e-30)[0]
+    A2 = plant.jacobians(op.x, op.i, h=1e-10)[0]
+    np.testing.assert_allclose(A1, A2, rtol=1e-12, atol=1e-12 * np.abs(A1).max())
+
+
+# ------------------------------------------------------------------------------------------
+# hydraulic mode: frequency and damping against the closed forms (MODEL.md §3)
+# ------------------------------------------------------------------------------------------
+def _linearised_flow_pressure_coefficients(plant, op):
+    """−∂q_1/∂p_1 and +∂q_2/∂p_2 of the main-stage flows at the operating point (complex step)."""
+    p, h = plant.p, 1e-30
+    args = (p[P_P_S], p[P_P_T], p[P_C_D], p[P_W], p[P_X_VMAX], p[P_RHO], p[P_DP_LAM], p[P_K_C])
+    x_v, p_1, p_2 = complex(op.x[S_XV]), complex(op.x[S_P1]), complex(op.x[S_P2])
+    q_1, _ = cyl.main_stage_flows(x_v, p_1 + 1j * h * 1e7, p_2, *args)
+    _, q_2 = cyl.main_stage_flows(x_v, p_1, p_2 + 1j * h * 1e7, *args)
+    return -q_1.imag / (h * 1e7), q_2.imag / (h * 1e7)
+
+
+def _symmetric_fast_valve_case(**extra):
+    changes = {
+        "cylinder.area_ratio": 1.0,
+        "cylinder.internal_leakage": "2e-12 m^5/(N*s)",
+        "cylinder.external_leakage": "1e-13 m^5/(N*s)",
+        "operating.load_pressure": 0.0,
+        "valve.model": "catalog",
+        "valve.catalog.natural_frequency": "1000 Hz",
+        "valve.catalog.damping_ratio": 0.7,
+        "valve.catalog.rated_flow": "40 L/min",
+        "load.coulomb_friction": 0.0,
+        "load.viscous_damping": "5000 N*s/m",
+    }
+    changes.update(extra)
+    return case_with(**changes)
+
+
+@pytest.mark.kernel
+@pytest.mark.parametrize("direction", [1, -1])
+@pytest.mark.parametrize("B_p, C_ip", [("5000 N*s/m", "2e-12 m^5/(N*s)"), ("0 N*s/m", "0 m^5/(N*s)")])
+def test_hydraulic_frequency_and_damping_match_the_closed_forms(direction, B_p, C_ip):
+    """ω_h = sqrt(K_h/m_t), K_h = β_e (A_1²/V_1 + A_2²/V_2), and
+    ζ_h ≈ (K_ce/A) sqrt(β_e m_t/V_e) + (B_p/4A) sqrt(V_e/(β_e m_t)) (MODEL.md §3, Merritt §6).
+
+    Assumptions under which the closed forms hold, and which this case satisfies:
+    - symmetric cylinder (n = 1) at mid stroke (V_1 = V_2 = V_e/2), no static load, so the
+      operating point is symmetric (p_1 + p_2 = p_s + p_t) and the load-pressure dynamics
+      decouple from the sum pressure;
+    - a fast valve (catalog, 1000 Hz): the valve is in series with the cylinder (κ = 0), and
+      its mode lies far above the hydraulic one, so the lowest lightly damped pair of the
+      linearised plant *is* the hydraulic mode;
+    - no Coulomb/Stribeck friction (its smoothed slope would add to B_p), no load spring;
+    - K_ce = K_c + C_tc, with K_c = −∂q_L/∂p_L from the linearised main-stage flows at the
+      operating point (q_L = (q_1 + q_2)/2, p_L = p_1 − p_2: K_c = (−∂q_1/∂p_1 + ∂q_2/∂p_2)/4)
+      and C_tc = C_ip + C_ep/2 (the paper's extend form at n = 1).
+    The closed forms drop the factor (1 + B_p K_ce/A²) of the third-order characteristic
+    polynomial, so with B_p = 0 they are exact; the tolerance the issue asks is 3 %.
+    """
+    case = _symmetric_fast_valve_case(**{"load.viscous_damping": B_p, "cylinder.internal_leakage": C_ip})
+    plant = Plant.from_case(case)
+    op = plant.operating_point(direction)
+    f_lin, z_lin = hydraulic_mode(plant.linearize(direction, op))
+
+    beta, A, m = case.fluid.bulk_modulus, case.cylinder.piston_area, case.load.mass
+    V_1, V_2 = case.cylinder.chamber_volume_1, case.cylinder.chamber_volume_2
+    V_e = V_1 + V_2
+    K_h = beta * (A ** 2 / V_1 + A ** 2 / V_2)
+    assert K_h == pytest.approx(4 * beta * A ** 2 / V_e, rel=1e-12)
+    f_h = math.sqrt(K_h / m) / TWO_PI
+
+    kc1, kc2 = _linearised_flow_pressure_coefficients(plant, op)
+    assert kc1 == pytest.approx(kc2, rel=1e-9)  # symmetric operating point
+    K_c = (kc1 + kc2) / 4
+    assert K_c > case.valve.spool.null_flow_pressure_coefficient  # null leakage + orifice slope
+    C_tc = case.cylinder.internal_leakage + case.cylinder.external_leakage / 2
+    assert C_tc == pytest.approx(cyl.ctc_extend(1.0, case.cylinder.internal_leakage, case.cylinder.external_leakage))
+    K_ce = K_c + C_tc
+    B = case.load.viscous_damping
+    z_h = (K_ce / A) * math.sqrt(beta * m / V_e) + (B / (4 * A)) * math.sqrt(V_e / (beta * m))
+    assert z_h == pytest.approx(cyl.hydraulic_damping(K_ce, A, beta, m, V_e, B), rel=1e-12)
+
+    print(f"\nsymmetric, fast valve, B_p = {B}, C_ip = {case.cylinder.internal_leakage:.2g}, "
+          f"{'extend' if direction > 0 else 'retract'}: f_lin {f_lin:.4f} Hz vs sqrt(K_h/m_t) {f_h:.4f} Hz "
+          f"({(f_lin / f_h - 1) * 100:+.3f} %); zeta_lin {z_lin:.5f} vs formula {z_h:.5f} "
+          f"({(z_lin / z_h - 1) * 100:+.3f} %); K_c(op) = {K_c:.3e}")
+    assert f_lin == pytest.approx(f_h, rel=0.03)
+    assert z_lin == pytest.approx(z_h, rel=0.03)
+    # the third-order polynomial: omega² = (A² + B_p K_ce) 4 β_e/(V_e m_t) exactly
+    corr = math.sqrt(1 + B * K_ce / A ** 2)
+    assert f_lin == pytest.approx(f_h * corr, rel=1e-6)
+    if B == 0:
+        assert z_lin == pytest.approx(z_h, rel=1e-6)
+
+
+@pytest.mark.kernel
+def test_paper_case_hydraulic_frequency_is_the_general_position_stiffness():
+    """The paper case's linearised mode sits at sqrt(K_h/m_t) with the general-position
+    K_h = β_e (A_1²/V_1 + A_2²/V_2) at mid stroke (V_1 = V_2 = 2.75e-4 m³), ≈ 3.0e7 N/m in both
+    directions — not at the extend closed form 4 β_e A_1²/V_e = 4.88e7 (that is exact only for
+    a symmetric cylinder)."""
+    case = load_case(PAPER)
+    plant = Plant.from_case(case)
+    cy, beta, m = case.cylinder, case.fluid.bulk_modulus, case.load.mass
+    K_h = cyl.kh_general(beta, cy.piston_area, cy.area_ratio * cy.piston_area, cy.chamber_volume_1, cy.chamber_volume_2)
+    f_h = math.sqrt(K_h / m) / TWO_PI
+    for d in (1, -1):
+        f_lin, z_lin = hydraulic_mode(plant.linearize(d))
+        k_lin = m * (TWO_PI * f_lin) ** 2
+        print(f"\npaper {'extend' if d > 0 else 'retract'}: f_lin {f_lin:.3f} Hz, zeta {z_lin:.4f}, "
+              f"m_t omega² = {k_lin:.4g} N/m; sqrt(K_h,gen/m_t) = {f_h:.3f} Hz, K_h,gen = {K_h:.4g} N/m")
+        assert f_lin == pytest.approx(f_h, rel=0.01)
+        assert k_lin == pytest.approx(3.0e7, rel=0.02)
+        assert k_lin < 0.7 * 4.88e7
+        assert 0 < z_lin < 0.2
+
+
+# ------------------------------------------------------------------------------------------
+# symmetry: with n = 1 and no load, extend and retract are mirror images
+# ------------------------------------------------------------------------------------------
+@pytest.mark.kernel
+@pytest.mark.parametrize("model", ["two-stage", "catalog", "paper-reduced"])
+def test_symmetric_cylinder_extend_and_retract_coincide(model):
+    """area_ratio = 1, load_pressure = 0, no external leakage: the plant is odd under the
+    mirror (θ, x_v, y, i) → −(θ, x_v, y, i), p_k → p_s + p_t − p_k, so the operating points
+    mirror and the two linear models have the same poles and frequency responses."""
+    case = case_with(**{"cylinder.area_ratio": 1.0, "operating.load_pressure": 0.0, "cylinder.external_leakage": 0.0,
+                        "operating.return_pressure": "0.5 MPa", "valve.model": model})
+    plant = Plant.from_case(case)
+    oe, orr = plant.operating_point(1), plant.operating_point(-1)
+    ps_pt = case.operating.supply_pressure + case.operating.return_pressure
+    assert orr.i == pytest.approx(-oe.i, rel=1e-9)
+    assert orr.x[S_XV] == pytest.approx(-oe.x[S_XV], rel=1e-9)
+    assert orr.x[S_THETA] == pytest.approx(-oe.x[S_THETA], rel=1e-9, abs=1e-300)
+    assert orr.velocity == pytest.approx(-oe.velocity, rel=1e-12)
+    assert orr.p_1 == pytest.approx(ps_pt - oe.p_1, rel=1e-9)
+    assert orr.p_2 == pytest.approx(ps_pt - oe.p_2, rel=1e-9)
+    assert oe.p_1 + oe.p_2 == pytest.approx(ps_pt, rel=1e-9)  # hence p_1,ret = p_2,ext
+
+    se, sr = plant.linearize(1, oe), plant.linearize(-1, orr)
+    pe = np.sort_complex(np.linalg.eigvals(se.A))
+    pr = np.sort_complex(np.linalg.eigvals(sr.A))
+    np.testing.assert_allclose(pr, pe, rtol=1e-8, atol=1e-8 * np.abs(pe).max())
+    w = TWO_PI * np.logspace(-0.5, 3, 80)
+    for out in ("y", "x_v", "y_ddot", "p_1", "p_2"):
+        k = OUTPUT_NAMES.index(out)
+        Ge = control.frequency_response(se[k, 0], w).complex
+        Gr = control.frequency_response(sr[k, 0], w).complex
+        np.testing.assert_allclose(Gr, Ge, rtol=1e-8, err_msg=out)
+    fe, ze = hydraulic_mode(se)
+    fr, zr = hydraulic_mode(sr)
+    assert fr == pytest.approx(fe, rel=1e-9) and zr == pytest.approx(ze, rel=1e-9)
+
+
+@pytest.mark.kernel
+def test_asymmetric_cylinder_extend_and_retract_differ():
+    """The control for the symmetry test: the paper's n = 0.49 with 14 MPa load gives
+    different damping in the two directions (the paper's point)."""
+    plant = Plant.from_case(load_case(PAPER))
+    _, ze = hydraulic_mode(plant.linearize(1))
+    _, zr = hydraulic_mode(plant.linearize(-1))
+    assert abs(ze / zr - 1) > 0.2
+
+
+# ------------------------------------------------------------------------------------------
+# the shipped cases' hydraulic modes
+# ------------------------------------------------------------------------------------------
+@pytest.mark.kernel
+def test_paper_case_resonance_is_in_the_papers_40_to_50_hz_band():
+    """Paper §3–§5: "a dominant resonance of the device between 40 and 50 Hz", both directions;
+    checked on the mode of the linearised plant and on the peak of the current → table
+    velocity frequency response."""
+    case = load_case(PAPER)
+    plant = Plant.from_case(case)
+    derived = derived_quantities(case, plant)
+    lo, hi = case.reference["resonance_hz_min"][0], case.reference["resonance_hz_max"][0]
+    assert (lo, hi) == (40.0, 50.0)
+    f = np.linspace(20.0, 80.0, 6001)
+    for d, name in ((1, "extend"), (-1, "retract")):
+        f_h = derived[f"hydraulic_frequency_hz_{name}"]
+        z_h = derived[f"hydraulic_damping_{name}"]
+        G = plant.linearize(d)[OUTPUT_NAMES.index("y_dot"), 0]
+        mag = np.abs(control.frequency_response(G, TWO_PI * f).complex)
+        f_peak = f[np.argmax(mag)]
+        print(f"\npaper {name}: hydraulic mode {f_h:.2f} Hz, zeta {z_h:.4f}; velocity-response peak {f_peak:.2f} Hz")
+        assert lo <= f_h <= hi
+        assert lo <= f_peak <= hi
+        assert f_peak == pytest.approx(f_h * math.sqrt(1 - 2 * z_h ** 2), rel=0.01)
+        assert 0.0 < z_h < 0.1  # lightly damped, as the paper's limit cycle needs
+
+
+@pytest.mark.kernel
+def test_catalog_case_has_a_sensible_hydraulic_mode():
+    """cases/catalog-symmetric.toml: the mode is where sqrt(4 β_e A²/(V_e m_t)) puts it
+    (≈ 76 Hz), lightly damped, identical in both directions (n = 1, no load), distinct from
+    the valve's 100 Hz / 0.7 pair, and the case's P gain leaves a healthy gain margin."""
+    case = load_case(CATALOG)
+    plant = Plant.from_case(case)
+    derived = derived_quantities(case, plant)
+    f_cf = math.sqrt(derived["kh_extend"] / case.load.mass) / TWO_PI
+    for name in ("extend", "retract"):
+        f_h, z_h = derived[f"hydraulic_frequency_hz_{name}"], derived[f"hydraulic_damping_{name}"]
+        print(f"\ncatalog-symmetric {name}: hydraulic mode {f_h:.2f} Hz, zeta {z_h:.4f} "
+              f"(sqrt(K_h/m_t) = {f_cf:.2f} Hz, K_h = {derived['kh_extend']:.4g} N/m)")
+        assert f_h == pytest.approx(f_cf, rel=0.02)
+        assert 50.0 < f_h < 100.0
+        assert 0.005 < z_h < 0.2
+    assert derived["hydraulic_frequency_hz_extend"] == pytest.approx(derived["hydraulic_frequency_hz_retract"], rel=1e-9)
+    assert derived["kh_extend"] == derived["kh_retract"]
+    lin = plant.linearize(1)
+    poles = np.linalg.eigvals(lin.A)
+    valve = [p for p in poles if p.imag > 0 and abs(abs(p) / (TWO_PI * 100.0) - 1) < 1e-6]
+    assert len(valve) == 1 and -valve[0].real / abs(valve[0]) == pytest.approx(0.7, rel=1e-6)
+    L = case.controller.kp * lin[OUTPUT_NAMES.index("y"), 0]
+    gm, pm, wg, wc = control.margin(L)
+    print(f"catalog-symmetric P loop (continuous, no delay): gain margin {20 * np.log10(gm):.1f} dB at "
+          f"{wg / TWO_PI:.1f} Hz, phase margin {pm:.1f} deg at {wc / TWO_PI:.2f} Hz")
+    assert 20 * np.log10(gm) > 10.0
+    assert wc / TWO_PI == pytest.approx(10.0 / TWO_PI, rel=0.1)  # K_v ≈ 10 1/s
+
+
+# ------------------------------------------------------------------------------------------
+# kernels: orifice law, null leakage, operating point
+# ------------------------------------------------------------------------------------------
+@pytest.mark.kernel
+def test_orifice_flow_is_turbulent_far_from_zero_and_laminar_near_it():
+    rho, dp_lam, a = 850.0, 1e5, 0.61 * 0.0344 * 1e-4
+    for dp in (1e7, -1e7, 3e6):
+        turbulent = a * math.sqrt(2 * abs(dp) / rho) * math.copysign(1, dp)
+        assert cyl.orifice_flow(a, dp, rho, dp_lam) == pytest.approx(turbulent, rel=(dp_lam / dp) ** 2)
+    slope = a * math.sqrt(2 / rho) / math.sqrt(dp_lam)
+    assert cyl.orifice_flow(a, 10.0, rho, dp_lam) == pytest.approx(slope * 10.0, rel=1e-6)
+    assert cyl.orifice_flow(a, 0.0, rho, dp_lam) == 0.0
+
+
+@pytest.mark.kernel
+def test_null_leakage_gives_the_papers_kc_and_blocked_port_leakage():
+    """At null on a symmetric cylinder −∂q_L/∂p_L = K_c (MODEL.md §2.4); with ports blocked
+    (p_1 = p_2 = (p_s + p_t)/2) the supply-to-return leakage is K_c (p_s − p_t) — the relation
+    cases/catalog-symmetric.toml uses to infer K_c from a datasheet leakage."""
+    K_c, p_s, p_t = 5.41e-13, 21e6, 0.3e6
+    args = (p_s, p_t, 0.61, 0.0344, 3.5e-4, 850.0, 1e5, K_c)
+    pm = (p_s + p_t) / 2
+    h = 1.0
+    q1p, q2p = cyl.main_stage_flows(0.0, pm + h / 2, pm - h / 2, *args)
+    q1m, q2m = cyl.main_stage_flows(0.0, pm - h / 2, pm + h / 2, *args)
+    dqL_dpL = ((q1p + q2p) / 2 - (q1m + q2m) / 2) / (2 * h)  # p_L changes by 2h between the two
+    assert -dqL_dpL == pytest.approx(K_c, rel=1e-9)
+    q1, q2 = cyl.main_stage_flows(0.0, pm, pm, *args)
+    assert q1 == 0.0 and q2 == 0.0  # balanced: no net flow into the chambers
+    supply_leak = K_c * (p_s - pm) * 2  # into chamber 1 and into chamber 2 from supply
+    assert supply_leak == pytest.approx(K_c * (p_s - p_t))
+    assert 0.7e-3 / 60 / (21e6 - 0.3e6) == pytest.approx(load_case(CATALOG).valve.spool.null_flow_pressure_coefficient, rel=0.01)
+
+
+@pytest.mark.kernel
+@pytest.mark.parametrize("variant", list(VALVE_VARIANTS))
+def test_operating_point_is_a_steady_motion_in_the_right_direction(variant):
+    plant = Plant.from_case(case_with(**VALVE_VARIANTS[variant]))
+    for d in (1, -1):
+        op = plant.operating_point(d)
+        dx = plant.rhs(op.x, op.i)
+        assert np.sign(op.x[S_XV]) == d and np.sign(op.velocity) == d
+        assert dx[S_Y] == op.velocity
+        for s in (S_P1, S_P2):
+            assert abs(dx[s]) < 1e-3 * 21e6  # Pa/s, against MPa-level pressures
+        assert abs(dx[S_V]) < 1e-6
+        assert abs(dx[S_XV]) < 1e-9 and abs(dx[S_VV]) < 1e-6
+        # with the static load p_L = 14 MPa: A_1 p_1 − A_2 p_2 balances A_1 p_L plus friction
+        A_1, A_2 = plant.param("A_1"), plant.param("A_2")
+        F = A_1 * op.p_1 - A_2 * op.p_2
+        fric = cyl.friction_force(op.velocity, plant.param("B_p"), plant.param("F_c"), plant.param("F_s"),
+                                  plant.param("v_s"), plant.param("v_eps"))
+        assert F == pytest.approx(plant.param("F_ext") + fric, rel=1e-9)
+
+
+def test_parameter_vector_carries_the_case_in_si():
+    case = load_case(PAPER)
+    plant = Plant.from_case(case)
+    assert plant.param("p_s") == 21e6
+    assert plant.param("A_2") == pytest.approx(0.49 * 2.86e-3)
+    assert plant.param("F_ext") == pytest.approx(2.86e-3 * 14e6)
+    # flow forces at the operating valve drop p_s − p_L = 7 MPa (P 6, P 7; Merritt's sqrt(2 rho dp))
+    W, dp = case.valve.spool.area_gradient, 7e6
+    assert plant.param("K_f0") == pytest.approx(0.43 * W * dp)
+    assert plant.param("B_f0") == pytest.approx((5e-3 - 4e-3) * 0.61 * W * math.sqrt(2 * 850 * dp))
+    assert plant.param("k_i") == pytest.approx(0.35e-3 / 0.040)
+    assert plant.p.dtype == np.float64 and plant.p.shape == (len(PARAM_NAMES),)
+    assert plant.param("C_ip") == 5e-13 and plant.param("C_ep") == 0.0
