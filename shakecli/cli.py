@@ -39,6 +39,10 @@ from shakecli import cli_case  # noqa: E402  (registers validate, show, keys)
 
 cli_case.register(app)
 
+from shakecli import cli_run  # noqa: E402
+
+cli_run.register(app)
+
 from shakecli.cli_notch import notch_app  # noqa: E402
 
 app.add_typer(notch_app, name="notch", help="Design notch filters and track a notch frequency on data.")

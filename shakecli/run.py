@@ -1,0 +1,83 @@
+"""``shakecli run``: every analysis of a case -> :class:`CaseResults` -> files.
+
+:func:`run_case` is the library entry point (no files); :func:`write_outputs` writes
+``results.json``, ``tables/*.csv`` and, through :mod:`shakecli.report`, ``report.html`` and
+``report.pdf`` into ``OUT/<case-stem>/`` — atomically: everything is written to a temporary
+folder beside it, which is renamed into place only when complete.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from shakecli import __version__
+from shakecli.analyses import analyse_case
+from shakecli.case import Case, parameter_rows
+from shakecli.cli_common import dumps
+from shakecli.criteria import evaluate_criteria, reference_table
+from shakecli.results import CaseResults
+
+FORMATS = ("html", "pdf", "json", "csv")
+
+
+def run_case(case: Case, progress=None) -> CaseResults:
+    """Run the frequency, step and sine analyses of ``case`` (extend/retract × off/fixed/adaptive)
+    and evaluate its criteria and reference figures."""
+    t0 = time.perf_counter()
+    a = analyse_case(case, progress=progress)
+    warnings = list(a["warnings"])
+    for path, note in case.notes.items():
+        if note.lower().startswith("calibrated"):
+            warnings.append(f"calibrated parameter {path}: {note.split(':', 1)[1].strip()}")
+    base = CaseResults(
+        shakecli_version=__version__, schema=1, case_name=case.name, case_file=str(case.file), sha256=case.sha256,
+        description=case.case.description, reference_text=case.case.reference,
+        derived=a["derived"], parameters=parameter_rows(case), frequency=a["frequency"], step=a["step"],
+        sine=a["sine"], bode=a["bode"], sensitivity=a["sensitivity"], traces=a["traces"], warnings=warnings,
+        timings=a["timings"],
+    )
+    doc = base.to_json()
+    criteria = evaluate_criteria(case, doc)
+    reference = reference_table(case, doc)
+    timings = dict(a["timings"], total=time.perf_counter() - t0)
+    return CaseResults(**{**base.__dict__, "criteria": criteria, "reference": reference, "timings": timings})
+
+
+def simulation_failed(res: CaseResults) -> list[str]:
+    """Warnings that say a time-domain run diverged (exit code 3 unless the case allows it)."""
+    return [w for w in res.warnings if "the simulation" in w]
+
+
+def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS) -> Path:
+    """Write the case's folder ``out_dir/stem`` atomically; returns its path."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    final = out_dir / stem
+    tmp = Path(tempfile.mkdtemp(prefix=f".{stem}.partial-", dir=out_dir))
+    try:
+        doc = res.to_json()
+        if "json" in formats:
+            (tmp / "results.json").write_text(dumps(doc) + "\n")
+        if "csv" in formats:
+            (tmp / "tables").mkdir()
+            for name, df in res.tables().items():
+                df.to_csv(tmp / "tables" / f"{name}.csv", index=False, float_format="%.10g")
+        if "html" in formats or "pdf" in formats:
+            from shakecli.report.render import render_report
+
+            render_report(res, tmp, html="html" in formats, pdf="pdf" in formats)
+        if final.exists():
+            old = out_dir / f".{stem}.old-{os.getpid()}"
+            final.rename(old)
+            tmp.rename(final)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            tmp.rename(final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return final
