@@ -1,0 +1,741 @@
+"""Second-order lattice notch filter: design, frequency response and adaptive tracking.
+
+MODEL.md section 6 (paper section 4, Figures 7 and 8). The notch is
+
+.. math::
+
+    H(z) = \\frac{1+\\alpha}{2}\\,
+           \\frac{1 - 2\\beta z^{-1} + z^{-2}}{1 - \\beta(1+\\alpha) z^{-1} + \\alpha z^{-2}},
+    \\qquad \\beta = \\cos\\omega_0,\\quad \\omega_0 = 2\\pi f_0/f_s,
+
+realised as Regalia's lattice of two planar rotations (``shakecli.notch_kernels``).
+
+* :class:`NotchDesign`, :func:`design_from_bandwidth`, :func:`design_from_rejection`: the fixed
+  notch, its response, widths, phase lag and group delay.
+* :class:`TrackerConfig`, :func:`tracker_arrays`, :func:`notch_step`,
+  :func:`notch_frequency_hz`, :func:`track`: the adaptive notch (one or several sections),
+  three algorithms (:data:`ALGORITHMS`) behind one per-sample kernel.
+
+Frequencies are in Hz at this interface and in rad/sample inside the kernels.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional, Tuple
+
+import numpy as np
+
+from shakecli import notch_kernels as _k
+from shakecli.errors import OptionError
+from shakecli.notch_kernels import notch_frequency_hz, notch_step  # noqa: F401  (public API)
+
+__all__ = [
+    "ALGORITHMS",
+    "NotchDesign",
+    "NotchOptionError",
+    "InfeasibleNotchError",
+    "TrackerConfig",
+    "TrackResult",
+    "design_from_bandwidth",
+    "design_from_rejection",
+    "max_rejection_db",
+    "max_uncertainty_hz",
+    "notch_frequency_hz",
+    "notch_step",
+    "track",
+    "tracker_arrays",
+]
+
+#: The adaptive algorithms, in the order of their kernel codes 0, 1, 2.
+ALGORITHMS = ("regalia", "least-squares", "joint-process")
+
+
+# ============================================================================================
+# Errors
+# ============================================================================================
+class NotchOptionError(OptionError):
+    """A bad notch option. ``key`` is the CLI option name (``"--f0"``), ``reason`` the text
+    after it, so the case-file layer can re-key the message (``notch.initial_frequency``)."""
+
+    def __init__(self, key: str, reason: str):
+        self.key = key
+        self.reason = reason
+        super().__init__(f"{key}: {reason}")
+
+
+class InfeasibleNotchError(NotchOptionError):
+    """A (uncertainty, rejection) request with ``t S >= 1`` (MODEL.md section 6).
+
+    Attributes ``max_rejection_db`` (for the given uncertainty) and ``max_uncertainty_hz``
+    (for the given rejection) are the suprema of the feasible values.
+    """
+
+    def __init__(self, key, reason, max_rejection_db, max_uncertainty_hz):
+        self.max_rejection_db = max_rejection_db
+        self.max_uncertainty_hz = max_uncertainty_hz
+        super().__init__(key, reason)
+
+
+def _finite(key: str, value) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise NotchOptionError(key, f"not a number: {value!r}") from None
+    if not math.isfinite(x):
+        raise NotchOptionError(key, f"must be finite, got {value!r}")
+    return x
+
+
+def _check_fs_f0(fs, f0) -> Tuple[float, float]:
+    fs = _finite("--fs", fs)
+    if fs <= 0.0:
+        raise NotchOptionError("--fs", f"must be positive, got {fs:g} Hz")
+    f0 = _finite("--f0", f0)
+    if not 0.0 < f0 < 0.5 * fs:
+        raise NotchOptionError("--f0", f"must lie strictly between 0 and fs/2 = {0.5 * fs:g} Hz, got {f0:g} Hz")
+    return fs, f0
+
+
+# ============================================================================================
+# Fixed design
+# ============================================================================================
+@dataclass(frozen=True)
+class NotchDesign:
+    """A fixed second-order lattice notch.
+
+    Parameters
+    ----------
+    fs : float
+        Sample rate. [Hz]
+    f0 : float
+        Frequency of the exact zero, ``beta = cos(2 pi f0 / fs)``. [Hz]
+    alpha : float
+        Width parameter (pole radius squared), ``0 < alpha < 1``; ``alpha -> 1`` is narrow. [-]
+    beta : float
+        ``cos(omega_0)``. [-]
+
+    Notes
+    -----
+    With ``R = (1+alpha)(cos w - beta)`` and ``X = (1-alpha) sin w`` (MODEL.md section 6)
+
+    .. math::
+
+        H(e^{j\\omega}) = \\frac{R}{R + jX},\\qquad
+        |H|^2 = \\frac{R^2}{R^2 + X^2},\\qquad
+        \\varphi(\\omega) = \\arctan\\frac{X}{R},
+
+    so ``H(1) = 1``, ``H(e^{j w0}) = 0`` and the phase *lag* is ``phi = -arg H`` (positive below
+    ``f0``, negative, i.e. a lead, above). The -3 dB band is ``B = 2 atan(t)``,
+    ``t = (1 - alpha)/(1 + alpha)``. The band where ``|H| <= 10^(-J/20)`` is
+
+    .. math::
+
+        \\omega_{1,2} = \\omega_c \\mp \\arctan c,\\qquad c = t / S,\\quad
+        S = \\sqrt{10^{J/10} - 1},\\quad
+        \\omega_c = \\operatorname{atan2}(\\sqrt{\\sin^2\\omega_0 + c^2}, \\cos\\omega_0),
+
+    of width exactly ``2 atan(c)`` whatever ``beta``; its midpoint ``w_c`` lies slightly *above*
+    ``w_0`` (``cos w_c = beta / sqrt(1 + c^2)``). ``cos w - beta`` is evaluated as
+    ``-2 sin((w + w0)/2) sin((w - w0)/2)`` from ``f0`` so that the response stays accurate for
+    ``f0 << fs``; ``beta`` must agree with ``cos(2 pi f0/fs)`` to 1e-12.
+    """
+
+    fs: float
+    f0: float
+    alpha: float
+    beta: float
+
+    def __post_init__(self):
+        if not (self.fs > 0 and 0 < self.f0 < self.fs / 2):
+            raise ValueError(f"NotchDesign needs 0 < f0 < fs/2 (fs={self.fs}, f0={self.f0})")
+        if not 0.0 < self.alpha < 1.0:
+            raise ValueError(f"NotchDesign needs 0 < alpha < 1, got {self.alpha}")
+        if abs(self.beta - math.cos(self.omega0)) > 1e-12:
+            raise ValueError("NotchDesign: beta must equal cos(2 pi f0 / fs)")
+
+    # -- parameters -------------------------------------------------------------------------
+    @property
+    def omega0(self) -> float:
+        """Centre (zero) frequency ``2 pi f0 / fs``. [rad/sample]"""
+        return 2.0 * math.pi * self.f0 / self.fs
+
+    @property
+    def t(self) -> float:
+        """``tan(B/2) = (1 - alpha)/(1 + alpha)``, B the -3 dB width in rad/sample. [-]"""
+        return (1.0 - self.alpha) / (1.0 + self.alpha)
+
+    @property
+    def b(self) -> np.ndarray:
+        """Numerator ``(1+alpha)/2 * [1, -2 beta, 1]`` in powers of z^-1. [-]"""
+        g = 0.5 * (1.0 + self.alpha)
+        return np.array([g, -2.0 * g * self.beta, g])
+
+    @property
+    def a(self) -> np.ndarray:
+        """Denominator ``[1, -beta (1 + alpha), alpha]`` in powers of z^-1. [-]"""
+        return np.array([1.0, -self.beta * (1.0 + self.alpha), self.alpha])
+
+    @property
+    def rotations(self) -> Tuple[float, float, float, float]:
+        """Lattice rotations ``(s1, c1, s2, c2) = (-cos w0, sin w0, alpha, sqrt(1-alpha^2))``.
+
+        ``c2`` is evaluated as ``2 sqrt(t)/(1 + t)``, which is exact for alpha near 1.
+        """
+        w0 = self.omega0
+        t = self.t
+        return (-math.cos(w0), math.sin(w0), self.alpha, 2.0 * math.sqrt(t) / (1.0 + t))
+
+    @property
+    def bandwidth_3db_hz(self) -> float:
+        """-3 dB width ``B = 2 atan((1-alpha)/(1+alpha))`` converted to Hz. [Hz]"""
+        return self.fs / math.pi * math.atan(self.t)
+
+    @property
+    def group_delay_dc_s(self) -> float:
+        """Group delay at DC, ``tau(0) = t / (1 - beta) / fs``. [s]
+
+        Notes
+        -----
+        From ``arg H = -atan(X/R)``: ``d(X/R)/dw`` at ``w = 0`` is
+        ``(1 - alpha)/((1 + alpha)(1 - beta))``; ``1 - beta = 2 sin^2(w0/2)``.
+        """
+        return self.t / (2.0 * math.sin(0.5 * self.omega0) ** 2) / self.fs
+
+    # -- frequency response -----------------------------------------------------------------
+    def _rx(self, f_hz):
+        w = 2.0 * np.pi * np.asarray(f_hz, dtype=float) / self.fs
+        w0 = self.omega0
+        r = -2.0 * (1.0 + self.alpha) * np.sin(0.5 * (w + w0)) * np.sin(0.5 * (w - w0))
+        x = (1.0 - self.alpha) * np.sin(w)
+        return r, x
+
+    def response(self, f_hz) -> np.ndarray:
+        """Complex frequency response ``H(e^{j 2 pi f / fs}) = R/(R + jX)`` at ``f_hz`` [Hz]."""
+        r, x = self._rx(f_hz)
+        return r / (r + 1j * x)
+
+    def gain_db(self, f_hz) -> np.ndarray:
+        """``20 log10 |H|`` [dB] at ``f_hz`` [Hz] (``-inf`` at f0)."""
+        r, x = self._rx(f_hz)
+        with np.errstate(divide="ignore"):
+            return 10.0 * np.log10(r * r / (r * r + x * x))
+
+    def phase_deg(self, f_hz) -> np.ndarray:
+        """``arg H`` [deg] at ``f_hz`` [Hz]: negative (lag) below f0, positive above."""
+        return np.degrees(np.angle(self.response(f_hz)))
+
+    def phase_lag_deg(self, f_hz) -> np.ndarray:
+        """Phase lag ``phi = atan[(1-alpha) sin w / ((1+alpha)(cos w - beta))]`` [deg].
+
+        MODEL.md section 6; equals ``-phase_deg`` everywhere except at f0, where it is
+        undefined (NaN).
+        """
+        r, x = self._rx(f_hz)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out = np.degrees(np.arctan(x / r))
+        return np.where(r == 0.0, np.nan, out)
+
+    def rejection_band_hz(self, rejection_db: float) -> Tuple[float, float]:
+        """Edges ``(f1, f2)`` [Hz] of the band where ``|H| <= 10^(-rejection_db/20)``.
+
+        Parameters
+        ----------
+        rejection_db : float
+            Required rejection J > 0 [dB]; ``10 log10 2`` gives the -3 dB band.
+
+        Notes
+        -----
+        See the class Notes: ``w_{1,2} = w_c -+ atan(t/S)``.
+        """
+        s = math.sqrt(math.expm1(rejection_db * math.log(10.0) / 10.0))
+        c = self.t / s
+        w0 = self.omega0
+        wc = math.atan2(math.sqrt(math.sin(w0) ** 2 + c * c), math.cos(w0))
+        h = math.atan(c)
+        k = self.fs / (2.0 * math.pi)
+        return (wc - h) * k, (wc + h) * k
+
+    # -- time domain ------------------------------------------------------------------------
+    def filter(self, x, state: Optional[np.ndarray] = None) -> np.ndarray:
+        """Filter a whole record through the lattice (compiled loop).
+
+        Parameters
+        ----------
+        x : array_like
+            Input record.
+        state : ndarray of shape (2,), optional
+            Lattice states ``(x1, x2)``, updated in place (for block-by-block filtering);
+            zero initial state if omitted.
+
+        Returns
+        -------
+        ndarray
+            Notch output.
+        """
+        xx = np.ascontiguousarray(x, dtype=np.float64)
+        zi = np.zeros(2) if state is None else state
+        if zi.shape != (2,) or zi.dtype != np.float64:
+            raise ValueError("state must be a float64 array of shape (2,)")
+        s1, c1, s2, c2 = self.rotations
+        return _k.lattice_filter(xx, s1, c1, s2, c2, zi)
+
+    def step(self, u: float, state: np.ndarray) -> float:
+        """Push one sample through the lattice; ``state`` (shape (2,)) is updated in place."""
+        s1, c1, s2, c2 = self.rotations
+        return _k.lattice_notch(float(u), s1, c1, s2, c2, state, 0)
+
+
+def design_from_bandwidth(fs: float, f0: float, bandwidth_hz: float) -> NotchDesign:
+    """Notch with a given -3 dB width.
+
+    Parameters
+    ----------
+    fs : float
+        Sample rate. [Hz]
+    f0 : float
+        Notch (zero) frequency, ``0 < f0 < fs/2``. [Hz]
+    bandwidth_hz : float
+        -3 dB width, ``0 < B < fs/4`` (so that ``alpha > 0``). [Hz]
+
+    Returns
+    -------
+    NotchDesign
+
+    Notes
+    -----
+    ``t = tan(pi B / fs)``, ``alpha = (1 - t)/(1 + t)``, ``beta = cos(2 pi f0/fs)``
+    (MODEL.md section 6). These are the coefficients of ``scipy.signal.iirnotch(f0, f0/B, fs)``.
+    """
+    fs, f0 = _check_fs_f0(fs, f0)
+    bw = _finite("--bandwidth", bandwidth_hz)
+    if not 0.0 < bw < 0.25 * fs:
+        raise NotchOptionError("--bandwidth", f"must lie strictly between 0 and fs/4 = {0.25 * fs:g} Hz "
+                               f"(alpha > 0), got {bw:g} Hz")
+    t = math.tan(math.pi * bw / fs)
+    alpha = (1.0 - t) / (1.0 + t)
+    return NotchDesign(fs=fs, f0=f0, alpha=alpha, beta=math.cos(2.0 * math.pi * f0 / fs))
+
+
+def _s_of(rejection_db: float) -> float:
+    return math.sqrt(math.expm1(rejection_db * math.log(10.0) / 10.0))
+
+
+def max_rejection_db(fs: float, uncertainty_hz: float) -> float:
+    """Supremum of the feasible rejection for an uncertainty band [dB]:
+    ``10 log10(1 + 1/t^2)``, ``t = tan(pi df / fs)``."""
+    t = math.tan(math.pi * uncertainty_hz / fs)
+    return 10.0 * math.log10(1.0 + 1.0 / (t * t))
+
+
+def max_uncertainty_hz(fs: float, rejection_db: float) -> float:
+    """Supremum of the feasible uncertainty band for a rejection [Hz]:
+    ``fs/pi * atan(1/S)``, ``S = sqrt(10^(J/10) - 1)``."""
+    return fs / math.pi * math.atan(1.0 / _s_of(rejection_db))
+
+
+def design_from_rejection(fs: float, f0: float, uncertainty_hz: float, rejection_db: float,
+                          centre: bool = False) -> NotchDesign:
+    """Notch that rejects at least ``rejection_db`` over a frequency-uncertainty band.
+
+    Parameters
+    ----------
+    fs : float
+        Sample rate. [Hz]
+    f0 : float
+        Frequency estimate. [Hz]
+    uncertainty_hz : float
+        Full width ``df = f2 - f1`` of the uncertainty band. [Hz]
+    rejection_db : float
+        Required rejection ``J`` over that band (JSR), ``J > 0``. [dB]
+    centre : bool
+        ``False`` (default): the zero sits at ``f0`` (``beta = cos w0``) and the rejection
+        band ``[f1, f2]`` of width ``df`` contains ``f0`` but its midpoint lies slightly
+        above ``f0``. ``True``: ``beta`` is shifted to ``sqrt(1 + t^2) cos w0`` so that the
+        band is centred on ``f0``; the zero (the returned design's ``f0``) then lies slightly
+        below the estimate.
+
+    Returns
+    -------
+    NotchDesign
+
+    Raises
+    ------
+    InfeasibleNotchError
+        If ``t S >= 1``; the message names the largest feasible rejection for this
+        uncertainty and the largest feasible uncertainty for this rejection.
+    NotchOptionError
+        For a non-positive or non-finite value, or (``centre=True``) a centred band that does
+        not fit between 0 and fs/2.
+
+    Notes
+    -----
+    MODEL.md section 6, paper (41) re-derived: ``|H|^2 <= 10^(-J/10)`` is
+    ``|cos w - beta| / sin w <= t_a / S`` with ``t_a = (1 - alpha)/(1 + alpha)``, a band of
+    width ``2 atan(t_a/S)`` for any ``beta``. Requiring width ``dw = 2 pi df / fs`` gives
+
+    .. math::
+
+        t = \\tan(\\Delta\\omega/2),\\quad S = \\sqrt{10^{J/10} - 1},\\quad
+        \\alpha = \\frac{1 - tS}{1 + tS},
+
+    feasible (``alpha > 0``) only for ``tS < 1``. The band is ``[w_c - dw/2, w_c + dw/2]`` with
+    ``cos w_c = beta / sqrt(1 + t^2)``, so the centred design takes ``beta = sqrt(1 + t^2) cos w``
+    (possible while ``dw/2 < w < pi - dw/2``); its zero is then at
+    ``atan2(sqrt(sin^2 w - t^2 cos^2 w), beta)``.
+    """
+    fs, f0 = _check_fs_f0(fs, f0)
+    df = _finite("--uncertainty", uncertainty_hz)
+    if not 0.0 < df < 0.5 * fs:
+        raise NotchOptionError("--uncertainty", f"must lie strictly between 0 and fs/2 = {0.5 * fs:g} Hz, got {df:g} Hz")
+    jsr = _finite("--rejection", rejection_db)
+    if jsr <= 0.0:
+        raise NotchOptionError("--rejection", f"must be positive, got {jsr:g} dB")
+    t = math.tan(math.pi * df / fs)
+    s = _s_of(jsr)
+    c = t * s
+    if c >= 1.0:
+        jmax = max_rejection_db(fs, df)
+        dfmax = max_uncertainty_hz(fs, jsr)
+        raise InfeasibleNotchError(
+            "--rejection",
+            f"{jsr:g} dB over --uncertainty {df:g} Hz is infeasible (tan(pi*df/fs)*sqrt(10^(JSR/10)-1) = "
+            f"{c:.4g} >= 1): with --uncertainty {df:g} Hz the rejection must be below {jmax:.4g} dB; "
+            f"with --rejection {jsr:g} dB the uncertainty must be below {dfmax:.4g} Hz",
+            jmax, dfmax)
+    alpha = (1.0 - c) / (1.0 + c)
+    w = 2.0 * math.pi * f0 / fs
+    if not centre:
+        return NotchDesign(fs=fs, f0=f0, alpha=alpha, beta=math.cos(w))
+    # the band's half-width angle is atan(t_a / S) = atan(t): move beta so that w_c = w
+    half = math.atan(t)
+    if not half < w < math.pi - half:
+        raise NotchOptionError("--f0", f"a band of --uncertainty {df:g} Hz centred on {f0:g} Hz does not fit "
+                               f"between 0 and fs/2")
+    r = math.sqrt(1.0 + t * t)
+    beta = r * math.cos(w)
+    sz = math.sqrt((math.sin(w) - t * math.cos(w)) * (math.sin(w) + t * math.cos(w)))
+    wz = math.atan2(sz, beta)
+    fz = wz * fs / (2.0 * math.pi)
+    return NotchDesign(fs=fs, f0=fz, alpha=alpha, beta=math.cos(wz))
+
+
+# ============================================================================================
+# Adaptive tracking
+# ============================================================================================
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Configuration of the adaptive notch (one section or a cascade).
+
+    Parameters
+    ----------
+    fs : float
+        Sample rate. [Hz]
+    f_init : float
+        Initial centre of the first section. [Hz]
+    f_min, f_max : float
+        Clamp of every centre; also the -3 dB edges of the band-pass on the adaptation
+        input. [Hz]
+    algorithm : str
+        One of :data:`ALGORITHMS`: ``"regalia"`` (default), ``"least-squares"``,
+        ``"joint-process"``.
+    adaptive : bool
+        ``False``: a fixed notch at the initial frequencies.
+    alpha : float, optional
+        Width parameter directly. [-]
+    bandwidth_hz : float, optional
+        -3 dB width. [Hz]
+    uncertainty_hz, rejection_db : float, optional
+        Width from a frequency uncertainty [Hz] and a required rejection [dB]
+        (:func:`design_from_rejection`). At most one of ``alpha``, ``bandwidth_hz`` and the
+        pair may be given; the default is ``bandwidth_hz = 10``.
+    step_size : float
+        Adaptation rate per sample ``mu`` [-]. Regalia: the normalised gradient step (time
+        constant ``1/mu`` samples near the optimum); least squares: the exponential window
+        ``lambda_LS = 1 - mu``; joint process: the PLL's natural angular frequency is
+        ``2 mu`` rad/sample. Default 2e-3 (0.1 s at 5 kHz); at 0 dB SNR use about 5e-4.
+    forgetting : float
+        Forgetting factor of the power estimates (normalisation, detector, ladder), default
+        0.995 (40 ms at 5 kHz). [-]
+    warmup_s : float
+        Adaptation starts, and resumes after every freeze, only once the conditions to adapt
+        (narrow-band and steady power, below) have held without a break for ``warmup_s``;
+        this is the warm-up after the start or a reset. [s]
+    freeze_ratio : float
+        Adapt only while the narrow-band power (the band-pass complement of the section's
+        notch) exceeds ``freeze_ratio`` times the total power of its adaptation input. [-]
+    steady_ratio, steady_s : float
+        Adapt only while the total power of the adaptation input (time constant
+        ``1/((1 - forgetting) fs)``) is within a factor ``steady_ratio`` [-] of its slow
+        average (time constant ``steady_s`` [s]). This blanks onsets and decaying transients
+        (e.g. the band-pass ringing after a DC step), which the scale-free normalised updates
+        would otherwise follow at full speed however small they are.
+    slew_hz_per_s : float
+        Largest rate of change of a centre. [Hz/s]
+    bandpass : bool
+        Band-pass (4th-order Butterworth, -3 dB at f_min and f_max) the adaptation input.
+    sections : int
+        Number of cascaded sections.
+    f_init_sections : tuple of float
+        Initial centres of sections 2..K (ascending, after ``f_init``) [Hz]; if empty they are
+        placed above ``f_init`` at ``3 x separation x width`` steps.
+    separation : float
+        Minimum distance between neighbouring centres, in multiples of the wider -3 dB
+        width (default 2). [-]
+    reset_to_initial : bool
+        A reset (non-finite input or state) also returns the centres to their initial values;
+        by default they keep their last (finite) value.
+    ladder_step : float
+        Joint process: NLMS step of the ladder weights. [-]
+    lattice_step : float
+        Joint process: step of the GAL reflection coefficient. [-]
+    """
+
+    fs: float
+    f_init: float
+    f_min: float = 20.0
+    f_max: float = 200.0
+    algorithm: str = "regalia"
+    adaptive: bool = True
+    alpha: Optional[float] = None
+    bandwidth_hz: Optional[float] = None
+    uncertainty_hz: Optional[float] = None
+    rejection_db: Optional[float] = None
+    step_size: float = 2e-3
+    forgetting: float = 0.995
+    warmup_s: float = 0.1
+    freeze_ratio: float = 0.11
+    steady_ratio: float = 2.0
+    steady_s: float = 0.4
+    slew_hz_per_s: float = 100.0
+    bandpass: bool = True
+    sections: int = 1
+    f_init_sections: Tuple[float, ...] = field(default_factory=tuple)
+    separation: float = 2.0
+    reset_to_initial: bool = False
+    ladder_step: float = 0.01
+    lattice_step: float = 0.05
+
+    def __post_init__(self):
+        object.__setattr__(self, "f_init_sections", tuple(float(f) for f in self.f_init_sections))
+        self.validate()
+
+    # ------------------------------------------------------------------------------------
+    def validate(self) -> None:
+        """Raise :class:`NotchOptionError` (key = CLI option name) for a bad configuration."""
+        fs = _finite("--fs", self.fs)
+        if fs <= 0:
+            raise NotchOptionError("--fs", f"must be positive, got {fs:g} Hz")
+        if self.algorithm not in ALGORITHMS:
+            raise NotchOptionError("--algorithm", f"unknown algorithm {self.algorithm!r}; choose one of "
+                                   + ", ".join(ALGORITHMS))
+        fmin = _finite("--f-min", self.f_min)
+        fmax = _finite("--f-max", self.f_max)
+        if not 0.0 < fmin:
+            raise NotchOptionError("--f-min", f"must be positive, got {fmin:g} Hz")
+        if not fmin < fmax < 0.5 * fs:
+            raise NotchOptionError("--f-max", f"must lie between --f-min {fmin:g} Hz and fs/2 = {0.5 * fs:g} Hz, got {fmax:g} Hz")
+        fi = _finite("--f-init", self.f_init)
+        if not fmin <= fi <= fmax:
+            raise NotchOptionError("--f-init", f"must lie within [--f-min, --f-max] = [{fmin:g}, {fmax:g}] Hz, got {fi:g} Hz")
+        given = [self.alpha is not None, self.bandwidth_hz is not None,
+                 self.uncertainty_hz is not None or self.rejection_db is not None]
+        if sum(given) > 1:
+            raise NotchOptionError("--bandwidth", "give only one of --alpha, --bandwidth or --uncertainty/--rejection")
+        if self.alpha is not None:
+            a = _finite("--alpha", self.alpha)
+            if not 0.0 < a < 1.0:
+                raise NotchOptionError("--alpha", f"must lie strictly between 0 and 1, got {a:g}")
+        if (self.uncertainty_hz is None) != (self.rejection_db is None):
+            raise NotchOptionError("--uncertainty" if self.uncertainty_hz is None else "--rejection",
+                                   "--uncertainty and --rejection must be given together")
+        self.design(fi)  # width errors
+        mu = _finite("--step-size", self.step_size)
+        if not 0.0 < mu < 0.5:
+            raise NotchOptionError("--step-size", f"must lie strictly between 0 and 0.5, got {mu:g}")
+        lam = _finite("--forgetting", self.forgetting)
+        if not 0.0 < lam < 1.0:
+            raise NotchOptionError("--forgetting", f"must lie strictly between 0 and 1, got {lam:g}")
+        for key, val in (("--warmup", self.warmup_s), ("--freeze-ratio", self.freeze_ratio)):
+            if _finite(key, val) < 0.0:
+                raise NotchOptionError(key, f"must not be negative, got {val:g}")
+        if _finite("--freeze-ratio", self.freeze_ratio) >= 1.0:
+            raise NotchOptionError("--freeze-ratio", f"must be below 1, got {self.freeze_ratio:g}")
+        if _finite("--steady-ratio", self.steady_ratio) < 1.0:
+            raise NotchOptionError("--steady-ratio", f"must be at least 1, got {self.steady_ratio:g}")
+        if _finite("--steady-time", self.steady_s) <= 0.0:
+            raise NotchOptionError("--steady-time", f"must be positive, got {self.steady_s:g} s")
+        if _finite("--slew", self.slew_hz_per_s) <= 0.0:
+            raise NotchOptionError("--slew", f"must be positive, got {self.slew_hz_per_s:g} Hz/s")
+        for key, val in (("--ladder-step", self.ladder_step), ("--lattice-step", self.lattice_step)):
+            v = _finite(key, val)
+            if not 0.0 < v < 1.0:
+                raise NotchOptionError(key, f"must lie strictly between 0 and 1, got {v:g}")
+        if not isinstance(self.sections, (int, np.integer)) or self.sections < 1:
+            raise NotchOptionError("--sections", f"must be a positive integer, got {self.sections!r}")
+        if _finite("--separation", self.separation) < 0.0:
+            raise NotchOptionError("--separation", f"must not be negative, got {self.separation:g}")
+        if self.f_init_sections and len(self.f_init_sections) != self.sections - 1:
+            raise NotchOptionError("--f-init", f"{self.sections} sections need {self.sections - 1} further initial "
+                                   f"frequencies, got {len(self.f_init_sections)}")
+        fr = self.initial_frequencies
+        for f in fr:
+            if not (math.isfinite(f) and fmin <= f <= fmax):
+                raise NotchOptionError("--f-init", f"section initial frequency {f:g} Hz is outside "
+                                       f"[--f-min, --f-max] = [{fmin:g}, {fmax:g}] Hz")
+        sep = self.separation * self.design(fr[0]).bandwidth_3db_hz
+        for f_lo, f_hi in zip(fr[:-1], fr[1:]):
+            if f_hi - f_lo < sep * (1.0 - 1e-12):
+                raise NotchOptionError("--f-init", f"section initial frequencies {f_lo:g} and {f_hi:g} Hz must be "
+                                       f"ascending and at least {sep:g} Hz (separation x width) apart")
+
+    # ------------------------------------------------------------------------------------
+    @property
+    def initial_frequencies(self) -> Tuple[float, ...]:
+        """Initial centres of all sections [Hz]."""
+        if self.sections == 1:
+            return (float(self.f_init),)
+        if self.f_init_sections:
+            return (float(self.f_init),) + self.f_init_sections
+        step = 3.0 * max(self.separation, 1.0) * self.design(self.f_init).bandwidth_3db_hz
+        return tuple(float(self.f_init) + i * step for i in range(self.sections))
+
+    def design(self, f0: float) -> NotchDesign:
+        """The fixed notch of one section centred on ``f0`` [Hz] with this width."""
+        if self.alpha is not None:
+            a = float(self.alpha)
+            return NotchDesign(fs=float(self.fs), f0=float(f0), alpha=a,
+                               beta=math.cos(2 * math.pi * f0 / self.fs))
+        if self.uncertainty_hz is not None:
+            return design_from_rejection(self.fs, f0, self.uncertainty_hz, self.rejection_db)
+        bw = 10.0 if self.bandwidth_hz is None else self.bandwidth_hz
+        return design_from_bandwidth(self.fs, f0, bw)
+
+
+def _bandpass_sos(fs: float, f_lo: float, f_hi: float) -> np.ndarray:
+    from scipy.signal import butter
+
+    sos = butter(2, [f_lo, f_hi], btype="bandpass", fs=fs, output="sos")
+    return sos
+
+
+def tracker_arrays(cfg: TrackerConfig) -> Tuple[np.ndarray, np.ndarray]:
+    """Build the ``(params, state)`` arrays of :func:`notch_step` for a configuration.
+
+    Parameters
+    ----------
+    cfg : TrackerConfig
+
+    Returns
+    -------
+    params : ndarray of float64, 1-D
+        Read-only parameters (layout in :mod:`shakecli.notch_kernels`).
+    state : ndarray of float64, 1-D
+        Initial state (zero filter states, centres at their initial values).
+    """
+    kk = int(cfg.sections)
+    fs = float(cfg.fs)
+    params = np.zeros(_k.params_size(kk))
+    params[_k.P_K] = kk
+    params[_k.P_ALG] = ALGORITHMS.index(cfg.algorithm)
+    params[_k.P_ADAPT] = 1.0 if cfg.adaptive else 0.0
+    params[_k.P_FS] = fs
+    params[_k.P_WMIN] = 2 * math.pi * cfg.f_min / fs
+    params[_k.P_WMAX] = 2 * math.pi * cfg.f_max / fs
+    mu = float(cfg.step_size)
+    params[_k.P_MU] = mu
+    params[_k.P_LAM] = float(cfg.forgetting)
+    params[_k.P_WARM] = round(cfg.warmup_s * fs)
+    params[_k.P_FREEZE] = float(cfg.freeze_ratio)
+    params[_k.P_LAMS] = math.exp(-1.0 / (cfg.steady_s * fs))
+    params[_k.P_STEADY] = float(cfg.steady_ratio)
+    params[_k.P_SLEW] = 2 * math.pi * cfg.slew_hz_per_s / fs / fs
+    params[_k.P_BP] = 1.0 if cfg.bandpass else 0.0
+    params[_k.P_SEP] = float(cfg.separation)
+    params[_k.P_RESET_INIT] = 1.0 if cfg.reset_to_initial else 0.0
+    params[_k.P_MUW] = float(cfg.ladder_step)
+    params[_k.P_MUG] = float(cfg.lattice_step)
+    wn = 2.0 * mu  # PLL natural frequency [rad/sample], damping 1/sqrt(2)
+    params[_k.P_KP] = 2.0 * math.sqrt(0.5) * wn
+    params[_k.P_KI] = wn * wn
+    params[_k.P_KF] = mu
+    sos = _bandpass_sos(fs, cfg.f_min, cfg.f_max)
+    for j in range(2):
+        b0, b1, b2, a0, a1, a2 = sos[j]
+        params[_k.P_SOS + 5 * j: _k.P_SOS + 5 * j + 5] = np.array([b0, b1, b2, a1, a2]) / a0
+    for i, f in enumerate(cfg.initial_frequencies):
+        d = cfg.design(f)
+        s1, c1, s2, c2 = d.rotations
+        p = _k.P_HDR + i * _k.PS
+        params[p + _k.PS_WINIT] = 2 * math.pi * f / fs
+        params[p + _k.PS_S2] = s2
+        params[p + _k.PS_C2] = c2
+        params[p + _k.PS_SQT] = math.sqrt(d.t)
+        params[p + _k.PS_WIDTH] = 2.0 * math.atan(d.t)
+    state = np.zeros(_k.state_size(kk))
+    _k.reset_state(params, state, True)
+    return params, state
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """Output of :func:`track`.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Time of each sample, ``n / fs``. [s]
+    y : ndarray, shape (n,)
+        Notch output.
+    f0_hz : ndarray, shape (n, sections)
+        Centre of each section after each sample. [Hz]
+    resets : int
+        Number of resets (non-finite input or state).
+    """
+
+    t: np.ndarray
+    y: np.ndarray
+    f0_hz: np.ndarray
+    resets: int = 0
+
+    def to_frame(self):
+        """A pandas DataFrame with ``time_s``, ``y`` and ``f0_hz`` (or ``f0_hz_<k>``)."""
+        import pandas as pd
+
+        cols = {"time_s": self.t, "y": self.y}
+        if self.f0_hz.shape[1] == 1:
+            cols["f0_hz"] = self.f0_hz[:, 0]
+        else:
+            for k in range(self.f0_hz.shape[1]):
+                cols[f"f0_hz_{k}"] = self.f0_hz[:, k]
+        return pd.DataFrame(cols)
+
+
+def track(cfg: TrackerConfig, u, v=None, arrays=None) -> TrackResult:
+    """Run the adaptive notch over a record (a compiled loop over :func:`notch_step`).
+
+    Parameters
+    ----------
+    cfg : TrackerConfig
+    u : array_like, shape (n,)
+        Notch input.
+    v : array_like, shape (n,), optional
+        Adaptation signal; ``u`` if omitted.
+    arrays : (params, state), optional
+        Continue from existing arrays (``state`` is updated in place); fresh ones if omitted.
+
+    Returns
+    -------
+    TrackResult
+    """
+    uu = np.ascontiguousarray(u, dtype=np.float64)
+    vv = uu if v is None else np.ascontiguousarray(v, dtype=np.float64)
+    if uu.ndim != 1 or vv.shape != uu.shape:
+        raise ValueError("u and v must be 1-D arrays of the same length")
+    params, state = tracker_arrays(cfg) if arrays is None else arrays
+    n = uu.shape[0]
+    y = np.empty(n)
+    f = np.empty((n, int(cfg.sections)))
+    r0 = state[_k.S_RESETS]
+    _k.track_loop(params, state, uu, vv, y, f)
+    return TrackResult(t=np.arange(n) / float(cfg.fs), y=y, f0_hz=f, resets=int(state[_k.S_RESETS] - r0))
