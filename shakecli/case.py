@@ -244,6 +244,38 @@ def _read_items(doc, section_path, keys, fname, problems):
     return items
 
 
+_HEADER = re.compile(r"^\s*(\[\[?)\s*([^\]#]*?)\s*(\]\]?|$|#)")
+_KEY = re.compile(r'^\s*((?:"[^"]*"|[A-Za-z0-9_\-]+)(?:\s*\.\s*(?:"[^"]*"|[A-Za-z0-9_\-]+))*)\s*=')
+
+
+def _key_at_line(text: str, line: int) -> str:
+    """Dotted key (or table) written on line ``line`` (1-based) of a TOML text, for messages
+    about text that did not parse; ``"-"`` if the line holds neither."""
+    lines = text.splitlines()
+    if not 1 <= line <= len(lines):
+        return "-"
+    section, counts = "", {}
+
+    def name(raw):
+        return ".".join(part.strip().strip('"') for part in re.split(r'\.(?=(?:[^"]*"[^"]*")*[^"]*$)', raw))
+
+    for i, ln in enumerate(lines[:line]):
+        h = _HEADER.match(ln)
+        if h and h.group(2):
+            sec = name(h.group(2))
+            if h.group(1) == "[[":
+                counts[sec] = counts.get(sec, -1) + 1
+                sec = f"{sec}[{counts[sec]}]"
+            if i == line - 1:
+                return sec
+            section = sec
+    k = _KEY.match(lines[line - 1])
+    if not k:
+        return section or "-"
+    key = name(k.group(1))
+    return f"{section}.{key}" if section else key
+
+
 def load_case(path, text: str | None = None) -> Case:
     """Read, validate and resolve a case file.
 
@@ -269,14 +301,18 @@ def load_case(path, text: str | None = None) -> Case:
             raise CaseError([(fname, "-", f"cannot read: {exc.strerror}")]) from None
         try:
             text = data.decode("utf-8")
-        except UnicodeDecodeError:
-            raise CaseError([(fname, "-", "not UTF-8 text")]) from None
+        except UnicodeDecodeError as exc:
+            line = data.count(b"\n", 0, exc.start) + 1
+            key = _key_at_line(data.decode("utf-8", errors="replace"), line)
+            raise CaseError([(fname, key, f"not UTF-8 text (byte 0x{data[exc.start]:02x} at line {line}); save the file as UTF-8")]) from None
     else:
         data = text.encode()
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise CaseError([(fname, "-", f"TOML syntax error: {exc}")]) from None
+        m = re.search(r"at line (\d+)", str(exc))
+        key = _key_at_line(text, int(m.group(1))) if m else "-"
+        raise CaseError([(fname, key, f"TOML syntax error: {exc}")]) from None
     return resolve(doc, fname, hashlib.sha256(data).hexdigest(), base_dir=Path(fname).parent)
 
 

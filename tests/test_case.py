@@ -350,10 +350,17 @@ def test_load_case_file_errors(tmp_path):
         load_case(bad)
     (f, k, r), = info.value.problems
     assert f == str(bad) and "TOML syntax error" in r and "line 2" in r
+    assert k == "case"  # the table written on the offending line
+    bad.write_text('schema = 1\n[[tests.sine]]\nname = "a"\n[[tests.sine]]\nname = "b\n')
+    with pytest.raises(CaseError) as info:
+        load_case(bad)
+    assert info.value.problems[0][1] == "tests.sine[1].name"
     raw = tmp_path / "latin1.toml"
     raw.write_bytes(b'schema = 1\n[case]\nname = "Pr\xfcfstand"\n')
-    with pytest.raises(CaseError, match="not UTF-8"):
+    with pytest.raises(CaseError) as info:
         load_case(raw)
+    (f, k, r), = info.value.problems
+    assert k == "case.name" and "not UTF-8" in r and "0xfc" in r and "line 3" in r
 
 
 def test_sha256_and_file_identity():
