@@ -1,0 +1,133 @@
+"""`shakecli validate`, `show` and `keys` on the shipped cases (INTERFACE.md §1–§3)."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from shakecli import schema
+from shakecli.cli import app
+
+ROOT = Path(__file__).resolve().parent.parent
+SHIPPED = sorted((ROOT / "cases").glob("*.toml"))
+
+#: INTERFACE.md §3, ``derived``
+DERIVED_KEYS = {"kc", "ctc_extend", "ctc_retract", "kce_extend", "kce_retract", "kh_extend", "kh_retract",
+                "hydraulic_frequency_hz_extend", "hydraulic_frequency_hz_retract",
+                "hydraulic_damping_extend", "hydraulic_damping_retract"}
+SOURCES = {"given", "default", "derived", "paper", "inferred", "typical", "calibrated"}
+
+runner = CliRunner()
+
+
+def test_both_shipped_cases_exist():
+    names = {p.name for p in SHIPPED}
+    assert {"paper-14mpa.toml", "catalog-symmetric.toml"} <= names
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
+def test_validate_accepts_the_shipped_cases(path):
+    result = runner.invoke(app, ["validate", str(path)])
+    assert result.exit_code == 0, result.stderr
+    assert result.stdout == ""
+    assert result.stderr.strip() == f"{path}: ok"
+
+
+def test_validate_accepts_several_files_at_once():
+    result = runner.invoke(app, ["validate", *map(str, SHIPPED)])
+    assert result.exit_code == 0
+    assert result.stderr.count(": ok") == len(SHIPPED)
+
+
+@pytest.fixture(scope="module")
+def shown():
+    out = {}
+    for path in SHIPPED:
+        result = runner.invoke(app, ["show", "--json", str(path)])
+        assert result.exit_code == 0, result.stderr
+        out[path.name] = (result, json.loads(result.stdout))  # stdout is JSON and nothing else
+    return out
+
+
+@pytest.mark.parametrize("name", [p.name for p in SHIPPED])
+def test_show_json_has_derived_keys_and_sources(shown, name):
+    result, doc = shown[name]
+    assert result.stderr == ""  # --json: nothing else printed
+    assert set(doc) == {"case", "parameters", "derived"}
+    assert doc["case"]["file"].endswith(name) and len(doc["case"]["sha256"]) == 64
+    assert set(doc["derived"]) == DERIVED_KEYS
+    for k, v in doc["derived"].items():
+        assert isinstance(v, float) and math.isfinite(v) and v > 0, (k, v)
+    params = {r["key"]: r for r in doc["parameters"]}
+    assert set(params) == {k.path for k in schema.KEYS}
+    for r in doc["parameters"]:
+        assert r["source"] in SOURCES, r
+        assert set(r) == {"key", "value", "unit", "source", "symbol", "meaning", "note"}
+    kinds = {r["source"] for r in doc["parameters"]}
+    assert {"given", "default", "derived", "inferred", "typical"} <= kinds
+    for r in doc["parameters"]:
+        if r["source"] in ("inferred", "typical", "calibrated", "paper"):
+            assert r["note"].startswith(r["source"] + ":"), r
+
+
+def test_show_json_paper_case_numbers(shown):
+    _, doc = shown["paper-14mpa.toml"]
+    d = doc["derived"]
+    assert d["kc"] == pytest.approx(5.41e-13, rel=0.02)
+    assert d["kh_extend"] == pytest.approx(4.88e7, rel=0.02)
+    assert d["kh_retract"] == pytest.approx(4 * 8.2e8 * 2.86e-3 ** 2 / 4.1e-4, rel=1e-9)  # not the paper's 3e7
+    assert 40 <= d["hydraulic_frequency_hz_extend"] <= 50
+    assert 40 <= d["hydraulic_frequency_hz_retract"] <= 50
+    params = {r["key"]: r for r in doc["parameters"]}
+    assert params["operating.supply_pressure"] == {**params["operating.supply_pressure"], "value": 21e6, "unit": "Pa",
+                                                   "source": "given", "symbol": "p_s"}
+    assert params["controller.kp"]["source"] == "calibrated"
+    assert params["cylinder.area_ratio"]["source"] == "inferred"
+    assert params["cylinder.chamber_volume_1"]["source"] == "derived"
+    assert params["vibration.spring_tube_family"]["value"] == pytest.approx([1.65, 3.3, 6.6])
+
+
+def test_show_json_catalog_case_numbers(shown):
+    _, doc = shown["catalog-symmetric.toml"]
+    d = doc["derived"]
+    assert d["ctc_extend"] == d["ctc_retract"] == pytest.approx(2e-13)  # n = 1: C_ip + C_ep/2 both ways
+    assert d["kh_extend"] == d["kh_retract"]
+    assert d["hydraulic_frequency_hz_extend"] == pytest.approx(d["hydraulic_frequency_hz_retract"], rel=1e-9)
+    params = {r["key"]: r for r in doc["parameters"]}
+    assert params["valve.model"]["value"] == "catalog"
+    assert params["valve.spool.area_gradient"]["source"] == "derived"
+    assert params["valve.catalog.rated_flow"]["value"] == pytest.approx(63e-3 / 60)
+
+
+def test_show_table_goes_to_stderr():
+    path = ROOT / "cases" / "catalog-symmetric.toml"
+    result = runner.invoke(app, ["show", str(path)])
+    assert result.exit_code == 0, result.stderr
+    assert result.stdout == ""
+    # rich wraps long cells at the 80 columns of a non-terminal: look for short cells
+    for text in ("catalog-symmetric: resolved parameters (SI)", "source", "symbol", "typical", "inferred",
+                 "derived", "default", "p_s", "beta_e", "76.3055", "2.1e+07"):
+        assert text in result.stderr, text
+
+
+def test_keys_lists_every_key():
+    result = runner.invoke(app, ["keys"])
+    assert result.exit_code == 0
+    assert result.stdout == ""
+    assert "case-file keys" in result.stderr
+    for text in ("required", "(derived)", "p_s", "beta_e", "K_c0", "x_v,max"):
+        assert text in result.stderr, text
+
+
+def test_an_almost_empty_case_lists_every_missing_required_key(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("schema = 1\n")
+    result = runner.invoke(app, ["validate", str(bad)])
+    assert result.exit_code == 2
+    lines = result.stderr.splitlines()
+    assert all(ln.startswith(f"shakecli: error: {bad}: ") for ln in lines)
+    missing = {ln.split(": ")[3] for ln in lines}
+    assert {k.path for k in schema.KEYS if k.required and k.path != "schema"} <= missing

@@ -1,0 +1,46 @@
+"""docs/case-file.md is generated from shakecli/schema.py and must stay current.
+
+If this fails, regenerate it: ``shakecli keys --markdown > docs/case-file.md``.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from shakecli.cli import app
+from shakecli.docs import case_file_reference
+from shakecli.schema import CRITERIA, ENV_KEYS, KEYS, REFERENCE, REQUIRED, SINE_KEYS
+
+DOC = Path(__file__).resolve().parent.parent / "docs" / "case-file.md"
+
+
+def test_case_file_reference_is_current():
+    assert DOC.read_text(encoding="utf-8") == case_file_reference(), (
+        "docs/case-file.md is stale: run `shakecli keys --markdown > docs/case-file.md`")
+
+
+def test_keys_markdown_prints_the_same_reference():
+    result = CliRunner().invoke(app, ["keys", "--markdown"])
+    assert result.exit_code == 0
+    assert result.stdout == case_file_reference()
+
+
+def test_reference_documents_every_key_with_unit_default_and_range():
+    text = case_file_reference()
+    rows = {m.group(1): m.group(0) for m in re.finditer(r"^\| `([^`]+)` \|.*$", text, re.M)}
+    for k in (*KEYS, *SINE_KEYS, *ENV_KEYS):
+        row = rows[k.path]
+        if k.default is REQUIRED:
+            assert "**required**" in row, k.path
+        if k.lo is not None and k.dim not in ("str", "enum", "int"):
+            assert f"{k.lo:g} … {k.hi:g}" in row, k.path
+        for c in k.choices:
+            assert f"`{c}`" in row, k.path
+    for name in (*CRITERIA, *REFERENCE):
+        assert name in rows, name
+    # a few rows spelled out: the unit column is SI
+    assert "| Pa |" in rows["operating.supply_pressure"]
+    assert "| m² |" in rows["cylinder.piston_area"]
+    assert "| A/m |" in rows["controller.kp"]
