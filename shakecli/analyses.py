@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from shakecli import metrics
+from shakecli import metrics, vibration
 from shakecli.engine import Engine, SimResult, notch_config
 from shakecli.model.derived import derived_quantities
 from shakecli.model.plant import OUTPUT_NAMES, Plant
@@ -301,9 +301,10 @@ def step_analysis(case, engine: Engine, warnings: list):
     figs, traces = {}, []
     for dname, sign in DIR_SIGN.items():
         ref = np.where(t > PREROLL_S + 0.5 / fs, sign * st.amplitude, 0.0)
+        a_env = vibration.environment(case, t)
         figs[dname] = {}
         for m in MODES:
-            r = engine.simulate(ref, notch=m)
+            r = engine.simulate(ref, notch=m, a_env=a_env)
             ok = _check_run(r, f"step.{dname}.{m}", warnings)
             if ok:
                 sm = metrics.step_metrics(r.t, r.y, y_initial=0.0, reference=sign * st.amplitude, step_time=PREROLL_S)
@@ -328,9 +329,10 @@ def sine_analysis(case, engine: Engine, warnings: list):
         n = int(round((s.settle_cycles + s.cycles) / s.frequency * fs))
         t = (np.arange(n) + 1) / fs
         ref = s.amplitude * np.sin(2 * np.pi * s.frequency * t)
+        a_env = vibration.environment(case, t)
         figs[s.name] = {}
         for m in MODES:
-            r = engine.simulate(ref, notch=m)
+            r = engine.simulate(ref, notch=m, a_env=a_env)
             ok = _check_run(r, f"sine.{s.name}.{m}", warnings)
             fn = None if m == "off" else float(r.notch_hz[-1] if r.ok else np.nan)
             if ok:

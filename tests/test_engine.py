@@ -1,0 +1,187 @@
+"""The closed-loop engine against independent references.
+
+- ``scipy.integrate.solve_ivp`` (Radau, rtol 1e-9) on the same plant right-hand side, with the
+  controller, delay and ZOH stepped in Python: open loop and closed loop, 1e-4 relative in y;
+- the compiled kernel against the pure-Python fallback (a subprocess with ``SHAKECLI_NO_JIT=1``):
+  1e-9;
+- the linearised closed loop (the frequency view of the same plant) against small-amplitude sines
+  through the nonlinear loop: within 0.5 dB;
+- limits: a symmetric cylinder without load steps the same way out and back.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tomllib
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from shakecli.analyses import linear_loop, loop_responses, notch_design
+from shakecli.case import resolve
+from shakecli.engine import Engine
+from shakecli.model.plant import S_Y
+
+from conftest import CASES
+
+
+def paper_doc(**over):
+    doc = tomllib.loads((CASES / "paper-14mpa.toml").read_text())
+    for key, val in over.items():
+        *sec, name = key.split(".")
+        d = doc
+        for s in sec:
+            d = d.setdefault(s, {})
+        d[name] = val
+    return doc
+
+
+def quiet_case(**over):
+    """The paper case without sensor noise (deterministic references)."""
+    over = {"sensors.displacement_noise": 0.0, "sensors.acceleration_noise": 0.0, **over}
+    return resolve(paper_doc(**over), "paper-quiet")
+
+
+def radau_reference(engine: Engine, ref, open_loop=False):
+    """The engine's loop stepped in Python, the plant integrated by Radau between samples."""
+    x, i0 = engine.equilibrium()
+    ct = engine.case.controller
+    bias = 0.0 if open_loop else i0 / ct.amplifier_gain
+    d = ct.computation_delay
+    buf = [bias] * (d + 1)
+    atol = 1e-12 * np.array([1, 1e3, 1e9, 1, 1e3, 1e9, 1e9, 1, 1])
+    ys = []
+    for k in range(len(ref)):
+        u = ref[k] if open_loop else ct.kp * (ref[k] - x[S_Y]) + bias
+        buf = [u] + buf[:-1]
+        i = buf[d] * (1.0 if open_loop else ct.amplifier_gain)
+        i = min(max(i, -ct.current_limit), ct.current_limit)
+        sol = solve_ivp(lambda t, z: engine.plant.rhs(z, i), (0.0, engine.Ts), x, method="Radau", rtol=1e-9, atol=atol)
+        x = sol.y[:, -1]
+        ys.append(x[S_Y])
+    return np.array(ys)
+
+
+@pytest.mark.kernel
+def test_closed_loop_step_matches_radau():
+    case = quiet_case()
+    eng = Engine(case)
+    n = 250
+    ref = np.full(n, 1e-3)
+    ref[:3] = 0.0
+    r = eng.simulate(ref)
+    assert r.ok
+    y_ref = radau_reference(eng, ref)
+    err = np.max(np.abs(r.y - y_ref)) / np.max(np.abs(y_ref))
+    assert err < 1e-4, err
+
+
+@pytest.mark.kernel
+def test_open_loop_current_sine_matches_radau():
+    case = quiet_case()
+    eng = Engine(case)
+    _, i0 = eng.equilibrium()
+    n = 250
+    cur = i0 + 3e-3 * np.sin(2 * np.pi * 40.0 * np.arange(n) / eng.fs)
+    r = eng.simulate(cur, open_loop=True)
+    assert r.ok
+    y_ref = radau_reference(eng, cur, open_loop=True)
+    err = np.max(np.abs(r.y - y_ref)) / np.max(np.abs(y_ref))
+    assert err < 1e-4, err
+
+
+def _fallback_script():
+    return r"""
+import json, sys, numpy as np
+sys.path.insert(0, sys.argv[1])
+from test_engine import quiet_case
+from shakecli import _jit
+from shakecli.engine import Engine
+assert _jit.BACKEND == sys.argv[2], _jit.BACKEND
+case = quiet_case()
+eng = Engine(case)
+t = np.arange(600) / eng.fs
+ref = 1e-3 * np.sin(2 * np.pi * 5 * t)
+out = {}
+for mode in ("off", "fixed", "adaptive"):
+    r = eng.simulate(ref, notch=mode)
+    out[mode] = [r.y.tolist(), r.i.tolist()]
+print(json.dumps(out))
+"""
+
+
+@pytest.mark.skipif(os.environ.get("SHAKECLI_NO_JIT") == "1", reason="compares the two paths itself")
+def test_compiled_and_fallback_agree():
+    here = os.path.dirname(__file__)
+    res = {}
+    for backend, flag in (("numba", "0"), ("python", "1")):
+        env = dict(os.environ, SHAKECLI_NO_JIT=flag)
+        p = subprocess.run([sys.executable, "-c", _fallback_script(), here, backend], env=env,
+                           capture_output=True, text=True, timeout=600)
+        assert p.returncode == 0, p.stderr[-3000:]
+        res[backend] = json.loads(p.stdout.strip().splitlines()[-1])
+    for mode in ("off", "fixed"):
+        a = np.array(res["numba"][mode][0])
+        b = np.array(res["python"][mode][0])
+        assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(a)), mode
+
+
+def _gain_at(t, x, f, t0):
+    k = t >= t0
+    tt, xx = t[k], x[k]
+    n_cyc = int((tt[-1] - tt[0]) * f)
+    m = int(round(n_cyc / f / (tt[1] - tt[0])))
+    tt, xx = tt[:m], xx[:m]
+    return 2 * np.mean(xx * np.exp(-2j * np.pi * f * tt))
+
+
+@pytest.mark.kernel
+@pytest.mark.parametrize("f_hz", [2.0, 10.0, 30.0])
+def test_small_sine_matches_linearised_closed_loop(f_hz):
+    """A 0.2 µm sine about standstill (velocities far below the friction smoothing velocity, so
+    the loop stays in its linear range) through the nonlinear loop with the fixed notch."""
+    case = quiet_case()
+    eng = Engine(case)
+    amp = 2e-7
+    T = max(1.0, 8.0 / f_hz) + 0.5
+    t = (np.arange(int(T * eng.fs)) + 1) / eng.fs
+    ref = amp * np.sin(2 * np.pi * f_hz * t)
+    r = eng.simulate(ref, notch="fixed")
+    assert r.ok
+    y0 = eng.equilibrium()[0][S_Y]
+    g_nl = _gain_at(r.t, r.y - y0, f_hz, 0.5) / _gain_at(t, ref, f_hz, 0.5)
+    lin = eng.plant.linearize(op=eng.plant.standstill())
+    loop = linear_loop(case, lin, notch_design(case, case.notch.fixed_frequency))
+    T_lin = loop_responses(case, loop, np.array([f_hz]))["T"][0]
+    assert loop.stable
+    assert abs(20 * np.log10(abs(g_nl)) - 20 * np.log10(abs(T_lin))) < 0.5
+
+
+@pytest.mark.kernel
+def test_symmetric_cylinder_steps_alike_out_and_back():
+    case = quiet_case(**{"cylinder.area_ratio": 1.0, "operating.load_pressure": 0.0,
+                         "load.coulomb_friction": 0.0})
+    eng = Engine(case)
+    n = 2000
+    ref = np.full(n, 1e-3)
+    ref[:10] = 0.0
+    up = eng.simulate(ref, notch="fixed")
+    down = eng.simulate(-ref, notch="fixed")
+    assert up.ok and down.ok
+    assert np.max(np.abs(up.y + down.y)) < 1e-6 * np.max(np.abs(up.y))
+
+
+def test_divergence_is_reported_not_nan():
+    """A valve mounted on the table the wrong way round (κ = −1) with a large armature
+    unbalance closes an unstable inertial loop (MODEL.md §4): the run stops with a status when
+    the table leaves the stroke, with finite samples up to there — not NaN plots."""
+    case = quiet_case(**{"vibration.coupling": -1.0, "valve.torque_motor.armature_unbalance": 2e-3})
+    eng = Engine(case)
+    r = eng.simulate(np.full(20000, 1e-3), notch="fixed")
+    assert not r.ok
+    assert "left the cylinder stroke at t =" in r.message
+    tr = r.trimmed()
+    assert np.all(np.isfinite(tr.y))
