@@ -1,4 +1,261 @@
-"""`shakecli notch ...` sub-commands (placeholder until the notch module lands)."""
-import typer
+"""`shakecli notch design` and `shakecli notch track` (INTERFACE.md section 1).
 
-notch_app = typer.Typer(no_args_is_help=True)
+Thin edge over :mod:`shakecli.notch`: options are parsed here, the work is done by
+:func:`shakecli.notch.design_from_bandwidth`, :func:`shakecli.notch.design_from_rejection` and
+:func:`shakecli.notch.track`. Human output goes to stderr, ``--json`` to stdout.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+from rich.markup import escape
+from rich.table import Table
+
+from shakecli.cli_common import err_console, guarded, print_json
+from shakecli.errors import DataError
+
+notch_app = typer.Typer(no_args_is_help=True, add_completion=False,
+                        help="Design notch filters and track a notch frequency on data.")
+
+
+def _design(fs, f0, bandwidth, uncertainty, rejection, centre):
+    from shakecli.notch import NotchOptionError, design_from_bandwidth, design_from_rejection
+
+    if bandwidth is not None and (uncertainty is not None or rejection is not None):
+        raise NotchOptionError("--bandwidth", "give either --bandwidth or --uncertainty with --rejection, not both")
+    if bandwidth is not None:
+        if centre:
+            raise NotchOptionError("--centre", "applies to --uncertainty/--rejection designs only")
+        return design_from_bandwidth(fs, f0, bandwidth), None
+    if uncertainty is None and rejection is None:
+        raise NotchOptionError("--bandwidth", "give --bandwidth, or --uncertainty with --rejection")
+    if uncertainty is None:
+        raise NotchOptionError("--uncertainty", "is required with --rejection")
+    if rejection is None:
+        raise NotchOptionError("--rejection", "is required with --uncertainty")
+    return design_from_rejection(fs, f0, uncertainty, rejection, centre=centre), float(rejection)
+
+
+def _escaped(add_row):
+    def add(*cells):
+        return add_row(*(escape(c) for c in cells))
+    return add
+
+
+def _fmt(x: float, spec: str = ".6g") -> str:
+    return "-inf" if x == -math.inf else ("nan" if x != x else format(x, spec))
+
+
+@notch_app.command("design")
+@guarded
+def design(
+    fs: float = typer.Option(..., "--fs", help="Sample rate [Hz]."),
+    f0: float = typer.Option(..., "--f0", help="Notch frequency (estimate) [Hz]."),
+    bandwidth: Optional[float] = typer.Option(None, "--bandwidth", help="-3 dB width [Hz]."),
+    uncertainty: Optional[float] = typer.Option(None, "--uncertainty",
+                                                help="Frequency uncertainty band (full width) [Hz]; with --rejection."),
+    rejection: Optional[float] = typer.Option(None, "--rejection",
+                                              help="Required rejection over the uncertainty band (JSR) [dB]."),
+    centre: bool = typer.Option(False, "--centre/--no-centre",
+                                help="Shift beta so that the rejection band is centred on --f0 (the zero then "
+                                     "lies slightly below it)."),
+    at: Optional[List[float]] = typer.Option(None, "--at", help="Frequency [Hz] at which to report gain and phase "
+                                                                "(repeatable). Default: f0/2, the -3 dB edges, f0, 2 f0."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON on stdout."),
+):
+    """Print alpha, beta, the biquad coefficients, the -3 dB width and the gain and phase at
+    --at frequencies (MODEL.md section 6)."""
+    from shakecli.notch import NotchOptionError
+
+    d, jsr = _design(fs, f0, bandwidth, uncertainty, rejection, centre)
+    if at:
+        freqs = []
+        for f in at:
+            if not (math.isfinite(f) and 0.0 <= f <= 0.5 * d.fs):
+                raise NotchOptionError("--at", f"must lie within [0, fs/2] = [0, {0.5 * d.fs:g}] Hz, got {f:g} Hz")
+            freqs.append(float(f))
+    else:
+        e1, e2 = d.rejection_band_hz(10.0 * math.log10(2.0))
+        freqs = [f for f in (0.5 * d.f0, e1, d.f0, e2, 2.0 * d.f0) if f <= 0.5 * d.fs]
+    gain = d.gain_db(freqs)
+    phase = d.phase_deg(freqs)
+    lag = d.phase_lag_deg(freqs)
+    s1, c1, s2, c2 = d.rotations
+    out = {
+        "alpha": d.alpha,
+        "beta": d.beta,
+        "b": d.b.tolist(),
+        "a": d.a.tolist(),
+        "bandwidth_3db_hz": d.bandwidth_3db_hz,
+        "response": [{"frequency_hz": f, "gain_db": float(g), "phase_deg": float(p), "phase_lag_deg": float(q)}
+                     for f, g, p, q in zip(freqs, gain, phase, lag)],
+        "fs_hz": d.fs,
+        "f0_hz": d.f0,
+        "group_delay_dc_s": d.group_delay_dc_s,
+        "band_3db_hz": list(d.rejection_band_hz(10.0 * math.log10(2.0))),
+        "lattice": {"s1": s1, "c1": c1, "s2": s2, "c2": c2},
+    }
+    if jsr is not None:
+        out["rejection_db"] = jsr
+        out["uncertainty_hz"] = float(uncertainty)
+        out["rejection_band_hz"] = list(d.rejection_band_hz(jsr))
+        out["centred"] = bool(centre)
+    if as_json:
+        print_json(out)
+        return
+    t = Table(title=escape(f"lattice notch, fs = {d.fs:g} Hz, f0 = {d.f0:.6g} Hz"))
+    t.add_column("quantity")
+    t.add_column("value")
+    t.add_row = _escaped(t.add_row)
+    t.add_row("alpha", f"{d.alpha:.12f}")
+    t.add_row("beta", f"{d.beta:.12f}")
+    t.add_row("b (z^-1)", "[" + ", ".join(f"{v:.12g}" for v in d.b) + "]")
+    t.add_row("a (z^-1)", "[" + ", ".join(f"{v:.12g}" for v in d.a) + "]")
+    t.add_row("-3 dB width [Hz]", f"{d.bandwidth_3db_hz:.6g}")
+    e1, e2 = out["band_3db_hz"]
+    t.add_row("-3 dB band [Hz]", f"{e1:.6g} .. {e2:.6g}")
+    if jsr is not None:
+        r1, r2 = out["rejection_band_hz"]
+        t.add_row(f"|H| <= -{jsr:g} dB band [Hz]", f"{r1:.6g} .. {r2:.6g}" + (" (centred)" if centre else ""))
+    t.add_row("group delay at DC [ms]", f"{1e3 * d.group_delay_dc_s:.6g}")
+    err_console.print(t)
+    r = Table(title="response")
+    for col in ("frequency [Hz]", "gain [dB]", "phase [deg]", "phase lag [deg]"):
+        r.add_column(escape(col), justify="right")
+    for row in out["response"]:
+        r.add_row(_fmt(row["frequency_hz"]), _fmt(row["gain_db"], ".4f"), _fmt(row["phase_deg"], ".4f"),
+                  _fmt(row["phase_lag_deg"], ".4f"))
+    err_console.print(r)
+
+
+# ------------------------------------------------------------------------------------------
+def read_signal_csv(path: Path, time_column: Optional[str], signal_column: Optional[str],
+                    adapt_column: Optional[str] = None):
+    """Read a recorded signal: a time column [s] and a signal column (and optionally a separate
+    adaptation column). Returns ``(t, u, v, fs)``; ``v`` is None when no adaptation column.
+
+    Raises
+    ------
+    DataError
+        Missing file or column, fewer than 16 samples, non-finite or non-uniform time.
+    """
+    import numpy as np
+    import pandas as pd
+
+    if not path.is_file():
+        raise DataError(f"{path}: no such file")
+    try:
+        df = pd.read_csv(path)
+    except Exception as exc:  # noqa: BLE001 - any parse failure is bad input
+        raise DataError(f"{path}: cannot read CSV: {exc}") from None
+    cols = list(df.columns)
+    if len(cols) < 2 and (time_column is None or signal_column is None):
+        raise DataError(f"{path}: needs a time column and a signal column, found {cols}")
+    tc = time_column if time_column is not None else cols[0]
+    sc = signal_column if signal_column is not None else [c for c in cols if c != tc][0]
+    for key, c in (("--time-column", tc), ("--signal-column", sc), ("--adapt-column", adapt_column)):
+        if c is not None and c not in cols:
+            raise DataError(f"{path}: {key}: no column {c!r} (columns: {', '.join(map(str, cols))})")
+    try:
+        t = df[tc].to_numpy(dtype=float)
+        u = df[sc].to_numpy(dtype=float)
+        v = None if adapt_column is None else df[adapt_column].to_numpy(dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise DataError(f"{path}: non-numeric data: {exc}") from None
+    if t.size < 16:
+        raise DataError(f"{path}: needs at least 16 samples, got {t.size}")
+    if not np.all(np.isfinite(t)):
+        raise DataError(f"{path}: {tc}: time values must be finite")
+    dt = np.diff(t)
+    step = float(np.median(dt))
+    if not step > 0.0 or np.max(np.abs(dt - step)) > 1e-3 * step:
+        raise DataError(f"{path}: {tc}: time must increase with a uniform step (median step {step:g} s)")
+    return t, u, v, 1.0 / step
+
+
+@notch_app.command("track")
+@guarded
+def track_cmd(
+    data: Path = typer.Argument(..., help="CSV with a time column [s] and a signal column."),
+    f_init: float = typer.Option(..., "--f-init", help="Initial notch frequency [Hz]."),
+    time_column: Optional[str] = typer.Option(None, "--time-column", help="Time column [s] (default: the first)."),
+    signal_column: Optional[str] = typer.Option(None, "--signal-column",
+                                                help="Signal column (default: the first other column)."),
+    adapt_column: Optional[str] = typer.Option(None, "--adapt-column",
+                                               help="Separate adaptation signal (default: the signal itself)."),
+    algorithm: str = typer.Option("regalia", "--algorithm", help="regalia | least-squares | joint-process."),
+    f_min: float = typer.Option(20.0, "--f-min", help="Lower clamp and band-pass edge [Hz]."),
+    f_max: float = typer.Option(200.0, "--f-max", help="Upper clamp and band-pass edge [Hz]."),
+    step_size: float = typer.Option(2e-3, "--step-size", help="Adaptation rate per sample [-]."),
+    forgetting: float = typer.Option(0.995, "--forgetting", help="Forgetting factor of the power estimates [-]."),
+    bandwidth: Optional[float] = typer.Option(None, "--bandwidth", help="-3 dB width [Hz] (default 10)."),
+    uncertainty: Optional[float] = typer.Option(None, "--uncertainty", help="Width from an uncertainty band [Hz] ..."),
+    rejection: Optional[float] = typer.Option(None, "--rejection", help="... and a rejection [dB]."),
+    warmup: float = typer.Option(0.1, "--warmup", help="Warm-up / hold before adapting [s]."),
+    freeze_ratio: Optional[float] = typer.Option(None, "--freeze-ratio",
+                                                 help="Narrow-band power ratio below which adaptation freezes "
+                                                      "(default 1.5 x the white-noise ratio)."),
+    slew: float = typer.Option(100.0, "--slew", help="Slew limit of the centre frequency [Hz/s]."),
+    bandpass: bool = typer.Option(True, "--bandpass/--no-bandpass", help="Band-pass the adaptation input."),
+    sections: int = typer.Option(1, "--sections", help="Number of cascaded sections."),
+    f_init_more: Optional[List[float]] = typer.Option(None, "--f-init-more",
+                                                      help="Initial frequency of sections 2.. [Hz] (repeatable)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write time_s, f0_hz (f0_hz_2, ...), notch_output CSV."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
+):
+    """Run an adaptive notch over a recorded signal and write its frequency estimate."""
+    import numpy as np
+
+    from shakecli.notch import TrackerConfig, track
+
+    t, u, v, fs = read_signal_csv(data, time_column, signal_column, adapt_column)
+    cfg = TrackerConfig(fs=fs, f_init=f_init, f_min=f_min, f_max=f_max, algorithm=algorithm,
+                        bandwidth_hz=bandwidth, uncertainty_hz=uncertainty, rejection_db=rejection,
+                        step_size=step_size, forgetting=forgetting, warmup_s=warmup,
+                        freeze_ratio=freeze_ratio, slew_hz_per_s=slew, bandpass=bandpass,
+                        sections=sections, f_init_sections=tuple(f_init_more or ()))
+    res = track(cfg, u, v)
+    f = res.f0_hz
+    n = f.shape[0]
+    tail = slice(max(0, n - int(round(fs))), n)  # the last second (or the whole record)
+    final = f[-1]
+    settle = []
+    for k in range(f.shape[1]):
+        far = np.abs(f[:, k] - final[k]) > 0.005 * final[k]
+        idx = np.flatnonzero(far)
+        settle.append(0.0 if idx.size == 0 else float(t[idx[-1] + 1] - t[0]) if idx[-1] + 1 < n else None)
+    summary = {
+        "file": str(data),
+        "algorithm": algorithm,
+        "fs_hz": fs,
+        "samples": int(n),
+        "duration_s": float(n / fs),
+        "sections": int(sections),
+        "f_init_hz": list(cfg.initial_frequencies),
+        "f0_final_hz": final.tolist(),
+        "f0_mean_last_s_hz": f[tail].mean(axis=0).tolist(),
+        "f0_std_last_s_hz": f[tail].std(axis=0).tolist(),
+        "f0_min_hz": f.min(axis=0).tolist(),
+        "f0_max_hz": f.max(axis=0).tolist(),
+        "settling_time_s": settle,
+        "freeze_ratio": cfg.freeze_ratio_value,
+        "resets": int(res.resets),
+        "out": None if out is None else str(out),
+    }
+    if out is not None:
+        names = ["time_s", "f0_hz"] + [f"f0_hz_{k + 1}" for k in range(1, f.shape[1])] + ["notch_output"]
+        table = np.column_stack([t, f, res.y])
+        try:
+            np.savetxt(out, table, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
+        except OSError as exc:
+            raise DataError(f"{out}: cannot write: {exc}") from None
+    err_console.print(
+        f"{data}: {algorithm}, {n} samples at {fs:g} Hz; f0 {', '.join(f'{a:g}' for a in cfg.initial_frequencies)} Hz"
+        f" -> {', '.join(f'{a:.4f}' for a in final)} Hz (last second {', '.join(f'{m:.4f} +- {s:.4f}' for m, s in zip(summary['f0_mean_last_s_hz'], summary['f0_std_last_s_hz']))} Hz);"
+        f" settled (within 0.5 % of final) after {', '.join('never' if s is None else f'{s:.3f} s' for s in settle)};"
+        f" resets {res.resets}" + (f"; wrote {out}" if out is not None else ""))
+    if as_json:
+        print_json(summary)

@@ -222,8 +222,10 @@ class NotchDesign:
             return 10.0 * np.log10(r * r / (r * r + x * x))
 
     def phase_deg(self, f_hz) -> np.ndarray:
-        """``arg H`` [deg] at ``f_hz`` [Hz]: negative (lag) below f0, positive above."""
-        return np.degrees(np.angle(self.response(f_hz)))
+        """``arg H`` [deg] at ``f_hz`` [Hz]: negative (lag) below f0, positive above, NaN at the
+        zero itself (undefined)."""
+        r, x = self._rx(f_hz)
+        return np.where(r == 0.0, np.nan, np.degrees(np.angle(r / (r + 1j * x))))
 
     def phase_lag_deg(self, f_hz) -> np.ndarray:
         """Phase lag ``phi = atan[(1-alpha) sin w / ((1+alpha)(cos w - beta))]`` [deg].
@@ -461,9 +463,13 @@ class TrackerConfig:
         Adaptation starts, and resumes after every freeze, only once the conditions to adapt
         (narrow-band and steady power, below) have held without a break for ``warmup_s``;
         this is the warm-up after the start or a reset. [s]
-    freeze_ratio : float
-        Adapt only while the narrow-band power (the band-pass complement of the section's
-        notch) exceeds ``freeze_ratio`` times the total power of its adaptation input. [-]
+    freeze_ratio : float, optional
+        Adapt only while the narrow-band power (the band-pass complement ``w - y`` of the
+        section's notch) exceeds ``freeze_ratio`` times the total power ``P_tot`` of its
+        adaptation input [-]. Default: 1.5 x :meth:`white_noise_ratio` (about 0.11 for a 10 Hz
+        notch in 20-200 Hz), so that broadband noise alone does not steer the notch. A tone at
+        ``delta`` from the centre gives ``1/(1 + (2 delta/B)^2)``: the capture range is
+        ``|delta| < (B/2) sqrt(1/freeze_ratio - 1)`` (about +-14 Hz for B = 10 Hz).
     steady_ratio, steady_s : float
         Adapt only while the total power of the adaptation input (time constant
         ``1/((1 - forgetting) fs)``) is within a factor ``steady_ratio`` [-] of its slow
@@ -504,7 +510,7 @@ class TrackerConfig:
     step_size: float = 2e-3
     forgetting: float = 0.995
     warmup_s: float = 0.1
-    freeze_ratio: float = 0.11
+    freeze_ratio: Optional[float] = None
     steady_ratio: float = 2.0
     steady_s: float = 0.4
     slew_hz_per_s: float = 100.0
@@ -556,11 +562,10 @@ class TrackerConfig:
         lam = _finite("--forgetting", self.forgetting)
         if not 0.0 < lam < 1.0:
             raise NotchOptionError("--forgetting", f"must lie strictly between 0 and 1, got {lam:g}")
-        for key, val in (("--warmup", self.warmup_s), ("--freeze-ratio", self.freeze_ratio)):
-            if _finite(key, val) < 0.0:
-                raise NotchOptionError(key, f"must not be negative, got {val:g}")
-        if _finite("--freeze-ratio", self.freeze_ratio) >= 1.0:
-            raise NotchOptionError("--freeze-ratio", f"must be below 1, got {self.freeze_ratio:g}")
+        if _finite("--warmup", self.warmup_s) < 0.0:
+            raise NotchOptionError("--warmup", f"must not be negative, got {self.warmup_s:g} s")
+        if self.freeze_ratio is not None and not 0.0 <= _finite("--freeze-ratio", self.freeze_ratio) < 1.0:
+            raise NotchOptionError("--freeze-ratio", f"must lie in [0, 1), got {self.freeze_ratio:g}")
         if _finite("--steady-ratio", self.steady_ratio) < 1.0:
             raise NotchOptionError("--steady-ratio", f"must be at least 1, got {self.steady_ratio:g}")
         if _finite("--steady-time", self.steady_s) <= 0.0:
@@ -599,6 +604,37 @@ class TrackerConfig:
             return (float(self.f_init),) + self.f_init_sections
         step = 3.0 * max(self.separation, 1.0) * self.design(self.f_init).bandwidth_3db_hz
         return tuple(float(self.f_init) + i * step for i in range(self.sections))
+
+    def white_noise_ratio(self) -> float:
+        """Narrow-band-to-total power ratio that white noise alone gives [-].
+
+        Notes
+        -----
+        ``r_w = max_f0 int |1 - H_f0|^2 |G|^2 df / int |G|^2 df`` over 0..fs/2, with ``G`` the
+        adaptation band-pass (1 if ``bandpass`` is off) and ``f0`` on 16 centres spread
+        logarithmically over ``[f_min, f_max]``.
+        """
+        f = np.linspace(0.0, 0.5 * self.fs, 1 << 15)
+        if self.bandpass:
+            from scipy.signal import sosfreqz
+
+            _, g = sosfreqz(_bandpass_sos(self.fs, self.f_min, self.f_max), worN=f, fs=self.fs)
+            g2 = np.abs(g) ** 2
+        else:
+            g2 = np.ones_like(f)
+        den = np.trapezoid(g2, f)
+        best = 0.0
+        for f0 in np.geomspace(self.f_min, self.f_max, 16):
+            nb = np.abs(1.0 - self.design(f0).response(f)) ** 2
+            best = max(best, float(np.trapezoid(nb * g2, f) / den))
+        return best
+
+    @property
+    def freeze_ratio_value(self) -> float:
+        """The freeze ratio in use: ``freeze_ratio`` or 1.5 x :meth:`white_noise_ratio` [-]."""
+        if self.freeze_ratio is not None:
+            return float(self.freeze_ratio)
+        return min(0.9, 1.5 * self.white_noise_ratio())
 
     def design(self, f0: float) -> NotchDesign:
         """The fixed notch of one section centred on ``f0`` [Hz] with this width."""
@@ -646,7 +682,7 @@ def tracker_arrays(cfg: TrackerConfig) -> Tuple[np.ndarray, np.ndarray]:
     params[_k.P_MU] = mu
     params[_k.P_LAM] = float(cfg.forgetting)
     params[_k.P_WARM] = round(cfg.warmup_s * fs)
-    params[_k.P_FREEZE] = float(cfg.freeze_ratio)
+    params[_k.P_FREEZE] = cfg.freeze_ratio_value
     params[_k.P_LAMS] = math.exp(-1.0 / (cfg.steady_s * fs))
     params[_k.P_STEADY] = float(cfg.steady_ratio)
     params[_k.P_SLEW] = 2 * math.pi * cfg.slew_hz_per_s / fs / fs

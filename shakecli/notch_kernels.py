@@ -456,8 +456,8 @@ def notch_step(params, state, u, v):
                 g = 1.5 - 0.5 * (ocn * ocn + osn * osn)
                 state[o + SS_OC] = ocn * g
                 state[o + SS_OS] = osn * g
-            if not math.isfinite(wn):
-                ok = False
+            if not (math.isfinite(wn) and math.isfinite(ptot) and math.isfinite(pslow)):
+                ok = False  # a non-finite estimate or power (e.g. an overflow): reset
                 break
             if active and wn != w:
                 if wn > w + slew:
