@@ -530,3 +530,58 @@ def test_parameter_vector_carries_the_case_in_si():
     assert plant.param("k_i") == pytest.approx(0.35e-3 / 0.040)
     assert plant.p.dtype == np.float64 and plant.p.shape == (len(PARAM_NAMES),)
     assert plant.param("C_ip") == 5e-13 and plant.param("C_ep") == 0.0
+
+
+# ------------------------------------------------------------------------------------------
+# telling the hydraulic mode from the valve's modes
+# ------------------------------------------------------------------------------------------
+@pytest.mark.kernel
+@pytest.mark.parametrize("mass", ["100 kg", "200 kg", "400 kg"])
+def test_hydraulic_mode_is_not_mistaken_for_a_slower_valve_mode(mass):
+    """With a light table the hydraulic mode (sqrt(K_h/m_t), 87 Hz at 100 kg) lies above the
+    two-stage valve's own 60 Hz pair. The mode reported is still the hydraulic one: the one
+    that lives in p_1, p_2 and y' (participation factors), not the lowest complex pair."""
+    case = case_with(**{"load.mass": mass})
+    plant = Plant.from_case(case)
+    cy = case.cylinder
+    K_h = cyl.kh_general(case.fluid.bulk_modulus, cy.piston_area, cy.area_ratio * cy.piston_area,
+                         cy.chamber_volume_1, cy.chamber_volume_2)
+    f_h = math.sqrt(K_h / case.load.mass) / TWO_PI
+    lin = plant.linearize(1)
+    labels = list(lin.state_labels)
+    valve = [labels.index(n) for n in ("theta", "theta_dot", "x_v", "x_v_dot")]
+    A = np.asarray(lin.A)
+    valve_pairs = [p for p in np.linalg.eigvals(A[np.ix_(valve, valve)]) if p.imag > 0]  # kappa = 0: block triangular
+    f_valve = min(abs(p) for p in valve_pairs) / TWO_PI
+    f_lin, z_lin = hydraulic_mode(lin)
+    print(f"\nm_t = {mass}: hydraulic {f_lin:.2f} Hz (sqrt(K_h/m_t) = {f_h:.2f} Hz), zeta {z_lin:.4f}; "
+          f"lowest valve pair {f_valve:.1f} Hz")
+    assert f_lin == pytest.approx(f_h, rel=0.01)
+    assert 0 < z_lin < 0.1
+    if case.load.mass < 250:
+        assert f_valve < f_lin  # the case the old "lowest pair" rule got wrong
+
+
+@pytest.mark.kernel
+def test_hydraulic_mode_with_a_catalog_valve_slower_than_the_cylinder():
+    case = _symmetric_fast_valve_case(**{"valve.catalog.natural_frequency": "30 Hz"})
+    plant = Plant.from_case(case)
+    f_h = math.sqrt(4 * case.fluid.bulk_modulus * case.cylinder.piston_area ** 2
+                    / (case.cylinder.volume_extend * case.load.mass)) / TWO_PI
+    f_lin, _ = hydraulic_mode(plant.linearize(1))
+    assert f_lin == pytest.approx(f_h, rel=0.01)
+    assert f_lin > 50
+
+
+@pytest.mark.kernel
+def test_valve_on_the_table_sign_of_the_inertial_loop():
+    """MODEL.md §4: a valve mounted on the moving table (κ ≠ 0, armature unbalance 5e-5 kg·m)
+    closes an inertial loop — harmless with κ = +1, unstable with κ = −1 on the prototype. The
+    linearised open-loop plant of the paper case shows the same: the hydraulic mode's damping
+    rises with κ = +1 and turns negative with κ = −1."""
+    z = {}
+    for kappa in (-1.0, 0.0, 1.0):
+        plant = Plant.from_case(case_with(**{"vibration.coupling": kappa}))
+        z[kappa] = hydraulic_mode(plant.linearize(1))[1]
+    print(f"\nhydraulic damping, paper case extending: kappa -1: {z[-1.0]:.4f}, 0: {z[0.0]:.4f}, +1: {z[1.0]:.4f}")
+    assert z[1.0] > z[0.0] > 0 > z[-1.0]

@@ -401,13 +401,42 @@ class Plant:
                           states=[STATE_NAMES[s] for s in act], name=f"plant_{'extend' if op.direction > 0 else 'retract'}")
 
 
+#: States of the hydraulic (oil column + table) mode, by which it is told from the valve's modes.
+HYDRAULIC_STATES = ("p_1", "p_2", "y_dot")
+
+
 def hydraulic_mode(sys) -> tuple[float, float]:
-    """Natural frequency [Hz] and damping ratio of the hydraulic mode of a linear plant:
-    the complex pole pair of current → table displacement with the lowest frequency above 1 Hz."""
-    poles = np.linalg.eigvals(np.asarray(sys.A))
-    cands = [pz for pz in poles if pz.imag > 0 and abs(pz) > 2 * math.pi * 1.0]
+    """Natural frequency [Hz] and damping ratio of the hydraulic mode of a linear plant.
+
+    The hydraulic mode is the complex pole pair (above 1 Hz) that lives in the chamber
+    pressures and the table velocity (:data:`HYDRAULIC_STATES`): its participation factors
+    ``|v_ik w_ki|`` (right and left eigenvectors) in those states sum to at least one half.
+    The valve's own modes (armature, spool, catalog lag) participate there not at all while
+    the valve does not feel the table (κ = 0), whatever their frequency, so a valve mode below
+    the hydraulic one is not mistaken for it. Of several such pairs the lowest is taken; if
+    none reaches one half (strong κ coupling) the pair with the largest share is. A system
+    without state labels falls back to the lowest complex pair above 1 Hz.
+    """
+    A = np.asarray(sys.A)
+    poles, V = np.linalg.eig(A)
+    labels = list(getattr(sys, "state_labels", None) or [])
+    hyd = [k for k, name in enumerate(labels) if name in HYDRAULIC_STATES]
+    try:
+        W = np.linalg.inv(V)  # rows are the left eigenvectors, W V = I
+    except np.linalg.LinAlgError:
+        W = None
+    cands = []
+    for k, pz in enumerate(poles):
+        if pz.imag <= 0 or abs(pz) <= 2 * math.pi * 1.0:
+            continue
+        share = 1.0
+        if hyd and W is not None:
+            part = np.abs(V[:, k] * W[k, :])
+            share = float(part[hyd].sum() / part.sum()) if part.sum() > 0 else 0.0
+        cands.append((share, pz))
     if not cands:
         return float("nan"), float("nan")
-    pz = min(cands, key=abs)
+    hydraulic = [pz for share, pz in cands if share >= 0.5]
+    pz = min(hydraulic, key=abs) if hydraulic else max(cands, key=lambda c: c[0])[1]
     wn = abs(pz)
     return wn / (2 * math.pi), -pz.real / wn
