@@ -209,7 +209,7 @@ CRITERIA: dict[str, tuple[str, str]] = {
     "settling_max": ("time", "Largest 2 % settling time, adaptive notch, each direction."),
     "bandwidth_min": ("frequency", "Smallest -3 dB bandwidth of the closed loop, adaptive notch."),
     "gain_margin_min": ("db", "Smallest gain margin, adaptive notch."),
-    "phase_margin_min": ("dimensionless", "Smallest phase margin in degrees, adaptive notch."),
+    "phase_margin_min": ("angle_deg", "Smallest phase margin in degrees, adaptive notch."),
 }
 
 #: Reference figures the report compares against: name -> (results path, meaning)

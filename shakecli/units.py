@@ -7,7 +7,8 @@ Conventions beyond pint's defaults:
 
 - ``"g"`` on an acceleration key means standard gravity (9.80665 m/s^2), not gram, and
   ``"g^2/Hz"`` / ``"g²/Hz"`` on a PSD key means (standard gravity)^2 per hertz;
-- ``"dB"`` values are kept in dB (a float), ``"%"`` values become fractions (``"3 %"`` -> 0.03);
+- ``"dB"`` values are kept in dB (a float), ``"%"`` values become fractions (``"3 %"`` -> 0.03),
+  angles on an ``angle_deg`` key are kept in degrees (``"0.5 rad"`` -> 28.6);
 - a bare number is taken to be SI already; a bare numeric *string* (``"21"``) is refused on a
   dimensional key, because pint would read it as dimensionless;
 - a string must start with one number and hold no other: pint would read ``"21,5 MPa"`` as
@@ -63,6 +64,7 @@ DIMENSIONS: dict[str, tuple[str | None, str]] = {
     "frequency_rate": ("1 / [time] ** 2", "Hz/s"),
     "dimensionless": ("", "1"),
     "fraction": ("", "1"),  # accepts "3 %"
+    "angle_deg": ("", "deg"),  # an angle kept in degrees: "45 deg", "0.785 rad" or a number in degrees
     "db": (None, "dB"),  # accepts "40 dB" or a number in dB
 }
 
@@ -160,7 +162,11 @@ def to_si(value, dimension: str) -> float:
         )
     base = q.to_base_units()
     mag = base.magnitude
-    if dimension in ("dimensionless", "fraction"):
+    if dimension == "angle_deg":
+        if dict(base.unit_items()).get("radian", 0) != 1:
+            raise UnitError(f"{value!r} is not an angle; write degrees ('45 deg', or a number) or radians ('0.8 rad')")
+        mag = q.to("degree").magnitude
+    elif dimension in ("dimensionless", "fraction"):
         mag = q.to("dimensionless").magnitude
     elif dimension in ("frequency", "frequency_rate"):
         # Hz are cycles per second; pint's radian is dimensionless, so rad/s and rpm would

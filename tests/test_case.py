@@ -370,3 +370,19 @@ def test_sha256_and_file_identity():
     assert c.sha256 == hashlib.sha256(PAPER.read_bytes()).hexdigest()
     assert c.file == str(PAPER)
     assert c.name == "paper-14mpa"
+
+
+def test_criteria_convert_to_the_units_their_metrics_use():
+    doc = paper_doc()
+    doc["criteria"] = {"thd_max": "3 %", "attenuation_min": "30 dB", "settling_max": "250 ms",
+                       "bandwidth_min": "0.01 kHz", "phase_margin_min": "45 deg", "gain_margin_min": 6}
+    c = resolve(doc)
+    assert c.criteria == {"thd_max": pytest.approx(0.03), "attenuation_min": 30.0, "settling_max": pytest.approx(0.25),
+                          "bandwidth_min": pytest.approx(10.0), "phase_margin_min": pytest.approx(45.0),
+                          "gain_margin_min": 6.0}
+    doc["criteria"] = {"phase_margin_min": "0.5 rad"}
+    assert resolve(doc).criteria["phase_margin_min"] == pytest.approx(28.64788975654116)
+    doc["criteria"] = {"phase_margin_min": "45 Hz", "thd_max": "-3 %"}
+    reasons = {k: r for _, k, r in problems_of(doc)}
+    assert "dimension" in reasons["criteria.phase_margin_min"]
+    assert "negative" in reasons["criteria.thd_max"]

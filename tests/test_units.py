@@ -203,3 +203,16 @@ def test_unit_errors_are_input_errors_and_every_dimension_has_an_si_label():
                        ("kv", "1 A*s/m"), ("ka", "1 A*s^2/m"), ("psd_accel", "1 m^2/s^3"),
                        ("rot_damping", "1 N*m*s/rad"), ("frequency_rate", "1 Hz/s")]:
         assert to_si(text, name) == pytest.approx(1.0, rel=1e-12), name
+
+
+def test_angles_on_a_degree_key_are_kept_in_degrees():
+    # phase-margin criterion: degrees in, degrees out; pint's radian is dimensionless and would
+    # otherwise turn "45 deg" into 0.785 (read later as 0.785 degrees)
+    assert to_si("45 deg", "angle_deg") == pytest.approx(45.0, rel=1e-12)
+    assert to_si("45°", "angle_deg") == pytest.approx(45.0, rel=1e-12)
+    assert to_si(45, "angle_deg") == 45.0
+    assert to_si(f"{math.pi / 4} rad", "angle_deg") == pytest.approx(45.0, rel=1e-12)
+    with pytest.raises(UnitError, match="not an angle"):
+        to_si("45 %", "angle_deg")
+    with pytest.raises(UnitError, match="dimension"):
+        to_si("45 Hz", "angle_deg")
