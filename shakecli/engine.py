@@ -9,8 +9,9 @@ the valve equations (2.1)–(2.3) are linear in the valve states. The engine tak
 block of the complex-step Jacobian of the *same* :func:`shakecli.model.plant.plant_rhs` (and
 checks that it is state-independent), advances the valve exactly with its matrix exponential,
 and integrates the hydraulics and the table with RK4 on ``plant_rhs``. The step is therefore
-limited by the hydraulic dynamics only (tens to a few thousand rad/s), not by the valve: two
-sub-steps per 5 kHz sample keep ``h |λ_hyd| ≲ 0.4``, well inside RK4's stability region (2.78).
+limited by the hydraulic dynamics only (tens to a few thousand rad/s), not by the valve. The
+sub-steps per sample are chosen by :func:`stable_substeps` (one at 5 kHz for the paper case)
+so that ``h ρ(J_hyd) ≤ 2`` over the whole stroke, inside RK4's stability region (2.79).
 """
 from __future__ import annotations
 
@@ -73,6 +74,27 @@ def valve_propagator(plant: Plant, h: float) -> ValvePropagator:
     Phi_h, Gam_h = disc(h)
     Phi_2, Gam_2 = disc(h / 2)
     return ValvePropagator(vidx, Phi_h, Gam_h, Phi_2, Gam_2)
+
+
+def stable_substeps(plant: Plant, Ts: float, limit: float = 2.0) -> int:
+    """Sub-steps per sample that keep RK4 on the hydraulics inside its stability region.
+
+    Bounds the spectral radius of the hydraulic/table block over the whole stroke by the largest
+    of: the pressure modes ``β_e (g_lam + 2 K_c + C_ip + C_ep) / V_lo`` (``g_lam`` the laminar
+    slope of a fully open orifice at Δp → 0, ``V_lo`` the smallest chamber volume in the stroke),
+    the friction-smoothing rate ``(B_p + F_s / v_eps) / m_t`` and the hydraulic mode
+    ``sqrt(β_e (A_1²/V_lo,1 + A_2²/V_lo,2) / m_t)``; returns ``ceil(Ts ρ / limit)`` (RK4's
+    real-axis limit is 2.79; ``limit = 2`` leaves a margin).
+    """
+    g = plant.param
+    y_half = 0.5 * plant.case_stroke if hasattr(plant, "case_stroke") else 0.0
+    V1 = max(g("V_10") - g("A_1") * y_half, g("V_min"))
+    V2 = max(g("V_20") - g("A_2") * y_half, g("V_min"))
+    g_lam = g("C_d") * g("W") * g("x_vmax") * math.sqrt(2.0 / g("rho")) / math.sqrt(g("dp_lam"))
+    lam_p = g("beta_e") * (g_lam + 2 * g("K_c") + g("C_ip") + g("C_ep")) / min(V1, V2)
+    lam_f = (g("B_p") + g("F_s") / g("v_eps")) / g("m_t")
+    w_h = math.sqrt(g("beta_e") * (g("A_1") ** 2 / V1 + g("A_2") ** 2 / V2) / g("m_t"))
+    return max(1, math.ceil(Ts * max(lam_p, lam_f, w_h) / limit))
 
 
 @dataclass(frozen=True)
@@ -138,16 +160,17 @@ class Engine:
     Parameters
     ----------
     case : the validated case
-    n_sub : sub-steps per controller sample (default 2)
+    n_sub : sub-steps per controller sample (default: :func:`stable_substeps`)
     plant : optional pre-built plant (e.g. for sweeps or a spring-tube family)
     """
 
-    def __init__(self, case, n_sub: int = 2, plant: Plant | None = None):
+    def __init__(self, case, n_sub: int | None = None, plant: Plant | None = None):
         self.case = case
         self.plant = plant or Plant.from_case(case)
+        self.plant.case_stroke = case.cylinder.stroke
         self.fs = case.controller.sample_rate
         self.Ts = 1.0 / self.fs
-        self.n_sub = int(n_sub)
+        self.n_sub = int(n_sub) if n_sub else stable_substeps(self.plant, self.Ts)
         self.prop = valve_propagator(self.plant, self.Ts / self.n_sub)
         self._x0 = None
         self._i0 = None
