@@ -223,6 +223,11 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
                 poles_desc = tuple((abs(np.angle(p)) / (2 * np.pi * loops[m].Ts), math.log(abs(p)) / loops[m].Ts)
                                    for p in loops[m].poles if abs(p) >= 1 and p.imag >= 0)
             this_path = path + (" ; adaptive notch at the frequency the time-domain runs converged to" if m == "adaptive" else "")
+            where = f"frequency.{dname}.{m}"
+            if not stable:
+                warnings.append(f"{where}.bandwidth_3db_hz, bandwidth_90deg_hz: null, the linearised closed loop is unstable")
+            if m != "off" and f_pk is None:
+                warnings.append(f"{where}.resonance_hz: null, no resonance peak in {f_r / 2:.1f}-{2 * f_r:.1f} Hz on the {key} path")
             figs[dname][m] = FrequencyFigures(
                 resonance_hz=f_r if m == "off" else f_pk,
                 peak_db=pk,
@@ -308,6 +313,9 @@ def step_analysis(case, engine: Engine, warnings: list):
             ok = _check_run(r, f"step.{dname}.{m}", warnings)
             if ok:
                 sm = metrics.step_metrics(r.t, r.y, y_initial=0.0, reference=sign * st.amplitude, step_time=PREROLL_S)
+                if not math.isfinite(sm.settling_time_s):
+                    warnings.append(f"step.{dname}.{m}.settling_time_s: null, the response never stays within the "
+                                    f"2 % band in {st.duration:g} s (it keeps oscillating)")
                 figs[dname][m] = StepFigures(sm.rise_time_s, sm.overshoot_percent, sm.settling_time_s,
                                              sm.peak_time_s - PREROLL_S if sm.peak_time_s is not None else None,
                                              sm.steady_state_error, sm.initial_value, sm.final_value, sign * st.amplitude)
