@@ -386,3 +386,13 @@ def test_criteria_convert_to_the_units_their_metrics_use():
     reasons = {k: r for _, k, r in problems_of(doc)}
     assert "dimension" in reasons["criteria.phase_margin_min"]
     assert "negative" in reasons["criteria.thd_max"]
+
+
+def test_provenance_kinds_mark_given_keys_only():
+    doc = paper_doc()
+    doc["provenance"]["operating.supply_pressure"] = "paper: p_s, section 5"
+    doc["provenance"]["load.stribeck_velocity"] = "typical: not given in the file, so it stays a default"
+    c = resolve(doc)
+    assert c.provenance["operating.supply_pressure"] == "paper"
+    assert c.notes["operating.supply_pressure"] == "paper: p_s, section 5"
+    assert c.provenance["load.stribeck_velocity"] == "default"
