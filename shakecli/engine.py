@@ -27,6 +27,8 @@ from shakecli.model import plant as pl
 from shakecli.model.plant import Plant
 
 NOTCH_MODES = ("off", "fixed", "adaptive")
+FINE_STEPS = 4  #: sub-steps of the fine step near zero table velocity
+FINE_BAND = 5.0  #: fine stepping while |y'| < FINE_BAND × friction smoothing velocity
 ADAPT_CODES = {"notch-input": K.ADAPT_NOTCH_INPUT, "acceleration-error": K.ADAPT_ACCEL_ERROR,
                "valve-current": K.ADAPT_VALVE_CURRENT}
 STATUS_TEXT = {K.STATUS_OK: "ok", K.STATUS_NONFINITE: "diverged (non-finite state)",
@@ -172,6 +174,11 @@ class Engine:
         self.Ts = 1.0 / self.fs
         self.n_sub = int(n_sub) if n_sub else stable_substeps(self.plant, self.Ts)
         self.prop = valve_propagator(self.plant, self.Ts / self.n_sub)
+        # finer steps while the table velocity is inside the friction-smoothing band
+        friction = case.load.coulomb_friction > 0 or case.load.stiction_friction > 0
+        self.n_fine = FINE_STEPS if friction else 1
+        self.v_fine = FINE_BAND * case.load.friction_smoothing_velocity
+        self.prop_fine = valve_propagator(self.plant, self.Ts / self.n_sub / self.n_fine)
         self._x0 = None
         self._i0 = None
 
@@ -227,13 +234,16 @@ class Engine:
         c[K.C_YMAX] = case.cylinder.stroke / 2
         c[K.C_PMAX] = 3.0 * case.operating.supply_pressure
         c[K.C_NSUB] = self.n_sub
+        c[K.C_NFINE] = self.n_fine
+        c[K.C_VFINE] = self.v_fine
         c_bias = 0.0 if open_loop else i0 / ct.amplifier_gain
         npar, nst = tracker_arrays(notch_config(case, "fixed" if notch == "off" else notch, f0))
         rec = np.full((n, K.N_REC), np.nan)
         ubuf = np.full(ct.computation_delay + 1, c_bias)
-        status, k_fail, n_sat = K.run_loop(self.plant.p, c, self.prop.vidx, self.prop.Phi_h, self.prop.Gam_h,
-                                           self.prop.Phi_2, self.prop.Gam_2, x, ref, a_env, noise_y, noise_a,
-                                           npar, nst, rec, ubuf, c_bias)
+        pr, pf = self.prop, self.prop_fine
+        status, k_fail, n_sat = K.run_loop(self.plant.p, c, pr.vidx, pr.Phi_h, pr.Gam_h, pr.Phi_2, pr.Gam_2,
+                                           pf.Phi_h, pf.Gam_h, pf.Phi_2, pf.Gam_2, x, ref, a_env, noise_y,
+                                           noise_a, npar, nst, rec, ubuf, c_bias)
         t = np.arange(n) * self.Ts + self.Ts
         return SimResult(t=t, ref=ref, y=rec[:, K.R_Y], x_v=rec[:, K.R_XV], i=rec[:, K.R_I], acc=rec[:, K.R_ACC],
                          p_1=rec[:, K.R_P1], p_2=rec[:, K.R_P2], u=rec[:, K.R_U], notch_hz=rec[:, K.R_F0],

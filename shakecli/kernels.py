@@ -7,7 +7,7 @@ evaluated at the operating valve drop), and it is the stiff part of the plant (p
 
 - the valve states exactly, ``z(t+τ) = Φ(τ) z(t) + Γ_i(τ) i + Γ_a(τ) a_b`` for τ = h/2 and h
   (matrix exponentials of the valve block of the plant Jacobian, computed once per run), and
-- the hydraulic and table states (p_1, p_2, y, y') with classical RK4 on :func:`plant_rhs`,
+- the hydraulic and table states (p_1, p_2, y, y') with classical RK4 on :func:`shakecli.model.plant.hydraulic_rhs` (the cylinder and table part of ``plant_rhs``),
   fed with the exact spool trajectory at the stage times.
 
 With the coil current held (ZOH) over the controller sample and the body acceleration held over
@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from shakecli._jit import njit
-from shakecli.model.plant import N_STATES, P_A, P_KAPPA, S_P1, S_P2, S_THETA, S_XV, S_Y, plant_rhs
+from shakecli.model.plant import N_STATES, P_A, P_KAPPA, S_P1, S_P2, S_THETA, S_V, S_XV, S_Y, hydraulic_rhs
 from shakecli.notch import notch_frequency_hz, notch_step
 
 STATUS_OK = 0
@@ -32,8 +32,9 @@ STATUS_STROKE = 2
 STATUS_PRESSURE = 3
 
 # controller parameter vector layout
-C_KP, C_KI, C_KV, C_KA, C_KFF, C_KAMP, C_IMAX, C_TS, C_DELAY, C_OPEN, C_NOTCH, C_ADAPT, C_YMAX, C_PMAX, C_NSUB = range(15)
-N_CTRL = 15
+C_KP, C_KI, C_KV, C_KA, C_KFF, C_KAMP, C_IMAX, C_TS, C_DELAY, C_OPEN, C_NOTCH, C_ADAPT, C_YMAX, C_PMAX, C_NSUB, \
+    C_NFINE, C_VFINE = range(17)
+N_CTRL = 17
 ADAPT_NOTCH_INPUT = 0
 ADAPT_ACCEL_ERROR = 1
 ADAPT_VALVE_CURRENT = 2
@@ -64,19 +65,19 @@ def _substep(p, x, i, a_env, a_b, h, vidx, nv, Phi_h, Gam_h, Phi_2, Gam_2, xs, d
         xs[vidx[m]] = zh[m]
     for q in range(4):
         xs[S_P1 + q] = x[S_P1 + q] + 0.5 * h * k1[q]
-    plant_rhs(p, xs, i, a_env, dx)
+    hydraulic_rhs(p, xs, dx)
     for q in range(4):
         k2[q] = dx[S_P1 + q]
     for q in range(4):
         xs[S_P1 + q] = x[S_P1 + q] + 0.5 * h * k2[q]
-    plant_rhs(p, xs, i, a_env, dx)
+    hydraulic_rhs(p, xs, dx)
     for q in range(4):
         k3[q] = dx[S_P1 + q]
     for m in range(nv):
         xs[vidx[m]] = zf[m]
     for q in range(4):
         xs[S_P1 + q] = x[S_P1 + q] + h * k3[q]
-    plant_rhs(p, xs, i, a_env, dx)
+    hydraulic_rhs(p, xs, dx)
     for q in range(4):
         k4[q] = dx[S_P1 + q]
     for q in range(4):
@@ -88,21 +89,24 @@ def _substep(p, x, i, a_env, a_b, h, vidx, nv, Phi_h, Gam_h, Phi_2, Gam_2, xs, d
 @njit
 def _derivative(p, x, i, a_env, dx, k1):
     """``f(x)``: stores the hydraulic part in ``k1``; returns the table acceleration."""
-    acc = plant_rhs(p, x, i, a_env, dx)
+    acc = hydraulic_rhs(p, x, dx)
     for q in range(4):
         k1[q] = dx[S_P1 + q]
     return acc
 
 
 @njit
-def run_loop(p, c, vidx, Phi_h, Gam_h, Phi_2, Gam_2, x, ref, a_env, noise_y, noise_a,
-             notch_p, notch_s, rec, ubuf, u_bias):
+def run_loop(p, c, vidx, Phi_h, Gam_h, Phi_2, Gam_2, Phi_f, Gam_f, Phi_f2, Gam_f2, x, ref, a_env,
+             noise_y, noise_a, notch_p, notch_s, rec, ubuf, u_bias):
     """Closed (or open) loop over ``len(ref)`` controller samples; fills ``rec`` (n × N_REC).
 
     Parameters
     ----------
     p : plant parameter vector; c : controller vector (layout ``C_*``)
     vidx : int array of the valve state indices; Phi_*, Gam_* : valve propagators for h, h/2
+    Phi_f*, Gam_f* : the same for the fine step ``h / c[C_NFINE]``, used while the table
+        velocity is within the friction-smoothing band ``|y'| < c[C_VFINE] + 2 |y''| h``, where
+        the smoothed ``sign(y')`` of the friction is steep (accuracy, not stability)
     x : initial state, advanced in place
     ref : reference table displacement per sample [m] (open loop: coil current command [A])
     a_env : environmental body acceleration per sample [m/s²]
@@ -121,6 +125,9 @@ def run_loop(p, c, vidx, Phi_h, Gam_h, Phi_2, Gam_2, x, ref, a_env, noise_y, noi
     Ts = c[C_TS]
     n_sub = int(c[C_NSUB])
     h = Ts / n_sub
+    n_fine = int(c[C_NFINE])
+    hf = h / n_fine
+    v_fine = c[C_VFINE]
     delay = int(c[C_DELAY])
     open_loop = c[C_OPEN] > 0.5
     notch_on = c[C_NOTCH] > 0.5
@@ -185,9 +192,17 @@ def run_loop(p, c, vidx, Phi_h, Gam_h, Phi_2, Gam_2, x, ref, a_env, noise_y, noi
         for _s in range(n_sub):
             if _s > 0:
                 acc = _derivative(p, x, i_cmd, a_env[k], dx, k1)
-            a_b = p[P_KAPPA] * acc + a_env[k]  # the valve sees κ y'' (held over the sub-step)
-            _substep(p, x, i_cmd, a_env[k], a_b, h, vidx, nv, Phi_h, Gam_h, Phi_2, Gam_2,
-                     xs, dx, k1, k2, k3, k4, z0, zh, zf)
+            if n_fine > 1 and abs(x[S_V]) < v_fine + 2.0 * abs(acc) * h:
+                for _f in range(n_fine):
+                    if _f > 0:
+                        acc = _derivative(p, x, i_cmd, a_env[k], dx, k1)
+                    a_b = p[P_KAPPA] * acc + a_env[k]
+                    _substep(p, x, i_cmd, a_env[k], a_b, hf, vidx, nv, Phi_f, Gam_f, Phi_f2, Gam_f2,
+                             xs, dx, k1, k2, k3, k4, z0, zh, zf)
+            else:
+                a_b = p[P_KAPPA] * acc + a_env[k]  # the valve sees κ y'' (held over the sub-step)
+                _substep(p, x, i_cmd, a_env[k], a_b, h, vidx, nv, Phi_h, Gam_h, Phi_2, Gam_2,
+                         xs, dx, k1, k2, k3, k4, z0, zh, zf)
         acc = _derivative(p, x, i_cmd, a_env[k], dx, k1)
         rec[k, R_Y] = x[S_Y]
         rec[k, R_XV] = x[S_XV]

@@ -31,7 +31,7 @@ def orifice_flow(cdw_x, dp, rho, dp_lam):
     (laminar) with a finite slope for ``|Δp| ≪ Δp_lam``, so the Jacobian stays finite at
     ``Δp → 0`` and the function is smooth (analytic) everywhere.
     """
-    return cdw_x * math.sqrt(2.0 / rho) * dp / (dp * dp + dp_lam * dp_lam) ** 0.25
+    return cdw_x * math.sqrt(2.0 / rho) * dp / np.sqrt(np.sqrt(dp * dp + dp_lam * dp_lam))
 
 
 @njit

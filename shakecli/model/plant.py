@@ -65,21 +65,12 @@ P_MODEL = 0
 
 
 @njit
-def plant_rhs(p, x, i, a_env, dx):
-    """Right-hand side ``x' = f(x, i, a_env)`` of the assembled plant; writes ``dx``.
+def hydraulic_rhs(p, x, dx):
+    """Cylinder and table part of :func:`plant_rhs`: writes ``dx[S_P1:S_V+1]``, returns y''.
 
-    Parameters
-    ----------
-    p : parameter vector (layout :data:`PARAM_NAMES`)
-    x : state [SI] (layout in the module docstring); i : coil current [A]
-    a_env : environmental body acceleration [m/s²]
-    dx : output array, same length and dtype as ``x``
-
-    Returns
-    -------
-    y'' : table acceleration [m/s²] (the accelerometer signal)
+    It depends on the valve only through the spool position ``x[S_XV]`` (flows) — not on the
+    current or the body acceleration — which is what lets the engine advance it separately.
     """
-    # --- cylinder and table (they set y'' and with it the valve's body acceleration) -------
     x_v = x[S_XV]
     p_1 = x[S_P1]
     p_2 = x[S_P2]
@@ -91,10 +82,21 @@ def plant_rhs(p, x, i, a_env, dx):
                                             p[P_V_20], p[P_BETA_E], p[P_C_IP], p[P_C_EP], p[P_V_MIN])
     F_fric = cyl.friction_force(v, p[P_B_P], p[P_F_C], p[P_F_S], p[P_V_S], p[P_V_EPS])
     acc = cyl.table_acceleration(p_1, p_2, y, v, p[P_A_1], p[P_A_2], p[P_M_T], p[P_K], F_fric, p[P_F_EXT])
-    a_b = p[P_KAPPA] * acc + a_env
+    dx[S_P1] = dp_1
+    dx[S_P2] = dp_2
+    dx[S_Y] = v
+    dx[S_V] = acc
+    return acc
+
+
+@njit
+def valve_rhs(p, x, i, a_b, dx):
+    """Valve part of :func:`plant_rhs`: writes ``dx[S_THETA:S_VV+1]`` for coil current ``i`` [A]
+    and valve body acceleration ``a_b`` [m/s²] (projected on the spool axis and the armature
+    normal with the direction cosines)."""
     a_par = p[P_C_S] * a_b
     a_perp = p[P_C_A] * a_b
-    # --- valve ------------------------------------------------------------------------------
+    x_v = x[S_XV]
     model = int(p[P_MODEL])
     if model == 0:
         d0, d1, d2, d3, d4, _p = vlv.two_stage_derivatives(
@@ -124,10 +126,30 @@ def plant_rhs(p, x, i, a_env, dx):
         dx[S_PLP] = 0.0 * d0
         dx[S_XV] = d3
         dx[S_VV] = d4
-    dx[S_P1] = dp_1
-    dx[S_P2] = dp_2
-    dx[S_Y] = v
-    dx[S_V] = acc
+
+
+@njit
+def plant_rhs(p, x, i, a_env, dx):
+    """Right-hand side ``x' = f(x, i, a_env)`` of the assembled plant; writes ``dx``.
+
+    Parameters
+    ----------
+    p : parameter vector (layout :data:`PARAM_NAMES`)
+    x : state [SI] (layout in the module docstring); i : coil current [A]
+    a_env : environmental body acceleration [m/s²]
+    dx : output array, same length and dtype as ``x``
+
+    Returns
+    -------
+    y'' : table acceleration [m/s²] (the accelerometer signal)
+
+    Notes
+    -----
+    The cylinder and table (:func:`hydraulic_rhs`) set ``y''`` and with it the valve's body
+    acceleration ``a_b = κ y'' + a_env``; then the valve (:func:`valve_rhs`).
+    """
+    acc = hydraulic_rhs(p, x, dx)
+    valve_rhs(p, x, i, p[P_KAPPA] * acc + a_env, dx)
     return acc
 
 
