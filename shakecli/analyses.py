@@ -297,8 +297,12 @@ def _check_run(r: SimResult, what: str, warnings: list) -> bool:
     return True
 
 
-def step_analysis(case, engine: Engine, warnings: list):
-    """Step runs (MODEL.md §7.2): +amplitude extending, −amplitude retracting, each notch mode."""
+def step_analysis(case, engine: Engine, warnings: list, adaptive_f0: float | None = None):
+    """Step runs (MODEL.md §7.2): +amplitude extending, −amplitude retracting, each notch mode.
+
+    ``adaptive_f0``: the adaptive notch starts where the sine runs left it (a controller in
+    service keeps its adapted frequency from test to test); default the case's initial one.
+    """
     st = case.tests.step
     fs = engine.fs
     n = int(round((PREROLL_S + st.duration) * fs))
@@ -309,7 +313,7 @@ def step_analysis(case, engine: Engine, warnings: list):
         a_env = vibration.environment(case, t)
         figs[dname] = {}
         for m in MODES:
-            r = engine.simulate(ref, notch=m, a_env=a_env)
+            r = engine.simulate(ref, notch=m, a_env=a_env, f0=adaptive_f0 if m == "adaptive" else None)
             ok = _check_run(r, f"step.{dname}.{m}", warnings)
             if ok:
                 sm = metrics.step_metrics(r.t, r.y, y_initial=0.0, reference=sign * st.amplitude, step_time=PREROLL_S)
@@ -342,9 +346,10 @@ def sine_analysis(case, engine: Engine, warnings: list):
         for m in MODES:
             r = engine.simulate(ref, notch=m, a_env=a_env)
             ok = _check_run(r, f"sine.{s.name}.{m}", warnings)
-            fn = None if m == "off" else float(r.notch_hz[-1] if r.ok else np.nan)
+            settle = s.settle_cycles / s.frequency
+            # the notch frequency of the run: its mean over the analysed cycles
+            fn = None if m == "off" else (float(np.mean(r.notch_hz[r.t >= settle])) if r.ok else None)
             if ok:
-                settle = s.settle_cycles / s.frequency
                 md = metrics.sine_metrics(r.t, r.y, s.frequency, reference=ref, settle_time=settle)
                 ma = metrics.sine_metrics(r.t, r.acc, s.frequency, settle_time=settle)
                 figs[s.name][m] = SineFigures(md.thd_percent, md.distortion_percent, ma.distortion_percent,
@@ -359,22 +364,14 @@ def sine_analysis(case, engine: Engine, warnings: list):
     return figs, traces, conv
 
 
-def converged_notch(case, step_traces, sine_conv) -> dict:
-    """The adaptive notch frequency for the frequency analyses (MODEL.md §7.1: "use the frequency
-    the adaptation converged to in the time-domain runs"): the mean of the final frequencies of
-    the adaptive sine runs (the longest runs, which move in both directions); without sine tests,
-    the final frequency of each direction's adaptive step run."""
-    finals = [v for v in sine_conv.values() if v is not None and math.isfinite(v)]
-    if finals:
-        f = float(np.mean(finals))
-        return {d: f for d in DIR_SIGN}
-    out = {}
-    for tr in step_traces:
-        if tr.kind == "step" and tr.mode == "adaptive" and len(tr.notch_hz) and np.isfinite(tr.notch_hz[-1]):
-            out[tr.name] = float(tr.notch_hz[-1])
-    for d in DIR_SIGN:
-        out.setdefault(d, case.notch.initial_frequency)
-    return out
+def converged_notch(case, sine_conv) -> float:
+    """The adaptive notch frequency for the frequency analyses and the step runs (MODEL.md §7.1:
+    "use the frequency the adaptation converged to in the time-domain runs"): the mean, over the
+    adaptive sine runs, of each run's notch frequency averaged over its analysed cycles (the
+    sine runs are the long ones and move in both directions). Without sine tests: the case's
+    initial frequency."""
+    vals = [v for v in sine_conv.values() if v is not None and math.isfinite(v)]
+    return float(np.mean(vals)) if vals else case.notch.initial_frequency
 
 
 def analyse_case(case, progress=None):
@@ -393,13 +390,14 @@ def analyse_case(case, progress=None):
     derived = derived_quantities(case, plant)
     tick("setup", t0)
     t0 = time.perf_counter()
-    step, step_tr = step_analysis(case, engine, warnings)
-    tick("step", t0)
-    t0 = time.perf_counter()
     sine, sine_tr, conv = sine_analysis(case, engine, warnings)
+    f_conv = converged_notch(case, conv)
     tick("sine", t0)
     t0 = time.perf_counter()
-    notch_hz = converged_notch(case, step_tr, conv)
+    step, step_tr = step_analysis(case, engine, warnings, adaptive_f0=f_conv)
+    tick("step", t0)
+    t0 = time.perf_counter()
+    notch_hz = {d: f_conv for d in DIR_SIGN}
     freq, bode = frequency_analysis(case, plant, notch_hz, warnings)
     sens = sensitivity_analysis(case, warnings)
     tick("frequency", t0)
