@@ -238,19 +238,19 @@ def reset_state(params, state, to_initial):
         state[o + SS_W] = w
         state[o + SS_S1] = -math.cos(w)
         state[o + SS_C1] = math.sin(w)
+        # joint process: the unit reference cos(phi) starts at phi = 0 with its delay, its
+        # lattice coefficient and its powers at their exact values (no start-up transient)
         state[o + SS_OC] = 1.0
+        state[o + SS_XD] = math.cos(w)
         state[o + SS_K1] = -math.cos(w)
+        state[o + SS_EG] = 1.0
+        state[o + SS_E0] = 0.5
+        state[o + SS_E1] = 0.5 * math.sin(w) ** 2
         state[o + SS_CA] = math.cos(w)
         state[o + SS_SA] = math.sin(w)
     base = S_HDR + kk * SS
     for j in range(2 * kk * kk):
         state[base + j] = 0.0
-
-
-@njit(error_model="numpy")
-def _reset_and_count(params, state):
-    reset_state(params, state, params[P_RESET_INIT] > 0.5)
-    state[S_RESETS] += 1.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -434,19 +434,34 @@ def notch_step(params, state, u, v):
                 ii = w0 + w1 * (k1 + ca)
                 qq = w1 * sa
                 amp = math.sqrt(ii * ii + qq * qq)
-                sin_err = 0.0
+                err = 0.0
                 sin_dpsi = 0.0
                 if amp > 0.0:
                     ii = ii / amp
                     qq = qq / amp
-                    sin_err = -qq
-                    sin_dpsi = ii * state[o + SS_QP] - qq * state[o + SS_IP]  # FLL
+                    if active and hold - 1.0 <= warm:
+                        # adaptation (re)starts: align the oscillator with the mode's phase,
+                        # (cos, sin) of the jump = (ii, -qq); re-express the ladder and the GAL
+                        # delay in the new phase, so that the loop starts without phase error
+                        ocj = oc * ii + osn * qq
+                        osn = osn * ii - oc * qq
+                        oc = ocj
+                        w0 = amp
+                        w1 = 0.0
+                        state[o + SS_W0] = w0
+                        state[o + SS_W1] = w1
+                        state[o + SS_XD] = oc * ca + osn * sa
+                        ii = 1.0
+                        qq = 0.0
+                    else:
+                        err = math.atan2(-qq, ii)  # phase error over (-pi, pi]: no hang-up
+                        sin_dpsi = ii * state[o + SS_QP] - qq * state[o + SS_IP]  # FLL
                 state[o + SS_IP] = ii
                 state[o + SS_QP] = qq
                 extra = 0.0
                 if active:
-                    wn = w + params[P_KI] * sin_err + params[P_KF] * sin_dpsi
-                    extra = params[P_KP] * sin_err
+                    wn = w + params[P_KI] * err + params[P_KF] * sin_dpsi
+                    extra = params[P_KP] * err
                 # advance the oscillator by w + extra
                 ca, sa = _rotate(-s1, c1, extra)
                 state[o + SS_CA] = ca
@@ -493,6 +508,7 @@ def notch_step(params, state, u, v):
                         state[o + SS_S1] = -cn
                         state[o + SS_C1] = sn
                     state[o + SS_RS] = rs
+    y = 0.0
     if ok:
         y = u
         for k in range(kk):
@@ -502,10 +518,48 @@ def notch_step(params, state, u, v):
                            params[pk + PS_C2], state[o + SS_X1], state[o + SS_X2])
             state[o + SS_X1] = a
             state[o + SS_X2] = b
-        if math.isfinite(y):
-            return y
-    _reset_and_count(params, state)  # last call before returning (keeps the hot path lean)
-    return 0.0
+        ok = math.isfinite(y)
+    if not ok:
+        # reset (as reset_state, and counted), written out: an array-taking call here would
+        # make numba reference-count the arrays on every sample
+        to_initial = params[P_RESET_INIT] > 0.5
+        state[S_N] = 0.0
+        for j in range(S_BPZ, S_BPZ + 4):
+            state[j] = 0.0
+        state[S_LF] = 1.0
+        state[S_LS] = 1.0
+        for k in range(kk):
+            o = S_HDR + k * SS
+            w = state[o + SS_W]
+            if to_initial or not math.isfinite(w):
+                w = params[P_HDR + k * PS + PS_WINIT]
+            for j in range(SS):
+                state[o + j] = 0.0
+            cw = math.cos(w)
+            sw = math.sin(w)
+            state[o + SS_W] = w
+            state[o + SS_S1] = -cw
+            state[o + SS_C1] = sw
+            state[o + SS_OC] = 1.0
+            state[o + SS_XD] = cw
+            state[o + SS_K1] = -cw
+            state[o + SS_EG] = 1.0
+            state[o + SS_E0] = 0.5
+            state[o + SS_E1] = 0.5 * sw * sw
+            state[o + SS_CA] = cw
+            state[o + SS_SA] = sw
+        base = S_HDR + kk * SS
+        for j in range(2 * kk * kk):
+            state[base + j] = 0.0
+        state[S_RESETS] += 1.0
+        y = 0.0
+    # Numba reference-counts ``params`` and ``state`` (an atomic increment at entry, decrements
+    # where each is last used) and prunes the pairs only in simple patterns. This no-op makes
+    # the final block the last use of both arrays, so the pairs are pruned and no sample pays
+    # four atomic operations (about 25 ns, more than the filter). One return point and no
+    # array-taking calls serve the same end. A test inspects the compiled code for this.
+    state[S_N] = state[S_N] + 0.0 * params[P_K]
+    return y
 
 
 @njit(error_model="numpy")
