@@ -319,7 +319,8 @@ def load_case(path, text: str | None = None) -> Case:
 def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path | None = None) -> Case:
     """Validate a parsed TOML document and build the :class:`Case` (see :func:`load_case`)."""
     problems: list[tuple[str, str, str]] = []
-    extra = {"tests.sine", "vibration.environment", "criteria", "reference", "provenance"}
+    # [sweep] (zip, [sweep.vary]) is read and checked by shakecli.sweep, not by the case loader
+    extra = {"tests.sine", "vibration.environment", "criteria", "reference", "provenance", "sweep"}
     tree = {**_ROOT_TREE}
     tree.setdefault("tests", {})
     for e in extra:  # allowed sections handled elsewhere

@@ -51,6 +51,10 @@ from shakecli import cli_analyze  # noqa: E402
 
 cli_analyze.register(app)
 
+from shakecli import cli_sweep  # noqa: E402
+
+cli_sweep.register(app)
+
 
 def main() -> None:  # console-script entry point
     app()

@@ -1,0 +1,96 @@
+"""`shakecli sweep`: batch sweeps of a case over any of its keys (the typer edge of
+:mod:`shakecli.sweep`)."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from shakecli.cli_common import err_console, guarded
+
+_VARY_HELP = ("KEY=START:STOP:N[:log] or KEY=a,b,c; repeatable. KEY: a dotted case key "
+              "(operating.supply_pressure), tests.sine[NAME].KEY, or an alias (supply, load, return, mass, kp, ki, "
+              "bulk_modulus, coupling, seed). Values: SI numbers, values with units (14MPa) or relative to another "
+              "key of the point (0.8*supply). Replaces the case's [sweep.vary] table.")
+
+
+class _Progress:
+    """A rich progress bar with ETA on stderr (only when stderr is a terminal and not --quiet)."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.bar = None
+        self.task = None
+        self.counts = {"ok": 0, "failed": 0, "unstable": 0, "skipped": 0}
+
+    def __enter__(self):
+        if self.enabled:
+            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+                                       TimeRemainingColumn)
+
+            self.bar = Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
+                                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=err_console,
+                                transient=False)
+            self.bar.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.__exit__(*exc)
+
+    def __call__(self, done: int, total: int, row):
+        if row is not None:
+            st = row.get("status", "failed")
+            self.counts[st] = self.counts.get(st, 0) + 1
+        if self.bar is None:
+            return
+        desc = " ".join(f"{k} {v}" for k, v in self.counts.items() if v)
+        if self.task is None:
+            self.task = self.bar.add_task(desc, total=total, completed=done)
+        else:
+            self.bar.update(self.task, completed=done, description=desc)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("sweep")
+    @guarded
+    def sweep(
+        case: Path = typer.Argument(..., help="Case file (TOML)."),
+        vary: Optional[List[str]] = typer.Option(None, "--vary", help=_VARY_HELP),
+        jobs: Optional[int] = typer.Option(None, "--jobs", help="Local worker processes (default: the cores)."),
+        scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Run on a Dask cluster: scheduler address, e.g. tcp://10.0.0.5:8786."),
+        dask_local: Optional[int] = typer.Option(None, "--dask-local", help="Run on a local Dask cluster of N worker processes."),
+        out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default shakecli-reports/<case-stem>-sweep)."),
+        resume: bool = typer.Option(False, "--resume", help="Run only the points missing from OUT's journal."),
+        zip_: bool = typer.Option(False, "--zip", help="Pair the k-th values of every key instead of the full grid."),
+        keep_traces: bool = typer.Option(False, "--keep-traces", help="Keep every point's time series in OUT/traces/."),
+        quiet: bool = typer.Option(False, "--quiet", help="No progress bar or summary on stderr."),
+    ):
+        """Run a case over a grid of parameter values: one row per point (swept values, status,
+        every metric of results.json) in OUT/results.parquet and results.csv, an append-only
+        journal (OUT/journal.jsonl, for --resume) and OUT/sweep.html. Points that fail validation
+        are skipped with the reason; a failed point never stops the sweep. Exit 0 every point ran
+        and passed, 1 a criterion failed, 2 bad input, 3 a point failed or went unstable."""
+        from shakecli.sweep import run_sweep
+
+        out_dir = out if out is not None else Path("shakecli-reports") / f"{case.stem}-sweep"
+        show_bar = not quiet and sys.stderr.isatty()
+        with _Progress(show_bar) as progress:
+            df = run_sweep(case, list(vary or []), jobs=jobs, scheduler=scheduler, dask_local=dask_local, out=out_dir,
+                           resume=resume, zip=zip_, progress=progress, keep_traces=keep_traces)
+        info = df.attrs["sweep"]
+        if not quiet:
+            c = info["counts"]
+            err_console.print(
+                f"shakecli: sweep of {case}: {info['n_points']} points ({c['ok']} ok, {c['failed']} failed, "
+                f"{c['unstable']} unstable, {c['skipped']} skipped); {info['computed']} run, {info['reused']} from the "
+                f"journal; {info['wall_s']:.1f} s{(' on ' + info['backend']) if info['backend'] else ''} -> {out_dir}",
+                markup=False)
+            bad = df[df["status"] != "ok"]
+            for _, r in bad.head(10).iterrows():
+                err_console.print(f"  point {int(r['point'])}: {r['status']}: {r['error']}", markup=False)
+            if len(bad) > 10:
+                err_console.print(f"  ... {len(bad) - 10} more in {out_dir / 'sweep.html'}", markup=False)
+        raise typer.Exit(info["exit_code"])
