@@ -37,3 +37,33 @@ else:
 
 
 BACKEND = "numba" if JIT_ENABLED else "python"
+
+
+# --------------------------------------------------------------------------------------------
+# math that rounds the same on both paths and also takes complex arguments (complex-step)
+# --------------------------------------------------------------------------------------------
+import cmath as _cmath  # noqa: E402
+import math as _math  # noqa: E402
+
+
+def tanh(x):
+    """``tanh`` for real (libm, as numba's) or complex (complex-step) arguments.
+
+    ``numpy.tanh`` on a float64 scalar uses numpy's own SIMD routine, which differs from libm in
+    the last bit for about a quarter of arguments; kernels call this instead, so the compiled
+    and fallback paths stay bit-identical.
+    """
+    if isinstance(x, complex):
+        return _cmath.tanh(x)
+    return _math.tanh(x)
+
+
+if JIT_ENABLED:
+    from numba import types as _types
+    from numba.extending import overload as _overload
+
+    @_overload(tanh)
+    def _tanh_overload(x):
+        if isinstance(x, _types.Complex):
+            return lambda x: _cmath.tanh(x)
+        return lambda x: _math.tanh(x)

@@ -123,7 +123,7 @@ def test_compiled_and_fallback_agree():
                            capture_output=True, text=True, timeout=600)
         assert p.returncode == 0, p.stderr[-3000:]
         res[backend] = json.loads(p.stdout.strip().splitlines()[-1])
-    for mode in ("off", "fixed"):
+    for mode in ("off", "fixed", "adaptive"):
         a = np.array(res["numba"][mode][0])
         b = np.array(res["python"][mode][0])
         assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(a)), mode

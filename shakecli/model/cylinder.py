@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from shakecli._jit import njit
+from shakecli._jit import njit, tanh
 
 
 @njit
@@ -82,7 +82,7 @@ def friction_force(v, B_p, F_c, F_s, v_s, v_eps):
     ``F = B_p v + [F_c + (F_s − F_c) exp(−(v/v_s)²)] tanh(v / v_eps)``
     (v [m/s], B_p [N·s/m], F_c, F_s [N], v_s, v_eps [m/s]).
     """
-    return B_p * v + (F_c + (F_s - F_c) * np.exp(-(v / v_s) * (v / v_s))) * np.tanh(v / v_eps)
+    return B_p * v + (F_c + (F_s - F_c) * np.exp(-(v / v_s) * (v / v_s))) * tanh(v / v_eps)
 
 
 @njit
