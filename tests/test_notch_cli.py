@@ -1,0 +1,166 @@
+"""`shakecli notch design` and `shakecli notch track` (INTERFACE.md sections 1 and 3)."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import scipy.signal as ss
+from typer.testing import CliRunner
+
+from shakecli.cli import app
+
+FS = 5000.0
+runner = CliRunner()
+
+
+def _run(args):
+    return runner.invoke(app, args, catch_exceptions=False)
+
+
+# ---------------------------------------------------------------------------------------------
+# design
+# ---------------------------------------------------------------------------------------------
+def test_design_json_shape_and_values():
+    res = _run(["notch", "design", "--fs", "5000", "--f0", "60", "--bandwidth", "10",
+                "--at", "50", "--at", "60", "--at", "100", "--json"])
+    assert res.exit_code == 0, res.stderr
+    out = json.loads(res.stdout)  # nothing else on stdout
+    assert {"alpha", "beta", "b", "a", "bandwidth_3db_hz", "response"} <= set(out)
+    assert out["alpha"] == pytest.approx(0.987511929907, abs=1e-12)
+    assert out["beta"] == pytest.approx(0.997158900261, abs=1e-12)
+    b, a = ss.iirnotch(60.0, 6.0, fs=FS)
+    np.testing.assert_allclose(out["b"], b, atol=1e-12)
+    np.testing.assert_allclose(out["a"], a, atol=1e-12)
+    assert out["bandwidth_3db_hz"] == pytest.approx(10.0, rel=1e-12)
+    rows = out["response"]
+    assert [r["frequency_hz"] for r in rows] == [50.0, 60.0, 100.0]
+    assert set(rows[0]) >= {"frequency_hz", "gain_db", "phase_deg"}
+    _, h = ss.freqz(b, a, worN=np.array([50.0, 100.0]), fs=FS)
+    assert rows[0]["gain_db"] == pytest.approx(20 * math.log10(abs(h[0])), abs=1e-9)
+    assert rows[2]["phase_deg"] == pytest.approx(math.degrees(np.angle(h[1])), abs=1e-8)
+    assert rows[1]["gain_db"] is None  # -inf at the exact zero -> null
+
+
+def test_design_from_rejection_json():
+    res = _run(["notch", "design", "--fs", "5000", "--f0", "60", "--uncertainty", "5", "--rejection", "20", "--json"])
+    assert res.exit_code == 0
+    out = json.loads(res.stdout)
+    f1, f2 = out["rejection_band_hz"]
+    assert f2 - f1 == pytest.approx(5.0, rel=1e-9) and f1 < 60.0 < f2
+    t, s = math.tan(math.pi * 5 / FS), math.sqrt(10 ** 2 - 1)
+    assert out["alpha"] == pytest.approx((1 - t * s) / (1 + t * s), rel=1e-13)
+    assert len(out["response"]) == 5  # default frequencies: f0/2, -3 dB edges, f0, 2 f0
+    centred = json.loads(_run(["notch", "design", "--fs", "5000", "--f0", "60", "--uncertainty", "5",
+                               "--rejection", "20", "--centre", "--json"]).stdout)
+    c1, c2 = centred["rejection_band_hz"]
+    assert 0.5 * (c1 + c2) == pytest.approx(60.0, rel=1e-9)
+
+
+def test_design_text_goes_to_stderr():
+    res = _run(["notch", "design", "--fs", "5000", "--f0", "60", "--bandwidth", "10"])
+    assert res.exit_code == 0
+    assert res.stdout == ""
+    assert "0.987511929907" in res.stderr and "0.997158900261" in res.stderr
+    assert "[dB]" in res.stderr  # units survive the rich markup
+
+
+@pytest.mark.parametrize("args, option", [
+    (["--fs", "5000", "--f0", "2500", "--bandwidth", "10"], "--f0"),
+    (["--fs", "5000", "--f0", "3000", "--bandwidth", "10"], "--f0"),
+    (["--fs", "5000", "--f0", "-5", "--bandwidth", "10"], "--f0"),
+    (["--fs", "5000", "--f0", "60", "--bandwidth", "0"], "--bandwidth"),
+    (["--fs", "5000", "--f0", "60", "--bandwidth", "-2"], "--bandwidth"),
+    (["--fs", "0", "--f0", "60", "--bandwidth", "10"], "--fs"),
+    (["--fs", "5000", "--f0", "60", "--uncertainty", "300", "--rejection", "40"], "--rejection"),
+    (["--fs", "5000", "--f0", "60", "--uncertainty", "-1", "--rejection", "40"], "--uncertainty"),
+    (["--fs", "5000", "--f0", "60", "--uncertainty", "5"], "--rejection"),
+    (["--fs", "5000", "--f0", "60"], "--bandwidth"),
+    (["--fs", "5000", "--f0", "60", "--bandwidth", "10", "--uncertainty", "5", "--rejection", "20"], "--bandwidth"),
+    (["--fs", "5000", "--f0", "60", "--bandwidth", "10", "--at", "2600"], "--at"),
+])
+def test_design_bad_input_exit_2_one_line(args, option):
+    res = _run(["notch", "design", *args, "--json"])
+    assert res.exit_code == 2
+    assert res.stdout == ""
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and option in lines[0] and "Traceback" not in res.stderr
+
+
+def test_design_infeasible_names_both_limits():
+    res = _run(["notch", "design", "--fs", "5000", "--f0", "60", "--uncertainty", "300", "--rejection", "40"])
+    assert res.exit_code == 2
+    msg = res.stderr.strip()
+    jmax = 10 * math.log10(1 + 1 / math.tan(math.pi * 300 / FS) ** 2)
+    dfmax = FS / math.pi * math.atan(1 / math.sqrt(1e4 - 1))
+    assert f"{jmax:.4g} dB" in msg and f"{dfmax:.4g} Hz" in msg
+
+
+# ---------------------------------------------------------------------------------------------
+# track
+# ---------------------------------------------------------------------------------------------
+def _write_record(path, f_hz=47.0, dur=2.5, cols=("time", "accel")):
+    n = int(dur * FS)
+    t = np.arange(n) / FS
+    x = np.sin(2 * np.pi * f_hz * t + 0.4) + 0.05 * np.random.default_rng(21).standard_normal(n)
+    np.savetxt(path, np.column_stack([t, x, -x]), delimiter=",", header=",".join(cols + ("other",)), comments="")
+    return t, x
+
+
+@pytest.mark.kernel
+def test_track_writes_estimate_and_json_summary(tmp_path):
+    data = tmp_path / "rec.csv"
+    t, _ = _write_record(data)
+    out = tmp_path / "f0.csv"
+    res = _run(["notch", "track", str(data), "--f-init", "55", "--time-column", "time",
+                "--signal-column", "accel", "--out", str(out), "--json"])
+    assert res.exit_code == 0, res.stderr
+    summary = json.loads(res.stdout)
+    assert summary["algorithm"] == "regalia" and summary["samples"] == t.size
+    assert summary["fs_hz"] == pytest.approx(FS, rel=1e-9)
+    assert summary["f0_final_hz"][0] == pytest.approx(47.0, rel=5e-3)
+    assert 0.0 < summary["settling_time_s"][0] < 1.5
+    assert summary["resets"] == 0
+    assert "rec.csv" in res.stderr and f"{summary['f0_final_hz'][0]:.4f} Hz" in res.stderr  # human summary
+    table = np.genfromtxt(out, delimiter=",", names=True)
+    assert table.dtype.names[:2] == ("time_s", "f0_hz")
+    np.testing.assert_allclose(table["time_s"], t, rtol=0, atol=1e-9)
+    assert table["f0_hz"][0] == pytest.approx(55.0) and table["f0_hz"][-1] == pytest.approx(47.0, rel=5e-3)
+
+
+@pytest.mark.kernel
+@pytest.mark.parametrize("algorithm", ["least-squares", "joint-process"])
+def test_track_other_algorithms(tmp_path, algorithm):
+    data = tmp_path / "rec.csv"
+    _write_record(data)
+    res = _run(["notch", "track", str(data), "--f-init", "52", "--algorithm", algorithm, "--json"])
+    assert res.exit_code == 0, res.stderr
+    assert json.loads(res.stdout)["f0_final_hz"][0] == pytest.approx(47.0, rel=5e-3)
+
+
+@pytest.mark.parametrize("extra, option", [
+    (["--algorithm", "kalman"], "--algorithm"),
+    (["--f-max", "3000"], "--f-max"),
+    (["--step-size", "0"], "--step-size"),
+    (["--bandwidth", "-1"], "--bandwidth"),
+    (["--uncertainty", "300", "--rejection", "40"], "--rejection"),
+    (["--signal-column", "nope"], "--signal-column"),
+])
+def test_track_bad_input_exit_2_one_line(tmp_path, extra, option):
+    data = tmp_path / "rec.csv"
+    _write_record(data, dur=0.1)
+    res = _run(["notch", "track", str(data), "--f-init", "50", *extra])
+    assert res.exit_code == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and option in lines[0] and "Traceback" not in res.stderr
+
+
+def test_track_bad_data_exit_2(tmp_path):
+    res = _run(["notch", "track", str(tmp_path / "missing.csv"), "--f-init", "50"])
+    assert res.exit_code == 2 and "no such file" in res.stderr
+    bad = tmp_path / "jitter.csv"
+    t = np.cumsum(np.random.default_rng(1).uniform(1e-4, 3e-4, 100))
+    np.savetxt(bad, np.column_stack([t, np.sin(t)]), delimiter=",", header="t,x", comments="")
+    res = _run(["notch", "track", str(bad), "--f-init", "50"])
+    assert res.exit_code == 2 and "uniform" in res.stderr
