@@ -1,6 +1,20 @@
-"""`shakecli run`: the qualification run of one or more cases."""
+"""`shakecli run`: the qualification run of one or more cases (INTERFACE.md §1).
+
+Exit codes: 0 every criterion passed (or none was set), 1 a criterion failed, 2 bad input
+(every case file and option is checked before anything is simulated, so nothing is written),
+3 a simulation failed or diverged. The case schema has no key that allows a failed run, so a
+diverged time-domain run always gives 3; its report is still written (it shows where the run
+stopped).
+
+Progress (one line per analysis with its wall time, and a bar) goes to stderr, only when stderr
+is a terminal and ``--quiet`` is not given; the one-line verdict per case goes to stderr unless
+``--quiet``. Setting the environment variable ``SHAKECLI_TIMINGS`` to a file name makes the
+command write the wall-time split of every case there as JSON (``benchmarks/bench_report.py``).
+"""
 from __future__ import annotations
 
+import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -11,15 +25,69 @@ import typer
 from shakecli.cli_common import err_console, guarded
 from shakecli.errors import CaseError, OptionError
 
+#: the analyses in the order run_case reports them (shakecli.analyses.analyse_case), then the files
+STEPS = ("setup", "step", "sine", "frequency", "report")
+
 
 def _formats(text: str):
     from shakecli.run import FORMATS
 
-    fmts = tuple(f.strip().lower() for f in text.split(",") if f.strip())
+    fmts = tuple(dict.fromkeys(f.strip().lower() for f in text.split(",") if f.strip()))
     bad = [f for f in fmts if f not in FORMATS]
     if bad or not fmts:
         raise OptionError(f"--format: unknown format {', '.join(bad) or '(empty)'}; choose from {', '.join(FORMATS)}")
     return fmts
+
+
+def _check_writable_dir(path: Path, option: str) -> None:
+    """Bad input, before anything is simulated: ``path`` must be, or be creatable as, a folder."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise OptionError(f"{option}: {p} exists and is not a folder")
+    q = p
+    while not q.exists():
+        q = q.parent
+    if not q.is_dir() or not os.access(q, os.W_OK | os.X_OK):
+        raise OptionError(f"{option}: cannot create or write {p}")
+
+
+class _Display:
+    """The stderr progress display: a rich bar per case plus a line per finished step."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.progress = None
+        if enabled:
+            from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+            self.progress = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(),
+                                     TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
+                                     console=err_console, transient=True)
+
+    def __enter__(self):
+        if self.progress is not None:
+            self.progress.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        if self.progress is not None:
+            self.progress.__exit__(*exc)
+
+    def start(self, name: str):
+        if self.progress is None:
+            return None
+        return self.progress.add_task(f"{name}: {STEPS[0]}", total=len(STEPS))
+
+    def done(self, task, name: str, step: str, seconds: float):
+        if self.progress is None:
+            return
+        self.progress.console.print(f"  {name}: {step} {seconds:.2f} s")
+        nxt = STEPS[STEPS.index(step) + 1] if step in STEPS[:-1] else "writing"
+        self.progress.update(task, advance=1, description=f"{name}: {nxt}")
+
+    def finish(self, task):
+        if self.progress is not None and task is not None:
+            self.progress.remove_task(task)
 
 
 def register(app: typer.Typer) -> None:
@@ -33,12 +101,19 @@ def register(app: typer.Typer) -> None:
         quiet: bool = typer.Option(False, "--quiet", help="No progress or summary on stderr."),
     ):
         """Run every test of the case(s): frequency, step and sine; extend and retract; notch off,
-        fixed and adaptive. Exit 0 all criteria pass, 1 a criterion failed, 2 bad input, 3 a
-        simulation failed."""
+        fixed and adaptive. Writes OUT/<case-stem>/report.html, report.pdf, results.json and
+        tables/*.csv (and OUT/index.html for several cases). Exit 0 all criteria pass, 1 a
+        criterion failed, 2 bad input (nothing simulated), 3 a simulation failed."""
         from shakecli.case import load_case
         from shakecli.run import run_case, simulation_failed, write_outputs
 
+        t_start = time.perf_counter()
         formats = _formats(fmt)
+        _check_writable_dir(out, "--out")
+        if junit is not None:
+            if junit.exists() and junit.is_dir():
+                raise OptionError(f"--junit: {junit} is a folder")
+            _check_writable_dir(junit.parent if str(junit.parent) else Path("."), "--junit")
         loaded, problems = [], []
         for c in cases:  # validate everything before simulating anything
             try:
@@ -51,35 +126,47 @@ def register(app: typer.Typer) -> None:
         if len(set(stems)) != len(stems):
             raise OptionError("CASE: two case files have the same stem; their report folders would collide")
         show = not quiet and sys.stderr.isatty()
-        results, worst = [], 0
-        for path, case in loaded:
-            t0 = time.perf_counter()
+        results, worst, all_timings = [], 0, {}
+        with _Display(show) as display:
+            for path, case in loaded:
+                t0 = time.perf_counter()
+                task = display.start(case.name)
 
-            def progress(name, dt, _c=case):
-                if show:
-                    err_console.print(f"  {_c.name}: {name} done in {dt:.2f} s")
+                def progress(name, dt, _c=case, _t=task):
+                    display.done(_t, _c.name, name, dt)
 
-            if not quiet:
-                err_console.print(f"shakecli: running {case.name} ({path})")
-            res = run_case(case, progress=progress)
-            folder = write_outputs(res, out, path.stem, formats)
-            results.append((path, res, folder))
-            failed_sims = simulation_failed(res)
-            code = 3 if failed_sims else (0 if res.passed else 1)
-            worst = max(worst, code)
-            if not quiet:
-                n_fail = sum(not c.passed for c in res.criteria)
-                verdict = "PASS" if res.passed else f"FAIL ({n_fail} of {len(res.criteria)} criteria)"
-                err_console.print(f"  {case.name}: {verdict}; {len(res.warnings)} warnings; "
-                                  f"{time.perf_counter() - t0:.1f} s -> {folder}")
-                for w in failed_sims:
-                    err_console.print(f"  error: {w}")
-        if len(results) > 1 and ("html" in formats):
+                if not quiet:
+                    err_console.print(f"shakecli: running {case.name} ({path})")
+                res = run_case(case, progress=progress)
+                t1 = time.perf_counter()
+                folder = write_outputs(res, out, path.stem, formats)
+                t_write = time.perf_counter() - t1
+                display.done(task, case.name, "report", t_write)
+                display.finish(task)
+                results.append((path, res, folder))
+                all_timings[path.stem] = dict(res.timings, write_outputs=t_write, case_total=time.perf_counter() - t0)
+                failed_sims = simulation_failed(res)
+                code = 3 if failed_sims else (0 if res.passed else 1)
+                worst = max(worst, code)
+                if not quiet:
+                    n_fail = sum(not c.passed for c in res.criteria)
+                    verdict = "PASS" if res.passed else f"FAIL ({n_fail} of {len(res.criteria)} criteria)"
+                    err_console.print(f"  {case.name}: {verdict}; {len(res.warnings)} warnings; "
+                                      f"{time.perf_counter() - t0:.1f} s -> {folder}")
+                    for w in failed_sims:
+                        err_console.print(f"  error: {w}")
+        if len(results) > 1 and ("html" in formats or "pdf" in formats):
             from shakecli.report.render import render_index
 
-            render_index([(p, r, f) for p, r, f in results], out)
+            index = render_index([(p, r, f) for p, r, f in results], out)
+            if not quiet:
+                err_console.print(f"shakecli: index of {len(results)} cases -> {index}")
         if junit is not None:
             from shakecli.junit import write_junit
 
             write_junit([(p, r) for p, r, _ in results], junit)
+        timings_file = os.environ.get("SHAKECLI_TIMINGS")
+        if timings_file:
+            doc = {"cases": all_timings, "command_s": time.perf_counter() - t_start}
+            Path(timings_file).write_text(json.dumps(doc, indent=2) + "\n")
         raise typer.Exit(worst)

@@ -7,7 +7,6 @@ folder beside it, which is renamed into place only when complete.
 """
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import tempfile
@@ -53,31 +52,56 @@ def simulation_failed(res: CaseResults) -> list[str]:
 
 
 def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS) -> Path:
-    """Write the case's folder ``out_dir/stem`` atomically; returns its path."""
+    """Write the case's folder ``out_dir/stem`` atomically; returns its path.
+
+    Everything goes into a hidden temporary folder ``out_dir/.<stem>.partial-*`` first, which is
+    renamed to ``out_dir/stem`` only when every file is complete. If any step fails (the PDF, a
+    full disk, an interrupt), the temporary folder is removed and a previous ``out_dir/stem`` is
+    left as it was, so there is never a half-written report in a folder that looks finished.
+    The wall time of each step is added to ``res.timings`` (``write_json``, ``write_csv``,
+    ``report_plots``, ``report_html``, ``report_pdf``; not part of results.json).
+    """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     final = out_dir / stem
     tmp = Path(tempfile.mkdtemp(prefix=f".{stem}.partial-", dir=out_dir))
+    os.chmod(tmp, 0o777 & ~_umask())
+    timings = {}
     try:
-        doc = res.to_json()
         if "json" in formats:
-            (tmp / "results.json").write_text(dumps(doc) + "\n")
+            t0 = time.perf_counter()
+            (tmp / "results.json").write_text(dumps(res.to_json()) + "\n")
+            timings["write_json"] = time.perf_counter() - t0
         if "csv" in formats:
+            t0 = time.perf_counter()
             (tmp / "tables").mkdir()
             for name, df in res.tables().items():
                 df.to_csv(tmp / "tables" / f"{name}.csv", index=False, float_format="%.10g")
+            timings["write_csv"] = time.perf_counter() - t0
         if "html" in formats or "pdf" in formats:
             from shakecli.report.render import render_report
 
-            render_report(res, tmp, html="html" in formats, pdf="pdf" in formats)
+            timings.update(render_report(res, tmp, html="html" in formats, pdf="pdf" in formats))
         if final.exists():
             old = out_dir / f".{stem}.old-{os.getpid()}"
             final.rename(old)
-            tmp.rename(final)
+            try:
+                tmp.rename(final)
+            except BaseException:
+                old.rename(final)
+                raise
             shutil.rmtree(old, ignore_errors=True)
         else:
             tmp.rename(final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    if isinstance(res.timings, dict):
+        res.timings.update(timings)
     return final
+
+
+def _umask() -> int:
+    m = os.umask(0)
+    os.umask(m)
+    return m

@@ -1,0 +1,531 @@
+"""Report figures from results: matplotlib's object API (``Figure`` + ``FigureCanvasSVG``, never
+pyplot) -> deterministic SVG -> ``data:image/svg+xml;base64,...`` URIs.
+
+Every function here takes a :class:`shakecli.results.CaseResults` (or pieces of it) and draws; none
+runs a simulation. Axis labels carry SI units. Long time traces are reduced by a min/max envelope
+(:func:`envelope_decimate`) before drawing, so a 200 k-sample run gives a few thousand vertices and
+an SVG of some hundred kilobytes, with every peak of the original still visible.
+
+Determinism: the SVG ids come from ``svg.hashsalt`` (fixed here) and the ``Date`` metadata is
+``None``, so the same results give the same bytes.
+"""
+from __future__ import annotations
+
+import base64
+import io
+import math
+from dataclasses import dataclass
+
+import matplotlib as mpl
+import numpy as np
+from matplotlib.backends.backend_svg import FigureCanvasSVG
+from matplotlib.figure import Figure
+
+from shakecli.results import DIRECTIONS, MODES
+
+#: rcParams of every report figure (applied with ``rc_context`` around drawing and saving)
+RC = {
+    "svg.hashsalt": "shakecli-report",
+    "svg.fonttype": "none",  # text as <text>: half of WeasyPrint's SVG time of glyph paths
+    "font.family": "DejaVu Sans",
+    "font.size": 8.0,
+    "axes.titlesize": 8.5,
+    "axes.labelsize": 8.0,
+    "xtick.labelsize": 7.0,
+    "ytick.labelsize": 7.0,
+    "legend.fontsize": 7.0,
+    "legend.framealpha": 0.85,
+    "axes.grid": True,
+    "axes.grid.which": "both",
+    "grid.linewidth": 0.4,
+    "grid.alpha": 0.45,
+    "lines.linewidth": 1.0,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "path.simplify": True,
+    "path.simplify_threshold": 0.25,
+}
+
+#: figure width [in] that fills the A4 text block (170 mm)
+WIDTH_IN = 6.7
+#: time-trace vertices: buckets of the min/max envelope (two vertices per bucket)
+TRACE_BUCKETS = 1500
+#: spectrum upper limit [Hz]: the THD analysis bandwidth (MODEL.md §7.3)
+SPECTRUM_MAX_HZ = 500.0
+
+MODE_LABEL = {"off": "without notch", "fixed": "fixed notch", "adaptive": "adaptive notch"}
+MODE_COLOR = {"off": "#c0392b", "fixed": "#2471a3", "adaptive": "#1e8449"}
+MODE_STYLE = {"off": "-", "fixed": "-", "adaptive": "--"}
+DIR_STYLE = {"extend": "-", "retract": "--"}
+REF_COLOR = "#222222"
+
+
+@dataclass(frozen=True)
+class Plot:
+    """One report figure: an anchor id, a title, a caption and the SVG as a data URI."""
+
+    id: str
+    title: str
+    caption: str
+    uri: str
+    svg_bytes: int = 0
+
+
+# ----------------------------------------------------------------------------------------------
+# helpers
+# ----------------------------------------------------------------------------------------------
+def new_figure(height_in: float, width_in: float = WIDTH_IN) -> Figure:
+    """A figure with no state but its own (object API). Margins are fixed in inches by
+    :func:`grid` rather than by a layout engine, which would lay every tick label out twice."""
+    return Figure(figsize=(width_in, height_in))
+
+
+def grid(fig: Figure, nrows: int, ncols: int = 1, *, left=0.68, right=0.12, top=0.3, bottom=0.45,
+         hgap=0.3, wgap=0.7, **kw):
+    """``fig.subplots`` with margins and gaps given in inches (gaps between rows ``hgap`` and
+    columns ``wgap``)."""
+    W, H = fig.get_size_inches()
+    ah = (H - top - bottom - hgap * (nrows - 1)) / nrows
+    aw = (W - left - right - wgap * (ncols - 1)) / ncols
+    gs = dict(left=left / W, right=1 - right / W, top=1 - top / H, bottom=bottom / H,
+              hspace=hgap / ah if nrows > 1 else 0.0, wspace=wgap / aw if ncols > 1 else 0.0)
+    gs.update(kw.pop("gridspec_kw", {}))
+    for k in ("height_ratios", "width_ratios"):
+        if k in kw:
+            gs[k] = kw.pop(k)
+    return fig.subplots(nrows, ncols, gridspec_kw=gs, squeeze=False, **kw)
+
+
+def svg_bytes(fig: Figure) -> bytes:
+    """The figure as deterministic SVG bytes (``svg.hashsalt`` fixed, no date)."""
+    buf = io.BytesIO()
+    with mpl.rc_context(RC):
+        FigureCanvasSVG(fig).print_svg(buf, metadata={"Date": None})
+    return buf.getvalue()
+
+
+def data_uri(svg: bytes) -> str:
+    return "data:image/svg+xml;base64," + base64.b64encode(svg).decode("ascii")
+
+
+def envelope_decimate(x, y, buckets: int = TRACE_BUCKETS):
+    """Min/max-envelope decimation: split the samples into ``buckets`` consecutive groups and keep,
+    in their original order, the smallest and the largest sample of each (plus the last sample).
+
+    A signal of ``n <= 2 buckets`` samples is returned unchanged. The result has at most
+    ``2 buckets + 3`` points and contains every local extreme that a plot at that resolution can
+    show. NaN samples are kept where they are (they break the line, as in the original).
+    """
+    x = np.asarray(x)
+    y = np.asarray(y, float)
+    n = len(y)
+    if n <= 2 * buckets:
+        return x, y
+    b = -(-n // buckets)  # samples per bucket
+    m = n // b
+    Y = y[: m * b].reshape(m, b)
+    finite = np.isfinite(Y)
+    lo_v = np.where(finite, Y, np.inf)
+    hi_v = np.where(finite, Y, -np.inf)
+    imin = np.argmin(lo_v, axis=1)
+    imax = np.argmax(hi_v, axis=1)
+    allnan = ~finite.any(axis=1)
+    imin[allnan] = 0
+    imax[allnan] = 0
+    first = np.minimum(imin, imax)
+    second = np.maximum(imin, imax)
+    base = np.arange(m) * b
+    idx = np.stack([first + base, second + base], axis=1).ravel()
+    tail = np.arange(m * b, n)
+    if tail.size:
+        t = y[tail]
+        if np.isfinite(t).any():
+            tail = np.unique([tail[np.nanargmin(t)], tail[np.nanargmax(t)], tail[-1]])
+        else:
+            tail = tail[-1:]
+    idx = np.concatenate([idx, tail, [n - 1]])
+    idx = np.unique(idx)  # sorted, duplicates (first == second) removed
+    return x[idx], y[idx]
+
+
+def _db(H):
+    a = np.abs(np.asarray(H))
+    with np.errstate(divide="ignore"):
+        return np.where(a > 0, 20 * np.log10(np.where(a > 0, a, 1.0)), np.nan)
+
+
+def _phase_deg(H):
+    return np.degrees(np.unwrap(np.angle(np.asarray(H))))
+
+
+def _fmt_hz(v):
+    return f"{v:.1f} Hz" if v is not None and math.isfinite(v) else "n/a"
+
+
+def _finite(v):
+    return v is not None and isinstance(v, (int, float, np.floating)) and math.isfinite(v)
+
+
+_SUP = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _log_label(v, _pos=None):
+    """Tick label of a log axis without mathtext (which is slow to lay out): plain numbers from
+    0.01 to 10 000, ``10⁻⁶``-style powers outside."""
+    if v <= 0 or not math.isfinite(v):
+        return ""
+    e = math.log10(v)
+    if abs(e - round(e)) > 1e-6:
+        return ""
+    e = int(round(e))
+    if -2 <= e <= 4:
+        return f"{v:g}"
+    return "10" + str(e).translate(_SUP)
+
+
+def _log_axes(ax, x=True, y=False):
+    """Decade labels without mathtext; on a log frequency axis (``x``) unlabelled minor ticks at 2
+    and 5 × each decade, on a log magnitude axis (``y``) at most 7 decades labelled and no minor
+    ticks (tick objects are the bulk of matplotlib's drawing time)."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter, NullLocator
+
+    if x:
+        ax.xaxis.set_major_formatter(FuncFormatter(_log_label))
+        ax.xaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
+        ax.xaxis.set_minor_formatter(NullFormatter())
+    if y:
+        ax.yaxis.set_major_locator(LogLocator(numticks=7))
+        ax.yaxis.set_major_formatter(FuncFormatter(_log_label))
+        ax.yaxis.set_minor_locator(NullLocator())
+
+
+def _legend(ax, **kw):
+    h, _ = ax.get_legend_handles_labels()
+    if h:
+        ax.legend(**kw)
+
+
+def _render(pid: str, title: str, caption: str, draw, height_in: float) -> Plot:
+    with mpl.rc_context(RC):
+        fig = new_figure(height_in)
+        draw(fig)
+        svg = svg_bytes(fig)
+    return Plot(pid, title, caption, data_uri(svg), len(svg))
+
+
+def slug(text: str) -> str:
+    """An id-safe slug of a name (letters, digits, ``-``)."""
+    out = "".join(ch.lower() if ch.isalnum() else "-" for ch in str(text))
+    while "--" in out:
+        out = out.replace("--", "-")
+    return out.strip("-") or "x"
+
+
+# ----------------------------------------------------------------------------------------------
+# frequency (paper Figure 12, Figure 6)
+# ----------------------------------------------------------------------------------------------
+def bode_path(res, direction: str) -> str:
+    """The BodeCurve path the frequency table of ``direction`` names: the closed loop, or the
+    loop transfer L when the linearised closed loop without notch is unstable (MODEL.md §7.1)."""
+    off = (res.frequency.get(direction) or {}).get("off")
+    return "loop" if (off is not None and not off.stable) else "closed loop"
+
+
+def bode_figure(res, direction: str) -> Plot | None:
+    path = bode_path(res, direction)
+    curves = {c.mode: c for c in res.bode if c.direction == direction and c.path == path}
+    if not curves:
+        return None
+    figs = res.frequency.get(direction) or {}
+    off = figs.get("off")
+    f_r = off.resonance_hz if off is not None else None
+
+    def draw(fig):
+        (ax_m,), (ax_p,) = grid(fig, 2, 1, sharex=True, height_ratios=[1.4, 1.0], hgap=0.12)
+        for m in MODES:
+            c = curves.get(m)
+            if c is None:
+                continue
+            fn = (figs.get(m).notch_frequency_hz if figs.get(m) is not None else None)
+            label = MODE_LABEL[m] + (f" ({_fmt_hz(fn)})" if m != "off" and _finite(fn) else "")
+            kw = dict(color=MODE_COLOR[m], ls=MODE_STYLE[m], label=label)
+            ax_m.semilogx(c.f_hz, _db(c.response), **kw)
+            ax_p.semilogx(c.f_hz, _phase_deg(c.response), **kw)
+            if m != "off" and _finite(fn):
+                for ax in (ax_m, ax_p):
+                    ax.axvline(fn, color=MODE_COLOR[m], ls=":", lw=0.8)
+        if _finite(f_r):
+            for ax in (ax_m, ax_p):
+                ax.axvline(f_r, color="#7f7f7f", ls="-.", lw=0.8,
+                           label=f"resonance f_r = {_fmt_hz(f_r)}" if ax is ax_m else None)
+        what = "|L|" if path == "loop" else "|T|"
+        ax_m.set_ylabel(f"{what} [dB]" + (" (A/A)" if path == "loop" else " (m/m)"))
+        ax_p.set_ylabel("Phase [deg]")
+        ax_p.set_xlabel("Frequency [Hz]")
+        ax_m.set_title(_path_title(path, direction), loc="left")
+        for ax in (ax_m, ax_p):
+            _log_axes(ax)
+        _legend(ax_m, loc="lower left")
+
+    cap = ("Bode magnitude and phase without notch, with the fixed notch and with the adaptive notch at the "
+           "frequency the time-domain runs converged to; dotted lines: notch centre frequencies, dash-dot: the "
+           "resonance.")
+    if path == "loop":
+        cap += (" The linearised closed loop without notch is unstable at this operating point, so its frequency "
+                "response is not defined: the figure shows the loop transfer L = C·N·P, the path the frequency "
+                "table names.")
+    return _render(f"fig-bode-{direction}", f"Frequency response, {direction}", cap, draw, 4.0)
+
+
+def _path_title(path, direction):
+    if path == "loop":
+        return f"{direction}: loop transfer L (amplifier input → amplifier input)"
+    return f"{direction}: closed loop, reference → table displacement"
+
+
+def paths_figure(res) -> Plot | None:
+    """Open-loop paths: plant (current → table displacement) and valve (current → spool)."""
+    have = [c for c in res.bode if c.path in ("plant", "valve")]
+    if not have:
+        return None
+
+    def draw(fig):
+        axes = grid(fig, 2, 2, sharex=True, hgap=0.12, wgap=0.75)
+        for col, (p, title) in enumerate((("plant", "plant: coil current → table displacement"),
+                                          ("valve", "valve: coil current → spool displacement"))):
+            for c in have:
+                if c.path != p:
+                    continue
+                kw = dict(color=MODE_COLOR["fixed"] if c.direction == "extend" else MODE_COLOR["off"],
+                          ls=DIR_STYLE.get(c.direction, "-"), label=c.direction)
+                axes[0, col].semilogx(c.f_hz, _db(c.response), **kw)
+                axes[1, col].semilogx(c.f_hz, _phase_deg(c.response), **kw)
+            unit = next((c.unit for c in have if c.path == p and c.unit), "m/A")
+            axes[0, col].set_ylabel(f"Magnitude [dB re 1 {unit}]")
+            axes[1, col].set_ylabel("Phase [deg]")
+            axes[1, col].set_xlabel("Frequency [Hz]")
+            axes[0, col].set_title(title, loc="left")
+            for ax in axes[:, col]:
+                _log_axes(ax)
+            _legend(axes[0, col], loc="lower left")
+        for d in DIRECTIONS:
+            f_h = res.derived.get(f"hydraulic_frequency_hz_{d}")
+            if _finite(f_h):
+                for ax in axes[:, 0]:
+                    ax.axvline(f_h, color="#7f7f7f", ls="-.", lw=0.7)
+
+    cap = ("Open-loop paths of the linearised plant at each direction's operating point (zero-order hold at the "
+           "controller rate); dash-dot: the hydraulic mode frequencies of the derived quantities.")
+    return _render("fig-paths", "Plant and valve paths", cap, draw, 3.6)
+
+
+SENS_LABEL = {"x_g": "armature x_g", "x_v": "spool x_v", "y": "table y"}
+
+
+def sensitivity_figure(res) -> Plot | None:
+    """Vibration sensitivity (paper Figure 6): |output / body acceleration| per spring-tube stiffness."""
+    curves = list(res.sensitivity)
+    if not curves:
+        return None
+    outputs = [o for o in ("x_g", "x_v", "y") if any(c.output == o for c in curves)]
+    stiff = sorted({c.spring_tube_stiffness for c in curves})
+    shades = ["#7fb3d5", "#2471a3", "#0b2f4d", "#5b2c6f", "#a04000"]
+
+    def draw(fig):
+        axes = grid(fig, 1, len(outputs), sharex=True, wgap=0.72)[0]
+        for ax, o in zip(axes, outputs):
+            for c in curves:
+                if c.output != o:
+                    continue
+                k = stiff.index(c.spring_tube_stiffness)
+                a = np.abs(c.response)
+                a = np.where(a > 0, a, np.nan)
+                ax.loglog(c.f_hz, a, color=shades[k % len(shades)], label=f"K_a = {c.spring_tube_stiffness:.3g} N·m/rad")
+            ax.set_title(SENS_LABEL.get(o, o), loc="left")
+            ax.set_xlabel("Frequency [Hz]")
+            ax.set_ylabel(f"|{o} / a_b| [m/(m/s²)]")
+            _log_axes(ax, True, True)
+        _legend(axes[0], loc="lower left")
+
+    cap = ("Vibration sensitivity of the open-loop plant (extend operating point): armature, spool and table "
+           "displacement per unit body acceleration of the valve, for the spring-tube stiffness family (paper "
+           "Figure 6).")
+    return _render("fig-sensitivity", "Vibration sensitivity", cap, draw, 2.7)
+
+
+# ----------------------------------------------------------------------------------------------
+# time domain (paper Figures 13 and 14)
+# ----------------------------------------------------------------------------------------------
+def _traces(res, kind, name):
+    return {tr.mode: tr for tr in res.traces if tr.kind == kind and tr.name == name}
+
+
+def step_figure(res, direction: str) -> Plot | None:
+    trs = _traces(res, "step", direction)
+    if not trs:
+        return None
+
+    def draw(fig):
+        (ax_y,), (ax_i,) = grid(fig, 2, 1, sharex=True, height_ratios=[1.5, 1.0], hgap=0.12)
+        ref = next(iter(trs.values()))
+        if len(ref.t):
+            x, r = envelope_decimate(ref.t, ref.ref * 1e3)
+            ax_y.plot(x, r, color=REF_COLOR, lw=0.8, ls=":", label="reference")
+        for m in MODES:
+            tr = trs.get(m)
+            if tr is None or not len(tr.t):
+                continue
+            lab = MODE_LABEL[m] + ("" if tr.status == "ok" else f" ({tr.status})")
+            ax_y.plot(*envelope_decimate(tr.t, tr.y * 1e3), color=MODE_COLOR[m], ls=MODE_STYLE[m], label=lab)
+            ax_i.plot(*envelope_decimate(tr.t, tr.i * 1e3), color=MODE_COLOR[m], ls=MODE_STYLE[m], lw=0.7)
+        ax_y.set_ylabel("Table displacement [mm]")
+        ax_i.set_ylabel("Coil current [mA]")
+        ax_i.set_xlabel("Time [s]")
+        ax_y.set_title(f"{direction}: step of {_amp_mm(res.step, direction)}", loc="left")
+        _legend(ax_y, loc="lower right" if direction == "extend" else "upper right")
+
+    cap = ("Step response through the nonlinear closed loop without notch, with the fixed and with the adaptive "
+           "notch (paper Figure 13); below: the amplifier current.")
+    return _render(f"fig-step-{direction}", f"Step response, {direction}", cap, draw, 3.6)
+
+
+def _amp_mm(step, direction):
+    s = (step.get(direction) or {})
+    for m in MODES:
+        a = getattr(s.get(m), "amplitude", None)
+        if _finite(a):
+            return f"{a * 1e3:+.3g} mm"
+    return "the case's amplitude"
+
+
+def analysis_window(tr, f1: float):
+    """The spectrum window of a sine trace: the last ``k`` whole periods of ``f1``, ``k`` the larger
+    of 1 and half the periods in the record (the later half, after the settling transient).
+    Returns (index slice, k, fs) or None."""
+    n = len(tr.t)
+    if n < 8 or not _finite(f1) or f1 <= 0:
+        return None
+    fs = (n - 1) / (tr.t[-1] - tr.t[0]) if tr.t[-1] > tr.t[0] else None
+    if not fs:
+        return None
+    periods = n / fs * f1
+    k = max(1, int(math.floor(periods / 2 + 1e-9)))
+    n_win = int(round(k * fs / f1))
+    if n_win > n or n_win < 8:
+        return None
+    return slice(n - n_win, n), k, fs
+
+
+def amplitude_spectrum(x, fs):
+    """Single-sided amplitude spectrum (rectangular window, mean removed): (f [Hz], |X| peak)."""
+    x = np.asarray(x, float)
+    x = x - x.mean()
+    n = len(x)
+    X = np.fft.rfft(x)
+    a = np.abs(X) * 2.0 / n
+    a[0] = 0.0
+    return np.fft.rfftfreq(n, 1.0 / fs), a
+
+
+def sine_figure(res, test: str) -> Plot | None:
+    trs = _traces(res, "sine", test)
+    if not trs:
+        return None
+    figs = res.sine.get(test) or {}
+    f1 = next((getattr(figs.get(m), "fundamental_hz", None) for m in MODES
+               if _finite(getattr(figs.get(m), "fundamental_hz", None))), None)
+    windows = {}
+
+    def draw(fig):
+        (ax_y,), (ax_e,), (ax_s,) = grid(fig, 3, 1, height_ratios=[1.3, 1.0, 1.3], hgap=0.12)
+        # the spectrum has its own title and frequency axis: move it down, away from the time axis
+        pos = ax_s.get_position()
+        ax_s.set_position([pos.x0, pos.y0, pos.width, pos.height - 0.62 / fig.get_size_inches()[1]])
+        ax_e.sharex(ax_y)
+        ax_y.tick_params(labelbottom=False)
+        ref = next(iter(trs.values()))
+        if len(ref.t):
+            ax_y.plot(*envelope_decimate(ref.t, ref.ref * 1e3), color=REF_COLOR, lw=0.8, ls=":", label="reference")
+        for m in MODES:
+            tr = trs.get(m)
+            if tr is None or not len(tr.t):
+                continue
+            lab = MODE_LABEL[m] + ("" if tr.status == "ok" else f" ({tr.status})")
+            st = dict(color=MODE_COLOR[m], ls=MODE_STYLE[m])
+            ax_y.plot(*envelope_decimate(tr.t, tr.y * 1e3), label=lab, **st)
+            ax_e.plot(*envelope_decimate(tr.t, (tr.y - tr.ref) * 1e3), lw=0.7, **st)
+            w = analysis_window(tr, f1) if tr.status == "ok" else None
+            if w is not None:
+                sl, k, fs = w
+                windows[m] = k
+                f, a = amplitude_spectrum(tr.y[sl], fs)
+                keep = (f > 0) & (f <= min(SPECTRUM_MAX_HZ, fs / 2))
+                fd, ad = envelope_decimate(f[keep], a[keep] * 1e3, 2000)
+                ax_s.loglog(fd, np.where(ad > 0, ad, np.nan), label=MODE_LABEL[m], lw=0.7, **st)
+        ax_y.set_ylabel("Displacement [mm]")
+        ax_e.set_ylabel("Error y − r [mm]")
+        ax_e.set_xlabel("Time [s]")
+        ax_s.set_ylabel("Amplitude [mm]")
+        ax_s.set_xlabel("Frequency [Hz]")
+        if windows:
+            _log_axes(ax_s, True, True)
+        ftxt = f"{f1:.4g} Hz" if _finite(f1) else ""
+        ax_y.set_title(f"{test}: sine {ftxt}".strip(), loc="left")
+        k = max(windows.values()) if windows else None
+        ax_s.set_title(f"amplitude spectrum of the displacement, last {k} period{'s' if k != 1 else ''}"
+                       if k else "amplitude spectrum (no complete run)", loc="left")
+        if windows:
+            lo = f1 / 2 if _finite(f1) else None
+            if lo:
+                ax_s.set_xlim(lo, SPECTRUM_MAX_HZ)
+        _legend(ax_y, loc="upper right", ncols=2)
+
+    cap = ("Sine command through the nonlinear closed loop (paper Figure 14): displacement, tracking error and the "
+           "amplitude spectrum of the displacement up to 500 Hz (the THD bandwidth), computed on whole periods "
+           "at the end of the run with a rectangular window.")
+    return _render(f"fig-sine-{slug(test)}", f"Sine test {test}", cap, draw, 5.6)
+
+
+def notch_figure(res) -> Plot | None:
+    """The adaptive notch frequency over time in every adaptive run."""
+    trs = [tr for tr in res.traces if tr.mode == "adaptive" and len(tr.t) and np.isfinite(tr.notch_hz).any()]
+    if not trs:
+        return None
+    kinds = [k for k in ("sine", "step") if any(tr.kind == k for tr in trs)]
+    palette = ["#1e8449", "#7d3c98", "#b9770e", "#2471a3", "#c0392b", "#17a589"]
+
+    def draw(fig):
+        axes = grid(fig, 1, len(kinds), sharey=True, wgap=0.25)[0]
+        for ax, kind in zip(axes, kinds):
+            j = 0
+            for tr in trs:
+                if tr.kind != kind:
+                    continue
+                ax.plot(*envelope_decimate(tr.t, tr.notch_hz), color=palette[j % len(palette)], label=f"{kind} {tr.name}")
+                j += 1
+            for d, ls in DIR_STYLE.items():
+                f_h = res.derived.get(f"hydraulic_frequency_hz_{d}")
+                if _finite(f_h):
+                    ax.axhline(f_h, color="#7f7f7f", ls=ls, lw=0.7,
+                               label=f"hydraulic mode, {d} ({f_h:.1f} Hz)" if ax is axes[0] else None)
+            ax.set_xlabel("Time [s]")
+            ax.set_title(f"{kind} runs", loc="left")
+            _legend(ax, loc="lower right")
+        axes[0].set_ylabel("Notch frequency [Hz]")
+
+    cap = ("Centre frequency of the adaptive notch over time, from its initial frequency to the frequency the "
+           "adaptation converged to; grey: the hydraulic mode frequency of the linearised plant.")
+    return _render("fig-notch", "Adaptive notch frequency", cap, draw, 2.8)
+
+
+def all_plots(res) -> dict[str, list[Plot]]:
+    """Every figure of the report, by section."""
+    def keep(xs):
+        return [x for x in xs if x is not None]
+
+    sine_tests = list(dict.fromkeys([tr.name for tr in res.traces if tr.kind == "sine"] + list(res.sine)))
+    return {
+        "frequency": keep([bode_figure(res, d) for d in DIRECTIONS] + [paths_figure(res), sensitivity_figure(res)]),
+        "step": keep([step_figure(res, d) for d in DIRECTIONS]),
+        "sine": keep([sine_figure(res, t) for t in sine_tests] + [notch_figure(res)]),
+    }
