@@ -20,6 +20,7 @@ Frequencies are in Hz at this interface and in rad/sample inside the kernels.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Optional, Tuple
@@ -614,20 +615,8 @@ class TrackerConfig:
         adaptation band-pass (1 if ``bandpass`` is off) and ``f0`` on 16 centres spread
         logarithmically over ``[f_min, f_max]``.
         """
-        f = np.linspace(0.0, 0.5 * self.fs, 1 << 15)
-        if self.bandpass:
-            from scipy.signal import sosfreqz
-
-            _, g = sosfreqz(_bandpass_sos(self.fs, self.f_min, self.f_max), worN=f, fs=self.fs)
-            g2 = np.abs(g) ** 2
-        else:
-            g2 = np.ones_like(f)
-        den = np.trapezoid(g2, f)
-        best = 0.0
-        for f0 in np.geomspace(self.f_min, self.f_max, 16):
-            nb = np.abs(1.0 - self.design(f0).response(f)) ** 2
-            best = max(best, float(np.trapezoid(nb * g2, f) / den))
-        return best
+        return _white_noise_ratio(float(self.fs), float(self.f_min), float(self.f_max), bool(self.bandpass),
+                                  self.alpha, self.bandwidth_hz, self.uncertainty_hz, self.rejection_db)
 
     @property
     def freeze_ratio_value(self) -> float:
@@ -646,6 +635,27 @@ class TrackerConfig:
             return design_from_rejection(self.fs, f0, self.uncertainty_hz, self.rejection_db)
         bw = 10.0 if self.bandwidth_hz is None else self.bandwidth_hz
         return design_from_bandwidth(self.fs, f0, bw)
+
+
+@functools.lru_cache(maxsize=256)
+def _white_noise_ratio(fs, f_min, f_max, bandpass, alpha, bandwidth_hz, uncertainty_hz, rejection_db) -> float:
+    cfg = TrackerConfig(fs=fs, f_init=f_min, f_min=f_min, f_max=f_max, bandpass=bandpass, alpha=alpha,
+                        bandwidth_hz=bandwidth_hz, uncertainty_hz=uncertainty_hz, rejection_db=rejection_db,
+                        freeze_ratio=0.0)
+    f = np.linspace(0.0, 0.5 * fs, 1 << 15)
+    if bandpass:
+        from scipy.signal import sosfreqz
+
+        _, g = sosfreqz(_bandpass_sos(fs, f_min, f_max), worN=f, fs=fs)
+        g2 = np.abs(g) ** 2
+    else:
+        g2 = np.ones_like(f)
+    den = np.trapezoid(g2, f)
+    best = 0.0
+    for f0 in np.geomspace(f_min, f_max, 16):
+        nb = np.abs(1.0 - cfg.design(f0).response(f)) ** 2
+        best = max(best, float(np.trapezoid(nb * g2, f) / den))
+    return best
 
 
 def _bandpass_sos(fs: float, f_lo: float, f_hi: float) -> np.ndarray:

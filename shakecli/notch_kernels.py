@@ -504,9 +504,14 @@ def notch_step(params, state, u, v):
                         state[o + SS_C1] = math.sin(wn)
                         rs = 0.0
                     else:
-                        cn, sn = _rotate(-s1, c1, d)
-                        state[o + SS_S1] = -cn
-                        state[o + SS_C1] = sn
+                        # small rotation (|d| <= slew); no renormalisation needed in between
+                        # the exact resyncs: the norm drifts by ~1e-16 per step
+                        d2 = d * d
+                        cd = 1.0 - 0.5 * d2 * (1.0 - d2 * (1.0 / 12.0))
+                        sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0)))
+                        # s1 = -cos w, c1 = sin w  ->  -cos(w + d), sin(w + d)
+                        state[o + SS_S1] = s1 * cd + c1 * sd
+                        state[o + SS_C1] = c1 * cd - s1 * sd
                     state[o + SS_RS] = rs
     y = 0.0
     if ok:
