@@ -4,6 +4,7 @@ Run::
 
     /work/venv/bin/python benchmarks/bench_notch.py            # 10 s record at 5 kHz
     /work/venv/bin/python benchmarks/bench_notch.py --seconds 10 --fallback-seconds 1
+    /work/venv/bin/python benchmarks/bench_notch.py --tracking  # also the tracking figures
 
 For each algorithm (and the fixed notch through the same kernel) it times
 :func:`shakecli.notch.track` (a compiled loop over ``notch_step``) on a 47 Hz tone in white
@@ -73,6 +74,52 @@ def measure(seconds: float, repeat: int) -> dict:
     return out
 
 
+def tracking_figures() -> list:
+    """The tracking figures of tests/test_notch.py (same seeded signals), for each algorithm."""
+    import math
+
+    from shakecli.notch import ALGORITHMS, TrackerConfig, track
+
+    def noisy(clean, snr_db, seed, power=0.5):
+        return clean + math.sqrt(power / 10 ** (snr_db / 10)) * np.random.default_rng(seed).standard_normal(clean.size)
+
+    def sine(f_inst):
+        return np.sin(2 * np.pi * np.cumsum(f_inst) / FS + 0.4)
+
+    def settle(t, f, target, tol):
+        bad = np.flatnonzero(np.abs(f - target) > tol)
+        return 0.0 if bad.size == 0 else float(t[bad[-1]] + 1 / FS)
+
+    rows = []
+    for alg in ALGORITHMS:
+        row = {"algorithm": alg}
+        n = int(3.0 * FS); t = np.arange(n) / FS  # noqa: E702
+        f = track(TrackerConfig(fs=FS, f_init=55.0, algorithm=alg), noisy(sine(np.full(n, 47.0)), 20, 1)).f0_hz[:, 0]
+        row["tone 20 dB: t(+-0.5 %) [s]"] = settle(t, f, 47.0, 0.235)
+        n = int(5.0 * FS); t = np.arange(n) / FS  # noqa: E702
+        f = track(TrackerConfig(fs=FS, f_init=55.0, algorithm=alg, step_size=5e-4),
+                  noisy(sine(np.full(n, 47.0)), 0, 2)).f0_hz[:, 0]
+        row["tone 0 dB (mu 5e-4): t(+-0.5 %) [s]"] = settle(t, f, 47.0, 0.235)
+        row["tone 0 dB: max |err| after [%]"] = float(np.max(np.abs(f[t > 3.0] - 47.0)) / 47.0 * 100)
+        n = int(4.0 * FS); t = np.arange(n) / FS  # noqa: E702
+        ft = np.where(t < 1.5, 43.0, 52.0)
+        f = track(TrackerConfig(fs=FS, f_init=43.0, algorithm=alg), noisy(sine(ft), 20, 3)).f0_hz[:, 0]
+        m = t >= 1.5
+        row["step 43->52: t(+-0.5 Hz) [s]"] = settle(t[m], f[m], 52.0, 0.5) - 1.5
+        ft = np.clip(30.0 + 15.0 * (t - 1.0), 30.0, 60.0)
+        f = track(TrackerConfig(fs=FS, f_init=30.0, algorithm=alg), noisy(sine(ft), 20, 4)).f0_hz[:, 0]
+        m = (t > 1.5) & (t < 3.0)
+        row["chirp 15 Hz/s: mean lag [Hz]"] = float(np.mean(ft[m] - f[m]))
+        row["chirp 15 Hz/s: max lag [Hz]"] = float(np.max(ft[m] - f[m]))
+        n = int(3.0 * FS); t = np.arange(n) / FS  # noqa: E702
+        x = 10 * np.sin(2 * np.pi * t) + 0.1 * np.sin(2 * np.pi * 45 * t + 0.3) + 1e-3 * np.random.default_rng(5).standard_normal(n)
+        f = track(TrackerConfig(fs=FS, f_init=55.0, algorithm=alg), x).f0_hz[:, 0]
+        row["1 Hz + 45 Hz: min f0 [Hz]"] = float(f.min())
+        row["1 Hz + 45 Hz: t(+-0.5 %) [s]"] = settle(t, f, 45.0, 0.225)
+        rows.append(row)
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="record length, compiled [s]")
@@ -80,6 +127,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--json", action="store_true", help="print the numbers as JSON")
+    ap.add_argument("--tracking", action="store_true", help="also print the tracking figures of the tests")
     a = ap.parse_args(argv)
     if a.worker:
         print(json.dumps(measure(a.seconds, a.repeat)))
@@ -104,6 +152,13 @@ def main(argv=None) -> int:
           f"{compiled['set-up (tracker_arrays), us']:.0f} us")
     r = compiled["notch_step regalia"] / compiled["lfilter"]
     print(f"goal: adaptive Regalia within 10x of lfilter -> {r:.1f}x ({'met' if r <= 10 else 'NOT met'})")
+    if a.tracking:
+        rows = tracking_figures()
+        print()
+        print(f"{'tracking (fs 5 kHz, defaults)':38s}" + "".join(f"{r['algorithm']:>15s}" for r in rows))
+        for key in rows[0]:
+            if key != "algorithm":
+                print(f"{key:38s}" + "".join(f"{r[key]:15.3f}" for r in rows))
     return 0
 
 

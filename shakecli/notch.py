@@ -17,6 +17,45 @@ realised as Regalia's lattice of two planar rotations (``shakecli.notch_kernels`
   three algorithms (:data:`ALGORITHMS`) behind one per-sample kernel.
 
 Frequencies are in Hz at this interface and in rad/sample inside the kernels.
+
+Adaptive algorithms (MODEL.md section 6.1; ``w`` the centre [rad/sample], ``mu`` the step size)
+--------------------------------------------------------------------------------------------
+``"regalia"`` (default)
+    Power-normalised Regalia lattice gradient. With the adaptation lattice's state ``x1`` and
+    notch output ``y``: ``P <- lam P + (1 - lam) x1^2``, ``w <- w - mu sqrt(t) y x1/(eps + P)``.
+    MODEL.md writes the step as ``mu~``; here ``mu~ = mu sqrt(t)`` with ``t = tan(B/2)``: near
+    the optimum ``dy/dw ~ ((1 + alpha)/c2) x1`` and ``c2/(1 + alpha) = sqrt(t)``, so ``mu`` is
+    the per-sample convergence rate (time constant ``1/mu`` samples) for any width.
+``"least-squares"``
+    Cho & Lee's least-squares lattice update. On the resonator signal ``s = f0/(c1 c2)`` of the
+    adaptation lattice (the input through the notch's poles, ``u/D(z)``):
+    ``C <- lam_LS C + s(n-1)(s(n) + s(n-2))``, ``D <- lam_LS D + 2 s(n-1)^2``,
+    ``k0 = -C/D = -beta`` and ``w = acos(C/D)``, with ``lam_LS = 1 - mu``. The resonator noise
+    has ``r1/r0 = beta`` exactly, so the estimate is unbiased at the fixed point.
+``"joint-process"``
+    The paper's adaptive lattice joint-process estimator (Figure 8), used as Widrow's adaptive
+    noise canceller. A gradient adaptive lattice (one stage, Griffiths' normalised update of
+    ``kappa_1``) orthogonalises a synthesised reference ``x(n) = cos phi(n)`` from an
+    oscillator at the current estimate into backward prediction errors
+    ``b_0 = x(n)``, ``b_1 = x(n-1) + kappa_1 x(n)``. Ladder weights ``w_m`` (normalised LMS per
+    stage, step ``ladder_step``) minimise ``e(n) = d(n) - sum w_m b_m(n)`` with ``d`` the
+    adaptation input, i.e. they hold the in-phase/quadrature amplitude of the mode relative
+    to the oscillator. The phase ``psi`` of the weights drives a second-order PLL
+    (``w += (2 mu)^2 psi``, oscillator advance ``w + 2 sqrt(2) mu psi``) with an FLL assist
+    (``w += mu sin(d psi)``) for pull-in; when adaptation (re)starts the oscillator is first
+    aligned with the mode's phase. Why a synthesised reference: a lattice run on the noisy
+    signal itself gives, at low SNR, a frequency biased towards the band-pass's own centre; a
+    joint-process estimator needs a reference correlated with the interference, and this one
+    is made from the estimate.
+
+Safeguards (all algorithms): band-pass (4th-order Butterworth, ``f_min``..``f_max``) of the
+adaptation input; adaptation only while the narrow-band power ``P_nb`` (the band-pass
+complement ``w - y`` of the section's notch) exceeds ``freeze_ratio x P_tot`` and ``P_tot`` is
+within ``steady_ratio`` of its slow average, these conditions having held for ``warmup_s``
+(at the start, after a reset, after every freeze); slew limit; clamp to ``[f_min, f_max]``;
+separation of cascaded sections by ``separation x`` the wider -3 dB width; reset of every state
+on a non-finite input, estimate, power or output. Each section of a cascade adapts on the
+adaptation input with the *other* sections' notches applied.
 """
 from __future__ import annotations
 
@@ -496,6 +535,14 @@ class TrackerConfig:
         Joint process: NLMS step of the ladder weights. [-]
     lattice_step : float
         Joint process: step of the GAL reflection coefficient. [-]
+
+    Notes
+    -----
+    Measured at 5 kHz with the defaults (tests/test_notch.py, tests/data/README.md): a tone
+    8 Hz from ``f_init`` at 20 dB SNR is within +-0.5 % after 0.3-0.7 s; at 0 dB SNR with
+    ``step_size = 5e-4`` after 1.2-1.5 s; a 43 -> 52 Hz step is followed to +-0.5 Hz in
+    0.2-0.3 s; a 15 Hz/s chirp is followed with a lag of 1.1-1.7 Hz (Regalia: the ramp lag
+    ``rate / (mu fs)``). In white noise alone the centre still wanders by a few Hz.
     """
 
     fs: float
