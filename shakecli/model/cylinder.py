@@ -31,7 +31,13 @@ def orifice_flow(cdw_x, dp, rho, dp_lam):
     (laminar) with a finite slope for ``|Δp| ≪ Δp_lam``, so the Jacobian stays finite at
     ``Δp → 0`` and the function is smooth (analytic) everywhere.
     """
-    return cdw_x * math.sqrt(2.0 / rho) * dp / np.sqrt(np.sqrt(dp * dp + dp_lam * dp_lam))
+    return _orifice(cdw_x * math.sqrt(2.0 / rho), dp, dp_lam)
+
+
+@njit
+def _orifice(k, dp, dp_lam):
+    """``k Δp / (Δp² + Δp_lam²)^(1/4)`` with ``k = C_d W x sqrt(2/ρ)`` (see :func:`orifice_flow`)."""
+    return k * dp / np.sqrt(np.sqrt(dp * dp + dp_lam * dp_lam))
 
 
 @njit
@@ -63,13 +69,13 @@ def main_stage_flows(x_v, p_1, p_2, p_s, p_t, C_d, W, x_vmax, rho, dp_lam, K_c):
         x = x_vmax + 0.0 * x
     elif x.real < -x_vmax:
         x = -x_vmax + 0.0 * x
-    a = C_d * W * x
+    k = C_d * W * x * math.sqrt(2.0 / rho)
     if x.real >= 0.0:
-        q_1 = orifice_flow(a, p_s - p_1, rho, dp_lam)
-        q_2 = orifice_flow(a, p_2 - p_t, rho, dp_lam)
+        q_1 = _orifice(k, p_s - p_1, dp_lam)
+        q_2 = _orifice(k, p_2 - p_t, dp_lam)
     else:
-        q_1 = orifice_flow(a, p_1 - p_t, rho, dp_lam)
-        q_2 = orifice_flow(a, p_s - p_2, rho, dp_lam)
+        q_1 = _orifice(k, p_1 - p_t, dp_lam)
+        q_2 = _orifice(k, p_s - p_2, dp_lam)
     q_1 = q_1 + K_c * ((p_s - p_1) - (p_1 - p_t))
     q_2 = q_2 + K_c * ((p_2 - p_t) - (p_s - p_2))
     return q_1, q_2
@@ -82,6 +88,8 @@ def friction_force(v, B_p, F_c, F_s, v_s, v_eps):
     ``F = B_p v + [F_c + (F_s − F_c) exp(−(v/v_s)²)] tanh(v / v_eps)``
     (v [m/s], B_p [N·s/m], F_c, F_s [N], v_s, v_eps [m/s]).
     """
+    if F_s == F_c:  # no Stribeck hump: skip the exponential (hot path)
+        return B_p * v + F_c * tanh(v / v_eps)
     return B_p * v + (F_c + (F_s - F_c) * np.exp(-(v / v_s) * (v / v_s))) * tanh(v / v_eps)
 
 
