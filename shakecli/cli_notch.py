@@ -66,8 +66,7 @@ def design(
                                                                 "(repeatable). Default: f0/2, the -3 dB edges, f0, 2 f0."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON on stdout."),
 ):
-    """Print alpha, beta, the biquad coefficients, the -3 dB width and the gain and phase at
-    --at frequencies (MODEL.md section 6)."""
+    """Print alpha, beta, the biquad coefficients, the -3 dB width and the response at --at."""
     from shakecli.notch import NotchOptionError
 
     d, jsr = _design(fs, f0, bandwidth, uncertainty, rejection, centre)
