@@ -1,8 +1,13 @@
 """shakecli: batch analysis and qualification reports for electro-hydraulic shaking tables.
 
-Public API (see README):
+Public API (imported lazily, so ``import shakecli`` stays cheap):
 
-- :func:`shakecli.case.load_case` -- TOML case file -> frozen dataclasses of SI floats.
+- :func:`load_case` — TOML case file -> validated frozen dataclasses of SI floats
+  (:mod:`shakecli.case`);
+- :func:`run_case` — every analysis of a case -> :class:`shakecli.results.CaseResults`
+  (:mod:`shakecli.run`);
+- :func:`run_sweep` — batch sweeps over any case key (:mod:`shakecli.sweep`);
+- :func:`render_report` — CaseResults -> report.html / report.pdf (:mod:`shakecli.report.render`).
 """
 from importlib.metadata import PackageNotFoundError, version as _version
 
@@ -11,4 +16,20 @@ try:
 except PackageNotFoundError:  # pragma: no cover - running from a bare checkout
     __version__ = "0.0.0+unknown"
 
-__all__ = ["__version__"]
+_API = {
+    "load_case": ("shakecli.case", "load_case"),
+    "run_case": ("shakecli.run", "run_case"),
+    "run_sweep": ("shakecli.sweep", "run_sweep"),
+    "render_report": ("shakecli.report.render", "render_report"),
+}
+
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name):
+    if name in _API:
+        import importlib
+
+        mod, attr = _API[name]
+        return getattr(importlib.import_module(mod), attr)
+    raise AttributeError(f"module 'shakecli' has no attribute {name!r}")
