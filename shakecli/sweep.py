@@ -689,7 +689,8 @@ def linear_quantities(case: Case) -> dict[str, float | None]:
     - ``velocity_per_current``, ``spool_per_current``: DC gains of the linearised plant, table
       velocity and spool displacement per coil current [m/(s·A)], [m/A] (the table position, a
       pure integrator without a load spring, is left out).
-    - ``velocity``: the operating point's table velocity [m/s]; ``x_v``: its spool opening [m].
+    - ``velocity``: the operating point's table velocity [m/s]; ``x_v``: its spool opening [m];
+      ``p1``, ``p2``: its chamber pressures [Pa].
     """
     from shakecli.model import plant as pm
 
@@ -718,6 +719,8 @@ def linear_quantities(case: Case) -> dict[str, float | None]:
             out[f"linear.spool_per_current_{name}"] = None
         out[f"linear.velocity_{name}"] = float(op.velocity)
         out[f"linear.x_v_{name}"] = float(x[pm.S_XV])
+        out[f"linear.p1_{name}"] = float(x[pm.S_P1])
+        out[f"linear.p2_{name}"] = float(x[pm.S_P2])
     return out
 
 

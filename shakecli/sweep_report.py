@@ -250,8 +250,7 @@ def _heatmap(sub, k1, k2, col, title, unit, units):
         ax.legend(handles=[Patch(color=STATUS_COLORS[c], label=names[c]) for c in present], fontsize=7,
                   loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
     else:
-        cmap = colormaps["viridis"].copy()
-        cmap.set_bad("#e8e8e8")
+        cmap = colormaps["viridis"].with_extremes(bad="#e8e8e8")
         Zm = np.ma.masked_invalid(Z)
         if Zm.count() == 0:
             return None
