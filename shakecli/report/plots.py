@@ -14,7 +14,7 @@ from __future__ import annotations
 import base64
 import io
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import matplotlib as mpl
 import numpy as np
@@ -69,6 +69,7 @@ class Plot:
     caption: str
     uri: str
     svg_bytes: int = 0
+    figure: object = field(default=None, repr=False, compare=False)  #: the Figure, with ``keep_figures``
 
 
 # ----------------------------------------------------------------------------------------------
@@ -110,10 +111,11 @@ def data_uri(svg: bytes) -> str:
 
 def envelope_decimate(x, y, buckets: int = TRACE_BUCKETS):
     """Min/max-envelope decimation: split the samples into ``buckets`` consecutive groups and keep,
-    in their original order, the smallest and the largest sample of each (plus the last sample).
+    in their original order, the smallest and the largest sample of each (plus the first and the
+    last sample).
 
     A signal of ``n <= 2 buckets`` samples is returned unchanged. The result has at most
-    ``2 buckets + 3`` points and contains every local extreme that a plot at that resolution can
+    ``2 buckets + 4`` points and contains every local extreme that a plot at that resolution can
     show. NaN samples are kept where they are (they break the line, as in the original).
     """
     x = np.asarray(x)
@@ -143,7 +145,7 @@ def envelope_decimate(x, y, buckets: int = TRACE_BUCKETS):
             tail = np.unique([tail[np.nanargmin(t)], tail[np.nanargmax(t)], tail[-1]])
         else:
             tail = tail[-1:]
-    idx = np.concatenate([idx, tail, [n - 1]])
+    idx = np.concatenate([[0], idx, tail, [n - 1]])
     idx = np.unique(idx)  # sorted, duplicates (first == second) removed
     return x[idx], y[idx]
 
@@ -205,12 +207,25 @@ def _legend(ax, **kw):
         ax.legend(**kw)
 
 
+def _legend_above(ax):
+    """A one-row legend above the axes, right-aligned (the title is left-aligned): it never
+    covers a trace."""
+    h, _ = ax.get_legend_handles_labels()
+    if h:
+        ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncols=len(h), frameon=False,
+                  borderaxespad=0.15, handlelength=1.8, columnspacing=1.2)
+
+
+#: set by all_plots(keep_figures=True): return the matplotlib Figures too (for tests)
+_KEEP = {"on": False}
+
+
 def _render(pid: str, title: str, caption: str, draw, height_in: float) -> Plot:
     with mpl.rc_context(RC):
         fig = new_figure(height_in)
         draw(fig)
         svg = svg_bytes(fig)
-    return Plot(pid, title, caption, data_uri(svg), len(svg))
+    return Plot(pid, title, caption, data_uri(svg), len(svg), fig if _KEEP["on"] else None)
 
 
 def slug(text: str) -> str:
@@ -382,7 +397,7 @@ def step_figure(res, direction: str) -> Plot | None:
         ax_i.set_ylabel("Coil current [mA]")
         ax_i.set_xlabel("Time [s]")
         ax_y.set_title(f"{direction}: step of {_amp_mm(res.step, direction)}", loc="left")
-        _legend(ax_y, loc="lower right" if direction == "extend" else "upper right")
+        _legend_above(ax_y)
 
     cap = ("Step response through the nonlinear closed loop without notch, with the fixed and with the adaptive "
            "notch (paper Figure 13); below: the amplifier current.")
@@ -478,7 +493,7 @@ def sine_figure(res, test: str) -> Plot | None:
             lo = f1 / 2 if _finite(f1) else None
             if lo:
                 ax_s.set_xlim(lo, SPECTRUM_MAX_HZ)
-        _legend(ax_y, loc="upper right", ncols=2)
+        _legend_above(ax_y)
 
     cap = ("Sine command through the nonlinear closed loop (paper Figure 14): displacement, tracking error and the "
            "amplitude spectrum of the displacement up to 500 Hz (the THD bandwidth), computed on whole periods "
@@ -503,11 +518,13 @@ def notch_figure(res) -> Plot | None:
                     continue
                 ax.plot(*envelope_decimate(tr.t, tr.notch_hz), color=palette[j % len(palette)], label=f"{kind} {tr.name}")
                 j += 1
-            for d, ls in DIR_STYLE.items():
-                f_h = res.derived.get(f"hydraulic_frequency_hz_{d}")
-                if _finite(f_h):
-                    ax.axhline(f_h, color="#7f7f7f", ls=ls, lw=0.7,
-                               label=f"hydraulic mode, {d} ({f_h:.1f} Hz)" if ax is axes[0] else None)
+            modes = [(d, res.derived.get(f"hydraulic_frequency_hz_{d}")) for d in DIR_STYLE]
+            modes = [(d, f) for d, f in modes if _finite(f)]
+            if len(modes) == 2 and abs(modes[0][1] - modes[1][1]) < 0.5:  # one line when they coincide
+                modes = [("extend and retract", modes[0][1])]
+            for j2, (d, f_h) in enumerate(modes):
+                ax.axhline(f_h, color="#7f7f7f", ls="--" if j2 else "-.", lw=0.7,
+                           label=f"hydraulic mode, {d} ({f_h:.1f} Hz)" if ax is axes[0] else None)
             ax.set_xlabel("Time [s]")
             ax.set_title(f"{kind} runs", loc="left")
             _legend(ax, loc="lower right")
@@ -518,14 +535,24 @@ def notch_figure(res) -> Plot | None:
     return _render("fig-notch", "Adaptive notch frequency", cap, draw, 2.8)
 
 
-def all_plots(res) -> dict[str, list[Plot]]:
-    """Every figure of the report, by section."""
-    def keep(xs):
-        return [x for x in xs if x is not None]
-
+def plot_jobs(res) -> list[tuple[str, str, tuple]]:
+    """Every figure of the report as (section, function name, arguments), in report order."""
     sine_tests = list(dict.fromkeys([tr.name for tr in res.traces if tr.kind == "sine"] + list(res.sine)))
-    return {
-        "frequency": keep([bode_figure(res, d) for d in DIRECTIONS] + [paths_figure(res), sensitivity_figure(res)]),
-        "step": keep([step_figure(res, d) for d in DIRECTIONS]),
-        "sine": keep([sine_figure(res, t) for t in sine_tests] + [notch_figure(res)]),
-    }
+    return ([("frequency", "bode_figure", (d,)) for d in DIRECTIONS]
+            + [("frequency", "paths_figure", ()), ("frequency", "sensitivity_figure", ())]
+            + [("step", "step_figure", (d,)) for d in DIRECTIONS]
+            + [("sine", "sine_figure", (t,)) for t in sine_tests] + [("sine", "notch_figure", ())])
+
+
+def all_plots(res, keep_figures: bool = False) -> dict[str, list[Plot]]:
+    """Every figure of the report, by section (``keep_figures``: with the Figure objects)."""
+    out = {"frequency": [], "step": [], "sine": []}
+    _KEEP["on"] = keep_figures
+    try:
+        for section, fn, args in plot_jobs(res):
+            p = globals()[fn](res, *args)
+            if p is not None:
+                out[section].append(p)
+    finally:
+        _KEEP["on"] = False
+    return out

@@ -393,7 +393,6 @@ def build_content(res, plots: dict) -> Content:
     verdict = "PASS" if (res.passed and not sim_fail) else "FAIL"
     cover = KeyValues("cover-facts", [
         ("Case", res.case_name, ""),
-        ("Description", res.description or "—", ""),
         ("Reference", res.reference_text or "—", ""),
         ("Case file", res.case_file, "mono"),
         ("Case-file SHA-256", res.sha256, "mono"),

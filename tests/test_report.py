@@ -1,0 +1,420 @@
+"""The qualification report (shakecli.report): self-contained HTML with every section and table,
+deterministic bytes, escaping, the PDF, the figures (units, determinism, decimation) — and that
+the report only reads results.
+
+One cut-down paper case (see tests/test_run_cli.py) is simulated once per module; its name and
+description carry HTML/JS that must come out as text.
+"""
+from __future__ import annotations
+
+import base64
+import dataclasses
+import io
+import json
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import html5lib
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from shakecli.case import load_case
+from shakecli.cli import app
+from shakecli.report import plots as P
+from shakecli.report import render
+from shakecli.results import CaseResults, EnvelopeViolation, Trace
+from shakecli.run import run_case, write_outputs
+
+from test_run_cli import PAPER, small_case_text
+
+runner = CliRunner()
+
+EVIL_NAME = 'esc <script>alert("name")</script>'
+EVIL_DESC = 'desc <img src=x onerror="alert(1)"> & <b>bold</b> https://example.invalid/x'
+
+SECTIONS = ["cover", "parameters", "frequency", "step", "sine", "reference", "criteria", "warnings"]
+HEADINGS = ["Parameters", "Frequency response", "Step response", "Sine response", "Paper reproduction",
+            "Acceptance criteria", "Warnings"]
+TABLES = ["parameters", "derived", "frequency", "step", "sine", "reference", "criteria", "envelope"]
+FIGURES = ["fig-bode-extend", "fig-bode-retract", "fig-paths", "fig-sensitivity", "fig-step-extend",
+           "fig-step-retract", "fig-sine-sin-5hz", "fig-notch"]
+
+
+@pytest.fixture(scope="module")
+def case_file(tmp_path_factory):
+    d = tmp_path_factory.mktemp("case")
+    p = d / "esc.toml"
+    p.write_text(small_case_text(name=EVIL_NAME, description=EVIL_DESC))
+    return p
+
+
+@pytest.fixture(scope="module")
+def res(case_file) -> CaseResults:
+    return run_case(load_case(case_file))
+
+
+@pytest.fixture(scope="module")
+def report(res, tmp_path_factory):
+    """All four formats of the case, through write_outputs (the path `shakecli run` takes)."""
+    out = tmp_path_factory.mktemp("out")
+    folder = write_outputs(res, out, "esc", ("html", "pdf", "json", "csv"))
+    return folder
+
+
+@pytest.fixture(scope="module")
+def html_text(report):
+    return (report / "report.html").read_text(encoding="utf-8")
+
+
+@pytest.fixture(scope="module")
+def doc(html_text):
+    # strict: any HTML5 parse error raises
+    return html5lib.HTMLParser(strict=True, namespaceHTMLElements=False).parse(html_text)
+
+
+def by_id(doc):
+    return {e.get("id"): e for e in doc.iter() if e.get("id")}
+
+
+def text_of(e):
+    return "".join(e.itertext())
+
+
+# ----------------------------------------------------------------------------------------------
+# HTML structure
+# ----------------------------------------------------------------------------------------------
+def test_html_has_every_section_table_and_figure(doc):
+    ids = by_id(doc)
+    for s in SECTIONS:
+        assert s in ids, s
+        assert ids[s].tag == "section"
+    for t in TABLES:
+        assert f"table-{t}" in ids, t
+        assert ids[f"table-{t}"].find(".//table") is not None
+    for f in FIGURES:
+        assert f in ids, f
+        img = ids[f].find(".//img")
+        assert img is not None and img.get("src").startswith("data:image/svg+xml;base64,")
+    assert "verdict" in ids and "warnings-list" in ids
+    h2 = [text_of(h).strip() for h in doc.iter("h2")]
+    for h in HEADINGS:
+        assert h in h2, h
+    # the table of contents links every section
+    toc = [a.get("href") for a in ids["contents"].iter("a")]
+    assert toc == [f"#{s}" for s in SECTIONS[1:]]
+
+
+def test_cover_says_verdict_version_and_hash(doc, res):
+    ids = by_id(doc)
+    cover = text_of(ids["cover"])
+    assert res.sha256 in cover and len(res.sha256) == 64
+    assert res.shakecli_version in cover
+    assert "Wang et al." in cover  # the case's reference
+    verdict = text_of(ids["verdict"])
+    assert ("PASS" if res.passed else "FAIL") in verdict
+    assert f"All {len(res.criteria)} acceptance criteria passed" in verdict
+
+
+def _body_rows(table_block):
+    rows = table_block.find(".//tbody").findall("tr")
+    return [r for r in rows if "group" not in (r.get("class") or "") and "empty" not in (r.get("class") or "")]
+
+
+def test_every_report_table_is_its_csv(doc, report):
+    """One CSV per report table, with the same rows."""
+    import pandas as pd
+
+    ids = by_id(doc)
+    for t in TABLES:
+        csv = report / "tables" / f"{t}.csv"
+        assert csv.is_file(), t
+        try:
+            n = len(pd.read_csv(csv))
+        except pd.errors.EmptyDataError:
+            n = 0
+        assert len(_body_rows(ids[f"table-{t}"])) == n, t
+        assert f"tables/{t}.csv" in text_of(ids[f"table-{t}"])
+
+
+def test_parameters_table_has_value_unit_and_provenance(doc, res):
+    rows = _body_rows(by_id(doc)["table-parameters"])
+    assert len(rows) == len(res.parameters) >= 90
+    kinds = {"given", "paper", "inferred", "typical", "calibrated", "default", "derived"}
+    cells = {text_of(r.findall("td")[0]): [text_of(c) for c in r.findall("td")] for r in rows}
+    for p in res.parameters:
+        c = cells[p["key"]]
+        assert c[-2] in kinds and c[-2] == p["source"]
+    pa = cells["operating.supply_pressure"]
+    assert pa[1:4] == ["p_s", "2.1e7", "Pa"]
+    assert "calibrated" in cells["controller.kp"] and "critical gain" in " ".join(cells["controller.kp"])
+    derived = _body_rows(by_id(doc)["table-derived"])
+    assert {text_of(r.find("td")) for r in derived} == set(res.derived)
+
+
+def test_frequency_table_names_the_path_and_figures_plot_it(doc, res):
+    rows = _body_rows(by_id(doc)["table-frequency"])
+    assert len(rows) == 6
+    for r in rows:
+        d, mode_text, path, stable = (text_of(c) for c in r.findall("td")[:4])
+        mode = {"without notch": "off", "fixed notch": "fixed", "adaptive notch": "adaptive"}[mode_text]
+        f = res.frequency[d][mode]
+        assert path == f.path
+        assert stable == ("yes" if f.stable else "no")
+    for d in ("extend", "retract"):
+        off = res.frequency[d]["off"]
+        svg = _svg(by_id(doc)[f"fig-bode-{d}"])
+        if off.stable:
+            assert "|T| [dB]" in svg
+        else:  # the no-notch loop is unstable (the paper case's kp): the figure shows L, as the table says
+            assert "loop transfer L" in off.path
+            assert "|L| [dB]" in svg and "loop transfer L" in svg
+        assert f"resonance f_r = {off.resonance_hz:.1f} Hz" in svg
+
+
+def test_step_sine_reference_and_criteria_tables(doc, res):
+    ids = by_id(doc)
+    assert len(_body_rows(ids["table-step"])) == 6
+    sine = _body_rows(ids["table-sine"])
+    assert [text_of(r.find("td")) for r in sine] == ["sin_5hz"] * 3
+    thd = [text_of(r.findall("td")[2]) for r in sine]
+    assert thd == [render.fmt(res.sine["sin_5hz"][m].thd_percent) for m in ("off", "fixed", "adaptive")]
+    ref = _body_rows(ids["table-reference"])
+    assert len(ref) == len(res.reference) > 0
+    for r, rr in zip(ref, res.reference):
+        cells = [text_of(c) for c in r.findall("td")]
+        assert cells[0] == rr.quantity
+        assert cells[2] == render.fmt(rr.shakecli)
+        assert cells[3].startswith(render.pct(rr.difference))
+    crit = _body_rows(ids["table-criteria"])
+    assert len(crit) == len(res.criteria)
+    for r, c in zip(crit, res.criteria):
+        cells = [text_of(x) for x in r.findall("td")]
+        assert cells[-1] == ("pass" if c.passed else "FAIL")
+        assert c.name.startswith(cells[0])
+
+
+def test_warnings_listed(doc, res):
+    items = [text_of(li) for li in by_id(doc)["warnings-list"].iter("li")]
+    assert items == list(res.warnings)
+    assert any("calibrated parameter controller.kp" in w for w in items)
+
+
+# ----------------------------------------------------------------------------------------------
+# self-contained, deterministic, escaped
+# ----------------------------------------------------------------------------------------------
+def test_no_external_urls_or_files(doc, html_text):
+    for e in doc.iter():
+        for attr in ("src", "href", "data", "action", "srcset", "poster"):
+            v = e.get(attr)
+            if v is not None:
+                assert v.startswith("data:") or v.startswith("#"), (e.tag, attr, v[:60])
+        assert e.tag not in ("script", "link", "iframe", "object", "embed", "base")
+    stripped = re.sub(r'data:image/svg\+xml;base64,[A-Za-z0-9+/=]+', "DATA", html_text)
+    # the only URL in the text is the one the case's own description carries, as text
+    assert "https://example.invalid/x" in stripped
+    assert not re.search(r"https?:|ftp:|file:", stripped.replace("https://example.invalid/x", ""))
+    assert "url(" not in stripped and "@import" not in stripped
+    assert not re.search(r'(src|href)\s*=\s*"//', stripped)
+
+
+def test_case_text_is_escaped(doc, html_text):
+    assert "<script>" not in html_text
+    assert "&lt;script&gt;alert(&#34;name&#34;)&lt;/script&gt;" in html_text or \
+           "&lt;script&gt;alert(&quot;name&quot;)&lt;/script&gt;" in html_text
+    assert '<img src=x' not in html_text and "&lt;img src=x" in html_text
+    assert "<b>bold</b>" not in html_text
+    h1 = text_of(next(doc.iter("h1")))
+    assert h1 == EVIL_NAME  # shown as the text it is
+    assert EVIL_DESC in text_of(by_id(doc)["cover"])
+    assert next(doc.iter("title")).text == f"Qualification report — {EVIL_NAME}"
+
+
+def test_html_is_byte_identical_across_runs(case_file, report, tmp_path):
+    r = runner.invoke(app, ["run", str(case_file), "--out", str(tmp_path), "--format", "html", "--quiet"])
+    assert r.exit_code in (0, 1), r.stderr
+    assert (tmp_path / "esc" / "report.html").read_bytes() == (report / "report.html").read_bytes()
+
+
+def test_report_reads_results_and_never_simulates(res, tmp_path, monkeypatch):
+    import shakecli.analyses
+    import shakecli.engine
+
+    def boom(*a, **k):
+        raise AssertionError("the report ran a simulation")
+
+    monkeypatch.setattr(shakecli.engine.Engine, "simulate", boom)
+    for name in ("analyse_case", "frequency_analysis", "step_analysis", "sine_analysis", "linear_loop"):
+        monkeypatch.setattr(shakecli.analyses, name, boom)
+    t = render.render_report(res, tmp_path, html=True, pdf=False)
+    assert (tmp_path / "report.html").is_file() and not (tmp_path / "report.pdf").exists()
+    assert set(t) == {"report_plots", "report_html"}
+
+
+def test_envelope_violations_and_failed_runs_are_shown(res):
+    bad = dataclasses.replace(
+        res, envelope=[EnvelopeViolation("sine.fast", "velocity [m/s]", 0.9, 0.6)],
+        warnings=list(res.warnings) + ["step.extend.off: the simulation left the cylinder stroke at t = 0.1 s"])
+    text = render.html_report(bad, P.all_plots(bad))
+    d = html5lib.HTMLParser(strict=True, namespaceHTMLElements=False).parse(text)
+    ids = by_id(d)
+    env = _body_rows(ids["table-envelope"])
+    assert [text_of(c) for c in env[0].findall("td")] == ["sine.fast", "velocity [m/s]", "0.9", "0.6"]
+    items = {text_of(li): li.get("class") for li in ids["warnings-list"].iter("li")}
+    assert items["step.extend.off: the simulation left the cylinder stroke at t = 0.1 s"] == "sim"
+    assert any(k.startswith("envelope: sine.fast") for k in items)
+    assert "FAIL" in text_of(ids["verdict"]) and "1 simulation run failed" in text_of(ids["verdict"])
+
+
+# ----------------------------------------------------------------------------------------------
+# PDF
+# ----------------------------------------------------------------------------------------------
+def test_pdf_has_the_sections_and_page_numbers(report):
+    from pypdf import PdfReader
+
+    pdf = PdfReader(report / "report.pdf")
+    n = len(pdf.pages)
+    assert 8 <= n <= 40
+    w, h = (float(x) for x in pdf.pages[0].mediabox[2:])
+    assert abs(w - 595.3) < 1 and abs(h - 841.9) < 1  # A4
+    texts = [p.extract_text() for p in pdf.pages]
+    full = "\n".join(texts)
+    for hd in HEADINGS:
+        assert hd in full, hd
+    assert f"Page 1 of {n}" in texts[0] and f"Page {n} of {n}" in texts[-1]
+    # running header: the case name and the section on the pages after the cover
+    assert "Frequency response" in texts[n // 2] or "Step response" in texts[n // 2] or "Sine response" in texts[n // 2]
+    assert 'esc <script>alert("name")</script>' in texts[1].replace("\n", " ")
+
+
+# ----------------------------------------------------------------------------------------------
+# figures
+# ----------------------------------------------------------------------------------------------
+def _svg(fig_element) -> str:
+    src = fig_element.find(".//img").get("src")
+    return base64.b64decode(src.split(",", 1)[1]).decode("utf-8")
+
+
+UNIT = re.compile(r"\[(Hz|dB|dB re 1 m/A|deg|mm|m|s|mA|m/\(m/s²\))\]")
+
+
+def test_every_axis_has_an_si_label(res):
+    figs = P.all_plots(res, keep_figures=True)
+    n_axes = 0
+    for plot in [p for ps in figs.values() for p in ps]:
+        for ax in plot.figure.axes:
+            n_axes += 1
+            # a label on the axis itself, or on an axis it shares (the tick labels are the same)
+            for get, siblings in (("get_xlabel", ax.get_shared_x_axes()), ("get_ylabel", ax.get_shared_y_axes())):
+                labels = [getattr(a, get)() for a in siblings.get_siblings(ax) if getattr(a, get)()]
+                assert labels, (plot.id, get)
+                for lab in labels:
+                    assert UNIT.search(lab), (plot.id, lab)
+    assert n_axes >= 15
+
+
+def test_svg_is_deterministic_and_valid(doc, res):
+    ids = by_id(doc)
+    for f in FIGURES:
+        svg = _svg(ids[f])
+        root = ET.fromstring(svg.encode())
+        assert root.tag.endswith("svg")
+        assert "<dc:date>" not in svg
+    a = P.sine_figure(res, "sin_5hz")
+    b = P.sine_figure(res, "sin_5hz")
+    assert a.uri == b.uri
+
+
+def test_envelope_decimation_keeps_extremes_and_order():
+    rng = np.random.default_rng(3)
+    n = 200_000
+    t = np.arange(n) / 5000.0
+    y = np.sin(2 * np.pi * 1.0 * t) + 0.01 * rng.standard_normal(n)
+    y[123_457] = 5.0  # a one-sample spike must survive
+    y[77_777] = -4.0
+    x2, y2 = P.envelope_decimate(t, y, 1000)
+    assert len(x2) <= 2 * 1000 + 4
+    assert np.all(np.diff(x2) > 0)  # original order, no duplicates
+    assert y2.max() == 5.0 and y2.min() == -4.0
+    assert x2[0] == t[0] and x2[-1] == t[-1]
+    # every bucket's extremes are kept: the envelope of any 1 % window is exact
+    for k in range(0, n, 20_000):
+        sl = (t >= t[k]) & (t < t[min(k + 20_000, n - 1)])
+        sl2 = (x2 >= t[k]) & (x2 < t[min(k + 20_000, n - 1)])
+        assert y2[sl2].max() == pytest.approx(y[sl].max(), abs=0.05)
+    # short signals pass unchanged; NaNs stay NaN
+    xs, ys = P.envelope_decimate(t[:100], y[:100], 1000)
+    assert np.array_equal(ys, y[:100])
+    yn = y.copy()
+    yn[:50_000] = np.nan
+    _, y3 = P.envelope_decimate(t, yn, 1000)
+    assert np.isnan(y3).any() and np.nanmax(y3) == 5.0
+
+
+def test_a_200k_sample_trace_gives_a_small_svg(res):
+    n, fs = 200_000, 5000.0
+    t = (np.arange(n) + 1) / fs
+    ref = 1e-3 * np.sin(2 * np.pi * 1.0 * t)
+    rng = np.random.default_rng(0)
+    y = ref + 2e-4 * np.sin(2 * np.pi * 43 * t) + 1e-6 * rng.standard_normal(n)
+    fig = res.sine["sin_5hz"]["off"]
+    big = dataclasses.replace(
+        res, traces=[Trace("sine", "long", m, t, ref, y, np.zeros(n), np.zeros(n), np.full(n, 43.0)) for m in ("off", "fixed", "adaptive")],
+        sine={"long": {m: dataclasses.replace(fig, fundamental_hz=1.0) for m in ("off", "fixed", "adaptive")}})
+    p = P.sine_figure(big, "long")
+    assert p.svg_bytes < 1_000_000  # 3 modes x (trace, error, spectrum) of 200 k samples each
+    # the spectrum window is whole periods: 40 s of 1 Hz -> the last 20 periods
+    sl, k, fs2 = P.analysis_window(big.traces[0], 1.0)
+    assert k == 20 and sl.stop - sl.start == 100_000 and fs2 == pytest.approx(fs)
+
+
+def test_amplitude_spectrum_reads_the_amplitudes():
+    fs, n = 1000.0, 2000
+    t = np.arange(n) / fs
+    x = 0.3 + 2.0 * np.sin(2 * np.pi * 5 * t) + 0.1 * np.sin(2 * np.pi * 15 * t + 0.4)
+    f, a = P.amplitude_spectrum(x, fs)
+    assert a[np.argmin(abs(f - 5))] == pytest.approx(2.0, rel=1e-9)
+    assert a[np.argmin(abs(f - 15))] == pytest.approx(0.1, rel=1e-9)
+    assert a[0] == 0.0  # mean removed
+
+
+def test_number_format():
+    assert render.fmt(None) == "—" and render.fmt(float("nan")) == "—"
+    assert render.fmt(5.41e-13) == "5.41e-13"
+    assert render.fmt(2.1e7) == "2.1e7"
+    assert render.fmt(43.77346) == "43.77"
+    assert render.fmt(600) == "600"
+    assert render.fmt(True) == "yes"
+    assert render.fmt([1.65, 3.3]) == "1.65, 3.3"
+    assert render.pct(0.0123) == "+1.23 %"
+
+
+# ----------------------------------------------------------------------------------------------
+# the full paper case
+# ----------------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_paper_case_full_report(tmp_path):
+    out = tmp_path / "out"
+    junit = tmp_path / "junit.xml"
+    r = runner.invoke(app, ["run", str(PAPER), "--out", str(out), "--junit", str(junit), "--quiet"])
+    assert r.exit_code == 0, r.stderr
+    folder = out / "paper-14mpa"
+    html_text = (folder / "report.html").read_text(encoding="utf-8")
+    assert len(html_text) < 3_000_000
+    d = html5lib.HTMLParser(strict=True, namespaceHTMLElements=False).parse(html_text)
+    ids = by_id(d)
+    for f in FIGURES[:-2] + ["fig-sine-sin-t", "fig-sine-sin-2pi-t", "fig-notch"]:
+        assert f in ids, f
+    res_doc = json.loads((folder / "results.json").read_text())
+    assert len(_body_rows(ids["table-reference"])) == len(res_doc["reference"]) == 15
+    from pypdf import PdfReader
+
+    pdf = PdfReader(folder / "report.pdf")
+    assert 10 <= len(pdf.pages) <= 40
+    full = "\n".join(p.extract_text() for p in pdf.pages)
+    for hd in HEADINGS:
+        assert hd in full
+    assert "Peak gain reduction extending" in full
+    s = ET.parse(junit).getroot().find("testsuite")
+    assert int(s.get("tests")) == 5 and int(s.get("failures")) == 0
