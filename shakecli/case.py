@@ -148,6 +148,19 @@ def _check_value(k: Key, raw, problems, fname, path=None):
             problems.append((fname, path, f"{raw} is outside the allowed range [{k.lo}, {k.hi}]"))
             return None
         return raw
+    if k.dim == "enum_list":
+        if not isinstance(raw, list) or not all(isinstance(r, str) for r in raw):
+            problems.append((fname, path, "expected a list of names"))
+            return None
+        bad = [r for r in raw if r not in k.choices]
+        if bad:
+            problems.append((fname, path, f"unknown item {bad[0]!r}{_suggest(bad[0], k.choices)}; choose from "
+                                          f"{', '.join(repr(c) for c in k.choices)}"))
+            return None
+        if len(set(raw)) != len(raw):
+            problems.append((fname, path, "an item is listed twice"))
+            return None
+        return tuple(raw)
     if k.dim.endswith("_list"):
         if not isinstance(raw, list):
             problems.append((fname, path, "expected a list of values"))
@@ -355,6 +368,7 @@ def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path
 
     if not problems:
         _derive(values, source, fname, problems)
+        _derive_valve_tests(values, source, _lookup(doc, "tests.valve")[1], criteria, fname, problems)
         _cross_check(values, sines, envs, fname, problems, base_dir)
     if problems:
         raise CaseError(problems)
@@ -491,10 +505,60 @@ def _derive(v, source, fname, problems):
     if v["load.stiction_friction"] is None:
         v["load.stiction_friction"] = v["load.coulomb_friction"]
         source["load.stiction_friction"] = "derived"
+    if v["valve.spool.static_friction"] is None:
+        v["valve.spool.static_friction"] = 1.5 * v["valve.spool.coulomb_friction"]
+        source["valve.spool.static_friction"] = "derived"
     if not v["vibration.spring_tube_family"]:
         ka = v["valve.torque_motor.spring_tube_stiffness"]
         v["vibration.spring_tube_family"] = (0.5 * ka, ka, 2.0 * ka)
         source["vibration.spring_tube_family"] = "derived"
+
+
+#: bench items each valve model can run (MODEL.md §7.4; paper-reduced: none, see below)
+VALVE_MODEL_ITEMS = {
+    "two-stage": schema.VALVE_ITEMS,
+    "catalog": tuple(i for i in schema.VALVE_ITEMS if i != "zero_drift"),
+    "paper-reduced": (),
+}
+
+
+def _derive_valve_tests(v, source, present, criteria, fname, problems):
+    """``[tests.valve]`` (the virtual servo-valve bench, :mod:`shakecli.valve_bench`).
+
+    What "a valve test on a case without a valve" means in this schema: every case has a valve,
+    but ``paper-reduced`` is the paper's vibration-sensitivity model of the spool (P 9, P 11),
+    with no flow characteristic (its static gain is not the valve's, see
+    :func:`shakecli.model.valve.paper_reduced_derivatives`) — it cannot go on the bench, so a
+    ``[tests.valve]`` table on it is an error naming ``tests.valve``. The ``catalog`` valve has no
+    pilot stage, hence no pressure-dependent null: ``zero_drift`` is not one of its items.
+    """
+    model = v["valve.model"]
+    can = VALVE_MODEL_ITEMS.get(model, ())
+    if present and model == "paper-reduced":
+        problems.append((fname, "tests.valve", "valve.model = 'paper-reduced' is the paper's vibration-sensitivity model "
+                                               "of the spool, not a servo valve with a flow characteristic; the valve "
+                                               "bench needs 'two-stage' or 'catalog'"))
+        return
+    items = v["tests.valve.items"]
+    if items is None:
+        v["tests.valve.items"] = tuple(can) if present else ()
+        source["tests.valve.items"] = "derived"
+    else:
+        bad = [i for i in items if i not in can]
+        if bad:
+            problems.append((fname, "tests.valve.items", f"item {bad[0]!r} cannot run on valve.model = {model!r} "
+                                                         f"(it can run: {', '.join(can)})"))
+    if v["tests.valve.supply_pressure"] is None:
+        v["tests.valve.supply_pressure"] = v["operating.supply_pressure"]
+        source["tests.valve.supply_pressure"] = "derived"
+    if not v["tests.valve.supply_pressures"]:
+        ps = v["tests.valve.supply_pressure"]
+        v["tests.valve.supply_pressures"] = tuple(f * ps for f in (0.6, 0.8, 1.0, 1.1))
+        source["tests.valve.supply_pressures"] = "derived"
+    valve_criteria = [c for c in criteria if c.startswith("valve_")]
+    if valve_criteria and not present:
+        problems.append((fname, f"criteria.{valve_criteria[0]}", "a valve criterion needs a [tests.valve] table "
+                                                                  "(the valve bench runs in shakecli run only then)"))
 
 
 def _cross_check(v, sines, envs, fname, problems, base_dir):
@@ -531,6 +595,18 @@ def _cross_check(v, sines, envs, fname, problems, base_dir):
         problems.append((fname, "controller.current_limit", "more than 10 x the rated current: check the unit"))
     if v["load.stiction_friction"] < v["load.coulomb_friction"]:
         problems.append((fname, "load.stiction_friction", "must not be below load.coulomb_friction"))
+    if v["valve.spool.static_friction"] < v["valve.spool.coulomb_friction"]:
+        problems.append((fname, "valve.spool.static_friction", "must not be below valve.spool.coulomb_friction"))
+    if v["tests.valve.f_min"] >= v["tests.valve.f_max"]:
+        problems.append((fname, "tests.valve.f_min", "must be below tests.valve.f_max"))
+    if v["tests.valve.f_max"] > v["tests.valve.sample_rate"] / 20:
+        problems.append((fname, "tests.valve.f_max", f"must be at most tests.valve.sample_rate/20 = "
+                                                     f"{v['tests.valve.sample_rate'] / 20:.4g} Hz for a resolved response"))
+    if v["tests.valve.supply_pressure"] <= pt:
+        problems.append((fname, "tests.valve.supply_pressure", "must be above operating.return_pressure"))
+    for j, pj in enumerate(v["tests.valve.supply_pressures"]):
+        if pj <= pt:
+            problems.append((fname, f"tests.valve.supply_pressures[{j}]", "must be above operating.return_pressure"))
     names = set()
     for i, s in enumerate(sines):
         p = f"tests.sine[{i}]"
@@ -567,7 +643,8 @@ def parameter_rows(case: Case) -> list[dict]:
     rows = []
     for k in KEYS:
         val = case.get(k.path)
-        unit = si_unit(k.dim) if k.dim in schema_dims() else ("" if not k.dim.endswith("_list") else si_unit(k.dim[:-5]))
+        dims = schema_dims()
+        unit = si_unit(k.dim) if k.dim in dims else (si_unit(k.dim[:-5]) if k.dim.endswith("_list") and k.dim[:-5] in dims else "")
         rows.append({
             "key": k.path, "value": list(val) if isinstance(val, tuple) else val, "unit": unit,
             "source": case.provenance.get(k.path, "default"), "symbol": k.symbol, "meaning": k.meaning,

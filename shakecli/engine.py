@@ -37,18 +37,37 @@ STATUS_TEXT = {K.STATUS_OK: "ok", K.STATUS_NONFINITE: "diverged (non-finite stat
 
 @dataclass(frozen=True)
 class ValvePropagator:
-    """Exact discretisation of the (linear) valve block over sub-step ``h`` and ``h/2``."""
+    """Exact discretisation of the (linear) valve block over sub-step ``h`` and ``h/2``.
+
+    ``Gam_*`` columns: coil current ``i``, body acceleration ``a_b``, the affine constant
+    (unit input) and the spool friction force ``F`` (held over the step). ``h`` [s] is the step.
+    """
 
     vidx: np.ndarray
     Phi_h: np.ndarray
     Gam_h: np.ndarray
     Phi_2: np.ndarray
     Gam_2: np.ndarray
+    h: float = 0.0
+
+    @property
+    def friction_gain(self) -> float:
+        """``g``: spool velocity at the end of a step per unit friction force held over it
+        [m/(N·s)] (negative), or 0 if the valve has no spool velocity state."""
+        k = np.nonzero(self.vidx == pl.S_VV)[0]
+        return float(self.Gam_h[k[0], 3]) if len(k) else 0.0
 
 
 def valve_propagator(plant: Plant, h: float) -> ValvePropagator:
-    """Valve block ``z' = A_z z + B_z [i, a_b]`` of the plant Jacobian, and its exact
+    """Valve block ``z' = A_z z + B_z [i, a_b] + d + b_F F`` of the plant, and its exact
     zero-order-hold discretisation (Van Loan: ``expm([[A, B], [0, 0]] τ)``) for τ = h, h/2.
+
+    ``A_z``, ``B_z`` are the valve block of the complex-step Jacobian of :func:`plant_rhs` with
+    the spool in sliding motion (:meth:`Plant.jacobians`: the dry friction is not part of the
+    linear block); ``d`` is the valve's right-hand side at ``z = 0``, ``i = a_b = 0`` (the affine
+    part, e.g. the nozzle-mismatch force); ``b_F = −e_{x_v'}/m_v`` is where the spool friction
+    force enters (2.3). ``Φ`` and ``Γ_i, Γ_a`` come from the same matrix exponential as without
+    the extra columns (bit for bit); the extra columns from a second one.
 
     Raises SimulationError if the valve block depends on the state (the split would not be exact).
     """
@@ -73,9 +92,47 @@ def valve_propagator(plant: Plant, h: float) -> ValvePropagator:
         E = scipy.linalg.expm(M * tau)
         return np.ascontiguousarray(E[:nv, :nv]), np.ascontiguousarray(E[:nv, nv:])
 
+    # extra columns: the affine part d and the friction input b_F
+    dxv = np.zeros(pl.N_STATES)
+    x_0 = x_a.copy()
+    x_0[vidx] = 0.0
+    pl.valve_rhs(plant.p_sliding, x_0, 0.0, 0.0, dxv)
+    B_x = np.zeros((nv, 2))
+    B_x[:, 0] = dxv[vidx]
+    if int(plant.p[pl.P_MODEL]) != 1 and pl.S_VV in vidx:
+        B_x[list(vidx).index(pl.S_VV), 1] = -1.0 / plant.param("m_v")
+
+    def disc_x(tau):
+        M = np.zeros((nv + 2, nv + 2))
+        M[:nv, :nv] = Az
+        M[:nv, nv:] = B_x
+        return np.ascontiguousarray(scipy.linalg.expm(M * tau)[:nv, nv:])
+
     Phi_h, Gam_h = disc(h)
     Phi_2, Gam_2 = disc(h / 2)
-    return ValvePropagator(vidx, Phi_h, Gam_h, Phi_2, Gam_2)
+    Gam_h = np.ascontiguousarray(np.hstack([Gam_h, disc_x(h)]))
+    Gam_2 = np.ascontiguousarray(np.hstack([Gam_2, disc_x(h / 2)]))
+    return ValvePropagator(vidx, Phi_h, Gam_h, Phi_2, Gam_2, float(h))
+
+
+def check_friction_step(plant: Plant, prop: ValvePropagator) -> None:
+    """The implicit friction equation ``v = c + g F(v)`` of a step must have one root.
+
+    ``φ(v) = v − c − g F(v)`` is increasing if ``g < 0`` and ``|g| · max(−F') < 1`` on the
+    Stribeck fall (:func:`shakecli.model.valve.spool_friction_max_falling_slope`). Raises
+    SimulationError naming the keys otherwise (shorter steps or a gentler Stribeck fall help).
+    """
+    from shakecli.model.valve import spool_friction_max_falling_slope
+
+    if not plant.spool_friction:
+        return
+    g = prop.friction_gain
+    s_max = spool_friction_max_falling_slope(plant.param("F_cv"), plant.param("F_sv"), plant.param("v_sv"))
+    if not (g < 0.0) or abs(g) * s_max >= 0.9:
+        raise SimulationError(
+            f"valve.spool.static_friction / friction_velocity: the Stribeck fall of the spool friction "
+            f"({s_max:.4g} N·s/m) is too steep for the step h = {prop.h:.4g} s (end-velocity gain {g:.4g} m/(N·s)): "
+            "the implicit friction step would not be unique; raise friction_velocity or lower static_friction")
 
 
 def stable_substeps(plant: Plant, Ts: float, limit: float = 2.0) -> int:
@@ -179,6 +236,8 @@ class Engine:
         self.n_fine = FINE_STEPS if friction else 1
         self.v_fine = FINE_BAND * case.load.friction_smoothing_velocity
         self.prop_fine = valve_propagator(self.plant, self.Ts / self.n_sub / self.n_fine)
+        check_friction_step(self.plant, self.prop)
+        check_friction_step(self.plant, self.prop_fine)
         self._x0 = None
         self._i0 = None
 

@@ -14,6 +14,15 @@ With the coil current held (ZOH) over the controller sample and the body acceler
 a sub-step, the scheme is 4th order in the hydraulics and exact in the valve; with ``κ ≠ 0`` the
 valve's body acceleration lags by one sub-step (1st order in that coupling).
 
+Spool dry friction (issue 6) makes the valve block nonlinear. The propagator keeps the linear
+block exact and carries two more input columns, an affine constant (column 2: e.g. the
+nozzle-mismatch force) and the friction force ``F`` (column 3, entering as ``−F/m_v``). Over a
+sub-step ``F`` is held at its value at the end of the step, ``F = F_fric(v_end)``, so the end
+velocity solves the scalar equation ``v = c + g F_fric(v)`` (``c`` the friction-free end
+velocity, ``g = Γ_F[v] < 0``): implicit in the friction, exact in the rest
+(:func:`_friction_force_implicit`). The torque motor's hysteresis acts on the held coil current
+once per sample (:func:`shakecli.model.valve.hysteretic_current`).
+
 No allocation inside the loop: all work arrays are passed in.
 """
 from __future__ import annotations
@@ -23,7 +32,9 @@ import math
 import numpy as np
 
 from shakecli._jit import njit
-from shakecli.model.plant import N_STATES, P_A, P_KAPPA, S_P1, S_P2, S_THETA, S_V, S_XV, S_Y, hydraulic_rhs
+from shakecli.model.plant import (N_STATES, P_A, P_F_CV, P_F_SV, P_HYST_REV, P_HYST_W, P_KAPPA, P_MODEL, P_V_EPSV,
+                                  P_V_SV, S_P1, S_P2, S_THETA, S_V, S_VV, S_XV, S_Y, hydraulic_rhs)
+from shakecli.model.valve import hysteretic_current, spool_friction, spool_friction_slope
 from shakecli.notch import notch_frequency_hz, notch_step
 
 STATUS_OK = 0
@@ -45,9 +56,56 @@ N_REC = 10
 
 
 @njit
-def _substep(p, x, i, a_env, a_b, h, vidx, nv, Phi_h, Gam_h, Phi_2, Gam_2, xs, dx, k1, k2, k3, k4, z0, zh, zf):
-    """Advance ``x`` by one sub-step ``h`` in place. On entry ``k1`` holds the hydraulic part of
-    ``f(x)`` (the caller evaluated it, and with it the table acceleration)."""
+def _friction_force_implicit(c, g, F_c, F_s, v_s, v_eps):
+    """Friction force ``F = F_fric(v)`` at the root of ``v = c + g F_fric(v)`` [N].
+
+    Parameters
+    ----------
+    c : spool velocity at the end of the sub-step without friction [m/s]
+    g : end velocity per unit friction force held over the sub-step, ``g < 0`` [m/(N·s)]
+    F_c, F_s, v_s, v_eps : :func:`shakecli.model.valve.spool_friction`
+
+    Notes
+    -----
+    ``φ(v) = v − c − g F_fric(v)`` has ``φ' = 1 + |g| F'`` — positive wherever ``F' ≥ 0`` and,
+    on the Stribeck fall, as long as ``|g| max(−F') < 1`` (the engine checks it), so the root is
+    unique. Since ``|F| ≤ max(F_c, F_s)``, it lies in ``c ± |g| max(F_c, F_s)``: safeguarded
+    Newton (a bisection step whenever Newton leaves the bracket), to ``1e-12 v_eps``.
+    """
+    F_max = F_s if F_s > F_c else F_c
+    ag = -g
+    lo = c - ag * F_max
+    hi = c + ag * F_max
+    v = c
+    tol = 1e-12 * v_eps + 1e-15 * abs(c)
+    for _it in range(200):
+        F = spool_friction(v, F_c, F_s, v_s, v_eps)
+        phi = v - c - g * F
+        if phi > 0.0:
+            hi = v
+        elif phi < 0.0:
+            lo = v
+        else:
+            return F
+        dphi = 1.0 - g * spool_friction_slope(v, F_c, F_s, v_s, v_eps)
+        vn = v - phi / dphi if dphi > 0.0 else 0.5 * (lo + hi)
+        if not (lo < vn < hi):
+            vn = 0.5 * (lo + hi)
+        if abs(vn - v) <= tol or hi - lo <= tol:
+            v = vn
+            break
+        v = vn
+    return spool_friction(v, F_c, F_s, v_s, v_eps)
+
+
+@njit
+def _valve_advance(p, x, i, a_b, vidx, nv, iv, Phi_h, Gam_h, Phi_2, Gam_2, z0, zh, zf):
+    """Valve states at the half (``zh``) and the end (``zf``) of a sub-step from ``x``.
+
+    ``z(τ) = Φ(τ) z_0 + Γ_i(τ) i + Γ_a(τ) a_b + Γ_d(τ) + Γ_F(τ) F`` with the friction force held
+    at its end-of-step value (``iv`` = position of the spool velocity in ``vidx``; ``iv < 0``:
+    no friction). Returns ``F`` [N].
+    """
     for m in range(nv):
         z0[m] = x[vidx[m]]
     for m in range(nv):
@@ -56,8 +114,33 @@ def _substep(p, x, i, a_env, a_b, h, vidx, nv, Phi_h, Gam_h, Phi_2, Gam_2, xs, d
         for q in range(nv):
             s_h += Phi_2[m, q] * z0[q]
             s_f += Phi_h[m, q] * z0[q]
-        zh[m] = s_h
-        zf[m] = s_f
+        zh[m] = s_h + Gam_2[m, 2]
+        zf[m] = s_f + Gam_h[m, 2]
+    F = 0.0
+    if iv >= 0:
+        F = _friction_force_implicit(zf[iv], Gam_h[iv, 3], p[P_F_CV], p[P_F_SV], p[P_V_SV], p[P_V_EPSV])
+        for m in range(nv):
+            zh[m] += Gam_2[m, 3] * F
+            zf[m] += Gam_h[m, 3] * F
+    return F
+
+
+@njit
+def friction_index(p, vidx):
+    """Position of the spool velocity in ``vidx`` if the valve has dry friction, else −1."""
+    if int(p[P_MODEL]) == 1 or (p[P_F_CV] <= 0.0 and p[P_F_SV] <= 0.0):
+        return -1
+    for m in range(vidx.shape[0]):
+        if vidx[m] == S_VV:
+            return m
+    return -1
+
+
+@njit
+def _substep(p, x, i, a_env, a_b, h, vidx, nv, iv, Phi_h, Gam_h, Phi_2, Gam_2, xs, dx, k1, k2, k3, k4, z0, zh, zf):
+    """Advance ``x`` by one sub-step ``h`` in place. On entry ``k1`` holds the hydraulic part of
+    ``f(x)`` (the caller evaluated it, and with it the table acceleration)."""
+    _valve_advance(p, x, i, a_b, vidx, nv, iv, Phi_h, Gam_h, Phi_2, Gam_2, z0, zh, zf)
     # RK4 over the hydraulic states (p_1, p_2, y, y') with the exact spool trajectory
     for q in range(N_STATES):
         xs[q] = x[q]
@@ -144,6 +227,10 @@ def run_loop(p, c, vidx, Phi_h, Gam_h, Phi_2, Gam_2, Phi_f, Gam_f, Phi_f2, Gam_f
     zf = np.empty(nv)
     for q in range(ubuf.shape[0]):
         ubuf[q] = u_bias
+    iv = friction_index(p, vidx)
+    hyst_w = p[P_HYST_W]
+    hyst_rev = p[P_HYST_REV]
+    play = ref[0] if open_loop else c[C_KAMP] * u_bias  # the play starts centred on the first current
     acc = _derivative(p, x, u_bias * c[C_KAMP], a_env[0], dx, k1)
     integ = 0.0
     y_prev = x[S_Y]
@@ -188,22 +275,24 @@ def run_loop(p, c, vidx, Phi_h, Gam_h, Phi_2, Gam_2, Phi_f, Gam_f, Phi_f2, Gam_f
             i_cmd = -i_max
             n_sat += 1
         i_now = i_cmd
+        # torque-motor hysteresis on the held coil current (identity when hyst_w = 0)
+        i_coil, play = hysteretic_current(i_cmd, play, hyst_w, hyst_rev)
         # --- plant over one sample (ZOH current) ------------------------------------------------
         for _s in range(n_sub):
             if _s > 0:
-                acc = _derivative(p, x, i_cmd, a_env[k], dx, k1)
+                acc = _derivative(p, x, i_coil, a_env[k], dx, k1)
             if n_fine > 1 and abs(x[S_V]) < v_fine + 2.0 * abs(acc) * h:
                 for _f in range(n_fine):
                     if _f > 0:
-                        acc = _derivative(p, x, i_cmd, a_env[k], dx, k1)
+                        acc = _derivative(p, x, i_coil, a_env[k], dx, k1)
                     a_b = p[P_KAPPA] * acc + a_env[k]
-                    _substep(p, x, i_cmd, a_env[k], a_b, hf, vidx, nv, Phi_f, Gam_f, Phi_f2, Gam_f2,
+                    _substep(p, x, i_coil, a_env[k], a_b, hf, vidx, nv, iv, Phi_f, Gam_f, Phi_f2, Gam_f2,
                              xs, dx, k1, k2, k3, k4, z0, zh, zf)
             else:
                 a_b = p[P_KAPPA] * acc + a_env[k]  # the valve sees κ y'' (held over the sub-step)
-                _substep(p, x, i_cmd, a_env[k], a_b, h, vidx, nv, Phi_h, Gam_h, Phi_2, Gam_2,
+                _substep(p, x, i_coil, a_env[k], a_b, h, vidx, nv, iv, Phi_h, Gam_h, Phi_2, Gam_2,
                          xs, dx, k1, k2, k3, k4, z0, zh, zf)
-        acc = _derivative(p, x, i_cmd, a_env[k], dx, k1)
+        acc = _derivative(p, x, i_coil, a_env[k], dx, k1)
         rec[k, R_Y] = x[S_Y]
         rec[k, R_XV] = x[S_XV]
         rec[k, R_I] = i_cmd
@@ -226,3 +315,44 @@ def run_loop(p, c, vidx, Phi_h, Gam_h, Phi_2, Gam_2, Phi_f, Gam_f, Phi_f2, Gam_f
         if abs(x[S_P1]) > c[C_PMAX] or abs(x[S_P2]) > c[C_PMAX]:
             return STATUS_PRESSURE, k, n_sat
     return STATUS_OK, -1, n_sat
+
+
+@njit
+def valve_open_loop(p, vidx, Phi_h, Gam_h, Phi_2, Gam_2, x, cur, n_sub, play, rec):
+    """The valve alone on a still bench (``a_b = 0``), driven by a held coil current.
+
+    Parameters
+    ----------
+    p : plant parameter vector; vidx, Phi_*, Gam_* : the valve propagator for the sub-step
+    x : initial plant state (only the valve states are used and advanced, in place)
+    cur : coil current per sample [A] (held over the sample)
+    n_sub : valve sub-steps per sample
+    play : initial state of the hysteresis play operator [A] (the current it is centred on)
+    rec : output (n × 4): x_v [m], x_v' [m/s], θ [rad], effective coil current [A] at the end
+        of each sample
+
+    Returns
+    -------
+    the final play state [A]
+
+    Notes
+    -----
+    The same valve step as the closed loop (:func:`_valve_advance`: exact in the linear valve,
+    implicit in the spool friction) and the same hysteresis (:func:`hysteretic_current`).
+    """
+    nv = vidx.shape[0]
+    iv = friction_index(p, vidx)
+    z0 = np.empty(nv)
+    zh = np.empty(nv)
+    zf = np.empty(nv)
+    for k in range(cur.shape[0]):
+        i_coil, play = hysteretic_current(cur[k], play, p[P_HYST_W], p[P_HYST_REV])
+        for _s in range(n_sub):
+            _valve_advance(p, x, i_coil, 0.0, vidx, nv, iv, Phi_h, Gam_h, Phi_2, Gam_2, z0, zh, zf)
+            for m in range(nv):
+                x[vidx[m]] = zf[m]
+        rec[k, 0] = x[S_XV]
+        rec[k, 1] = x[S_VV]
+        rec[k, 2] = x[S_THETA]
+        rec[k, 3] = i_coil
+    return play

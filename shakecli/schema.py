@@ -42,6 +42,9 @@ class Key:
 
 K = Key
 
+#: Items of the virtual servo-valve bench (MODEL.md §7.4; :mod:`shakecli.valve_bench`)
+VALVE_ITEMS = ("flow", "leakage", "pressure_gain", "threshold", "frequency", "step", "zero_drift")
+
 #: Keys of the top-level and the single tables.
 KEYS: tuple[Key, ...] = (
     K("schema", "int", REQUIRED, "", "Case-file format version; must be 1.", 1, 1),
@@ -74,6 +77,12 @@ KEYS: tuple[Key, ...] = (
     K("valve.torque_motor.air_gap_arm", "length", 1.45e-2, "a", "Pivot to air gap (x_g = a theta).", 1e-4, 0.1, "positive"),
     K("valve.torque_motor.armature_unbalance", "first_moment", 5e-6, "m_a l_a",
       "Armature-flapper mass times centre-of-mass offset (vibration torque m_a l_a a_b).", 0.0, 1e-2, "nonneg"),
+    K("valve.torque_motor.hysteresis", "fraction", 0.02, "h",
+      "Magnetic hysteresis of the torque motor: loop width in the coil current, as a fraction of the rated current "
+      "(a play operator on the current, applied once per sample; any valve model).", 0.0, 0.2, "nonneg"),
+    K("valve.torque_motor.hysteresis_reversible", "fraction", 0.5, "rho",
+      "Share of the current that acts without hysteresis (reversible magnetisation): i_eff = rho i + (1 - rho) play(i); "
+      "0 is a pure play, whose threshold equals its width.", 0.0, 0.95, "nonneg"),
     K("valve.pilot.flow_gain", "flow_gain_pilot", 0.15, "K_q0", "Nozzle-flapper flow gain.", 1e-4, 100.0, "positive"),
     K("valve.pilot.flow_pressure_coefficient", "flow_pressure", 5e-13, "K_c0", "Nozzle-flapper flow-pressure coefficient.", 1e-16, 1e-9, "positive"),
     K("valve.pilot.nozzle_area", "area", 1.26e-7, "A_N", "Nozzle area (flapper force A_N p_Lp).", 0.0, 1e-4, "nonneg"),
@@ -81,6 +90,9 @@ KEYS: tuple[Key, ...] = (
     K("valve.pilot.discharge_coefficient", "dimensionless", 0.6, "C_df", "Nozzle discharge coefficient.", 0.1, 1.0, "positive"),
     K("valve.pilot.end_chamber_volume", "volume", 0.0, "V_0",
       "Volume of one spool end chamber; 0 = quasi-static pilot (p_Lp algebraic).", 0.0, 1e-4, "nonneg"),
+    K("valve.pilot.nozzle_area_mismatch", "area", 0.0, "dA_N",
+      "Nozzle-area difference A_N1 - A_N2: adds dA_N p_s / 2 to the flapper force (null shift with supply pressure).",
+      -1e-5, 1e-5),
     K("valve.spool.mass", "mass", 5e-3, "m_v", "Spool mass.", 1e-5, 1.0, "positive"),
     K("valve.spool.end_area", "area", 1.6e-5, "A_v", "Spool end area.", 1e-8, 1e-2, "positive"),
     K("valve.spool.viscous_damping", "damping", 3.4e-4, "B_v", "Spool viscous damping.", 0.0, 1e3, "nonneg"),
@@ -95,6 +107,16 @@ KEYS: tuple[Key, ...] = (
       note="if absent: K_c = pi r_c^2 W / (32 mu)"),
     K("valve.spool.damping_length_stable", "length", 5e-3, "L_1", "Damping length (stable), transient flow force.", 0.0, 0.2, "nonneg"),
     K("valve.spool.damping_length_unstable", "length", 4e-3, "L_2", "Damping length (unstable), transient flow force.", 0.0, 0.2, "nonneg"),
+    K("valve.spool.coulomb_friction", "force", 0.1, "F_c,v",
+      "Spool-sleeve Coulomb (sliding) friction; the viscous part is viscous_damping. Two-stage and paper-reduced "
+      "valves (the catalog valve has no spool force balance).", 0.0, 100.0, "nonneg"),
+    K("valve.spool.static_friction", "force", None, "F_s,v", "Spool-sleeve static (breakaway) friction.", 0.0, 100.0, "nonneg",
+      note="if absent: 1.5 x coulomb_friction"),
+    K("valve.spool.friction_velocity", "velocity", 1e-3, "v_s,v",
+      "Stribeck velocity of the spool friction (static to Coulomb).", 1e-7, 1.0, "positive"),
+    K("valve.spool.friction_smoothing_velocity", "velocity", 1e-8, "v_eps,v",
+      "Velocity scale of the tanh smoothing of sign(x_v') in the spool friction (a stuck spool creeps at about this "
+      "speed; keep it far below the spool speeds of the slow bench tests, about 1e-4 m/s).", 1e-10, 1e-2, "positive"),
     K("valve.catalog.rated_flow", "flow", None, "Q_n", "Rated flow at rated current and rated valve drop.", 1e-7, 1.0, "positive",
       note="required for model = catalog, or for two-stage without area_gradient"),
     K("valve.catalog.rated_pressure_drop", "pressure", 7e6, "dp_n", "Rated valve pressure drop (both lands).", 1e4, 70e6, "positive"),
@@ -169,6 +191,33 @@ KEYS: tuple[Key, ...] = (
     K("tests.frequency.points", "int", 600, "", "Number of log-spaced frequencies.", 10, 100000),
     K("tests.step.amplitude", "length", 1e-3, "", "Step amplitude (positive extend, negative retract).", 1e-7, 1.0, "positive"),
     K("tests.step.duration", "time", 1.0, "", "Simulated time of each step run.", 1e-3, 100.0, "positive"),
+    K("tests.valve.items", "enum_list", None, "",
+      "Valve bench items to run (MODEL.md §7.4, the paper's Table 1).", choices=VALVE_ITEMS,
+      note="if absent: every item the valve model can run when a [tests.valve] table is given (two-stage: all; "
+           "catalog: all but zero_drift), none otherwise; shakecli valve runs them all"),
+    K("tests.valve.supply_pressure", "pressure", None, "p_s,b", "Bench supply pressure (no load; the valve drop of the "
+      "no-load flow test is supply minus return).", 0.5e6, 70e6, "positive", note="if absent: operating.supply_pressure"),
+    K("tests.valve.triangle_period", "time", 20.0, "", "Period of the slow current triangle of the flow, leakage and "
+      "pressure-gain tests (at most 0.1 Hz).", 10.0, 1000.0, "positive"),
+    K("tests.valve.pressure_gain_amplitude", "fraction", 0.1, "", "Triangle amplitude of the pressure-gain test "
+      "(ports blocked), fraction of the rated current.", 1e-4, 1.0, "positive"),
+    K("tests.valve.frequency_amplitudes", "fraction_list", (0.25, 0.05, 0.9), "",
+      "Frequency-response amplitudes, fractions of the rated current; results.json reports the first (ISO 10770-1: 25 %).",
+      1e-4, 1.0, "positive"),
+    K("tests.valve.f_min", "frequency", 1.0, "", "Lowest frequency of the valve frequency response (the amplitude reference).",
+      0.01, 1e4, "positive"),
+    K("tests.valve.f_max", "frequency", 500.0, "", "Highest frequency of the valve frequency response.", 0.1, 1e5, "positive"),
+    K("tests.valve.points", "int", 30, "", "Number of log-spaced frequencies of the valve frequency response.", 5, 1000),
+    K("tests.valve.response_output", "enum", "spool", "", "Output of the frequency and step responses.",
+      choices=("spool", "flow")),
+    K("tests.valve.step_amplitude", "fraction", 0.25, "", "Current step of the step-response test, fraction of rated.",
+      1e-4, 1.0, "positive"),
+    K("tests.valve.threshold_detection", "fraction", 1e-3, "", "Output reversal, as a fraction of the rated output, "
+      "that the threshold test counts as a response.", 1e-6, 0.1, "positive"),
+    K("tests.valve.supply_pressures", "pressure_list", (), "", "Supply pressures of the null-shift (zero drift) test.",
+      0.5e6, 70e6, "positive", note="if empty: 60, 80, 100 and 110 % of tests.valve.supply_pressure"),
+    K("tests.valve.sample_rate", "frequency", 50e3, "f_b", "Bench sample rate (current held between samples; the valve "
+      "is advanced exactly between samples, its dry friction implicitly).", 1e3, 1e7, "positive"),
     K("table.frequency_max", "frequency", 100.0, "", "Table frequency range.", 0.1, 1e4, "positive"),
     K("table.amplitude_max", "length", 5e-3, "", "Table displacement amplitude (peak).", 1e-6, 1.0, "positive"),
     K("table.force_max", "force", 40e3, "", "Maximum driving force.", 1.0, 1e8, "positive"),
@@ -210,6 +259,16 @@ CRITERIA: dict[str, tuple[str, str]] = {
     "bandwidth_min": ("frequency", "Smallest -3 dB bandwidth of the closed loop, adaptive notch."),
     "gain_margin_min": ("db", "Smallest gain margin, adaptive notch."),
     "phase_margin_min": ("angle_deg", "Smallest phase margin in degrees, adaptive notch."),
+    "valve_hysteresis_max": ("fraction", "Largest flow-curve hysteresis of the valve bench, of rated current."),
+    "valve_threshold_max": ("fraction", "Largest valve threshold, of rated current."),
+    "valve_linearity_max": ("fraction", "Largest flow-gain non-linearity, of rated current."),
+    "valve_symmetry_max": ("fraction", "Largest flow-gain asymmetry between polarities."),
+    "valve_null_bias_max": ("fraction", "Largest |null bias|, of rated current."),
+    "valve_null_shift_max": ("fraction", "Largest |null shift| over the supply pressures of the zero-drift test, of rated current."),
+    "valve_rated_flow_min": ("flow", "Smallest rated flow (rated current, rated valve drop)."),
+    "valve_bandwidth_min": ("frequency", "Smallest -3 dB frequency of the valve (first frequency-response amplitude)."),
+    "valve_phase_bandwidth_min": ("frequency", "Smallest -90 deg frequency of the valve (first frequency-response amplitude)."),
+    "valve_step_time_max": ("time", "Largest time to 90 % of the valve step response."),
 }
 
 #: Reference figures the report compares against: name -> (results path, meaning)

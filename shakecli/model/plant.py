@@ -21,6 +21,12 @@ idx   symbol    meaning
 Inputs: coil current ``i`` [A] and the environmental body acceleration ``a_env`` [m/s²]. The
 valve body sees ``a_b = κ y'' + a_env`` (MODEL.md §4); its spool-axis and armature-normal
 projections are ``c_s a_b`` and ``c_a a_b``. The static external force is ``F_ext = A_1 p_L``.
+
+Spool–sleeve dry friction (:func:`shakecli.model.valve.spool_friction`, parameters ``F_cv``,
+``F_sv``, ``v_sv``, ``v_epsv``) is part of :func:`plant_rhs`, smoothed and complex-safe. The
+torque motor's magnetic hysteresis (``hyst_w``, ``hyst_rev``) is an operator with memory on the
+coil current (:func:`shakecli.model.valve.hysteretic_current`): the drivers (engine, valve
+bench, references) apply it to the current once per sample, before ``plant_rhs``.
 """
 from __future__ import annotations
 
@@ -55,13 +61,18 @@ PARAM_NAMES = (
     "A_1", "A_2", "C_ip", "C_ep", "V_10", "V_20", "V_min",
     "m_t", "B_p", "K", "F_c", "F_s", "v_s", "v_eps", "F_ext",
     "kappa", "c_s", "c_a",
+    # appended (issue 6): spool-sleeve friction, nozzle-area mismatch, torque-motor hysteresis
+    "F_cv", "F_sv", "v_sv", "v_epsv", "dA_N", "hyst_w", "hyst_rev",
 )
 N_PARAMS = len(PARAM_NAMES)
 P_MODEL = 0
 (P_J_A, P_B_A, P_K_A, P_K_T, P_R, P_B, P_A, P_MA_LA, P_K_Q0, P_K_C0, P_A_N, P_X_F0, P_C_DF, P_V_0,
  P_M_V, P_A_V, P_B_V, P_K_F, P_B_F0, P_K_F0, P_W, P_C_D, P_K_C, P_X_VMAX, P_DP_LAM, P_OMEGA_V,
  P_ZETA_V, P_K_I, P_S_A, P_P_S, P_P_T, P_RHO, P_BETA_E, P_A_1, P_A_2, P_C_IP, P_C_EP, P_V_10, P_V_20,
- P_V_MIN, P_M_T, P_B_P, P_K, P_F_C, P_F_S, P_V_S, P_V_EPS, P_F_EXT, P_KAPPA, P_C_S, P_C_A) = range(1, N_PARAMS)
+ P_V_MIN, P_M_T, P_B_P, P_K, P_F_C, P_F_S, P_V_S, P_V_EPS, P_F_EXT, P_KAPPA, P_C_S, P_C_A,
+ P_F_CV, P_F_SV, P_V_SV, P_V_EPSV, P_DA_N, P_HYST_W, P_HYST_REV) = range(1, N_PARAMS)
+#: parameters of the spool-sleeve dry friction (zeroed for the linear "sliding" view)
+FRICTION_PARAMS = (P_F_CV, P_F_SV)
 
 
 @njit
@@ -98,12 +109,15 @@ def valve_rhs(p, x, i, a_b, dx):
     a_perp = p[P_C_A] * a_b
     x_v = x[S_XV]
     model = int(p[P_MODEL])
+    F_sf = 0.0 * x[S_VV]
+    if model != 1 and (p[P_F_CV] > 0.0 or p[P_F_SV] > 0.0):
+        F_sf = vlv.spool_friction(x[S_VV], p[P_F_CV], p[P_F_SV], p[P_V_SV], p[P_V_EPSV])
     if model == 0:
         d0, d1, d2, d3, d4, _p = vlv.two_stage_derivatives(
             x[S_THETA], x[S_OMEGA], x[S_PLP], x_v, x[S_VV], i, a_par, a_perp,
             p[P_J_A], p[P_B_A], p[P_K_A], p[P_K_T], p[P_R], p[P_B], p[P_MA_LA],
             p[P_K_Q0], p[P_K_C0], p[P_A_N], p[P_X_F0], p[P_C_DF], p[P_V_0], p[P_BETA_E], p[P_P_S],
-            p[P_M_V], p[P_A_V], p[P_B_V], p[P_K_F], p[P_B_F0], p[P_K_F0])
+            p[P_M_V], p[P_A_V], p[P_B_V], p[P_K_F], p[P_B_F0], p[P_K_F0], F_sf, p[P_DA_N])
         dx[S_THETA] = d0
         dx[S_OMEGA] = d1
         dx[S_PLP] = d2
@@ -120,7 +134,7 @@ def valve_rhs(p, x, i, a_b, dx):
         d0, d1, d3, d4 = vlv.paper_reduced_derivatives(
             x[S_THETA], x[S_OMEGA], x_v, x[S_VV], i, a_par, a_perp,
             p[P_J_A], p[P_B_A], p[P_K_A], p[P_K_T], p[P_R], p[P_B], p[P_MA_LA],
-            p[P_M_V], p[P_B_V], p[P_K_F], p[P_B_F0], p[P_K_F0])
+            p[P_M_V], p[P_B_V], p[P_K_F], p[P_B_F0], p[P_K_F0], F_sf)
         dx[S_THETA] = d0
         dx[S_OMEGA] = d1
         dx[S_PLP] = 0.0 * d0
@@ -201,6 +215,9 @@ def plant_params(case, supply_pressure=None, load_pressure=None, spring_tube_sti
         F_c=case.load.coulomb_friction, F_s=case.load.stiction_friction, v_s=case.load.stribeck_velocity,
         v_eps=case.load.friction_smoothing_velocity, F_ext=case.cylinder.piston_area * p_L,
         kappa=case.vibration.coupling, c_s=case.vibration.spool_cosine, c_a=case.vibration.armature_cosine,
+        F_cv=sp.coulomb_friction, F_sv=sp.static_friction, v_sv=sp.friction_velocity,
+        v_epsv=sp.friction_smoothing_velocity, dA_N=pl.nozzle_area_mismatch,
+        hyst_w=tm.hysteresis * v.rated_current, hyst_rev=tm.hysteresis_reversible,
     )
     return np.array([float(vals[n]) for n in PARAM_NAMES], dtype=np.float64)
 
@@ -244,6 +261,19 @@ class Plant:
     def __init__(self, params: np.ndarray):
         self.p = np.asarray(params, dtype=np.float64)
 
+    @property
+    def p_sliding(self) -> np.ndarray:
+        """The parameter vector with the spool's dry friction removed (a new copy of ``p``, so
+        edits of ``p`` are seen): the linear "sliding" view of :meth:`jacobians`."""
+        ps = self.p.copy()
+        ps[list(FRICTION_PARAMS)] = 0.0
+        return ps
+
+    @property
+    def spool_friction(self) -> bool:
+        """True if the valve model has spool–sleeve dry friction (two-stage, paper-reduced)."""
+        return int(self.p[P_MODEL]) != 1 and bool(np.any(self.p[list(FRICTION_PARAMS)] > 0.0))
+
     @classmethod
     def from_case(cls, case, **overrides) -> "Plant":
         return cls(plant_params(case, **overrides))
@@ -252,18 +282,19 @@ class Plant:
         return float(self.p[PARAM_NAMES.index(name)])
 
     # -- evaluation ---------------------------------------------------------------------------
-    def rhs(self, x, i, a_env=0.0):
-        """``f(x, u)`` as a new array (any dtype, e.g. complex for complex-step)."""
+    def rhs(self, x, i, a_env=0.0, params=None):
+        """``f(x, u)`` as a new array (any dtype, e.g. complex for complex-step); ``params``
+        defaults to the full model ``self.p`` (with spool friction)."""
         x = np.asarray(x)
         dx = np.zeros_like(x)
-        plant_rhs(self.p, x, i, a_env, dx)
+        plant_rhs(self.p if params is None else params, x, i, a_env, dx)
         return dx
 
-    def outputs(self, x, i, a_env=0.0):
+    def outputs(self, x, i, a_env=0.0, params=None):
         x = np.asarray(x)
         dx = np.zeros_like(x)
         out = np.zeros(N_OUTPUTS, dtype=x.dtype)
-        plant_outputs(self.p, x, i, a_env, dx, out)
+        plant_outputs(self.p if params is None else params, x, i, a_env, dx, out)
         return out
 
     def spool_static_gain(self) -> float:
@@ -343,35 +374,51 @@ class Plant:
                 x[s] = z[k] * scale[s]
             return x, z[-1] * i_scale
 
+        # the spool is at rest in a steady motion, where its dry friction is zero (F(0) = 0) but
+        # its regularised slope is steep: solve on the friction-free vector (same solution)
+        ps = self.p_sliding
+
         def resid(z):
             x, i = unpack(z)
-            dx = self.rhs(x, i)
+            dx = self.rhs(x, i, params=ps)
             return np.array([dx[s] / rscale[s] for s in resid_states])
 
         sol = least_squares(resid, z0, xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=4000, method="lm")
         x, i = unpack(sol.x)
-        res = self.rhs(x, i)
+        res = self.rhs(x, i, params=ps)
         bad = max(abs(res[s]) / rscale[s] for s in resid_states)
         if not np.isfinite(bad) or bad > 1e-6:
             return None
         return OperatingPoint(direction=d, x=x, i=float(i), velocity=float(x[S_V]))
 
     # -- linearisation -----------------------------------------------------------------------
-    def jacobians(self, x, i, a_env=0.0, method: str = "complex-step", h: float | None = None):
+    def jacobians(self, x, i, a_env=0.0, method: str = "complex-step", h: float | None = None,
+                  spool_friction: str = "sliding"):
         """Jacobians of the state and output equations at ``(x, i, a_env)``.
 
         Returns ``(A, B, C, D)`` over *all* 9 states, inputs ``(i, a_env)`` and the outputs
         :data:`OUTPUT_NAMES`. ``method="complex-step"`` (default) differentiates with a
         complex perturbation ``f'(x) = Im f(x + jh)/h``, exact to rounding for this smooth
         model; ``"central"`` uses central finite differences (the independent check).
+
+        ``spool_friction``: ``"sliding"`` (default) linearises the spool in sliding motion,
+        where its Coulomb/static friction is a constant force with no small-signal part; only
+        the viscous ``B_v`` remains. At the operating points (spool at rest) the literal
+        Jacobian of the regularised friction, ``"smoothed"``, carries the slope ``F_s/v_eps`` of
+        the smoothing of ``sign(v)`` — the regularisation of stiction, whose small-signal
+        meaning is "the spool does not move" (below the threshold), not a damping. The
+        frequency analyses therefore use ``"sliding"``; with zero friction both are the same.
         """
+        if spool_friction not in ("sliding", "smoothed"):
+            raise ValueError(spool_friction)
+        pv = self.p_sliding if spool_friction == "sliding" else self.p
         x = np.asarray(x, dtype=np.float64)
         u = np.array([i, a_env], dtype=np.float64)
         xs = np.array([1e-3, 1.0, 1e6, 1e-4, 1e-3, 1e7, 1e7, 1e-3, 1e-2])
         us = np.array([1e-2, 1.0])
 
         def fg(xx, uu):
-            return np.concatenate([self.rhs(xx, uu[0], uu[1]), self.outputs(xx, uu[0], uu[1])])
+            return np.concatenate([self.rhs(xx, uu[0], uu[1], params=pv), self.outputs(xx, uu[0], uu[1], params=pv)])
 
         ny = N_STATES + N_OUTPUTS
         J = np.zeros((ny, N_STATES + 2))
@@ -404,17 +451,20 @@ class Plant:
         D = J[N_STATES:, N_STATES:]
         return A, B, C, D
 
-    def linearize(self, direction: int = 1, op: OperatingPoint | None = None, method: str = "complex-step"):
+    def linearize(self, direction: int = 1, op: OperatingPoint | None = None, method: str = "complex-step",
+                  spool_friction: str = "sliding"):
         """Linear model at the operating point of ``direction`` as a python-control ``StateSpace``.
 
         Inputs ``("i", "a_b")`` [A, m/s²]; outputs :data:`OUTPUT_NAMES`; states: the active
         states of the valve model (dead states removed). The table-position state ``y`` is kept,
-        so current → displacement has its integrator.
+        so current → displacement has its integrator. The spool's dry friction is linearised in
+        sliding motion (see :meth:`jacobians`); the torque-motor hysteresis, an operator with
+        memory, moves with slope 1 on any motion that moves the play and so does not appear.
         """
         import control
 
         op = op or self.operating_point(direction)
-        A, B, C, D = self.jacobians(op.x, op.i, 0.0, method=method)
+        A, B, C, D = self.jacobians(op.x, op.i, 0.0, method=method, spool_friction=spool_friction)
         act = active_states(self.p)
         A = A[np.ix_(act, act)]
         B = B[act, :]

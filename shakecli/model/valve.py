@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import math
 
-from shakecli._jit import njit
+import numpy as np
+
+from shakecli._jit import njit, tanh
 
 MODEL_TWO_STAGE = 0
 MODEL_CATALOG = 1
@@ -82,10 +84,119 @@ def static_spool_gain(K_t, K_f, r, b, A_N, A_v):
 
 
 @njit
+def spool_friction(v, F_c, F_s, v_s, v_eps):
+    """Spool–sleeve dry friction (paper §1, nonlinearity 2): static + Coulomb, smoothed [N].
+
+    Parameters
+    ----------
+    v : spool velocity [m/s]
+    F_c : Coulomb (sliding) friction force [N]
+    F_s : static (breakaway) friction force [N], ``F_s >= F_c``
+    v_s : Stribeck velocity [m/s] over which the force falls from ``F_s`` to ``F_c``
+    v_eps : smoothing velocity of ``sign(v)`` [m/s]
+
+    Returns
+    -------
+    F [N], opposing the motion (it enters the spool equation as ``− F``)
+
+    Notes
+    -----
+    ``F = [F_c + (F_s − F_c) exp(−(v/v_s)²)] tanh(v / v_eps)`` — the Stribeck form of
+    :func:`shakecli.model.cylinder.friction_force` without its viscous term: the spool's viscous
+    friction is ``B_v`` (``valve.spool.viscous_damping``). With ``v_eps`` far below the spool
+    velocities of a test, the regularised law behaves as stiction: a spool under a net force
+    below ``F_s`` creeps at a velocity of order ``v_eps``. Complex-safe (complex-step).
+    """
+    return (F_c + (F_s - F_c) * np.exp(-(v / v_s) * (v / v_s))) * _tanh_wide(v / v_eps)
+
+
+@njit
+def _tanh_wide(u):
+    """``tanh`` that stays finite for complex arguments with a large real part (complex step
+    far outside the smoothing band, where ``tanh(z)`` via ``exp(2z)`` overflows):
+    ``±(1 − 2 exp(∓2u))`` for ``|Re u| > 20`` (exact to 1e-34), else :func:`shakecli._jit.tanh`."""
+    if u.real > 20.0:
+        return 1.0 - 2.0 * np.exp(-2.0 * u)
+    if u.real < -20.0:
+        return -1.0 + 2.0 * np.exp(2.0 * u)
+    return tanh(u)
+
+
+@njit
+def spool_friction_slope(v, F_c, F_s, v_s, v_eps):
+    """``dF/dv`` of :func:`spool_friction` [N·s/m] (real ``v``; the engine's implicit solve).
+
+    ``F' = S'(v) T(v) + S(v) T'(v)`` with ``S = F_c + (F_s − F_c) exp(−(v/v_s)²)``,
+    ``S' = −2 v (F_s − F_c) exp(−(v/v_s)²) / v_s²``, ``T = tanh(v/v_eps)``, ``T' = (1 − T²)/v_eps``.
+    """
+    e = math.exp(-(v / v_s) * (v / v_s))
+    T = tanh(v / v_eps)
+    S = F_c + (F_s - F_c) * e
+    dS = -2.0 * v * (F_s - F_c) * e / (v_s * v_s)
+    return dS * T + S * (1.0 - T * T) / v_eps
+
+
+def spool_friction_max_falling_slope(F_c, F_s, v_s):
+    """Largest ``−dF/dv`` of the Stribeck fall of :func:`spool_friction` [N·s/m]:
+    ``(F_s − F_c) sqrt(2/e) / v_s`` (the maximum of ``2 (v/v_s²) exp(−(v/v_s)²)``, at
+    ``v = v_s/√2``; ``tanh ≤ 1``). Zero without a Stribeck hump."""
+    return max(F_s - F_c, 0.0) * math.sqrt(2.0 / math.e) / v_s
+
+
+@njit
+def play_operator(i, out_prev, r):
+    """Play (backlash) operator of half-width ``r`` on the coil current [A].
+
+    ``out = min(max(out_prev, i − r), i + r)``: the output follows the input at a distance
+    ``r`` and stays put while the input reverses inside the band ``2 r``.
+    """
+    lo = i - r
+    hi = i + r
+    out = out_prev
+    if out < lo:
+        out = lo
+    if out > hi:
+        out = hi
+    return out
+
+
+@njit
+def hysteretic_current(i, out_prev, width, reversible):
+    """Effective coil current of a torque motor with magnetic hysteresis [A].
+
+    Parameters
+    ----------
+    i : coil current [A]
+    out_prev : previous output of the play operator [A] (its state)
+    width : loop width ``h I_n`` of the hysteresis in the current [A]
+    reversible : share ``ρ`` of the current that acts without hysteresis, ``0 <= ρ < 1``
+
+    Returns
+    -------
+    (i_eff, out) — effective current and the new play state.
+
+    Notes
+    -----
+    ``i_eff = ρ i + (1 − ρ) P_w'(i)`` with ``P_w'`` the play operator of full width
+    ``w' = width / (1 − ρ)`` (:func:`play_operator`, half-width ``w'/2``). On a loop that
+    moves the play, the branches are ``i ∓ width/2``: the loop is ``width`` wide in the
+    current at every output, as the flow-curve hysteresis of ISO 10770-1 measures it. The
+    reversible share ``ρ`` is the reversible magnetisation of the torque motor: a reversal moves
+    the output at once with slope ``ρ`` (a pure play, ``ρ = 0``, would give a threshold equal
+    to the hysteresis, which datasheets contradict: hysteresis ≤ 3 %, threshold ≤ 0.5 %).
+    ``width = 0`` returns ``i`` unchanged.
+    """
+    if width <= 0.0:
+        return i, i
+    out = play_operator(i, out_prev, 0.5 * width / (1.0 - reversible))
+    return reversible * i + (1.0 - reversible) * out, out
+
+
+@njit
 def two_stage_derivatives(theta, omega, p_Lp, x_v, v_v, i, a_par, a_perp,
                           J_a, B_a, K_a, K_t, r, b, ma_la,
                           K_q0, K_c0, A_N, x_f0, C_df, V_0, beta_e, p_s,
-                          m_v, A_v, B_v, K_f, B_f0, K_f0):
+                          m_v, A_v, B_v, K_f, B_f0, K_f0, F_sf=0.0, dA_N=0.0):
     """Right-hand side of the two-stage valve, equations (2.1)–(2.3).
 
     Parameters
@@ -98,6 +209,8 @@ def two_stage_derivatives(theta, omega, p_Lp, x_v, v_v, i, a_par, a_perp,
     J_a [kg·m²], B_a [N·m·s/rad], K_a [N·m/rad], K_t [N·m/A], r, b [m], ma_la [kg·m]
     K_q0 [m²/s], K_c0 [m⁵/(N·s)], A_N [m²], x_f0 [m], C_df [-], V_0 [m³], beta_e, p_s [Pa]
     m_v [kg], A_v [m²], B_v [N·s/m], K_f [N/m], B_f0 [N·s/m], K_f0 [N/m]
+    F_sf : spool–sleeve dry friction force [N] (:func:`spool_friction` of ``v_v``)
+    dA_N : nozzle-area mismatch ``A_N1 − A_N2`` [m²]
 
     Returns
     -------
@@ -108,7 +221,12 @@ def two_stage_derivatives(theta, omega, p_Lp, x_v, v_v, i, a_par, a_perp,
     -----
     (2.1) ``J_a θ'' + B_a θ' + K_a θ = K_t i − r F_d − (r + b) F_i − m_a l_a a_⊥``
     (2.2) ``K_q0 x_f − K_c0 p_Lp = A_v x_v' + (V_0 / 2β_e) p_Lp'``
-    (2.3) ``A_v p_Lp = m_v x_v'' + (B_v + B_f0) x_v' + K_f0 x_v + F_i + m_v a_∥``
+    (2.3) ``A_v p_Lp = m_v x_v'' + (B_v + B_f0) x_v' + K_f0 x_v + F_i + F_sf + m_v a_∥``
+
+    With nozzles of unequal areas ``A_N ± dA_N/2`` and the mean nozzle pressure ``p_s/2`` on
+    each, the flapper force gains ``dA_N p_s / 2`` (P 3 extended): a torque proportional to the
+    supply pressure that the current must balance at null — the mechanism of the null shift
+    with supply pressure (ISO 10770-1 "null shift"). ``F_sf = dA_N = 0`` is the model of P 1–10.
     """
     x_f = r * theta
     q_p = K_q0 * x_f
@@ -117,16 +235,41 @@ def two_stage_derivatives(theta, omega, p_Lp, x_v, v_v, i, a_par, a_perp,
     else:
         p_Lp = (q_p - A_v * v_v) / K_c0
         dp_Lp = 0.0 * p_Lp
-    F_d = flapper_force(p_Lp, x_f, A_N, C_df, p_s, x_f0)
+    F_d = flapper_force(p_Lp, x_f, A_N, C_df, p_s, x_f0) + 0.5 * dA_N * p_s
     F_i = feedback_force(theta, x_v, K_f, r, b)
     domega = (K_t * i - B_a * omega - K_a * theta - r * F_d - (r + b) * F_i - ma_la * a_perp) / J_a
-    dv_v = (A_v * p_Lp - (B_v + B_f0) * v_v - K_f0 * x_v - F_i) / m_v - a_par
+    dv_v = (A_v * p_Lp - (B_v + B_f0) * v_v - K_f0 * x_v - F_i - F_sf) / m_v - a_par
     return omega, domega, dp_Lp, v_v, dv_v, p_Lp
+
+
+def two_stage_static_gain(K_t, K_a, r, b, K_q0, K_c0, A_N, x_f0, C_df, p_s, A_v, K_f, K_f0):
+    """Steady spool gain ``x_v / i`` of the full two-stage model (2.1)–(2.3) [m/A].
+
+    Parameters as in :func:`two_stage_derivatives` (SI).
+
+    Notes
+    -----
+    Setting every derivative to zero (``θ' = x_v' = 0``, so the pilot flow is zero and
+    ``p_Lp = k_p θ`` with ``k_p = K_q0 r / K_c0``):
+
+    - spool (2.3): ``A_v k_p θ = K_f0 x_v + K_f [(r + b) θ + x_v]``, so
+      ``x_v = c θ`` with ``c = (A_v k_p − (r + b) K_f) / (K_f0 + K_f)``;
+    - armature (2.1): ``K_t i = D θ + (r + b) K_f x_v`` with
+      ``D = K_a + r A_N k_p − 8π C_df² p_s x_f0 r² + (r + b)² K_f``;
+
+    hence ``x_v / i = K_t c / (D + (r + b) K_f c)``. With ``K_f0 = 0`` and ``K_q0/K_c0 → ∞``
+    it tends to :func:`static_spool_gain`. The steady flow force ``K_f0`` (at the valve drop of
+    the parameter vector) lowers it: at 21 MPa with the paper's spool by about a fifth.
+    """
+    k_p = K_q0 * r / K_c0
+    c = (A_v * k_p - (r + b) * K_f) / (K_f0 + K_f)
+    D = K_a + r * A_N * k_p - 8.0 * math.pi * C_df * C_df * p_s * x_f0 * r * r + (r + b) ** 2 * K_f
+    return K_t * c / (D + (r + b) * K_f * c)
 
 
 @njit
 def paper_reduced_derivatives(theta, omega, x_v, v_v, i, a_par, a_perp,
-                              J_a, B_a, K_a, K_t, r, b, ma_la, m_v, B_v, K_f, B_f0, K_f0):
+                              J_a, B_a, K_a, K_t, r, b, ma_la, m_v, B_v, K_f, B_f0, K_f0, F_sf=0.0):
     """The paper's reduced valve (P 9, P 11): armature (2.1) without the pilot, spool driven by
     the feedback rod.
 
@@ -135,13 +278,14 @@ def paper_reduced_derivatives(theta, omega, x_v, v_v, i, a_par, a_perp,
     between the armature tip ``(r + b) θ`` and the spool, so the armature sees
     ``−(r + b) K_f [(r + b) θ − x_v]``. Without the hydraulic amplification its static gain is
     about ``(r + b) K_t / K_a``, not ``K_t / ((r + b) K_f)``: it is a model of the valve's
-    vibration sensitivity (paper Figure 6), not of its flow gain.
+    vibration sensitivity (paper Figure 6), not of its flow gain. ``F_sf`` is the spool–sleeve
+    dry friction [N] (:func:`spool_friction`), subtracted like the viscous term.
 
     Returns (dtheta, domega, dx_v, dv_v).
     """
     F_rod = K_f * ((r + b) * theta - x_v)
     domega = (K_t * i - B_a * omega - K_a * theta - (r + b) * F_rod - ma_la * a_perp) / J_a
-    dv_v = ((r + b) * K_f * theta - (B_v + B_f0) * v_v - (K_f0 + K_f) * x_v) / m_v - a_par
+    dv_v = ((r + b) * K_f * theta - (B_v + B_f0) * v_v - (K_f0 + K_f) * x_v - F_sf) / m_v - a_par
     return omega, domega, v_v, dv_v
 
 
