@@ -17,7 +17,10 @@ _VARY_HELP = ("KEY=START:STOP:N[:log] or KEY=a,b,c; repeatable. KEY: a dotted ca
 
 
 class _Progress:
-    """A rich progress bar with ETA on stderr (only when stderr is a terminal and not --quiet)."""
+    """A rich progress bar with ETA on stderr (only when stderr is a terminal and not --quiet).
+
+    The bar (and its refresh thread) starts at the first call, which :func:`run_sweep` makes once
+    its workers exist, so a fork-started pool never forks next to the bar's thread."""
 
     def __init__(self, enabled: bool):
         self.enabled = enabled
@@ -26,14 +29,6 @@ class _Progress:
         self.counts = {"ok": 0, "failed": 0, "unstable": 0, "skipped": 0}
 
     def __enter__(self):
-        if self.enabled:
-            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
-                                       TimeRemainingColumn)
-
-            self.bar = Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
-                                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=err_console,
-                                transient=False)
-            self.bar.__enter__()
         return self
 
     def __exit__(self, *exc):
@@ -44,10 +39,17 @@ class _Progress:
         if row is not None:
             st = row.get("status", "failed")
             self.counts[st] = self.counts.get(st, 0) + 1
-        if self.bar is None:
+        if not self.enabled:
             return
         desc = " ".join(f"{k} {v}" for k, v in self.counts.items() if v)
-        if self.task is None:
+        if self.bar is None:
+            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+                                       TimeRemainingColumn)
+
+            self.bar = Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
+                                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=err_console,
+                                transient=False)
+            self.bar.__enter__()
             self.task = self.bar.add_task(desc, total=total, completed=done)
         else:
             self.bar.update(self.task, completed=done, description=desc)

@@ -742,10 +742,10 @@ def run_point(task: dict) -> dict:
     value), ``overrides`` (``[(doc_path, value)]``), ``doc`` (the SI case document), ``fname``,
     ``sha256``, ``base_dir``, ``keep_traces``. Returns ``{"row": {...}, "meta": {...}}`` and,
     with ``keep_traces``, ``"arrays"``; never raises for a failure of the point itself."""
+    t0 = time.perf_counter()
     from shakecli.results import flatten
     from shakecli.run import run_case, simulation_failed
 
-    t0 = time.perf_counter()
     row = {"point": task["index"], **task["values"]}
     meta = {"worker": f"{socket.gethostname()}:{os.getpid()}"}
     out = {"row": row, "meta": meta}
@@ -799,13 +799,31 @@ class _Backend:
         self.restartable = restartable
 
 
-def _process_backend(jobs: int) -> _Backend:
+def _pool_context():
+    """The start method of the local pool: ``fork`` when this process runs no other thread (the
+    workers then inherit the imported modules and start at once; CPython launches every worker
+    of a fork pool before its own manager thread), else ``forkserver`` with :mod:`shakecli.run`
+    preloaded (a fork next to running threads could inherit a held lock). Either way each point
+    sees the same inputs, so the results are the same."""
     import multiprocessing as mp
+    import threading
 
+    if threading.active_count() == 1 and "fork" in mp.get_all_start_methods():
+        return mp.get_context("fork")
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(["shakecli.sweep", "shakecli.run"])
-    return _Backend(lambda: cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx), lambda: jobs,
-                    f"local process pool ({jobs} worker{'s' if jobs != 1 else ''})", restartable=True)
+    return ctx
+
+
+def _process_backend(jobs: int) -> _Backend:
+    def make():
+        ctx = _pool_context()
+        backend.name = f"local process pool ({jobs} worker{'s' if jobs != 1 else ''}, {ctx.get_start_method()})"
+        return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+
+    backend = _Backend(make, lambda: jobs, f"local process pool ({jobs} worker{'s' if jobs != 1 else ''})",
+                       restartable=True)
+    return backend
 
 
 def _dask_backend(scheduler=None, dask_local: int | None = None) -> _Backend:
@@ -854,7 +872,7 @@ def _dask_backend(scheduler=None, dask_local: int | None = None) -> _Backend:
     return _Backend(lambda: client.get_executor(pure=False), parallelism, name, close)
 
 
-def _drive(backend: _Backend, tasks, on_result):
+def _drive(backend: _Backend, tasks, on_result, on_start=None):
     """Run ``tasks`` (plain dicts for :func:`run_point`) on the backend's executor and call
     ``on_result(task, result)`` in the parent as each finishes (any order).
 
@@ -862,7 +880,8 @@ def _drive(backend: _Backend, tasks, on_result):
     pending results. An exception from the execution machinery itself (a worker that died, a
     lost Dask worker) becomes a ``failed`` row; when a local process pool breaks, the points
     that were in flight are retried one at a time in a new pool, and a point that breaks the
-    pool on its own is ``failed`` ("worker process died").
+    pool on its own is ``failed`` ("worker process died"). ``on_start()`` is called once the first
+    tasks are submitted (the workers exist), e.g. to start a progress display's thread.
     """
     queue = list(tasks)
     queue.reverse()
@@ -876,6 +895,9 @@ def _drive(backend: _Backend, tasks, on_result):
             while len(inflight) < limit and (suspects or (queue and not isolate)):
                 task = suspects.pop() if suspects else queue.pop()
                 inflight[executor.submit(run_point, task)] = task
+            if on_start is not None:
+                on_start()
+                on_start = None
             done, _ = cf.wait(list(inflight), return_when=cf.FIRST_COMPLETED)
             broken = []
             for fut in done:
@@ -1196,12 +1218,19 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
         todo = [p for p in runnable if p.index not in have]
         total = len(plan.points)
         done_count = [total - len(todo)]
-        if progress:
-            progress(done_count[0], total, None)
-        if todo:
+
+        def started():
+            if progress:
+                progress(done_count[0], total, None)
+
+        if not todo:
+            started()
+        else:
             if scheduler is not None or dask_local is not None:
                 backend = _dask_backend(scheduler, dask_local)
             else:
+                import shakecli.run  # noqa: F401  (imported once here, inherited by fork-started workers)
+
                 backend = _process_backend(jobs or _default_jobs())
             info.backend = backend.name
             tasks = [{"index": p.index, "values": p.values,
@@ -1223,9 +1252,10 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
                     progress(done_count[0], total, result["row"])
 
             try:
-                _drive(backend, tasks, on_result)
+                _drive(backend, tasks, on_result, on_start=started)
             finally:
                 backend.close()
+            info.backend = backend.name
         rows = [rec["row"] for rec in have.values()]
         info.worker_s = float(sum((rec.get("meta") or {}).get("elapsed_s") or 0.0 for rec in have.values()))
     finally:
