@@ -25,7 +25,7 @@ import typer
 from shakecli.cli_common import err_console, guarded
 from shakecli.errors import CaseError, OptionError
 
-#: the analyses in the order run_case reports them (shakecli.analyses.analyse_case), then the files
+#: the analyses run_case reports (shakecli.analyses.analyse_case; in any order), then the files
 STEPS = ("setup", "step", "sine", "frequency", "report")
 
 
@@ -76,14 +76,24 @@ class _Display:
     def start(self, name: str):
         if self.progress is None:
             return None
-        return self.progress.add_task(f"{name}: {STEPS[0]}", total=len(STEPS))
+        return self.progress.add_task(f"{name}: simulating", total=len(STEPS))
 
     def done(self, task, name: str, step: str, seconds: float):
         if self.progress is None:
             return
         self.progress.console.print(f"  {name}: {step} {seconds:.2f} s")
-        nxt = STEPS[STEPS.index(step) + 1] if step in STEPS[:-1] else "writing"
-        self.progress.update(task, advance=1, description=f"{name}: {nxt}")
+        done = self.progress.tasks[[t.id for t in self.progress.tasks].index(task)].completed + 1
+        now = "writing the report" if done == len(STEPS) - 1 else ("done" if done >= len(STEPS) else "simulating")
+        self.progress.update(task, advance=1, description=f"{name}: {step} done, {now}")
+
+    def pause(self):
+        """Stop the refresh thread (the report forks plot workers; no thread may hold a lock then)."""
+        if self.progress is not None:
+            self.progress.stop()
+
+    def resume(self):
+        if self.progress is not None:
+            self.progress.start()
 
     def finish(self, task):
         if self.progress is not None and task is not None:
@@ -139,7 +149,11 @@ def register(app: typer.Typer) -> None:
                     err_console.print(f"shakecli: running {case.name} ({path})")
                 res = run_case(case, progress=progress)
                 t1 = time.perf_counter()
-                folder = write_outputs(res, out, path.stem, formats)
+                display.pause()
+                try:
+                    folder = write_outputs(res, out, path.stem, formats)
+                finally:
+                    display.resume()
                 t_write = time.perf_counter() - t1
                 display.done(task, case.name, "report", t_write)
                 display.finish(task)

@@ -127,9 +127,11 @@ def test_every_report_table_is_its_csv(doc, report):
     import pandas as pd
 
     ids = by_id(doc)
-    for t in TABLES:
+    written = sorted(p.stem for p in (report / "tables").glob("*.csv"))
+    assert set(TABLES) <= set(written)
+    for t in written:  # every CSV, also those of tables added to CaseResults later
         csv = report / "tables" / f"{t}.csv"
-        assert csv.is_file(), t
+        assert f"table-{t}" in ids, t
         try:
             n = len(pd.read_csv(csv))
         except pd.errors.EmptyDataError:

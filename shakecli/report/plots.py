@@ -14,6 +14,8 @@ from __future__ import annotations
 import base64
 import io
 import math
+import multiprocessing
+import os
 from dataclasses import dataclass, field
 
 import matplotlib as mpl
@@ -30,6 +32,8 @@ RC = {
     "font.family": "DejaVu Sans",
     "font.size": 8.0,
     "axes.titlesize": 8.5,
+    "axes.titley": 1.0,  # a fixed title position: no tight-bbox search per axes at draw time
+    "axes.titlepad": 4.0,
     "axes.labelsize": 8.0,
     "xtick.labelsize": 7.0,
     "ytick.labelsize": 7.0,
@@ -56,6 +60,8 @@ SPECTRUM_MAX_HZ = 500.0
 MODE_LABEL = {"off": "without notch", "fixed": "fixed notch", "adaptive": "adaptive notch"}
 MODE_COLOR = {"off": "#c0392b", "fixed": "#2471a3", "adaptive": "#1e8449"}
 MODE_STYLE = {"off": "-", "fixed": "-", "adaptive": "--"}
+#: time traces: the no-notch run (often a limit cycle that fills a band) lighter and underneath
+TRACE_KW = {"off": dict(alpha=0.55, lw=0.8, zorder=2), "fixed": dict(lw=1.1, zorder=3), "adaptive": dict(lw=1.1, zorder=4)}
 DIR_STYLE = {"extend": "-", "retract": "--"}
 REF_COLOR = "#222222"
 
@@ -185,6 +191,18 @@ def _log_label(v, _pos=None):
     return "10" + str(e).translate(_SUP)
 
 
+def _sci_label(v, _pos=None):
+    """``2×10⁻⁷``-style label of any positive value (plain numbers from 0.01 to 10 000)."""
+    if v <= 0 or not math.isfinite(v):
+        return ""
+    if 0.01 <= v < 1e4:
+        return f"{v:g}"
+    e = int(math.floor(math.log10(v) + 1e-9))
+    m = v / 10 ** e
+    mant = f"{m:.2g}"
+    return ("" if mant == "1" else mant + "×") + "10" + str(e).translate(_SUP)
+
+
 def _log_axes(ax, x=True, y=False):
     """Decade labels without mathtext; on a log frequency axis (``x``) unlabelled minor ticks at 2
     and 5 × each decade, on a log magnitude axis (``y``) at most 7 decades labelled and no minor
@@ -198,7 +216,12 @@ def _log_axes(ax, x=True, y=False):
     if y:
         ax.yaxis.set_major_locator(LogLocator(numticks=7))
         ax.yaxis.set_major_formatter(FuncFormatter(_log_label))
-        ax.yaxis.set_minor_locator(NullLocator())
+        lo, hi = ax.get_ylim()
+        if lo > 0 and hi / lo < 100:  # under two decades: label 2 and 5 x each decade too
+            ax.yaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
+            ax.yaxis.set_minor_formatter(FuncFormatter(_sci_label))
+        else:
+            ax.yaxis.set_minor_locator(NullLocator())
 
 
 def _legend(ax, **kw):
@@ -216,6 +239,17 @@ def _legend_above(ax):
                   borderaxespad=0.15, handlelength=1.8, columnspacing=1.2)
 
 
+def _thin_linear_ticks(fig) -> None:
+    """At most about 6 major ticks on every linear axis: every tick is a mark, a grid line and
+    a label to draw, in matplotlib and again in WeasyPrint's SVG renderer."""
+    from matplotlib.ticker import MaxNLocator
+
+    for ax in fig.axes:
+        for axis, scale in ((ax.xaxis, ax.get_xscale()), (ax.yaxis, ax.get_yscale())):
+            if scale == "linear":
+                axis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 2.5, 5, 10]))
+
+
 #: set by all_plots(keep_figures=True): return the matplotlib Figures too (for tests)
 _KEEP = {"on": False}
 
@@ -224,6 +258,7 @@ def _render(pid: str, title: str, caption: str, draw, height_in: float) -> Plot:
     with mpl.rc_context(RC):
         fig = new_figure(height_in)
         draw(fig)
+        _thin_linear_ticks(fig)
         svg = svg_bytes(fig)
     return Plot(pid, title, caption, data_uri(svg), len(svg), fig if _KEEP["on"] else None)
 
@@ -347,7 +382,7 @@ def sensitivity_figure(res) -> Plot | None:
     shades = ["#7fb3d5", "#2471a3", "#0b2f4d", "#5b2c6f", "#a04000"]
 
     def draw(fig):
-        axes = grid(fig, 1, len(outputs), sharex=True, wgap=0.72)[0]
+        axes = grid(fig, 1, len(outputs), sharex=True, wgap=0.72, top=0.52)[0]
         for ax, o in zip(axes, outputs):
             for c in curves:
                 if c.output != o:
@@ -360,12 +395,14 @@ def sensitivity_figure(res) -> Plot | None:
             ax.set_xlabel("Frequency [Hz]")
             ax.set_ylabel(f"|{o} / a_b| [m/(m/s²)]")
             _log_axes(ax, True, True)
-        _legend(axes[0], loc="lower left")
+        h, labels = axes[0].get_legend_handles_labels()
+        if h:  # one legend for the three panels, above them on the right
+            fig.legend(h, labels, loc="upper right", ncols=len(h), frameon=False, borderaxespad=0.2)
 
     cap = ("Vibration sensitivity of the open-loop plant (extend operating point): armature, spool and table "
            "displacement per unit body acceleration of the valve, for the spring-tube stiffness family (paper "
            "Figure 6).")
-    return _render("fig-sensitivity", "Vibration sensitivity", cap, draw, 2.7)
+    return _render("fig-sensitivity", "Vibration sensitivity", cap, draw, 2.9)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -391,8 +428,9 @@ def step_figure(res, direction: str) -> Plot | None:
             if tr is None or not len(tr.t):
                 continue
             lab = MODE_LABEL[m] + ("" if tr.status == "ok" else f" ({tr.status})")
-            ax_y.plot(*envelope_decimate(tr.t, tr.y * 1e3), color=MODE_COLOR[m], ls=MODE_STYLE[m], label=lab)
-            ax_i.plot(*envelope_decimate(tr.t, tr.i * 1e3), color=MODE_COLOR[m], ls=MODE_STYLE[m], lw=0.7)
+            st = dict(color=MODE_COLOR[m], ls=MODE_STYLE[m], **TRACE_KW[m])
+            ax_y.plot(*envelope_decimate(tr.t, tr.y * 1e3), label=lab, **st)
+            ax_i.plot(*envelope_decimate(tr.t, tr.i * 1e3), **st)
         ax_y.set_ylabel("Table displacement [mm]")
         ax_i.set_ylabel("Coil current [mA]")
         ax_i.set_xlabel("Time [s]")
@@ -466,9 +504,9 @@ def sine_figure(res, test: str) -> Plot | None:
             if tr is None or not len(tr.t):
                 continue
             lab = MODE_LABEL[m] + ("" if tr.status == "ok" else f" ({tr.status})")
-            st = dict(color=MODE_COLOR[m], ls=MODE_STYLE[m])
+            st = dict(color=MODE_COLOR[m], ls=MODE_STYLE[m], **TRACE_KW[m])
             ax_y.plot(*envelope_decimate(tr.t, tr.y * 1e3), label=lab, **st)
-            ax_e.plot(*envelope_decimate(tr.t, (tr.y - tr.ref) * 1e3), lw=0.7, **st)
+            ax_e.plot(*envelope_decimate(tr.t, (tr.y - tr.ref) * 1e3), **st)
             w = analysis_window(tr, f1) if tr.status == "ok" else None
             if w is not None:
                 sl, k, fs = w
@@ -476,7 +514,7 @@ def sine_figure(res, test: str) -> Plot | None:
                 f, a = amplitude_spectrum(tr.y[sl], fs)
                 keep = (f > 0) & (f <= min(SPECTRUM_MAX_HZ, fs / 2))
                 fd, ad = envelope_decimate(f[keep], a[keep] * 1e3, 2000)
-                ax_s.loglog(fd, np.where(ad > 0, ad, np.nan), label=MODE_LABEL[m], lw=0.7, **st)
+                ax_s.loglog(fd, np.where(ad > 0, ad, np.nan), label=MODE_LABEL[m], **{**st, "lw": 0.7})
         ax_y.set_ylabel("Displacement [mm]")
         ax_e.set_ylabel("Error y − r [mm]")
         ax_e.set_xlabel("Time [s]")
@@ -555,4 +593,84 @@ def all_plots(res, keep_figures: bool = False) -> dict[str, list[Plot]]:
                 out[section].append(p)
     finally:
         _KEEP["on"] = False
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# parallel drawing
+# ----------------------------------------------------------------------------------------------
+#: relative drawing cost of each figure kind (for the order of the work queue: heaviest first)
+_COST = {"sine_figure": 3.0, "step_figure": 1.6, "paths_figure": 1.4, "notch_figure": 1.2,
+         "sensitivity_figure": 1.2, "bode_figure": 1.0}
+_SHARED = {}  #: the results a forked worker draws from (inherited, never pickled)
+
+
+def _draw_job(job):
+    section, fn, args = job
+    return globals()[fn](_SHARED["res"], *args)
+
+
+def warm_up() -> None:
+    """Draw a small figure with every kind of artist the report uses (log and linear axes, a
+    legend, titles, labels with unicode): loads the fonts and fills matplotlib's caches."""
+    if _SHARED.get("warm"):
+        return
+
+    def draw(fig):
+        (a,), (b,) = grid(fig, 2, 1, sharex=True)
+        f = np.logspace(0, 2, 50)
+        a.semilogx(f, 1 / f, label="without notch ⁻ × µ ²")
+        b.semilogx(f, -f, ls="--")
+        _log_axes(a, True, True)
+        a.set_title("warm-up", loc="left")
+        a.set_ylabel("|L| [dB]")
+        b.set_xlabel("Frequency [Hz]")
+        _legend(a, loc="lower left")
+        _legend_above(b)
+
+    _render("warm-up", "", "", draw, 2.0)
+    _SHARED["warm"] = True
+
+
+def plot_workers() -> int:
+    """Worker processes for :func:`all_plots_parallel`: ``SHAKECLI_REPORT_JOBS`` if set, else
+    the number of CPUs (at most 4); 1 means draw in this process."""
+    env = os.environ.get("SHAKECLI_REPORT_JOBS", "").strip()
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            return 1
+    return max(1, min(4, os.cpu_count() or 1))
+
+
+def all_plots_parallel(res, workers: int | None = None, while_waiting=None) -> dict[str, list[Plot]]:
+    """:func:`all_plots`, drawn by ``workers`` forked processes (the figures are independent;
+    the results are inherited by the fork, only the finished SVG strings come back). The bytes
+    are the same as drawing here. ``while_waiting``: a callable run in this process meanwhile
+    (e.g. importing WeasyPrint). Falls back to drawing here where ``fork`` is not available."""
+    workers = plot_workers() if workers is None else workers
+    jobs = plot_jobs(res)
+    if workers < 2 or len(jobs) < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        out = all_plots(res)
+        if while_waiting is not None:
+            while_waiting()
+        return out
+    order = sorted(range(len(jobs)), key=lambda k: -_COST.get(jobs[k][1], 1.0))
+    warm_up()  # once here, so that no forked worker pays the first-figure costs
+    _SHARED["res"] = res
+    try:
+        ctx = multiprocessing.get_context("fork")
+        with ctx.Pool(min(workers, len(jobs))) as pool:
+            pending = pool.map_async(_draw_job, [jobs[k] for k in order], chunksize=1)
+            if while_waiting is not None:
+                while_waiting()
+            drawn = pending.get()
+    finally:
+        _SHARED.pop("res", None)
+    by_job = dict(zip(order, drawn))
+    out = {"frequency": [], "step": [], "sine": []}
+    for k, (section, _, _) in enumerate(jobs):
+        if by_job[k] is not None:
+            out[section].append(by_job[k])
     return out

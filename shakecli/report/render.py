@@ -346,6 +346,26 @@ def valve_table(res, df) -> Table:
                  caption="Virtual ISO 10770-1 test items (paper Table 1).")
 
 
+def generic_table(name: str, df) -> Table:
+    """A results table this module has no layout for (one added to CaseResults.tables() later):
+    its columns as they are, numbers formatted; so that every CSV still has its report table."""
+    cols = [str(c) for c in df.columns]
+    rows = []
+    for r in df.to_dict("records"):
+        cells = []
+        for c in df.columns:
+            v = r[c]
+            if isinstance(v, str):
+                cells.append(Cell(v, "txt"))
+            elif isinstance(v, (bool,)) or (hasattr(v, "dtype") and v.dtype == bool):
+                cells.append(Cell(fmt(bool(v))))
+            else:
+                cells.append(_num_cell(v))
+        rows.append(Row(cells))
+    title = name.replace("_", " ").capitalize()
+    return Table(f"table-{name}", title, cols, rows, csv=f"tables/{name}.csv")
+
+
 KEEP_ROWS = 14  #: tables with at most this many rows are not split across pages
 
 
@@ -376,7 +396,8 @@ def _warning_class(w: str) -> str:
 def build_content(res, plots: dict) -> Content:
     """Sections of format-neutral blocks from results and the figures of :mod:`plots`."""
     dfs = res.tables()
-    tables = {name: TABLE_BUILDERS[name](res, df) for name, df in dfs.items() if name in TABLE_BUILDERS}
+    tables = {name: (TABLE_BUILDERS[name](res, df) if name in TABLE_BUILDERS else generic_table(name, df))
+              for name, df in dfs.items()}
     for t in tables.values():
         if len(t.rows) <= KEEP_ROWS:
             t.cls = (t.cls + " keep").strip()
@@ -454,8 +475,13 @@ def build_content(res, plots: dict) -> Content:
     blocks = [F(p) for p in sp if p.id != "fig-notch"] + [T("sine")] + [F(p) for p in sp if p.id == "fig-notch"]
     sections.append(Section("sine", "Sine response", keep(blocks)))
 
-    if "valve" in tables:
-        sections.append(Section("valve", "Servo-valve characteristics", keep([T("valve")])))
+    known = set(TABLE_BUILDERS) - {"valve"}
+    valve = [n for n in tables if n.startswith("valve")]
+    if valve:
+        sections.append(Section("valve", "Servo-valve characteristics", keep([T(n) for n in valve])))
+    others = [n for n in tables if n not in known and not n.startswith("valve") and not n.startswith("envelope")]
+    if others:
+        sections.append(Section("more", "More results", keep([T(n) for n in others])))
 
     sections.append(Section("reference", "Paper reproduction", keep([T("reference")])))
     sections.append(Section("criteria", "Acceptance criteria", keep([
@@ -464,7 +490,8 @@ def build_content(res, plots: dict) -> Content:
     warn_items += [(f"envelope: {v.test}: {v.quantity} {fmt(v.value)} exceeds the limit {fmt(v.limit)}", "envelope")
                    for v in res.envelope]
     sections.append(Section("warnings", "Warnings", keep([
-        Items("warnings-list", warn_items, empty="No warnings."), T("envelope")]), major=False))
+        Items("warnings-list", warn_items, empty="No warnings."), T("envelope")]
+        + [T(n) for n in tables if n.startswith("envelope") and n != "envelope"]), major=False))
     return Content(title=f"Qualification report — {res.case_name}", case_name=res.case_name,
                    description=res.description, reference=res.reference_text, verdict=verdict,
                    verdict_text=verdict_text, cover=cover, sections=sections)
@@ -509,6 +536,14 @@ def _umask() -> int:
     return m
 
 
+def _warm_weasyprint() -> None:
+    """Import WeasyPrint and lay out a line with the report's fonts (fontconfig, the user-agent
+    stylesheet): the fixed start-up cost of the first PDF, paid while the figures are drawn."""
+    import weasyprint
+
+    weasyprint.HTML(string="<p style='font-family: DejaVu Sans'>shakecli <b>1</b> <code>2</code></p>").render()
+
+
 def write_pdf(html_text: str, path: Path) -> None:
     """HTML -> PDF through WeasyPrint (the print rules of ``report.css`` apply)."""
     import weasyprint
@@ -529,7 +564,8 @@ def render_report(res, folder, html: bool = True, pdf: bool = True) -> dict:
     folder = Path(folder)
     timings = {}
     t0 = time.perf_counter()
-    figs = P.all_plots(res)
+    # the figures are drawn by forked workers; meanwhile this process loads WeasyPrint
+    figs = P.all_plots_parallel(res, while_waiting=_warm_weasyprint if pdf else None)
     timings["report_plots"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     text = html_report(res, figs)
