@@ -388,6 +388,7 @@ def analyse_case(case, progress=None):
     plant = Plant.from_case(case)
     engine = Engine(case, plant=plant)
     derived = derived_quantities(case, plant)
+    envelope = envelope_analysis(case, plant, warnings)  # before the runs: a test outside is said first
     tick("setup", t0)
     t0 = time.perf_counter()
     sine, sine_tr, conv = sine_analysis(case, engine, warnings)
@@ -401,5 +402,33 @@ def analyse_case(case, progress=None):
     freq, bode = frequency_analysis(case, plant, notch_hz, warnings)
     sens = sensitivity_analysis(case, warnings)
     tick("frequency", t0)
+    valve = None
+    if case.tests.valve.items:
+        t0 = time.perf_counter()
+        valve = valve_analysis(case, warnings)
+        tick("valve", t0)
     return dict(derived=derived, frequency=freq, bode=bode, sensitivity=sens, step=step, sine=sine,
-                traces=step_tr + sine_tr, warnings=warnings, timings=timings, notch_hz=notch_hz)
+                traces=step_tr + sine_tr, warnings=warnings, timings=timings, notch_hz=notch_hz,
+                envelope=envelope, valve=valve)
+
+
+def envelope_analysis(case, plant: Plant, warnings: list) -> dict:
+    """The table envelope (MODEL.md §7.5, :mod:`shakecli.envelope`): every step and sine
+    command checked; violations are warned (the runs still happen, and are reported)."""
+    from shakecli import envelope
+
+    lim, points, violations, warn = envelope.check_case(case, plant)
+    warnings.extend(warn)
+    f_lo = min([case.tests.frequency.f_min] + [s.frequency for s in case.sine_tests]) / 2
+    return dict(limits=lim, points=points, violations=violations,
+                curve=envelope.envelope_curve(lim, f_min=f_lo, f_max=1.5 * case.table.frequency_max))
+
+
+def valve_analysis(case, warnings: list):
+    """The virtual servo-valve bench (MODEL.md §7.4, :mod:`shakecli.valve_bench`) on the items of
+    ``[tests.valve]``; its warnings are prefixed ``valve``."""
+    from shakecli import valve_bench
+
+    res = valve_bench.run_bench(case)
+    warnings.extend(res.warnings)
+    return res

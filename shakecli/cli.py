@@ -55,6 +55,10 @@ from shakecli import cli_sweep  # noqa: E402
 
 cli_sweep.register(app)
 
+from shakecli import cli_valve  # noqa: E402
+
+cli_valve.register(app)
+
 
 def main() -> None:  # console-script entry point
     app()

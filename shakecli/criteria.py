@@ -26,16 +26,71 @@ _RULES = {
 }
 
 
-def evaluate_criteria(case, doc: dict, mode: str = "adaptive") -> list[CriterionResult]:
-    """Evaluate the case's criteria on a ``results.json`` document (see module docstring)."""
+#: valve-bench criterion -> (results.json valve key, scale, sense, unit, bench item); evaluated
+#: once, named ``<criterion>[valve]``; "maxabs" compares |value|
+_VALVE_RULES = {
+    "valve_hysteresis_max": ("hysteresis_percent", 100.0, "max", "%", "flow"),
+    "valve_threshold_max": ("threshold_percent", 100.0, "max", "%", "threshold"),
+    "valve_linearity_max": ("linearity_percent", 100.0, "max", "%", "flow"),
+    "valve_symmetry_max": ("symmetry_percent", 100.0, "max", "%", "flow"),
+    "valve_null_bias_max": ("null_bias_percent", 100.0, "maxabs", "%", "flow"),
+    "valve_null_shift_max": ("null_shift_percent", 100.0, "max", "%", "zero_drift"),
+    "valve_rated_flow_min": ("rated_flow", 1.0, "min", "m³/s", "flow"),
+    "valve_bandwidth_min": ("bandwidth_3db_hz", 1.0, "min", "Hz", "frequency"),
+    "valve_phase_bandwidth_min": ("bandwidth_90deg_hz", 1.0, "min", "Hz", "frequency"),
+    "valve_step_time_max": ("step_time_s", 1.0, "max", "s", "step"),
+}
+#: the bench item each valve criterion belongs to (for the Table 1 rows)
+VALVE_ITEM_OF = {name: rule[4] for name, rule in _VALVE_RULES.items()}
+
+
+def _passes(v, lim, sense):
+    if v is None or not math.isfinite(v):
+        return False
+    if sense == "maxabs":
+        return abs(v) <= lim
+    return v <= lim if sense == "max" else v >= lim
+
+
+def valve_criteria(case, valve: dict | None) -> list[CriterionResult]:
+    """The case's ``valve_*`` criteria on the bench figures (``results.json`` ``valve``); a
+    figure that was not computed (or no bench run) fails its criterion."""
     out = []
     for name, limit in case.criteria.items():
+        if name not in _VALVE_RULES:
+            continue
+        key, scale, sense, unit, _item = _VALVE_RULES[name]
+        v = (valve or {}).get(key)
+        lim = limit * scale
+        out.append(CriterionResult(f"{name}[valve]", v, lim, _passes(v, lim, sense), unit))
+    return out
+
+
+def envelope_criteria(case, doc: dict) -> list[CriterionResult]:
+    """With ``table.envelope = "enforce"``: one criterion per test command, ``table_envelope[<test>]``,
+    on its utilisation of the envelope (largest demand/limit ratio, limit 1)."""
+    if case.table.envelope != "enforce":
+        return []
+    pts = ((doc.get("envelope") or {}).get("points")) or []
+    return [CriterionResult(f"table_envelope[{p['test']}]", p.get("utilisation"), 1.0, bool(p.get("inside")), "")
+            for p in pts]
+
+
+def evaluate_criteria(case, doc: dict, mode: str = "adaptive") -> list[CriterionResult]:
+    """Evaluate the case's criteria on a ``results.json`` document (see module docstring), then
+    the valve-bench criteria and, if enforced, the table envelope."""
+    out = []
+    for name, limit in case.criteria.items():
+        if name in _VALVE_RULES:
+            continue
         section, key, scale, sense, unit = _RULES[name]
         lim = limit * scale
         for group, modes in (doc.get(section) or {}).items():
             v = (modes.get(mode) or {}).get(key)
             ok = v is not None and math.isfinite(v) and (v <= lim if sense == "max" else v >= lim)
             out.append(CriterionResult(f"{name}[{group}.{mode}]", v, lim, bool(ok), unit))
+    out += valve_criteria(case, doc.get("valve"))
+    out += envelope_criteria(case, doc)
     return out
 
 

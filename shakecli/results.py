@@ -22,7 +22,9 @@ SINE_KEYS = ("thd_percent", "distortion_percent", "distortion_accel_percent", "a
              "notch_frequency_hz")
 VALVE_KEYS = ("rated_flow", "flow_gain", "linearity_percent", "hysteresis_percent", "symmetry_percent",
               "null_bias_percent", "null_leakage", "pressure_gain", "threshold_percent", "bandwidth_3db_hz",
-              "bandwidth_90deg_hz", "step_time_s")
+              "bandwidth_90deg_hz", "step_time_s",
+              # added with the valve bench (issue 6)
+              "step_overshoot_percent", "null_shift_percent", "rated_current")
 
 
 def _num(x):
@@ -168,6 +170,75 @@ class EnvelopeViolation:
 
 
 @dataclass(frozen=True)
+class EnvelopePoint:
+    """A test command's operating point against the table envelope (MODEL.md §7.5, SI):
+    frequency [Hz] (0 for a step), displacement amplitude [m], peak velocity [m/s], peak
+    acceleration [m/s²], peak dynamic force [N], whether it lies inside, and its utilisation
+    (the largest demand / limit ratio; ≤ 1 inside)."""
+
+    test: str
+    frequency_hz: float
+    amplitude: float
+    velocity: float
+    acceleration: float
+    force: float
+    inside: bool
+    utilisation: float = float("nan")
+
+    def to_dict(self):
+        return {"test": self.test, "frequency_hz": _num(self.frequency_hz), "amplitude": _num(self.amplitude),
+                "velocity": _num(self.velocity), "acceleration": _num(self.acceleration), "force": _num(self.force),
+                "inside": bool(self.inside), "utilisation": _num(self.utilisation)}
+
+
+@dataclass(frozen=True)
+class EnvelopeCurve:
+    """The table envelope as largest displacement amplitude [m] against frequency [Hz], per
+    limit (displacement, valve flow (velocity), driving force) and their minimum (the envelope,
+    zero above ``frequency_max``); ``limits`` holds the scalar limits (SI)."""
+
+    f_hz: np.ndarray
+    displacement: np.ndarray
+    velocity: np.ndarray
+    force: np.ndarray
+    envelope: np.ndarray
+    limits: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ValveCurve:
+    """One characteristic curve of the valve bench (data for a plot): ``item`` (a
+    ``tests.valve.items`` name), ``name`` (branch or series, e.g. "descending", "normal",
+    "amplitude 25 %"), x and y arrays in SI with their labels and units."""
+
+    item: str
+    name: str
+    x: np.ndarray
+    y: np.ndarray
+    x_label: str
+    y_label: str
+    x_unit: str
+    y_unit: str
+
+
+@dataclass(frozen=True)
+class ValveTableRow:
+    """A row of the valve-test table, mirroring the paper's Table 1: characteristic, test item,
+    characteristic curve, performance parameters (text with values), and the criteria limits."""
+
+    item: str
+    characteristic: str
+    test_item: str
+    curve: str
+    parameters: str
+    limits: str = ""
+
+    def to_dict(self):
+        return {"item": self.item, "characteristic": self.characteristic, "test_item": self.test_item,
+                "curve": self.curve, "parameters": self.parameters, "limits": self.limits}
+
+
+@dataclass(frozen=True)
 class CaseResults:
     """Everything ``shakecli run`` computed for one case."""
 
@@ -188,6 +259,10 @@ class CaseResults:
     sensitivity: list = field(default_factory=list)  #: SensitivityCurve
     traces: list = field(default_factory=list)  #: Trace
     envelope: list = field(default_factory=list)  #: EnvelopeViolation
+    valve_curves: list = field(default_factory=list)  #: ValveCurve (valve bench plots)
+    valve_table: list = field(default_factory=list)  #: ValveTableRow (the paper's Table 1)
+    envelope_curve: EnvelopeCurve | None = None  #: the table envelope for its plot
+    envelope_points: list = field(default_factory=list)  #: EnvelopePoint of every test command
     criteria: list = field(default_factory=list)  #: CriterionResult
     reference: list = field(default_factory=list)  #: ReferenceRow
     warnings: list = field(default_factory=list)  #: str
@@ -210,7 +285,8 @@ class CaseResults:
             "step": {d: {m: s.to_dict() for m, s in modes.items()} for d, modes in self.step.items()},
             "sine": {n: {m: s.to_dict() for m, s in modes.items()} for n, modes in self.sine.items()},
             "valve": None if self.valve is None else {k: _num(self.valve.get(k)) for k in VALVE_KEYS},
-            "envelope": {"violations": [v.to_dict() for v in self.envelope]},
+            "envelope": {"violations": [v.to_dict() for v in self.envelope],
+                         "points": [pt.to_dict() for pt in self.envelope_points]},
             "criteria": [c.to_dict() for c in self.criteria],
             "reference": [r.to_dict() for r in self.reference],
         }
@@ -235,6 +311,8 @@ class CaseResults:
         out["envelope"] = pd.DataFrame([v.to_dict() for v in self.envelope], columns=["test", "quantity", "value", "limit"])
         if self.valve is not None:
             out["valve"] = pd.DataFrame([{"quantity": k, "value": _num(self.valve.get(k))} for k in VALVE_KEYS])
+        if self.valve_table:
+            out["valve_table"] = pd.DataFrame([r.to_dict() for r in self.valve_table])
         return out
 
 

@@ -38,12 +38,22 @@ def run_case(case: Case, progress=None) -> CaseResults:
         derived=a["derived"], parameters=parameter_rows(case), frequency=a["frequency"], step=a["step"],
         sine=a["sine"], bode=a["bode"], sensitivity=a["sensitivity"], traces=a["traces"], warnings=warnings,
         timings=a["timings"],
+        # valve bench and table envelope (issue 6)
+        valve=None if a["valve"] is None else a["valve"].figures,
+        valve_curves=[] if a["valve"] is None else a["valve"].curves,
+        envelope=a["envelope"]["violations"], envelope_points=a["envelope"]["points"],
+        envelope_curve=a["envelope"]["curve"],
     )
     doc = base.to_json()
     criteria = evaluate_criteria(case, doc)
     reference = reference_table(case, doc)
     timings = dict(a["timings"], total=time.perf_counter() - t0)
-    return CaseResults(**{**base.__dict__, "criteria": criteria, "reference": reference, "timings": timings})
+    extra = {}
+    if a["valve"] is not None:
+        from shakecli.valve_bench import with_limits
+
+        extra["valve_table"] = with_limits(a["valve"].table, criteria)
+    return CaseResults(**{**base.__dict__, "criteria": criteria, "reference": reference, "timings": timings, **extra})
 
 
 def simulation_failed(res: CaseResults) -> list[str]:

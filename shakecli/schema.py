@@ -107,7 +107,7 @@ KEYS: tuple[Key, ...] = (
       note="if absent: K_c = pi r_c^2 W / (32 mu)"),
     K("valve.spool.damping_length_stable", "length", 5e-3, "L_1", "Damping length (stable), transient flow force.", 0.0, 0.2, "nonneg"),
     K("valve.spool.damping_length_unstable", "length", 4e-3, "L_2", "Damping length (unstable), transient flow force.", 0.0, 0.2, "nonneg"),
-    K("valve.spool.coulomb_friction", "force", 0.1, "F_c,v",
+    K("valve.spool.coulomb_friction", "force", 0.06, "F_c,v",
       "Spool-sleeve Coulomb (sliding) friction; the viscous part is viscous_damping. Two-stage and paper-reduced "
       "valves (the catalog valve has no spool force balance).", 0.0, 100.0, "nonneg"),
     K("valve.spool.static_friction", "force", None, "F_s,v", "Spool-sleeve static (breakaway) friction.", 0.0, 100.0, "nonneg",
@@ -197,7 +197,7 @@ KEYS: tuple[Key, ...] = (
            "catalog: all but zero_drift), none otherwise; shakecli valve runs them all"),
     K("tests.valve.supply_pressure", "pressure", None, "p_s,b", "Bench supply pressure (no load; the valve drop of the "
       "no-load flow test is supply minus return).", 0.5e6, 70e6, "positive", note="if absent: operating.supply_pressure"),
-    K("tests.valve.triangle_period", "time", 20.0, "", "Period of the slow current triangle of the flow, leakage and "
+    K("tests.valve.triangle_period", "time", 50.0, "", "Period of the slow current triangle of the flow, leakage and "
       "pressure-gain tests (at most 0.1 Hz).", 10.0, 1000.0, "positive"),
     K("tests.valve.pressure_gain_amplitude", "fraction", 0.1, "", "Triangle amplitude of the pressure-gain test "
       "(ports blocked), fraction of the rated current.", 1e-4, 1.0, "positive"),

@@ -1,0 +1,157 @@
+"""`shakecli valve`: the virtual servo-valve characteristic tests (the paper's Table 1; ISO 10770-1
+items), :mod:`shakecli.valve_bench` at the edge. Exit 0 every valve criterion passes (or none is
+set), 1 one failed, 2 bad input (the key named; e.g. a ``paper-reduced`` valve, which has no flow
+characteristic), 3 a valve simulation diverged."""
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from shakecli.cli_common import dumps, err_console, guarded, print_json
+
+#: which y-quantity each item's figure shows on a log-frequency axis
+_LOG_X = {"frequency"}
+
+
+def bench_document(case, res, criteria) -> dict:
+    """The ``shakecli valve --json`` document: the results.json ``valve`` keys, further figures,
+    the Table 1 rows (with the criteria limits), criteria, warnings."""
+    from shakecli import __version__
+    from shakecli.results import VALVE_KEYS, _num
+    from shakecli.valve_bench import with_limits
+
+    extra = {}
+    for k, v in res.extra.items():
+        if isinstance(v, list):
+            extra[k] = [{kk: _num(vv) for kk, vv in d.items()} for d in v]
+        else:
+            extra[k] = _num(v)
+    return {
+        "shakecli_version": __version__,
+        "case": {"name": case.name, "file": str(case.file), "sha256": case.sha256},
+        "passed": all(c.passed for c in criteria),
+        "items": list(res.items),
+        "valve": {k: _num(res.figures.get(k)) for k in VALVE_KEYS},
+        "details": extra,
+        "table": [r.to_dict() for r in with_limits(res.table, criteria)],
+        "criteria": [c.to_dict() for c in criteria],
+        "warnings": list(res.warnings),
+    }
+
+
+def _safe(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_" else "-" for ch in name).strip("-")
+
+
+def _figures(res, folder: Path) -> None:
+    """One SVG per bench item from its curves (matplotlib object API; deterministic SVG)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+
+    matplotlib.rcParams["svg.hashsalt"] = "shakecli"
+    by_item: dict[str, list] = {}
+    for c in res.curves:
+        by_item.setdefault(c.item, []).append(c)
+    for item, curves in by_item.items():
+        panels = {}
+        for c in curves:
+            panels.setdefault((c.y_label if item != "frequency" else c.y_unit), []).append(c)
+        fig = Figure(figsize=(6.4, 2.6 * len(panels)))
+        for k, (ylab, cs) in enumerate(panels.items()):
+            ax = fig.add_subplot(len(panels), 1, k + 1)
+            for c in cs:
+                ax.plot(c.x, c.y, label=c.name, lw=1.0)
+            if item in _LOG_X:
+                ax.set_xscale("log")
+            ax.set_xlabel(f"{cs[0].x_label} [{cs[0].x_unit}]")
+            ax.set_ylabel(f"{cs[0].y_label} [{cs[0].y_unit}]", fontsize=8)
+            ax.grid(True, lw=0.3)
+            ax.legend(fontsize=7)
+        fig.suptitle(f"valve bench: {item}")
+        fig.tight_layout()
+        fig.savefig(folder / f"{_safe(item)}.svg", format="svg", metadata={"Date": None})
+
+
+def write_bench_outputs(case, res, criteria, out_dir: Path, stem: str) -> Path:
+    """``OUT/<stem>/``: ``valve.json``, ``tables/valve.csv`` (figures), ``tables/valve_table.csv``
+    (Table 1), ``curves/<item>--<name>.csv`` (the plot data, SI) and ``figures/<item>.svg`` —
+    written to a temporary folder and renamed into place when complete."""
+    import pandas as pd
+
+    from shakecli.results import VALVE_KEYS, _num
+    from shakecli.valve_bench import with_limits
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    final = out_dir / stem
+    tmp = Path(tempfile.mkdtemp(prefix=f".{stem}.valve-partial-", dir=out_dir))
+    try:
+        (tmp / "valve.json").write_text(dumps(bench_document(case, res, criteria)) + "\n")
+        (tmp / "tables").mkdir()
+        pd.DataFrame([{"quantity": k, "value": _num(res.figures.get(k))} for k in VALVE_KEYS]).to_csv(
+            tmp / "tables" / "valve.csv", index=False, float_format="%.10g")
+        pd.DataFrame([r.to_dict() for r in with_limits(res.table, criteria)]).to_csv(
+            tmp / "tables" / "valve_table.csv", index=False)
+        (tmp / "curves").mkdir()
+        for c in res.curves:
+            pd.DataFrame({f"{c.x_label} [{c.x_unit}]": c.x, f"{c.y_label} [{c.y_unit}]": c.y}).to_csv(
+                tmp / "curves" / f"{_safe(c.item)}--{_safe(c.name)}.csv", index=False, float_format="%.10g")
+        (tmp / "figures").mkdir()
+        _figures(res, tmp / "figures")
+        if final.exists():
+            old = out_dir / f".{stem}.valve-old-{os.getpid()}"
+            final.rename(old)
+            tmp.rename(final)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            tmp.rename(final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return final
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("valve")
+    @guarded
+    def valve(
+        case: Path = typer.Argument(..., help="Case file (TOML)."),
+        out: Optional[Path] = typer.Option(None, "--out", help="Write OUT/<case-stem>/valve.json, tables, curves and figures."),
+        as_json: bool = typer.Option(False, "--json", help="Print the results as JSON on stdout."),
+    ):
+        """Run the virtual servo-valve characteristic tests (the paper's Table 1; ISO 10770-1 /
+        SAE ARP490 items): no-load flow, internal leakage, pressure gain, threshold, frequency and
+        step response, null shift. The items are tests.valve.items, or all the valve model can
+        run. Exit 0 pass, 1 a valve criterion failed, 2 bad input, 3 a simulation failed."""
+        from shakecli.case import load_case
+        from shakecli.criteria import valve_criteria
+        from shakecli.valve_bench import check_bench_case, run_bench, with_limits
+
+        c = load_case(case)
+        check_bench_case(c)
+        res = run_bench(c)
+        crit = valve_criteria(c, res.figures)
+        if out is not None:
+            folder = write_bench_outputs(c, res, crit, out, case.stem)
+            err_console.print(f"shakecli valve: {c.name} -> {folder}")
+        if as_json:
+            print_json(bench_document(c, res, crit))
+        else:
+            from rich.table import Table
+
+            t = Table(title=f"{c.name}: servo-valve characteristics (Table 1)")
+            for col in ("characteristic", "test item", "characteristic curve", "parameters", "limits"):
+                t.add_column(col)
+            for r in with_limits(res.table, crit):
+                t.add_row(r.characteristic, r.test_item, r.curve, r.parameters, r.limits)
+            err_console.print(t)
+            for w in res.warnings:
+                err_console.print(f"warning: {w}")
+        raise typer.Exit(0 if all(x.passed for x in crit) else 1)
