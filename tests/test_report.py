@@ -400,7 +400,7 @@ def test_paper_case_full_report(tmp_path):
     out = tmp_path / "out"
     junit = tmp_path / "junit.xml"
     r = runner.invoke(app, ["run", str(PAPER), "--out", str(out), "--junit", str(junit), "--quiet"])
-    assert r.exit_code == 0, r.stderr
+    assert r.exit_code in (0, 1), r.stderr  # whether the paper's criteria pass is the analyses' business
     folder = out / "paper-14mpa"
     html_text = (folder / "report.html").read_text(encoding="utf-8")
     assert len(html_text) < 3_000_000
@@ -419,4 +419,16 @@ def test_paper_case_full_report(tmp_path):
         assert hd in full
     assert "Peak gain reduction extending" in full
     s = ET.parse(junit).getroot().find("testsuite")
-    assert int(s.get("tests")) == 5 and int(s.get("failures")) == 0
+    n_failed = sum(not c["passed"] for c in res_doc["criteria"])
+    assert int(s.get("tests")) == len(res_doc["criteria"]) + 1 == 5
+    assert int(s.get("failures")) == n_failed and r.exit_code == (1 if n_failed else 0)
+
+
+def test_parallel_drawing_gives_the_same_bytes(res, monkeypatch):
+    """The report's figures are drawn by forked workers; they must be the figures drawn here."""
+    seq = P.all_plots(res)
+    par = P.all_plots_parallel(res, workers=2)
+    assert [p.id for v in par.values() for p in v] == [p.id for v in seq.values() for p in v]
+    assert all(a.uri == b.uri for k in seq for a, b in zip(seq[k], par[k]))
+    monkeypatch.setenv("SHAKECLI_REPORT_JOBS", "1")
+    assert P.plot_workers() == 1

@@ -548,9 +548,9 @@ def notch_figure(res) -> Plot | None:
     palette = ["#1e8449", "#7d3c98", "#b9770e", "#2471a3", "#c0392b", "#17a589"]
 
     def draw(fig):
-        axes = grid(fig, 1, len(kinds), sharey=True, wgap=0.25)[0]
+        axes = grid(fig, 1, len(kinds), sharey=True, wgap=0.25, bottom=0.8)[0]
+        j = 0  # one colour per run across both panels
         for ax, kind in zip(axes, kinds):
-            j = 0
             for tr in trs:
                 if tr.kind != kind:
                     continue
@@ -565,12 +565,19 @@ def notch_figure(res) -> Plot | None:
                            label=f"hydraulic mode, {d} ({f_h:.1f} Hz)" if ax is axes[0] else None)
             ax.set_xlabel("Time [s]")
             ax.set_title(f"{kind} runs", loc="left")
-            _legend(ax, loc="lower right")
         axes[0].set_ylabel("Notch frequency [Hz]")
+        handles, labels = [], []
+        for ax in axes:  # one legend below both panels: it never covers a trace
+            h, lab = ax.get_legend_handles_labels()
+            handles += h
+            labels += lab
+        if handles:
+            fig.legend(handles, labels, loc="lower center", ncols=min(3, len(handles)), frameon=False,
+                       borderaxespad=0.2)
 
     cap = ("Centre frequency of the adaptive notch over time, from its initial frequency to the frequency the "
            "adaptation converged to; grey: the hydraulic mode frequency of the linearised plant.")
-    return _render("fig-notch", "Adaptive notch frequency", cap, draw, 2.8)
+    return _render("fig-notch", "Adaptive notch frequency", cap, draw, 3.0)
 
 
 def plot_jobs(res) -> list[tuple[str, str, tuple]]:
