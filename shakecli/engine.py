@@ -29,6 +29,9 @@ from shakecli.model.plant import Plant
 NOTCH_MODES = ("off", "fixed", "adaptive")
 FINE_STEPS = 4  #: sub-steps of the fine step near zero table velocity
 FINE_BAND = 5.0  #: fine stepping while |y'| < FINE_BAND × friction smoothing velocity
+#: with spool dry friction every sub-step is split in this many (the friction is first order in
+#: the step: the force is held at its end-of-step value; see shakecli.kernels)
+SPOOL_FRICTION_FINE = 4
 ADAPT_CODES = {"notch-input": K.ADAPT_NOTCH_INPUT, "acceleration-error": K.ADAPT_ACCEL_ERROR,
                "valve-current": K.ADAPT_VALVE_CURRENT}
 STATUS_TEXT = {K.STATUS_OK: "ok", K.STATUS_NONFINITE: "diverged (non-finite state)",
@@ -235,6 +238,9 @@ class Engine:
         friction = case.load.coulomb_friction > 0 or case.load.stiction_friction > 0
         self.n_fine = FINE_STEPS if friction else 1
         self.v_fine = FINE_BAND * case.load.friction_smoothing_velocity
+        if self.plant.spool_friction:  # always fine: the spool friction is first order in the step
+            self.n_fine = max(self.n_fine, SPOOL_FRICTION_FINE)
+            self.v_fine = math.inf
         self.prop_fine = valve_propagator(self.plant, self.Ts / self.n_sub / self.n_fine)
         check_friction_step(self.plant, self.prop)
         check_friction_step(self.plant, self.prop_fine)
