@@ -16,6 +16,7 @@ import io
 import math
 import multiprocessing
 import os
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import matplotlib as mpl
@@ -667,12 +668,14 @@ def all_plots_parallel(res, workers: int | None = None, while_waiting=None) -> d
     warm_up()  # once here, so that no forked worker pays the first-figure costs
     _SHARED["res"] = res
     try:
+        # concurrent.futures rather than multiprocessing.Pool: a worker that dies (killed, out of
+        # memory) raises BrokenProcessPool here instead of leaving the parent waiting forever
         ctx = multiprocessing.get_context("fork")
-        with ctx.Pool(min(workers, len(jobs))) as pool:
-            pending = pool.map_async(_draw_job, [jobs[k] for k in order], chunksize=1)
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+            futures = [pool.submit(_draw_job, jobs[k]) for k in order]
             if while_waiting is not None:
                 while_waiting()
-            drawn = pending.get()
+            drawn = [f.result() for f in futures]
     finally:
         _SHARED.pop("res", None)
     by_job = dict(zip(order, drawn))
