@@ -742,7 +742,7 @@ def run_point(task: dict) -> dict:
     value), ``overrides`` (``[(doc_path, value)]``), ``doc`` (the SI case document), ``fname``,
     ``sha256``, ``base_dir``, ``keep_traces``. Returns ``{"row": {...}, "meta": {...}}`` and,
     with ``keep_traces``, ``"arrays"``; never raises for a failure of the point itself."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     from shakecli.results import flatten
     from shakecli.run import run_case, simulation_failed
 
@@ -754,7 +754,7 @@ def run_point(task: dict) -> dict:
                        base_dir=Path(task["base_dir"]))
     except CaseError as exc:
         row.update(status="skipped", error=_problems_text(exc))
-        meta["elapsed_s"] = time.perf_counter() - t0
+        meta.update(elapsed_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0)
         return out
     row["seed"] = case.sensors.seed
     try:
@@ -762,7 +762,7 @@ def run_point(task: dict) -> dict:
         lin = linear_quantities(case)
     except Exception as exc:  # noqa: BLE001 - a failed point is a result, not the end of the sweep
         row.update(status="failed", error=f"{exc.__class__.__name__}: {exc}")
-        meta["elapsed_s"] = time.perf_counter() - t0
+        meta.update(elapsed_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0)
         return out
     doc = res.to_json()
     bad = simulation_failed(res)
@@ -779,7 +779,7 @@ def run_point(task: dict) -> dict:
     row["warnings"] = " | ".join(res.warnings) or None
     if task.get("keep_traces"):
         out["arrays"] = _trace_arrays(res)
-    meta["elapsed_s"] = time.perf_counter() - t0
+    meta.update(elapsed_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0)
     meta["timings"] = {k: float(v) for k, v in res.timings.items()}
     del res  # traces, bode and sensitivity stay in the worker
     return out
