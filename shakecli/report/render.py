@@ -200,9 +200,9 @@ def parameters_table(res, df) -> Table:
         vtxt = fmt(val, 6)
         sym = "" if _isnan(r.get("symbol")) else str(r.get("symbol") or "")
         unit = "" if _isnan(r.get("unit")) else str(r.get("unit") or "")
-        if isinstance(val, str) and len(val) > 14 and not sym and not unit:
-            # free text (name, description, reference): across the symbol, value and unit columns
-            mid = [Cell(vtxt, "txt", colspan=3)]
+        if isinstance(val, str) and not unit:
+            # text (name, description, choices): across the empty symbol and unit columns
+            mid = [Cell(sym, "sym"), Cell(vtxt, "txt", colspan=2)] if sym else [Cell(vtxt, "txt", colspan=3)]
         else:
             mid = [Cell(sym, "sym"), Cell(vtxt, "num" if not isinstance(val, str) else "txt"), Cell(unit)]
         rows.append(Row([Cell(key, "key")] + mid + [Cell(src, f"src src-{src}"), Cell(meaning, "meaning", sub=note)]))
