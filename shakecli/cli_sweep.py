@@ -79,9 +79,14 @@ def register(app: typer.Typer) -> None:
 
         out_dir = out if out is not None else Path("shakecli-reports") / f"{case.stem}-sweep"
         show_bar = not quiet and sys.stderr.isatty()
-        with _Progress(show_bar) as progress:
-            df = run_sweep(case, list(vary or []), jobs=jobs, scheduler=scheduler, dask_local=dask_local, out=out_dir,
-                           resume=resume, zip=zip_, progress=progress, keep_traces=keep_traces)
+        try:
+            with _Progress(show_bar) as progress:
+                df = run_sweep(case, list(vary or []), jobs=jobs, scheduler=scheduler, dask_local=dask_local,
+                               out=out_dir, resume=resume, zip=zip_, progress=progress, keep_traces=keep_traces)
+        except KeyboardInterrupt:
+            typer.echo(f"shakecli: interrupted; the finished points are in {out_dir / 'journal.jsonl'}: "
+                       "rerun with --resume to complete the sweep", err=True)
+            raise typer.Exit(130) from None
         info = df.attrs["sweep"]
         if not quiet:
             c = info["counts"]
