@@ -231,13 +231,18 @@ def _legend(ax, **kw):
         ax.legend(**kw)
 
 
+#: top margin [in] of figures with a legend row above the first axes' title
+LEGEND_TOP = 0.52
+
+
 def _legend_above(ax):
-    """A one-row legend above the axes, right-aligned (the title is left-aligned): it never
-    covers a trace."""
-    h, _ = ax.get_legend_handles_labels()
+    """A one-row legend along the top edge of the figure, above the first axes and its
+    (left-aligned) title: it covers neither a trace nor the title, however long its labels.
+    Needs a top margin of :data:`LEGEND_TOP`."""
+    h, labels = ax.get_legend_handles_labels()
     if h:
-        ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncols=len(h), frameon=False,
-                  borderaxespad=0.15, handlelength=1.8, columnspacing=1.2)
+        ax.figure.legend(h, labels, loc="upper right", ncols=len(h), frameon=False, borderaxespad=0.15,
+                         handlelength=1.8, columnspacing=1.2)
 
 
 def _thin_linear_ticks(fig) -> None:
@@ -419,7 +424,7 @@ def step_figure(res, direction: str) -> Plot | None:
         return None
 
     def draw(fig):
-        (ax_y,), (ax_i,) = grid(fig, 2, 1, sharex=True, height_ratios=[1.5, 1.0], hgap=0.12)
+        (ax_y,), (ax_i,) = grid(fig, 2, 1, sharex=True, height_ratios=[1.5, 1.0], hgap=0.12, top=LEGEND_TOP)
         ref = next(iter(trs.values()))
         if len(ref.t):
             x, r = envelope_decimate(ref.t, ref.ref * 1e3)
@@ -428,28 +433,37 @@ def step_figure(res, direction: str) -> Plot | None:
             tr = trs.get(m)
             if tr is None or not len(tr.t):
                 continue
-            lab = MODE_LABEL[m] + ("" if tr.status == "ok" else f" ({tr.status})")
+            lab = MODE_LABEL[m] + ("" if tr.status == "ok" else " (failed)")
             st = dict(color=MODE_COLOR[m], ls=MODE_STYLE[m], **TRACE_KW[m])
             ax_y.plot(*envelope_decimate(tr.t, tr.y * 1e3), label=lab, **st)
             ax_i.plot(*envelope_decimate(tr.t, tr.i * 1e3), **st)
         ax_y.set_ylabel("Table displacement [mm]")
         ax_i.set_ylabel("Coil current [mA]")
         ax_i.set_xlabel("Time [s]")
-        ax_y.set_title(f"{direction}: step of {_amp_mm(res.step, direction)}", loc="left")
+        ax_y.set_title(f"{direction}: step of {_amp_mm(res.step, direction, trs)}", loc="left")
         _legend_above(ax_y)
 
     cap = ("Step response through the nonlinear closed loop without notch, with the fixed and with the adaptive "
-           "notch (paper Figure 13); below: the amplifier current.")
-    return _render(f"fig-step-{direction}", f"Step response, {direction}", cap, draw, 3.6)
+           "notch (paper Figure 13); below: the amplifier current." + _failed_note(trs))
+    return _render(f"fig-step-{direction}", f"Step response, {direction}", cap, draw, 3.8)
 
 
-def _amp_mm(step, direction):
+def _amp_mm(step, direction, traces=None):
     s = (step.get(direction) or {})
     for m in MODES:
         a = getattr(s.get(m), "amplitude", None)
         if _finite(a):
             return f"{a * 1e3:+.3g} mm"
+    for tr in (traces or {}).values():  # a failed run has no figures; its command still says it
+        if len(tr.ref) and np.isfinite(tr.ref[-1]) and tr.ref[-1] != 0:
+            return f"{tr.ref[-1] * 1e3:+.3g} mm"
     return "the case's amplitude"
+
+
+def _failed_note(trs) -> str:
+    """Caption sentence for runs that stopped early (the plots show them up to the failure)."""
+    bad = [f"{MODE_LABEL[m]}: {tr.status}" for m, tr in trs.items() if tr.status != "ok"]
+    return (" Failed runs are drawn up to where they stopped (" + "; ".join(bad) + ").") if bad else ""
 
 
 def analysis_window(tr, f1: float):
@@ -491,7 +505,7 @@ def sine_figure(res, test: str) -> Plot | None:
     windows = {}
 
     def draw(fig):
-        (ax_y,), (ax_e,), (ax_s,) = grid(fig, 3, 1, height_ratios=[1.3, 1.0, 1.3], hgap=0.12)
+        (ax_y,), (ax_e,), (ax_s,) = grid(fig, 3, 1, height_ratios=[1.3, 1.0, 1.3], hgap=0.12, top=LEGEND_TOP)
         # the spectrum has its own title and frequency axis: move it down, away from the time axis
         pos = ax_s.get_position()
         ax_s.set_position([pos.x0, pos.y0, pos.width, pos.height - 0.62 / fig.get_size_inches()[1]])
@@ -504,7 +518,7 @@ def sine_figure(res, test: str) -> Plot | None:
             tr = trs.get(m)
             if tr is None or not len(tr.t):
                 continue
-            lab = MODE_LABEL[m] + ("" if tr.status == "ok" else f" ({tr.status})")
+            lab = MODE_LABEL[m] + ("" if tr.status == "ok" else " (failed)")
             st = dict(color=MODE_COLOR[m], ls=MODE_STYLE[m], **TRACE_KW[m])
             ax_y.plot(*envelope_decimate(tr.t, tr.y * 1e3), label=lab, **st)
             ax_e.plot(*envelope_decimate(tr.t, (tr.y - tr.ref) * 1e3), **st)
@@ -527,7 +541,12 @@ def sine_figure(res, test: str) -> Plot | None:
         ax_y.set_title(f"{test}: sine {ftxt}".strip(), loc="left")
         k = max(windows.values()) if windows else None
         ax_s.set_title(f"amplitude spectrum of the displacement, last {k} period{'s' if k != 1 else ''}"
-                       if k else "amplitude spectrum (no complete run)", loc="left")
+                       if k else "amplitude spectrum of the displacement", loc="left")
+        if not k:
+            ax_s.text(0.5, 0.5, "no run reached the end: no spectrum", transform=ax_s.transAxes,
+                      ha="center", va="center", color="#5b6470")
+            ax_s.tick_params(labelbottom=False, labelleft=False, length=0)
+            ax_s.grid(False)
         if windows:
             lo = f1 / 2 if _finite(f1) else None
             if lo:
@@ -536,8 +555,8 @@ def sine_figure(res, test: str) -> Plot | None:
 
     cap = ("Sine command through the nonlinear closed loop (paper Figure 14): displacement, tracking error and the "
            "amplitude spectrum of the displacement up to 500 Hz (the THD bandwidth), computed on whole periods "
-           "at the end of the run with a rectangular window.")
-    return _render(f"fig-sine-{slug(test)}", f"Sine test {test}", cap, draw, 5.6)
+           "at the end of the run with a rectangular window." + _failed_note(trs))
+    return _render(f"fig-sine-{slug(test)}", f"Sine test {test}", cap, draw, 5.8)
 
 
 def notch_figure(res) -> Plot | None:
@@ -625,7 +644,7 @@ def warm_up() -> None:
         return
 
     def draw(fig):
-        (a,), (b,) = grid(fig, 2, 1, sharex=True)
+        (a,), (b,) = grid(fig, 2, 1, sharex=True, top=LEGEND_TOP)
         f = np.logspace(0, 2, 50)
         a.semilogx(f, 1 / f, label="without notch ⁻ × µ ²")
         b.semilogx(f, -f, ls="--")
