@@ -534,13 +534,13 @@ def _derive_valve_tests(v, source, present, criteria, fname, problems):
     """
     model = v["valve.model"]
     can = VALVE_MODEL_ITEMS.get(model, ())
+    items = v["tests.valve.items"]
     if present and model == "paper-reduced":
         problems.append((fname, "tests.valve", "valve.model = 'paper-reduced' is the paper's vibration-sensitivity model "
                                                "of the spool, not a servo valve with a flow characteristic; the valve "
                                                "bench needs 'two-stage' or 'catalog'"))
-        return
-    items = v["tests.valve.items"]
-    if items is None:
+        v["tests.valve.items"] = ()
+    elif items is None:
         v["tests.valve.items"] = tuple(can) if present else ()
         source["tests.valve.items"] = "derived"
     else:
