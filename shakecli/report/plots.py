@@ -254,6 +254,8 @@ def _thin_linear_ticks(fig) -> None:
         for axis, scale in ((ax.xaxis, ax.get_xscale()), (ax.yaxis, ax.get_yscale())):
             if scale == "linear":
                 axis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 2.5, 5, 10]))
+        # the grid marks the major ticks: no tick marks besides (unlabelled minor ticks stay)
+        ax.tick_params(which="major", bottom=False, left=False)
 
 
 #: set by all_plots(keep_figures=True): return the matplotlib Figures too (for tests)
