@@ -9,11 +9,9 @@ from __future__ import annotations
 
 import base64
 import dataclasses
-import io
 import json
 import re
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import html5lib
 import numpy as np

@@ -123,7 +123,7 @@ def envelope_decimate(x, y, buckets: int = TRACE_BUCKETS):
 
     A signal of ``n <= 2 buckets`` samples is returned unchanged. The result has at most
     ``2 buckets + 4`` points and contains every local extreme that a plot at that resolution can
-    show. NaN samples are kept where they are (they break the line, as in the original).
+    show. A bucket of NaN samples only keeps a NaN, so the line breaks there as in the original.
     """
     x = np.asarray(x)
     y = np.asarray(y, float)
