@@ -1054,7 +1054,7 @@ def table(rows: list[dict], keys: list[str], kinds: dict[str, str] | None = None
             df[k] = df[k].astype("boolean")
         else:
             df[k] = df[k].astype("string")
-    return df.reset_index(drop=True)
+    return df.reset_index(drop=True).copy()  # one block per dtype (the casts above fragment it)
 
 
 def _kind(t: Target) -> str:

@@ -558,3 +558,20 @@ def test_report_is_self_contained_escaped_and_deterministic(grid, tmp_path):
     html = a.decode()
     assert "<script>alert(1)</script>" not in html and "&lt;script&gt;alert(1)&lt;/script&gt;" in html
     assert "x&lt;y" in html
+
+
+def test_report_for_one_key_zip_and_three_keys(grid, tmp_path):
+    df, _ = grid
+    info = dict(df.attrs["sweep"])
+    one = df[df["point"] % 3 == 0].reset_index(drop=True).assign(point=range(3))  # supply only, load 0
+    page = render_sweep_report(one, tmp_path, keys=GRID_KEYS[:1], info={**info, "shape": [3]}).read_text()
+    assert "Metrics against operating.supply_pressure" in page and page.count("data:image/svg+xml;base64,") >= 10
+    page = render_sweep_report(one, tmp_path, keys=GRID_KEYS, info={**info, "shape": [3]}, zip=True).read_text()
+    assert "(zipped keys)" in page and page.count("data:image/svg+xml;base64,") >= 10
+    # a third key: the maps show the slice at its first value
+    three = pd.concat([df.assign(**{"sensors.seed": 1}), df.assign(**{"sensors.seed": 2})])
+    three["point"] = [2 * i + j for j in range(2) for i in range(9)]
+    three = three.sort_values("point").reset_index(drop=True)
+    page = render_sweep_report(three, tmp_path, keys=GRID_KEYS + ["sensors.seed"],
+                               info={**info, "shape": [3, 3, 2]}).read_text()
+    assert "the slice sensors.seed = 1" in page and page.count("data:image/svg+xml;base64,") >= 10
