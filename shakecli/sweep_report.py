@@ -315,6 +315,7 @@ def _lines(df, k1, k2, cols, title, ylabel, units, styles=None):
     ax.set_xlabel(_label(k1, "" if xt else u1))
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=9)
+    ax.ticklabel_format(axis="y", useOffset=False)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=6.5, loc="best")
     return _svg(fig)
@@ -413,11 +414,18 @@ def render_sweep_report(df: pd.DataFrame, out_dir, *, keys, info: dict | None = 
              "metrics": [_fmt(r[c]) for c in metric_cols]}
             for _, r in df.head(MAX_TABLE_ROWS).iterrows()]
     counts = [(s, int((df["status"] == s).sum())) for s in ("ok", "failed", "unstable", "skipped")]
-    code = int(info.get("exit_code", 0))
+    if "exit_code" in info:
+        code = int(info["exit_code"])
+    else:
+        from shakecli.sweep import exit_code
+
+        code = exit_code(df)
     summary = (f"{len(df)} points"
-               + (f"; {info['computed']} run by the last invocation, {info['reused']} from the journal" if info else "")
+               + (f"; {info['computed']} run by the last invocation, {info.get('reused', 0)} from the journal"
+                  if "computed" in info else "")
                + (f"; {info['backend']}" if info.get("backend") else "")
-               + (f"; wall time {info['wall_s']:.1f} s, worker time {info['worker_s']:.1f} s" if info.get("wall_s") else "")
+               + (f"; wall time {info['wall_s']:.1f} s, worker time {info.get('worker_s', 0.0):.1f} s"
+                  if info.get("wall_s") else "")
                + ("; values paired (zip)" if zip else "; full grid" if len(keys) > 1 else "") + ".")
     axis_values = []
     for k in keys:
