@@ -22,8 +22,9 @@ dynamic force and does not count against ``F_max`` (the paper's table holds 40 k
 
 The envelope as a curve: the largest amplitude at each frequency, ``X(f) = min(X_max,
 V_max/ω, X_F(f))`` with ``X_F`` the root of the force bound, zero above ``f_max``
-(:func:`envelope_curve`). :func:`check_command` checks one command (the sweep calls it per
-point); :func:`check_case` every step and sine test of a case.
+(:func:`envelope_curve`). :func:`check_command` checks one command against given limits, :func:`check_sine` one
+command of a case (the sweep calls it per point), :func:`check_case` every step and sine test
+of a case.
 """
 from __future__ import annotations
 
@@ -163,6 +164,14 @@ def check_command(lim: TableLimits, name: str, frequency: float, amplitude: floa
     viol = [EnvelopeViolation(name, q, float(v), float(l)) for q, v, l in checks if v > l * (1 + 1e-12)]
     util = max(v / l if l > 0 else math.inf for _, v, l in checks)
     return EnvelopePoint(name, float(frequency), amplitude, V, A, F, not viol, float(util)), viol
+
+
+def check_sine(case, frequency: float, amplitude: float, name: str = "point", limits: TableLimits | None = None):
+    """One command of a case against its envelope — the per-point check of a sweep. Pass
+    ``limits`` (:func:`table_limits`) to reuse them across points of the same case; the limits
+    depend on the operating point, the valve, the load and ``[table]``, so a sweep that varies
+    any of those must rebuild them. Returns ``(EnvelopePoint, [EnvelopeViolation, ...])``."""
+    return check_command(limits or table_limits(case), name, frequency, amplitude)
 
 
 def check_case(case, plant: Plant | None = None):

@@ -520,7 +520,7 @@ def _threshold_item(bench: ValveBench, case, o: _Out, center):
             break
     ths = []
     for d, name, di, dy in result:
-        dd, yy = _decimate(di, dy * (1.0 if kind == "spool" else 1.0))
+        dd, yy = _decimate(di, dy)
         o.curves.append(ValveCurve("threshold", name, dd, yy, "current reversal", "output change",
                                    "A", "m" if kind == "spool" else "m³/s"))
         if d is not None:
@@ -618,7 +618,6 @@ def _frequency_item(bench: ValveBench, case, o: _Out, center):
     lin90 = _log_crossing(f_dense, np.degrees(np.unwrap(np.angle(Hd))), -90.0)
     o.extra["linear_bandwidth_3db_hz"] = lin3
     o.extra["linear_bandwidth_90deg_hz"] = lin90
-    unit = "m/A" if kind == "spool" else "m³/(s·A)"
     o.curves.append(ValveCurve("frequency", "linearised: gain", f_dense, 20 * np.log10(np.abs(Hd)), "frequency",
                                f"{kind} / current, relative to {f[0]:.3g} Hz", "Hz", "dB"))
     o.curves.append(ValveCurve("frequency", "linearised: phase", f_dense, np.degrees(np.unwrap(np.angle(Hd))), "frequency",
@@ -647,7 +646,6 @@ def _frequency_item(bench: ValveBench, case, o: _Out, center):
     txt = "; ".join(f"+-{100 * a:g} %: -3 dB {_fmt(x3, 1, '.4g')} Hz, -90 deg {_fmt(x9, 1, '.4g')} Hz" for a, x3, x9 in per_amp)
     o.rows.append(("frequency", f"{txt} ({kind}/current, relative to {f[0]:.3g} Hz); linearised valve: -3 dB "
                                 f"{_fmt(lin3, 1, '.4g')} Hz, -90 deg {_fmt(lin90, 1, '.4g')} Hz"))
-    del unit
 
 
 def _refined(bench, amplitude, center, kind, H0, f, y, target, value):

@@ -57,6 +57,7 @@ def test_paper_table_flags_100hz_5mm_and_passes_1hz_2mm(paper_limits):
     assert 2.86e-3 * math.pi > 10 * lim.flow_extend
     pt, viol = E.check_command(lim, "slow", 1.0, 2e-3)
     assert pt.inside and viol == []
+    assert E.check_sine(case_with(), 1.0, 2e-3, "slow") == (pt, viol)  # the sweep's per-point call
     assert pt.velocity == pytest.approx(2 * math.pi * 2e-3) and pt.acceleration == pytest.approx((2 * math.pi) ** 2 * 2e-3)
     assert pt.utilisation < 0.5
     print(f"\npaper table: V_max {lim.velocity_max:.4f} m/s (extend {lim.velocity_extend:.4f}, retract "
