@@ -5,10 +5,16 @@ The valve is taken off the table and put on a still bench (no body acceleration,
 bench supply pressure ``p_s,b`` (``tests.valve.supply_pressure``) with no load: the parameter
 vector is :func:`shakecli.model.plant.plant_params` at ``(p_s,b, p_L = 0)``, so the flow forces
 ``B_f0``, ``K_f0`` are those of the no-load valve drop. Every item drives the coil with a current
-history held over the samples of the bench rate ``f_b`` (``tests.valve.sample_rate``), through the
+history held over the samples of the bench rate ``f_b`` (``tests.valve.sample_rate``; the slow
+triangle and threshold tests at ``min(f_b, 10 kHz)``, :func:`slow_bench`), through the
 torque-motor hysteresis, and advances the valve with the engine's own valve step
 (:func:`shakecli.kernels.valve_open_loop`: exact matrix exponential of the linear valve block,
-the spool's dry friction solved implicitly at the end of each step). The port conditions of a test
+the spool's dry friction solved implicitly at the end of each step). Why not ``solve_ivp``: a
+50 s triangle is 5e5 samples; Radau on the stiff regularised friction needs seconds per few
+hundred samples, the kernel 0.7 µs per sample. Against Radau on ``plant_rhs`` the kernel's spool
+position agrees to 3.5e-4 of the span of a stick-and-reverse ramp at 2e-5 s steps (4.3e-3 at
+1e-4 s), and the figures of the slow tests change by < 0.1 % between 10 and 200 kHz
+(``tests/test_valve_bench.py``). The port conditions of a test
 are algebraic in the spool position — the valve's dynamics do not see the ports in this model —
 so each test maps the simulated spool trajectory through the flow law of
 :func:`shakecli.model.cylinder.main_stage_flows`:
