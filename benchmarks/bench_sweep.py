@@ -93,11 +93,12 @@ def sweep(case, varies, jobs, out):
         t0 = time.perf_counter()
         df = run_sweep(case, varies, jobs=jobs, out=out)
         wall = time.perf_counter() - t0
-    cpu = (time.process_time() - c_parent) + (_children_cpu() - c_kids - mem.cpu)
+    parent_cpu = time.process_time() - c_parent
+    cpu = parent_cpu + (_children_cpu() - c_kids - mem.cpu)
     assert (df["status"] == "ok").all(), df[df["status"] != "ok"][["point", "status", "error"]]
     meta = [json.loads(line) for line in (Path(out) / "journal.jsonl").read_text().splitlines()[1:]]
     meta = sorted(meta, key=lambda m: m["row"]["point"])
-    return {"wall_s": wall, "cpu_s": cpu, "points": len(df),
+    return {"wall_s": wall, "cpu_s": cpu, "parent_cpu_s": parent_cpu, "points": len(df),
             "worker_point_s": [m["meta"]["elapsed_s"] for m in meta],
             "worker_point_cpu_s": [m["meta"]["cpu_s"] for m in meta],
             "worker_run_case_s": [m["meta"]["timings"]["total"] for m in meta],
@@ -148,6 +149,7 @@ def main():
             for jobs in (1, 2):  # interleaved, so that a burst of other load hits both
                 r = sweep(args.case, varies, jobs, Path(tmp) / f"j{jobs}-{rep}")
                 print(f"{n}x{n}, {jobs} worker(s): wall {r['wall_s']:.1f} s, CPU {r['cpu_s']:.1f} s "
+                      f"(parent {r['parent_cpu_s']:.1f} s) "
                       f"({r['cpu_s'] / r['wall_s']:.2f} cores), peak RSS {r['peak_total_mb']:.0f} MB "
                       f"(parent {r['peak_parent_mb']:.0f} MB, largest worker {r['peak_worker_mb']:.0f} MB)", flush=True)
                 if res[jobs] is None or r["wall_s"] < res[jobs]["wall_s"]:
@@ -173,6 +175,9 @@ def main():
         "wall_1_worker_s": res[1]["wall_s"], "wall_2_workers_s": res[2]["wall_s"], "speedup_2_workers": speedup,
         "parallel_efficiency": speedup / 2,
         "cores_used": {j: res[j]["cpu_s"] / res[j]["wall_s"] for j in (1, 2)},
+        "cpu_s": {j: res[j]["cpu_s"] for j in (1, 2)}, "parent_cpu_s": {j: res[j]["parent_cpu_s"] for j in (1, 2)},
+        # Amdahl bound on idle cores: the parent's work is serial, the points split over the workers
+        "speedup_bound_idle_2_cores": res[1]["cpu_s"] / (res[2]["parent_cpu_s"] + (res[2]["cpu_s"] - res[2]["parent_cpu_s"]) / 2),
         "in_process_run_case_wall_s": wall_single, "in_process_run_case_cpu_s": cpu_single,
         "in_process_points_sampled": len(base),
         "worker_same_points_wall_s": worker_wall, "worker_same_points_cpu_s": worker_cpu,
@@ -186,7 +191,9 @@ def main():
         "load_average_before": load0, "load_average_after": os.getloadavg(),
     }
     print(f"speed-up with 2 workers: {speedup:.2f} x (parallel efficiency {100 * speedup / 2:.0f} %; goal 1.8 x); "
-          f"cores obtained: {out['cores_used'][1]:.2f} with 1 worker, {out['cores_used'][2]:.2f} with 2")
+          f"cores obtained: {out['cores_used'][1]:.2f} with 1 worker, {out['cores_used'][2]:.2f} with 2; "
+          f"CPU {out['cpu_s'][1]:.1f} s vs {out['cpu_s'][2]:.1f} s; bound on 2 idle cores "
+          f"(parent serial, points split): {out['speedup_bound_idle_2_cores']:.2f} x")
     print(f"in-process run_case: {wall_single:.3f} s wall, {cpu_single:.3f} s CPU per point (mean of {len(base)} points); "
           f"the same points in the sweep's worker: {worker_wall:.3f} s wall, {worker_cpu:.3f} s CPU")
     print(f"per-point overhead (goal <= 10 %): CPU {out['overhead_cpu_percent'][1]:.1f} % (1 worker), "
