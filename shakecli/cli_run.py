@@ -25,9 +25,6 @@ import typer
 from shakecli.cli_common import err_console, guarded
 from shakecli.errors import CaseError, OptionError
 
-#: the analyses run_case reports (shakecli.analyses.analyse_case; in any order), then the files
-STEPS = ("setup", "step", "sine", "frequency", "report")
-
 
 def _formats(text: str):
     from shakecli.run import FORMATS
@@ -52,7 +49,9 @@ def _check_writable_dir(path: Path, option: str) -> None:
 
 
 class _Display:
-    """The stderr progress display: a rich bar per case plus a line per finished step."""
+    """The stderr progress display: a rich spinner and bar per case plus one line per finished
+    analysis with its wall time. The analyses are counted as run_case reports them (their number
+    and order belong to shakecli.analyses)."""
 
     def __init__(self, enabled: bool):
         self.enabled = enabled
@@ -61,7 +60,7 @@ class _Display:
             from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
             self.progress = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(),
-                                     TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
+                                     TextColumn("{task.completed} done"), TimeElapsedColumn(),
                                      console=err_console, transient=True)
 
     def __enter__(self):
@@ -76,20 +75,22 @@ class _Display:
     def start(self, name: str):
         if self.progress is None:
             return None
-        return self.progress.add_task(f"{name}: simulating", total=len(STEPS))
+        return self.progress.add_task(f"{name}: simulating", total=None)
 
     def done(self, task, name: str, step: str, seconds: float):
         if self.progress is None:
             return
         self.progress.console.print(f"  {name}: {step} {seconds:.2f} s")
-        done = self.progress.tasks[[t.id for t in self.progress.tasks].index(task)].completed + 1
-        now = "writing the report" if done == len(STEPS) - 1 else ("done" if done >= len(STEPS) else "simulating")
-        self.progress.update(task, advance=1, description=f"{name}: {step} done, {now}")
+        self.progress.update(task, advance=1, description=f"{name}: {step} done, simulating")
 
-    def pause(self):
-        """Stop the refresh thread (the report forks plot workers; no thread may hold a lock then)."""
-        if self.progress is not None:
-            self.progress.stop()
+    def writing(self, task, name: str, formats):
+        """Say that the files are being written, then stop the live refresh: the report forks
+        plot workers, and no thread may hold a lock (of the terminal, of stderr) across a fork."""
+        if self.progress is None:
+            return
+        self.progress.console.print(f"  {name}: writing {', '.join(formats)} ...")
+        self.progress.update(task, description=f"{name}: writing")
+        self.progress.stop()
 
     def resume(self):
         if self.progress is not None:
@@ -149,7 +150,7 @@ def register(app: typer.Typer) -> None:
                     err_console.print(f"shakecli: running {case.name} ({path})")
                 res = run_case(case, progress=progress)
                 t1 = time.perf_counter()
-                display.pause()
+                display.writing(task, case.name, formats)
                 try:
                     folder = write_outputs(res, out, path.stem, formats)
                 finally:

@@ -37,7 +37,7 @@ HEADINGS = ["Parameters", "Frequency response", "Step response", "Sine response"
             "Acceptance criteria", "Warnings"]
 TABLES = ["parameters", "derived", "frequency", "step", "sine", "reference", "criteria", "envelope"]
 FIGURES = ["fig-bode-extend", "fig-bode-retract", "fig-paths", "fig-sensitivity", "fig-step-extend",
-           "fig-step-retract", "fig-sine-sin-5hz", "fig-notch"]
+           "fig-step-retract", "fig-sine-sin-5hz", "fig-notch", "fig-envelope"]
 
 
 @pytest.fixture(scope="module")
@@ -296,7 +296,7 @@ def _svg(fig_element) -> str:
     return base64.b64decode(src.split(",", 1)[1]).decode("utf-8")
 
 
-UNIT = re.compile(r"\[(Hz|dB|dB re 1 m/A|deg|mm|m|s|mA|m/\(m/s²\))\]")
+UNIT = re.compile(r"\[(Hz|dB|dB re 1 m/A|deg|(m|µ|n)?(m|s|A)|m³/s|m/\(m/s²\))\]")
 
 
 def test_every_axis_has_an_si_label(res):
@@ -404,7 +404,7 @@ def test_paper_case_full_report(tmp_path):
     assert len(html_text) < 3_000_000
     d = html5lib.HTMLParser(strict=True, namespaceHTMLElements=False).parse(html_text)
     ids = by_id(d)
-    for f in FIGURES[:-2] + ["fig-sine-sin-t", "fig-sine-sin-2pi-t", "fig-notch"]:
+    for f in FIGURES[:-3] + ["fig-sine-sin-t", "fig-sine-sin-2pi-t", "fig-notch", "fig-envelope"]:
         assert f in ids, f
     res_doc = json.loads((folder / "results.json").read_text())
     assert len(_body_rows(ids["table-reference"])) == len(res_doc["reference"]) == 15
@@ -430,3 +430,21 @@ def test_parallel_drawing_gives_the_same_bytes(res, monkeypatch):
     assert all(a.uri == b.uri for k in seq for a, b in zip(seq[k], par[k]))
     monkeypatch.setenv("SHAKECLI_REPORT_JOBS", "1")
     assert P.plot_workers() == 1
+
+
+def test_valve_bench_section(tmp_path):
+    """A case with [tests.valve]: its curves, its figures table and its Table 1 rows get a section."""
+    src = small_case_text().replace("[table]", '[tests.valve]\nitems = ["flow", "step"]\ntriangle_period = "10 s"\n\n[table]', 1)
+    (tmp_path / "v.toml").write_text(src)
+    res = run_case(load_case(tmp_path / "v.toml"))
+    assert res.valve_curves and res.valve_table
+    folder = write_outputs(res, tmp_path / "out", "v", ("html", "csv"))
+    d = html5lib.HTMLParser(strict=True, namespaceHTMLElements=False).parse((folder / "report.html").read_text())
+    ids = by_id(d)
+    assert {"valve", "fig-valve", "table-valve", "table-valve_table"} <= set(ids)
+    rows = _body_rows(ids["table-valve_table"])
+    assert [text_of(r.find("td")) for r in rows] == [r.item for r in res.valve_table]
+    figs = P.all_plots(res, keep_figures=True)["valve"]
+    labels = [ax.get_ylabel() for ax in figs[0].figure.axes if ax.get_visible()]
+    assert len(labels) == len({(c.item, c.y_label, c.y_unit) for c in res.valve_curves})
+    assert all(UNIT.search(lab) for lab in labels), labels

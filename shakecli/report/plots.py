@@ -254,6 +254,9 @@ def _thin_linear_ticks(fig) -> None:
         for axis, scale in ((ax.xaxis, ax.get_xscale()), (ax.yaxis, ax.get_yscale())):
             if scale == "linear":
                 axis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 2.5, 5, 10]))
+                fmt = axis.get_major_formatter()
+                if hasattr(fmt, "set_powerlimits"):  # 1e-4 as an offset, not 0.00050 per label
+                    fmt.set_powerlimits((-3, 4))
         # the grid marks the major ticks: no tick marks besides (unlabelled minor ticks stay)
         ax.tick_params(which="major", bottom=False, left=False)
 
@@ -602,18 +605,113 @@ def notch_figure(res) -> Plot | None:
     return _render("fig-notch", "Adaptive notch frequency", cap, draw, 3.0)
 
 
+# ----------------------------------------------------------------------------------------------
+# table envelope (paper Table 2) and valve bench (paper Table 1)
+# ----------------------------------------------------------------------------------------------
+def envelope_figure(res) -> Plot | None:
+    """The table envelope (largest displacement amplitude against frequency, per limit and their
+    minimum) with the operating point of every sine command; steps (0 Hz) are in the caption."""
+    cur = getattr(res, "envelope_curve", None)
+    if cur is None or not len(cur.f_hz):
+        return None
+    pts = list(getattr(res, "envelope_points", []) or [])
+
+    def draw(fig):
+        ((ax,),) = grid(fig, 1, 1, top=LEGEND_TOP, bottom=0.5)
+        f = np.asarray(cur.f_hz, float)
+        for arr, lab, st in ((cur.displacement, "displacement limit", dict(color="#7f7f7f", ls=":")),
+                             (cur.velocity, "valve-flow (velocity) limit", dict(color="#2471a3", ls="--")),
+                             (cur.force, "driving-force limit", dict(color="#b9770e", ls="-.")),
+                             (cur.envelope, "envelope", dict(color=REF_COLOR, lw=1.6))):
+            a = np.asarray(arr, float) * 1e3
+            ax.loglog(f, np.where(a > 0, a, np.nan), label=lab, **st)
+        for p in pts:
+            if _finite(p.frequency_hz) and p.frequency_hz > 0 and _finite(p.amplitude) and p.amplitude > 0:
+                ok = bool(p.inside)
+                ax.plot([p.frequency_hz], [p.amplitude * 1e3], ls="none", marker="o" if ok else "X", ms=5,
+                        color=MODE_COLOR["adaptive"] if ok else MODE_COLOR["off"])
+                ax.annotate(p.test, (p.frequency_hz, p.amplitude * 1e3), xytext=(4, 3), textcoords="offset points",
+                            fontsize=6.5)
+        ax.set_xlabel("Frequency [Hz]")
+        ax.set_ylabel("Displacement amplitude [mm]")
+        ax.set_title("table envelope and the sine commands (o inside, x outside)", loc="left")
+        _log_axes(ax, True, True)
+        _legend_above(ax)
+
+    steps = [p for p in pts if not (_finite(p.frequency_hz) and p.frequency_hz > 0)]
+    cap = ("Largest displacement amplitude the table can follow against frequency (paper Table 2): the "
+           "displacement, valve-flow and driving-force limits and their minimum, with each sine command's "
+           "operating point.")
+    if steps:
+        cap += " Steps: " + "; ".join(f"{p.test} {p.amplitude * 1e3:.3g} mm ({'inside' if p.inside else 'outside'})"
+                                      for p in steps) + "."
+    return _render("fig-envelope", "Table envelope", cap, draw, 3.2)
+
+
+def _si_prefix(arrays, unit: str):
+    """(scale, unit) that brings the largest magnitude of ``arrays`` in ``unit`` (m, A or s)
+    to [1, 1000) with an SI prefix (mm, µm, mA, ms, ...); other units unchanged."""
+    if unit not in ("m", "A", "s"):
+        return 1.0, unit
+    vals = [np.nanmax(np.abs(np.asarray(a, float))) for a in arrays if len(a)]
+    top = max([v for v in vals if np.isfinite(v)], default=0.0)
+    for scale, prefix in ((1.0, ""), (1e3, "m"), (1e6, "µ"), (1e9, "n")):
+        if top * scale >= 1.0:
+            return scale, prefix + unit
+    return 1.0, unit
+
+
+def valve_figure(res) -> Plot | None:
+    """The valve bench's characteristic curves (paper Table 1): one panel per curve quantity of
+    each test item, a line per branch or series."""
+    curves = list(getattr(res, "valve_curves", []) or [])
+    if not curves:
+        return None
+    panels = list(dict.fromkeys((c.item, c.y_label, c.y_unit) for c in curves))
+    ncols = 2 if len(panels) > 1 else 1
+    nrows = -(-len(panels) // ncols)
+    palette = ["#2471a3", "#c0392b", "#1e8449", "#7d3c98", "#b9770e", "#17a589"]
+
+    def draw(fig):
+        axes = grid(fig, nrows, ncols, hgap=0.75, wgap=0.85)
+        for k, (item, ylab, yunit) in enumerate(panels):
+            ax = axes[k // ncols][k % ncols]
+            mine = [c for c in curves if (c.item, c.y_label, c.y_unit) == (item, ylab, yunit)]
+            logx = mine[0].x_unit == "Hz"
+            xs, xunit = _si_prefix([c.x for c in mine], mine[0].x_unit)
+            ys, yunit2 = _si_prefix([c.y for c in mine], yunit)
+            for j, c in enumerate(mine):
+                x, y = envelope_decimate(np.asarray(c.x, float) * xs, np.asarray(c.y, float) * ys)
+                kw = dict(color=palette[j % len(palette)], lw=0.9, label=c.name)
+                if len(x) <= 30:
+                    kw.update(marker="o", ms=2.5)
+                (ax.semilogx if logx else ax.plot)(x, y, **kw)
+            ax.set_xlabel(f"{mine[0].x_label} [{xunit}]")
+            ax.set_ylabel(f"{ylab} [{yunit2}]")
+            ax.set_title(item, loc="right")  # the left corner may hold the axis' ×10ⁿ offset
+            if logx:
+                _log_axes(ax)
+            _legend(ax, fontsize=6, loc="best")
+        for k in range(len(panels), nrows * ncols):
+            axes[k // ncols][k % ncols].set_visible(False)
+
+    cap = "Characteristic curves of the virtual servo-valve bench (ISO 10770-1 test items, paper Table 1)."
+    return _render("fig-valve", "Servo-valve characteristic curves", cap, draw, 0.45 + 2.35 * nrows)
+
+
 def plot_jobs(res) -> list[tuple[str, str, tuple]]:
     """Every figure of the report as (section, function name, arguments), in report order."""
     sine_tests = list(dict.fromkeys([tr.name for tr in res.traces if tr.kind == "sine"] + list(res.sine)))
     return ([("frequency", "bode_figure", (d,)) for d in DIRECTIONS]
             + [("frequency", "paths_figure", ()), ("frequency", "sensitivity_figure", ())]
             + [("step", "step_figure", (d,)) for d in DIRECTIONS]
-            + [("sine", "sine_figure", (t,)) for t in sine_tests] + [("sine", "notch_figure", ())])
+            + [("sine", "sine_figure", (t,)) for t in sine_tests] + [("sine", "notch_figure", ())]
+            + [("valve", "valve_figure", ()), ("envelope", "envelope_figure", ())])
 
 
 def all_plots(res, keep_figures: bool = False) -> dict[str, list[Plot]]:
     """Every figure of the report, by section (``keep_figures``: with the Figure objects)."""
-    out = {"frequency": [], "step": [], "sine": []}
+    out = {"frequency": [], "step": [], "sine": [], "valve": [], "envelope": []}
     _KEEP["on"] = keep_figures
     try:
         for section, fn, args in plot_jobs(res):
@@ -629,8 +727,8 @@ def all_plots(res, keep_figures: bool = False) -> dict[str, list[Plot]]:
 # parallel drawing
 # ----------------------------------------------------------------------------------------------
 #: relative drawing cost of each figure kind (for the order of the work queue: heaviest first)
-_COST = {"sine_figure": 3.0, "step_figure": 1.6, "paths_figure": 1.4, "notch_figure": 1.2,
-         "sensitivity_figure": 1.2, "bode_figure": 1.0}
+_COST = {"sine_figure": 3.0, "valve_figure": 2.5, "step_figure": 1.6, "paths_figure": 1.4, "notch_figure": 1.2,
+         "sensitivity_figure": 1.2, "bode_figure": 1.0, "envelope_figure": 0.8}
 _SHARED = {}  #: the results a forked worker draws from (inherited, never pickled)
 
 
@@ -700,7 +798,7 @@ def all_plots_parallel(res, workers: int | None = None, while_waiting=None) -> d
     finally:
         _SHARED.pop("res", None)
     by_job = dict(zip(order, drawn))
-    out = {"frequency": [], "step": [], "sine": []}
+    out = {"frequency": [], "step": [], "sine": [], "valve": [], "envelope": []}
     for k, (section, _, _) in enumerate(jobs):
         if by_job[k] is not None:
             out[section].append(by_job[k])

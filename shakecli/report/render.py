@@ -333,7 +333,8 @@ def envelope_table(res, df) -> Table:
                          "(paper Table 2; SI units). Empty when every test is inside it.")
 
 
-VALVE_UNITS = {"rated_flow": "m³/s", "flow_gain": "m³/(s·A)", "null_leakage": "m³/s", "pressure_gain": "Pa/A"}
+VALVE_UNITS = {"rated_flow": "m³/s", "flow_gain": "m³/(s·A)", "null_leakage": "m³/s", "pressure_gain": "Pa/A",
+               "rated_current": "A"}
 
 
 def valve_table(res, df) -> Table:
@@ -344,6 +345,18 @@ def valve_table(res, df) -> Table:
     return Table("table-valve", "Servo-valve characteristics", ["Quantity", "Value", "Unit"], rows, csv="tables/valve.csv",
                  widths=(50, 30, 20),
                  caption="Virtual ISO 10770-1 test items (paper Table 1).")
+
+
+def valve_table_table(res, df) -> Table:
+    rows = [Row([Cell(str(r.get("item", "")), "key"), Cell(str(r.get("characteristic", ""))),
+                 Cell(str(r.get("test_item", ""))), Cell(str(r.get("curve", ""))),
+                 Cell(str(r.get("parameters", "")), "txt"), Cell(str(r.get("limits", "") or "—"), "txt")])
+            for r in df.to_dict("records")]
+    return Table("table-valve_table", "Servo-valve tests (paper Table 1)",
+                 ["Item", "Characteristic", "Test item", "Characteristic curve", "Performance parameters", "Limits"],
+                 rows, csv="tables/valve_table.csv", widths=(12, 13, 13, 16, 34, 12),
+                 caption="The test items of the virtual valve bench in the layout of the paper's Table 1, with the "
+                         "figures they gave and the case's limits on them.")
 
 
 def generic_table(name: str, df) -> Table:
@@ -372,7 +385,7 @@ KEEP_ROWS = 14  #: tables with at most this many rows are not split across pages
 TABLE_BUILDERS = {
     "parameters": parameters_table, "derived": derived_table, "frequency": frequency_table, "step": step_table,
     "sine": sine_table, "reference": reference_table, "criteria": criteria_table, "envelope": envelope_table,
-    "valve": valve_table,
+    "valve": valve_table, "valve_table": valve_table_table,
 }
 
 
@@ -475,10 +488,11 @@ def build_content(res, plots: dict) -> Content:
     blocks = [F(p) for p in sp if p.id != "fig-notch"] + [T("sine")] + [F(p) for p in sp if p.id == "fig-notch"]
     sections.append(Section("sine", "Sine response", keep(blocks)))
 
-    known = set(TABLE_BUILDERS) - {"valve"}
+    known = {n for n in TABLE_BUILDERS if not n.startswith("valve")}
     valve = [n for n in tables if n.startswith("valve")]
-    if valve:
-        sections.append(Section("valve", "Servo-valve characteristics", keep([T(n) for n in valve])))
+    vplots = [F(p) for p in plots.get("valve", [])]
+    if valve or vplots:
+        sections.append(Section("valve", "Servo-valve characteristics", keep(vplots + [T(n) for n in valve])))
     others = [n for n in tables if n not in known and not n.startswith("valve") and not n.startswith("envelope")]
     if others:
         sections.append(Section("more", "More results", keep([T(n) for n in others])))
@@ -491,7 +505,8 @@ def build_content(res, plots: dict) -> Content:
                    for v in res.envelope]
     sections.append(Section("warnings", "Warnings", keep([
         Items("warnings-list", warn_items, empty="No warnings."), T("envelope")]
-        + [T(n) for n in tables if n.startswith("envelope") and n != "envelope"]), major=False))
+        + [T(n) for n in tables if n.startswith("envelope") and n != "envelope"]
+        + [F(p) for p in plots.get("envelope", [])]), major=False))
     return Content(title=f"Qualification report — {res.case_name}", case_name=res.case_name,
                    description=res.description, reference=res.reference_text, verdict=verdict,
                    verdict_text=verdict_text, cover=cover, sections=sections)
