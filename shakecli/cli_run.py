@@ -2,9 +2,9 @@
 
 Exit codes: 0 every criterion passed (or none was set), 1 a criterion failed, 2 bad input
 (every case file and option is checked before anything is simulated, so nothing is written),
-3 a simulation failed or diverged. The case schema has no key that allows a failed run, so a
-diverged time-domain run always gives 3; its report is still written (it shows where the run
-stopped).
+3 a simulation failed or diverged (unless the case sets ``tests.allow_divergence = true``; then
+the divergence is reported and the criteria decide). The report of a diverged run is still
+written (it shows where the run stopped).
 
 Progress (one line per analysis with its wall time, and a bar) goes to stderr, only when stderr
 is a terminal and ``--quiet`` is not given; the one-line verdict per case goes to stderr unless

@@ -29,6 +29,8 @@ def run_case(case: Case, progress=None) -> CaseResults:
     t0 = time.perf_counter()
     a = analyse_case(case, progress=progress)
     warnings = list(a["warnings"])
+    if case.tests.allow_divergence:
+        warnings = [ALLOWED + w if "the simulation" in w else w for w in warnings]
     for path, note in case.notes.items():
         if note.lower().startswith("calibrated"):
             warnings.append(f"calibrated parameter {path}: {note.split(':', 1)[1].strip()}")
@@ -56,9 +58,12 @@ def run_case(case: Case, progress=None) -> CaseResults:
     return CaseResults(**{**base.__dict__, "criteria": criteria, "reference": reference, "timings": timings, **extra})
 
 
+ALLOWED = "(allowed by tests.allow_divergence) "
+
+
 def simulation_failed(res: CaseResults) -> list[str]:
-    """Warnings that say a time-domain run diverged (exit code 3 unless the case allows it)."""
-    return [w for w in res.warnings if "the simulation" in w]
+    """Warnings that say a time-domain run diverged and the case did not allow it (exit code 3)."""
+    return [w for w in res.warnings if "the simulation" in w and not w.startswith(ALLOWED)]
 
 
 def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS) -> Path:

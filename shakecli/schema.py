@@ -189,6 +189,8 @@ KEYS: tuple[Key, ...] = (
     K("tests.frequency.f_min", "frequency", 1.0, "", "Lowest analysis frequency.", 1e-3, 1e5, "positive"),
     K("tests.frequency.f_max", "frequency", 200.0, "", "Highest analysis frequency.", 1e-3, 1e5, "positive"),
     K("tests.frequency.points", "int", 600, "", "Number of log-spaced frequencies.", 10, 100000),
+    K("tests.allow_divergence", "bool", False, "",
+      "A diverging run is expected (e.g. a study of an unstable mounting): report it, exit 0/1 instead of 3."),
     K("tests.step.amplitude", "length", 1e-3, "", "Step amplitude (positive extend, negative retract).", 1e-7, 1.0, "positive"),
     K("tests.step.duration", "time", 1.0, "", "Simulated time of each step run.", 1e-3, 100.0, "positive"),
     K("tests.valve.items", "enum_list", None, "",

@@ -302,3 +302,17 @@ def test_timings_file(tmp_path, monkeypatch):
         assert t[k] >= 0, k
     assert "report_pdf" not in t  # no PDF asked for
     assert t["case_total"] >= t["total"]
+
+
+def test_allowed_divergence_is_reported_but_does_not_exit_3(tmp_path):
+    """``tests.allow_divergence = true``: the same diverging case is reported (warnings marked as
+    allowed, the report written) and the criteria decide the exit code instead of 3."""
+    extra = dict(DIVERGING)
+    extra["[tests.frequency]\n"] = "[tests]\nallow_divergence = true\n\n[tests.frequency]\n"
+    case = write_case(tmp_path, "wild_ok", extra=extra)
+    out = tmp_path / "out"
+    r = run(case, "--out", out, "--format", "json")
+    assert r.exit_code in (0, 1), r.stderr
+    doc = json.loads((out / "wild_ok" / "results.json").read_text())
+    sim = [w for w in doc["warnings"] if "the simulation" in w]
+    assert len(sim) == 9 and all(w.startswith("(allowed by tests.allow_divergence)") for w in sim)
