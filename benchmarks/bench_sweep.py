@@ -6,7 +6,8 @@ A supply x load sweep of the paper case (default 10 x 10: ``supply=14MPa:28MPa:1
 
 - **parallel speed-up**: wall time with 1 and 2 workers, ``T_1 / T_2`` (goal >= 1.8 on 2 cores),
   and the cores the sweep actually got (CPU seconds of the parent and its workers / wall time);
-- **per-point overhead** against a single in-process ``run_case`` of the same points (a sample):
+- **per-point overhead** against a single in-process ``run_case`` of the same points (a sample,
+  with one OpenBLAS thread as in the workers; the default-threads time is printed too):
   in CPU time (all processes of the sweep, per point, against ``run_case``'s CPU time; robust to
   other load on the machine) and in wall time (1 worker); and the worker's time outside
   ``run_case`` (validating the point, ``linear.*``);
@@ -107,7 +108,9 @@ def sweep(case, varies, jobs, out):
 
 
 def in_process(case, df, keys, sample):
-    """In-process run_case of a sample of the sweep's points (same values): {point: (wall, cpu)}."""
+    """In-process run_case of a sample of the sweep's points (same values): {point: (wall, cpu)}.
+    Call it twice: with the default OpenBLAS threads, then after ``single_thread_blas()`` (as in
+    the sweep's workers)."""
     import tomllib
 
     from shakecli.case import resolve
@@ -158,6 +161,10 @@ def main():
                       Path(tmp) / "small")
         print(f"{args.small}x{args.small}, 2 workers: wall {small['wall_s']:.1f} s, peak RSS {small['peak_total_mb']:.0f} MB "
               f"(parent {small['peak_parent_mb']:.0f} MB, largest worker {small['peak_worker_mb']:.0f} MB)", flush=True)
+        base_default = in_process(args.case, res[1]["df"], keys, args.sample)
+        from shakecli.sweep import single_thread_blas
+
+        single_thread_blas()
         base = in_process(args.case, res[1]["df"], keys, args.sample)
     n_pts = res[1]["points"]
     wall_single = statistics.mean(w for w, _ in base.values())
@@ -180,6 +187,7 @@ def main():
         "speedup_bound_idle_2_cores": res[1]["cpu_s"] / (res[2]["parent_cpu_s"] + (res[2]["cpu_s"] - res[2]["parent_cpu_s"]) / 2),
         "in_process_run_case_wall_s": wall_single, "in_process_run_case_cpu_s": cpu_single,
         "in_process_points_sampled": len(base),
+        "in_process_run_case_default_blas_threads_wall_s": statistics.mean(w for w, _ in base_default.values()),
         "worker_same_points_wall_s": worker_wall, "worker_same_points_cpu_s": worker_cpu,
         "overhead_cpu_percent": {j: 100 * (sweep_cpu_per_point[j] / mean_point_cpu[j] * worker_cpu / cpu_single - 1)
                                  for j in (1, 2)},
@@ -194,7 +202,9 @@ def main():
           f"cores obtained: {out['cores_used'][1]:.2f} with 1 worker, {out['cores_used'][2]:.2f} with 2; "
           f"CPU {out['cpu_s'][1]:.1f} s vs {out['cpu_s'][2]:.1f} s; bound on 2 idle cores "
           f"(parent serial, points split): {out['speedup_bound_idle_2_cores']:.2f} x")
-    print(f"in-process run_case: {wall_single:.3f} s wall, {cpu_single:.3f} s CPU per point (mean of {len(base)} points); "
+    print(f"in-process run_case with OpenBLAS's default threads: "
+          f"{out['in_process_run_case_default_blas_threads_wall_s']:.3f} s wall per point")
+    print(f"in-process run_case, one BLAS thread: {wall_single:.3f} s wall, {cpu_single:.3f} s CPU per point (mean of {len(base)} points); "
           f"the same points in the sweep's worker: {worker_wall:.3f} s wall, {worker_cpu:.3f} s CPU")
     print(f"per-point overhead (goal <= 10 %): CPU {out['overhead_cpu_percent'][1]:.1f} % (1 worker), "
           f"{out['overhead_cpu_percent'][2]:.1f} % (2 workers); wall, 1 worker: {out['overhead_wall_1_worker_percent']:.1f} %; "

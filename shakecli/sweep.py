@@ -737,6 +737,42 @@ def _trace_arrays(res) -> dict[str, np.ndarray]:
     return arrays
 
 
+_BLAS_LIMITED = [False]
+
+
+def single_thread_blas() -> bool:
+    """Limit OpenBLAS (numpy's and scipy's) to one thread in this process; True if it could.
+
+    The analyses make many small LAPACK calls (eigenvalues, matrix exponentials, solves), on
+    which OpenBLAS's threads only add synchronisation: one thread per worker process is faster
+    (about 30 % per point on the paper case on 2 cores) and leaves the cores to the other workers.
+    Called once per worker (it is a no-op afterwards); Linux only (reads ``/proc/self/maps``).
+    """
+    if _BLAS_LIMITED[0]:
+        return True
+    import ctypes
+
+    try:
+        maps = Path("/proc/self/maps").read_text()
+    except OSError:
+        return False
+    done = False
+    for path in sorted(set(re.findall(r"(/\S*openblas\S*\.so[.\d]*)", maps))):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for sym in ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+                    "openblas_set_num_threads64_", "openblas_set_num_threads"):
+            fn = getattr(lib, sym, None)
+            if fn is not None:
+                fn(1)
+                done = True
+                break
+    _BLAS_LIMITED[0] = done
+    return done
+
+
 def run_point(task: dict) -> dict:
     """Run one point (in a worker). ``task`` is plain data: ``index``, ``values`` (path ->
     value), ``overrides`` (``[(doc_path, value)]``), ``doc`` (the SI case document), ``fname``,
@@ -745,6 +781,9 @@ def run_point(task: dict) -> dict:
     t0, c0 = time.perf_counter(), time.process_time()
     from shakecli.results import flatten
     from shakecli.run import run_case, simulation_failed
+
+    if task.get("single_thread_blas", True) and os.getpid() != task.get("parent_pid"):
+        single_thread_blas()  # in worker processes only, not in a caller hosting threaded Dask workers
 
     row = {"point": task["index"], **task["values"]}
     meta = {"worker": f"{socket.gethostname()}:{os.getpid()}"}
@@ -1236,7 +1275,7 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
             tasks = [{"index": p.index, "values": p.values,
                       "overrides": [(v.target.doc_path, p.values[v.target.path]) for v in plan.varies],
                       "doc": plan.doc, "fname": plan.case_path, "sha256": plan.sha256, "base_dir": plan.base_dir,
-                      "keep_traces": bool(keep_traces and out is not None)} for p in todo]
+                      "keep_traces": bool(keep_traces and out is not None), "parent_pid": os.getpid()} for p in todo]
 
             def on_result(task, result):
                 point = by_index[task["index"]]
