@@ -66,7 +66,9 @@ The seeds are part of that document (``sensors.seed``, ``vibration.environment[i
 seeded noise belongs to the point, not to the worker or the order of execution. Workers return
 one row of plain floats and strings; the bulky parts of ``CaseResults`` (``traces``, ``bode``,
 ``sensitivity``) are dropped in the worker unless ``keep_traces`` asks for them (they are then
-written to ``OUT/traces/point-NNNNN.npz`` by the parent and not kept in memory).
+written to ``OUT/traces/point-NNNNN.npz`` by the parent and not kept in memory). Each worker
+process runs OpenBLAS with one thread (:func:`single_thread_blas`): the analyses' many small
+LAPACK calls run faster that way, and the workers do not compete for the cores.
 
 Files (``OUT``)
 ---------------

@@ -148,7 +148,7 @@ def _svg(fig) -> str:
 
     FigureCanvasSVG(fig)
     buf = io.BytesIO()
-    with matplotlib.rc_context({"svg.hashsalt": "shakecli-sweep", "svg.fonttype": "path"}):
+    with matplotlib.rc_context({"svg.hashsalt": "shakecli-sweep", "svg.fonttype": "none"}):  # text as <text>
         fig.savefig(buf, format="svg", metadata={"Date": None}, bbox_inches="tight")
     return base64.b64encode(buf.getvalue()).decode("ascii")
 
@@ -256,7 +256,7 @@ def _heatmap(sub, k1, k2, col, title, unit, units):
             return None
         mesh = ax.pcolormesh(_edges(X), _edges(Y), Zm, cmap=cmap, shading="flat", edgecolors="white", linewidth=0.5)
         fig.colorbar(mesh, ax=ax, label=unit)
-        if n1 * n2 <= 144:
+        if n1 * n2 <= 64:  # value labels on small grids only (text is most of the drawing time)
             lo, hi = np.nanmin(Z), np.nanmax(Z)
             for i in range(n1):
                 for j in range(n2):
