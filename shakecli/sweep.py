@@ -746,8 +746,9 @@ def single_thread_blas() -> bool:
     """Limit OpenBLAS (numpy's and scipy's) to one thread in this process; True if it could.
 
     The analyses make many small LAPACK calls (eigenvalues, matrix exponentials, solves), on
-    which OpenBLAS's threads only add synchronisation: one thread per worker process is faster
-    (about 30 % per point on the paper case on 2 cores) and leaves the cores to the other workers.
+    which OpenBLAS's threads only add synchronisation: one thread per worker process leaves the
+    cores to the other workers (paper case on 2 cores: 2 % faster per point on idle cores, about
+    30 % on cores shared with other jobs, where the extra BLAS threads compete; same numbers).
     Called once per worker (it is a no-op afterwards); Linux only (reads ``/proc/self/maps``).
     """
     if _BLAS_LIMITED[0]:
