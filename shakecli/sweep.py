@@ -497,8 +497,9 @@ class Plan:
 
     @property
     def plan_hash(self) -> str:
-        body = {"version": __version__, "case_sha256": self.sha256, "zip": self.zip,
-                "varies": [v.describe() for v in self.varies], "points": [p.key for p in self.points]}
+        # the points' exact values, not the spelling of the specs ("14MPa" or "14 MPa", aliases)
+        body = {"version": __version__, "case_sha256": self.sha256, "keys": self.keys,
+                "points": [p.key for p in self.points]}
         return hashlib.sha256(_dumps(body).encode()).hexdigest()
 
 
@@ -1033,8 +1034,10 @@ class Journal:
             why = []
             if head.get("case_sha256") != header["case_sha256"]:
                 why.append("the case file changed")
-            if head.get("varies") != header["varies"] or head.get("zip") != header["zip"]:
-                why.append("the swept keys differ")
+            if head.get("keys") != header.get("keys") or head.get("n_points") != header.get("n_points"):
+                why.append("the swept keys or the number of points differ")
+            elif head.get("case_sha256") == header["case_sha256"]:
+                why.append("the swept values differ")
             if head.get("shakecli_version") != header["shakecli_version"]:
                 why.append("another shakecli version wrote it")
             raise OptionError(f"--resume: {self.path} belongs to a different sweep ({'; '.join(why) or 'another plan'}); "

@@ -153,6 +153,10 @@ def test_grid_order_zip_and_relative_bounds(case_path):
     assert [p.values["operating.load_pressure"] for p in one.points] == [10.5e6, 5.25e6]
     with pytest.raises(OptionError, match="--zip"):
         plan_sweep(case_path, ["supply=14MPa:28MPa:3", "load=0,1MPa"], zip=True)
+    # --resume matches points by their values, not by the spelling of the options
+    respelled = plan_sweep(case_path, ["operating.supply_pressure=14 MPa:28e6:3", "operating.load_pressure=0:supply*0.8:3"])
+    assert respelled.plan_hash == plan.plan_hash
+    assert plan_sweep(case_path, ["supply=14MPa:28MPa:3", "load=0:0.7*supply:3"]).plan_hash != plan.plan_hash
 
 
 def test_points_that_fail_validation_are_skipped_with_the_reason(case_path):
