@@ -441,6 +441,16 @@ def _read_reference(doc, fname, problems):
     return out
 
 
+def flat_items(d: dict, prefix: str = ""):
+    """``("a.b.c", value)`` pairs of a nested TOML table (tables of tables become dotted keys)."""
+    for k, v in d.items():
+        p = f"{prefix}.{k}" if prefix else k
+        if isinstance(v, dict):
+            yield from flat_items(v, p)
+        else:
+            yield p, v
+
+
 def _read_provenance(doc, fname, problems):
     raw, present = _lookup(doc, "provenance")
     out = {}
@@ -450,16 +460,7 @@ def _read_provenance(doc, fname, problems):
         problems.append((fname, "provenance", "expected a table of \"dotted.key\" = \"note\""))
         return out
     known = schema.key_index()
-
-    def flat(d, prefix=""):
-        for k, v in d.items():
-            p = f"{prefix}.{k}" if prefix else k
-            if isinstance(v, dict):
-                yield from flat(v, p)
-            else:
-                yield p, v
-
-    for path, note in flat(raw):
+    for path, note in flat_items(raw):
         if path not in known:
             problems.append((fname, f"provenance.{path}", f"names no case key{_suggest(path, known)}"))
         elif not isinstance(note, str) or not note.split(":", 1)[0].strip().lower() in ("paper", "inferred", "typical", "calibrated", "given"):

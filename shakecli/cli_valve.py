@@ -4,7 +4,6 @@ set), 1 one failed, 2 bad input (the key named; e.g. a ``paper-reduced`` valve, 
 characteristic), 3 a valve simulation diverged."""
 from __future__ import annotations
 
-import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -86,6 +85,7 @@ def write_bench_outputs(case, res, criteria, out_dir: Path, stem: str) -> Path:
     import pandas as pd
 
     from shakecli.results import VALVE_KEYS, _num
+    from shakecli.run import publish_folder
     from shakecli.valve_bench import with_limits
 
     out_dir = Path(out_dir)
@@ -105,13 +105,7 @@ def write_bench_outputs(case, res, criteria, out_dir: Path, stem: str) -> Path:
                 tmp / "curves" / f"{_safe(c.item)}--{_safe(c.name)}.csv", index=False, float_format="%.10g")
         (tmp / "figures").mkdir()
         _figures(res, tmp / "figures")
-        if final.exists():
-            old = out_dir / f".{stem}.valve-old-{os.getpid()}"
-            final.rename(old)
-            tmp.rename(final)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            tmp.rename(final)
+        publish_folder(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -66,6 +66,22 @@ def simulation_failed(res: CaseResults) -> list[str]:
     return [w for w in res.warnings if "the simulation" in w and not w.startswith(ALLOWED)]
 
 
+def publish_folder(tmp: Path, final: Path) -> None:
+    """Put the complete folder ``tmp`` in place of ``final`` (renames only): an existing
+    ``final`` is moved aside first and restored if the rename fails, then removed."""
+    if final.exists():
+        old = final.parent / f".{final.name}.old-{os.getpid()}"
+        final.rename(old)
+        try:
+            tmp.rename(final)
+        except BaseException:
+            old.rename(final)
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        tmp.rename(final)
+
+
 def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS) -> Path:
     """Write the case's folder ``out_dir/stem`` atomically; returns its path.
 
@@ -97,17 +113,7 @@ def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS) -
             from shakecli.report.render import render_report
 
             timings.update(render_report(res, tmp, html="html" in formats, pdf="pdf" in formats))
-        if final.exists():
-            old = out_dir / f".{stem}.old-{os.getpid()}"
-            final.rename(old)
-            try:
-                tmp.rename(final)
-            except BaseException:
-                old.rename(final)
-                raise
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            tmp.rename(final)
+        publish_folder(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

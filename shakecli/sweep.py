@@ -449,15 +449,9 @@ def sweep_table(doc: dict, fname: str) -> tuple[list[Vary], bool]:
     if not isinstance(vary, dict):
         raise OptionError(f"{fname}: sweep.vary: expected a table of \"dotted.key\" = \"START:STOP:N\" | [values]")
 
-    def flat(d, prefix=""):
-        for k, v in d.items():
-            p = f"{prefix}.{k}" if prefix else k
-            if isinstance(v, dict):
-                yield from flat(v, p)
-            else:
-                yield p, v
+    from shakecli.case import flat_items
 
-    out = [parse_spec(k, v, doc, f"{fname}: sweep.vary.{k}") for k, v in flat(vary)]
+    out = [parse_spec(k, v, doc, f"{fname}: sweep.vary.{k}") for k, v in flat_items(vary)]
     return out, zipped
 
 
