@@ -185,8 +185,10 @@ def test_paper_case_provenance(paper):
                 "valve.spool.mass"):
         assert src[key] == "typical", key
     assert src["controller.kp"] == "calibrated"
-    # paper values are given in the file; values the file leaves out are defaults or derived
-    assert src["operating.supply_pressure"] == "given"
+    # the paper's own values are marked paper; values the file leaves out are defaults or derived
+    for key in ("operating.supply_pressure", "operating.load_pressure", "valve.spool.feedback_rod_stiffness",
+                "cylinder.internal_leakage", "cylinder.volume_retract"):
+        assert src[key] == "paper", key
     assert src["load.stribeck_velocity"] == "default"
     assert src["cylinder.chamber_volume_1"] == "derived"
     assert src["controller.current_limit"] == "given"

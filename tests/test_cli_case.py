@@ -83,7 +83,7 @@ def test_show_json_paper_case_numbers(shown):
     assert 40 <= d["hydraulic_frequency_hz_retract"] <= 50
     params = {r["key"]: r for r in doc["parameters"]}
     assert params["operating.supply_pressure"] == {**params["operating.supply_pressure"], "value": 21e6, "unit": "Pa",
-                                                   "source": "given", "symbol": "p_s"}
+                                                   "source": "paper", "symbol": "p_s"}
     assert params["controller.kp"]["source"] == "calibrated"
     assert params["cylinder.area_ratio"]["source"] == "inferred"
     assert params["cylinder.chamber_volume_1"]["source"] == "derived"
