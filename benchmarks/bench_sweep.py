@@ -174,62 +174,6 @@ def main():
     worker_cpu = statistics.mean(res[1]["worker_point_cpu_s"][i] for i in base)
     worker_extra = statistics.mean(a - b for a, b in zip(res[1]["worker_point_s"], res[1]["worker_run_case_s"]))
     speedup = res[1]["wall_s"] / res[2]["wall_s"]
-    out = {}
-    for n, i in enumerate([idx[0]] + idx):  # the first call warms up (numba cache)
-        r = df.iloc[i]
-        doc = json.loads(json.dumps(raw))
-        doc["operating"]["supply_pressure"] = float(r[keys[0]])
-        doc["operating"]["load_pressure"] = float(r[keys[1]])
-        case_obj = resolve(doc, str(case), "", base_dir=Path(case).parent)
-        t0, c0 = time.perf_counter(), time.process_time()
-        run_case(case_obj)
-        if n:
-            out[i] = (time.perf_counter() - t0, time.process_time() - c0)
-    return out
-
-
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--case", default=str(ROOT / "cases" / "paper-14mpa.toml"))
-    ap.add_argument("--grid", type=int, default=10, help="N for an N x N supply x load grid (default 10)")
-    ap.add_argument("--small", type=int, default=3, help="N of the small grid for the memory comparison (default 3)")
-    ap.add_argument("--sample", type=int, default=10, help="points run in process for the baseline (default 10)")
-    ap.add_argument("--repeat", type=int, default=1, help="runs of each configuration; the fastest is kept")
-    ap.add_argument("--json", help="write the figures to this file")
-    args = ap.parse_args()
-    n = args.grid
-    varies = [f"supply=14MPa:28MPa:{n}", f"load=0:0.8*supply:{n}"]
-    keys = ["operating.supply_pressure", "operating.load_pressure"]
-    load0 = os.getloadavg()
-    print(f"cores {os.cpu_count()}, load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}", flush=True)
-    with tempfile.TemporaryDirectory(prefix="bench-sweep-") as tmp:
-        res = {1: None, 2: None}
-        for rep in range(args.repeat):
-            for jobs in (1, 2):  # interleaved, so that a burst of other load hits both
-                r = sweep(args.case, varies, jobs, Path(tmp) / f"j{jobs}-{rep}")
-                print(f"{n}x{n}, {jobs} worker(s): wall {r['wall_s']:.1f} s, CPU {r['cpu_s']:.1f} s "
-                      f"(parent {r['parent_cpu_s']:.1f} s) "
-                      f"({r['cpu_s'] / r['wall_s']:.2f} cores), peak RSS {r['peak_total_mb']:.0f} MB "
-                      f"(parent {r['peak_parent_mb']:.0f} MB, largest worker {r['peak_worker_mb']:.0f} MB)", flush=True)
-                if res[jobs] is None or r["wall_s"] < res[jobs]["wall_s"]:
-                    res[jobs] = r
-        small = sweep(args.case, [f"supply=14MPa:28MPa:{args.small}", f"load=0:0.8*supply:{args.small}"], 2,
-                      Path(tmp) / "small")
-        print(f"{args.small}x{args.small}, 2 workers: wall {small['wall_s']:.1f} s, peak RSS {small['peak_total_mb']:.0f} MB "
-              f"(parent {small['peak_parent_mb']:.0f} MB, largest worker {small['peak_worker_mb']:.0f} MB)", flush=True)
-        base_default = in_process(args.case, res[1]["df"], keys, args.sample)
-        from shakecli.sweep import single_thread_blas
-
-        single_thread_blas()
-        base = in_process(args.case, res[1]["df"], keys, args.sample)
-    n_pts = res[1]["points"]
-    wall_single = statistics.mean(w for w, _ in base.values())
-    cpu_single = statistics.mean(c for _, c in base.values())
-    # the same points in the sweep's workers, for the like-for-like part
-    worker_wall = statistics.mean(res[1]["worker_point_s"][i] for i in base)
-    worker_cpu = statistics.mean(res[1]["worker_point_cpu_s"][i] for i in base)
-    worker_extra = statistics.mean(a - b for a, b in zip(res[1]["worker_point_s"], res[1]["worker_run_case_s"]))
-    speedup = res[1]["wall_s"] / res[2]["wall_s"]
     # CPU per point of the whole sweep (parent + workers), scaled to the sampled points' cost
     sweep_cpu_per_point = {j: res[j]["cpu_s"] / n_pts for j in (1, 2)}
     mean_point_cpu = {j: statistics.mean(res[j]["worker_point_cpu_s"]) for j in (1, 2)}
