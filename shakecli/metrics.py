@@ -484,17 +484,12 @@ def _select_window(t, y, f1, fs, settle_time, settle_cycles):
     """The analysis window: the last whole cycles after the settling time."""
     if not (math.isfinite(f1) and f1 > 0):
         raise DataError(f"the fundamental frequency must be > 0 Hz, got {f1}")
-    skip = 0.0
-    if settle_time is not None:
-        skip = max(skip, float(settle_time))
-    if settle_cycles is not None:
-        skip = max(skip, float(settle_cycles) / f1)
-    i0 = int(np.searchsorted(t, t[0] + skip - 0.5 / fs))
+    i0 = _settle_index(t, f1, settle_time, settle_cycles, fs)
     n_avail = t.size - i0
     cycles = int(math.floor(n_avail * f1 / fs + 1e-9))
     if cycles < 1:
         raise DataError(
-            f"less than one whole cycle of {f1:.6g} Hz after {skip:.6g} s of settling "
+            f"less than one whole cycle of {f1:.6g} Hz after {t[min(i0, t.size - 1)] - t[0]:.6g} s of settling "
             f"({n_avail} samples at {fs:.6g} Hz)"
         )
     m_exact = cycles * fs / f1
@@ -596,13 +591,19 @@ def _analyse(t, y, f1, *, settle_time=None, settle_cycles=None, k_max=6, method=
     }
 
 
-def _post_settle(t, y, f1, settle_time, settle_cycles, fs):
+def _settle_index(t, f1, settle_time, settle_cycles, fs):
+    """First sample after the settling time (the larger of ``settle_time`` [s] and
+    ``settle_cycles`` periods of ``f1``), to half a sample."""
     skip = 0.0
     if settle_time is not None:
         skip = max(skip, float(settle_time))
     if settle_cycles is not None:
         skip = max(skip, float(settle_cycles) / f1)
-    i0 = int(np.searchsorted(t, t[0] + skip - 0.5 / fs))
+    return int(np.searchsorted(t, t[0] + skip - 0.5 / fs))
+
+
+def _post_settle(t, y, f1, settle_time, settle_cycles, fs):
+    i0 = _settle_index(t, f1, settle_time, settle_cycles, fs)
     return t[i0:], y[i0:]
 
 
