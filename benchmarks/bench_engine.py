@@ -10,6 +10,10 @@
    is the loosest that reaches the engine's error or 1e-6, whichever is larger.
 2. Simulated seconds per wall second of the full closed loop with the adaptive notch.
 3. ``shakecli run cases/paper-14mpa.toml --format json`` in a cold process: wall time and split.
+4. The exact frequency figures (bracketed searches on the model, ``shakecli.exact_frequency``)
+   against the grid read-off they replaced (``shakecli.metrics`` resonance / bandwidth / margins
+   interpolated on the 600-point plot grid), on the paper case: the extra wall time of the
+   exact figures as a share of the whole frequency analysis (goal < 10 %).
 """
 from __future__ import annotations
 
@@ -157,6 +161,46 @@ print(json.dumps({"import": t1 - t0, "compile_or_cache_load": t2 - t1, "run_case
     print("   analyses: " + ", ".join(f"{k} {v:.2f} s" for k, v in d["analyses"].items()))
 
 
+def bench_exact_figures(repeat: int = 5):
+    from shakecli import analyses, metrics
+    from shakecli.case import load_case
+    from shakecli.model.plant import Plant
+    from shakecli.results import MODES
+
+    case = load_case(ROOT / "cases" / "paper-14mpa.toml")
+    plant = Plant.from_case(case)
+    conv = {"extend": 43.6, "retract": 43.6}
+    f = analyses.frequency_grid(case)
+    analyses.frequency_analysis(case, plant, conv, [])  # warm
+
+    def grid_only():
+        """Linearise, close the loops and read the figures off the grid (the old way)."""
+        for sign in (1, -1):
+            lin = plant.for_direction(sign).linearize(sign)
+            for m in MODES:
+                nd = None if m == "off" else analyses.notch_design(case, 43.6)
+                R = analyses.loop_responses(case, analyses.linear_loop(case, lin, nd), f)
+                metrics.resonance(f, R["T"])
+                metrics.bandwidth_3db(f, R["T"])
+                metrics.bandwidth_90deg(f, R["T"])
+                metrics.margins(f, R["L"])
+
+    def best(fn):
+        ts = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t0)
+        return min(ts)
+
+    t_full = best(lambda: analyses.frequency_analysis(case, plant, conv, []))
+    t_grid = best(grid_only)
+    extra = max(t_full - t_grid, 0.0)
+    print(f"4. frequency analysis of the paper case: {t_full * 1e3:.0f} ms with exact figures, "
+          f"{t_grid * 1e3:.0f} ms with the grid read-off; exact figures cost {extra * 1e3:.0f} ms = "
+          f"{100 * extra / t_full:.1f} % of the analysis (goal < 10 %)")
+
+
 if __name__ == "__main__":
     from shakecli import _jit
 
@@ -164,3 +208,4 @@ if __name__ == "__main__":
     bench_vs_python_control()
     bench_real_time()
     bench_cold_run()
+    bench_exact_figures()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from functools import cached_property
 
 import control
 import numpy as np
@@ -43,11 +44,11 @@ class LinearLoop:
     notch: object
     Ts: float
 
-    @property
+    @cached_property
     def poles(self):
         return np.linalg.eigvals(np.asarray(self.closed.A)) if self.closed.nstates else np.array([])
 
-    @property
+    @cached_property
     def stable(self) -> bool:
         p = self.poles
         return bool(np.all(np.abs(p) < 1.0 - 1e-9)) if p.size else True
@@ -60,29 +61,87 @@ def _notch_resp(notch, f_hz):
     return np.ones(len(f_hz), complex) if notch is None else notch.response(f_hz)
 
 
-def loop_responses(case, loop: LinearLoop, f_hz):
+#: modal forms of the discrete plants evaluated recently: id -> (system, λ, C V, V⁻¹ B, D)
+_MODAL: dict = {}
+
+
+def _modal(sys: control.StateSpace):
+    """``(λ, C V, V⁻¹ B, D)`` of ``A = V diag(λ) V⁻¹``, or None when ``V`` is ill-conditioned
+    (then :func:`discrete_response` solves instead)."""
+    hit = _MODAL.get(id(sys))
+    if hit is not None and hit[0] is sys:
+        return hit[1]
+    from scipy.linalg import matrix_balance
+
+    A, B, C, D = (np.asarray(m) for m in (sys.A, sys.B, sys.C, sys.D))
+    # balance first (the states mix Pa and m): A = T Ab T⁻¹ with T diagonal
+    Ab, T = matrix_balance(A, permute=False)
+    t = np.diag(T)
+    lam, V = np.linalg.eig(Ab)
+    form = None
+    if np.linalg.cond(V) < 1e8:
+        form = (lam, (C * t) @ V, np.linalg.solve(V, (B / t[:, None]).astype(complex)), D)
+    if len(_MODAL) > 64:
+        _MODAL.clear()
+    _MODAL[id(sys)] = (sys, form)
+    return form
+
+
+def discrete_response(sys: control.StateSpace, z, rows=None, cols=None) -> np.ndarray:
+    """``H(z) = C (zI − A)⁻¹ B + D`` of a discrete state-space system at the points ``z``,
+    as an array (outputs, inputs, len(z)).
+
+    Evaluated in the modal form ``Σ_j (C v_j)(w_j B)/(z − λ_j) + D`` (one eigen-decomposition
+    per system, cached), so one frequency costs microseconds and serves the exact refinements
+    as well as the plot grid; a batched linear solve when the eigenvectors are ill-conditioned.
+    """
+    z = np.atleast_1d(np.asarray(z, complex))
+    form = _modal(sys)
+    rows = slice(None) if rows is None else rows
+    cols = slice(None) if cols is None else cols
+    if form is not None:
+        lam, CV, WB, D = form
+        R = 1.0 / (z[None, :] - lam[:, None])  # (n, nz)
+        return np.einsum("pj,jm,jk->pmk", CV[rows], WB[:, cols], R) + D[rows][:, cols][:, :, None]
+    A, B, C, D = (np.asarray(m) for m in (sys.A, sys.B, sys.C, sys.D))
+    B, C, D = B[:, cols], C[rows], D[rows][:, cols]
+    M = z[:, None, None] * np.eye(A.shape[0]) - A[None]
+    X = np.linalg.solve(M, np.broadcast_to(B.astype(complex), (z.size,) + B.shape))
+    H = C[None] @ X + D[None]
+    return np.moveaxis(H, 0, -1)
+
+
+_IY, _IA, _IXV = OUTPUT_NAMES.index("y"), OUTPUT_NAMES.index("y_ddot"), OUTPUT_NAMES.index("x_v")
+
+
+def loop_responses(case, loop: LinearLoop, f_hz, loop_only: bool = False):
     """Frequency responses (complex arrays over ``f_hz``) of the discrete loop:
 
     - ``T``: reference → y (closed loop), ``S``: sensitivity 1/(1+L)
     - ``L``: loop transfer broken at the amplifier input, ``L = K_amp z^-d N (C + K_v D) G_y + K_amp z^-d N K_a G_a``
     - ``G_y``: plant current → y, ``G_xv``: valve current → spool (both ZOH-discretised)
     - ``V_y``: environmental vibration → y in closed loop
+
+    ``loop_only``: only ``T``, ``S``, ``L`` and ``G_y`` (the paths the figures are computed on;
+    what the exact refinements evaluate many times).
     """
     ct = case.controller
     Ts = loop.Ts
     z = loop.z(f_hz)
     zi = 1.0 / z
-    G = loop.plant_d
-    Hp = control.frequency_response(G, 2 * np.pi * np.asarray(f_hz, float)).complex  # (outputs, inputs, nf)
-    iy, ia, ixv = OUTPUT_NAMES.index("y"), OUTPUT_NAMES.index("y_ddot"), OUTPUT_NAMES.index("x_v")
-    G_y, G_a, G_xv = Hp[iy, 0], Hp[ia, 0], Hp[ixv, 0]
+    if loop_only:
+        Hp = discrete_response(loop.plant_d, z, rows=[_IY, _IA], cols=[0])
+        G_y, G_a, G_xv = Hp[0, 0], Hp[1, 0], None
+    else:
+        Hp = discrete_response(loop.plant_d, z)  # (outputs, inputs, nf)
+        G_y, G_a, G_xv = Hp[_IY, 0], Hp[_IA, 0], Hp[_IXV, 0]
     C = ct.kp + ct.ki * Ts / (1 - zi)
     D = (1 - zi) / Ts
     F = ct.amplifier_gain * zi ** ct.computation_delay * _notch_resp(loop.notch, f_hz)
     L = F * ((C + ct.kv * D) * G_y + ct.ka * G_a)
     T = F * (C + ct.velocity_feedforward * D) * G_y / (1 + L)
     S = 1 / (1 + L)
-    V_y = Hp[iy, 1] / (1 + L) if Hp.shape[1] > 1 else None
+    V_y = Hp[_IY, 1] / (1 + L) if (not loop_only and Hp.shape[1] > 1) else None
     return {"T": T, "S": S, "L": L, "G_y": G_y, "G_xv": G_xv, "V_y": V_y}
 
 
@@ -167,8 +226,58 @@ def frequency_grid(case):
     return np.logspace(math.log10(tf.f_min), math.log10(tf.f_max), tf.points)
 
 
+#: frequency at which the DC gain is taken [Hz]: z = exp(j 2π f Ts) → 1; the plant's table
+#: position is an integrator (a pole at z = 1), so z = 1 itself is the limit, not a sample
+F_DC_HZ = 1e-7
+
+
+def _cl_pole_seeds(loop: LinearLoop, zeta_max: float = 0.5) -> list[float]:
+    """Frequencies [Hz] of the loop's lightly damped poles (seeds for the peak search)."""
+    out = []
+    for pz in loop.poles:
+        if pz.imag <= 0 or abs(pz) <= 0:
+            continue
+        s_ = np.log(pz) / loop.Ts
+        wn = abs(s_)
+        if wn > 0 and -s_.real / wn < zeta_max:
+            out.append(float(s_.imag / (2 * np.pi)))
+    return out
+
+
+def _unstable_poles(loop: LinearLoop) -> tuple:
+    """Closed-loop poles outside the unit circle as (frequency Hz, growth rate 1/s)."""
+    return tuple((abs(np.angle(p)) / (2 * np.pi * loop.Ts), math.log(abs(p)) / loop.Ts)
+                 for p in loop.poles if abs(p) >= 1 and p.imag >= 0)
+
+
+def _db1(H) -> float:
+    a = abs(complex(H))
+    return 20 * math.log10(a) if a > 0 else -math.inf
+
+
 def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
-    """Figures of MODEL.md §7.1 for each direction and notch mode.
+    """Figures of docs/metrics.md (frequency response) for each direction and notch mode.
+
+    Every figure is computed on the linearised discrete loop at exact frequencies
+    (:mod:`shakecli.exact_frequency`); the grid of ``[tests.frequency]`` brackets the searches
+    and draws the plots:
+
+    - ``resonance_hz`` / ``peak_db``: from the poles, the local maximum of ``|T|`` (reference →
+      y) next to a lightly damped closed-loop pole pair (the largest if several), refined by a
+      bounded search; null when no such pole shows a peak;
+    - ``attenuation_at_resonance_db``: ``|T_off(f_r)| / |T_notch(f_r)|`` at the no-notch
+      closed-loop resonance ``f_r`` (the paper's peak gain reduction);
+    - ``peak_reduction_db``: ``max|T_off| − max|T_notch|`` over the band (the new maximum may be
+      elsewhere, at low frequency for a notched loop);
+    - ``bandwidth_3db_hz``: first frequency 3 dB below the DC gain ``|T(z → 1)|``;
+      ``bandwidth_90deg_hz``: first −90° of ``T``; margins on ``L``, crossovers by ``brentq``;
+    - ``loop_notch_depth_db``: ``|L_off| / |L_notch|`` at the plant's hydraulic resonance (the
+      notch's own depth there, a property of the filter; not the paper's attenuation).
+
+    A loop whose linearised closed loop is unstable has no frequency response: its figures
+    (and, for the no-notch loop, every attenuation and peak reduction) are null, and the reason
+    is added to ``warnings``. The direction's static load follows ``operating.load_sense``
+    (:meth:`Plant.for_direction`).
 
     Parameters
     ----------
@@ -177,10 +286,12 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
 
     Returns (figures: dir -> mode -> FrequencyFigures, curves: list of BodeCurve).
     """
+    from shakecli import exact_frequency as xf
+
     f = frequency_grid(case)
     figs, curves = {}, []
     for dname, sign in DIR_SIGN.items():
-        lin = plant.linearize(sign)
+        lin = plant.for_direction(sign).linearize(sign)
         f_notch = {"off": None, "fixed": case.notch.fixed_frequency, "adaptive": notch_hz.get(dname)}
         loops, resp = {}, {}
         for m in MODES:
@@ -188,86 +299,100 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
             design = None if (m == "off" or fn is None) else notch_design(case, fn)
             loops[m] = linear_loop(case, lin, design)
             resp[m] = loop_responses(case, loops[m], f)
-        off_stable = loops["off"].stable
-        if off_stable:
-            path, key, unit = "reference -> y (closed loop)", "T", "m/m"
+
+        def H(m, key):
+            return lambda ff, _m=m: loop_responses(case, loops[_m], np.asarray(ff, float), loop_only=True)[key]
+
+        # the plant's hydraulic resonance: the peak of current -> table velocity
+        f_h, _ = xf.peak(lambda ff: H("off", "G_y")(ff) * (2j * np.pi * np.asarray(ff, float)), f,
+                         seeds=_cl_pole_seeds(loops["off"]))
+        if not f[0] < f_h < f[-1]:
+            f_h = math.nan
+        off = loops["off"]
+        f_r = pk0 = None
+        where0 = f"frequency.{dname}"
+        if off.stable:
+            _, pk0 = xf.peak(H("off", "T"), f, seeds=_cl_pole_seeds(off))
+            fr, _ = xf.resonance(H("off", "T"), f, _cl_pole_seeds(off))
+            if math.isfinite(fr):
+                f_r = fr
+            else:
+                warnings.append(f"{where0}.off.resonance_hz: null, no lightly damped closed-loop pole of the no-notch "
+                                f"loop shows a peak in {f[0]:g}-{f[-1]:g} Hz, so attenuation_at_resonance_db is null")
         else:
-            path, key, unit = "loop transfer L (no-notch closed loop unstable)", "L", "A/A"
-            poles = loops["off"].poles
-            bad = [p for p in poles if abs(p) >= 1 and p.imag >= 0]
-            desc = ", ".join(f"{abs(np.angle(p)) / (2 * np.pi * loops['off'].Ts):.1f} Hz (|z| = {abs(p):.4f})" for p in bad)
-            warnings.append(f"frequency.{dname}: the linearised closed loop without notch is unstable "
-                            f"(poles outside the unit circle at {desc}); figures are computed on the loop transfer L")
-        # resonance: of the closed loop without notch; when that loop is unstable, the hydraulic
-        # resonance of the plant path (peak of current -> table velocity), with the figures on L
-        if off_stable:
-            f_r, _ = metrics.resonance(f, resp["off"]["T"])
-        else:
-            f_r, _ = metrics.resonance(f, resp["off"]["G_y"] * (2j * np.pi * f))
-        peak0 = _band_peak_db(f, resp["off"][key], f_r)
+            desc = ", ".join(f"{fp:.1f} Hz (growth {g:.3g} 1/s)" for fp, g in _unstable_poles(off))
+            warnings.append(f"{where0}: the linearised closed loop without notch is unstable (poles outside the unit "
+                            f"circle at {desc}): its frequency response does not exist, so resonance_hz, peak_db, "
+                            f"bandwidths, attenuation_at_resonance_db and peak_reduction_db are null for it and "
+                            f"attenuation/peak reduction for every notch; loop_notch_depth_db is the notch's depth on "
+                            f"the loop transfer L")
         figs[dname] = {}
         for m in MODES:
             R = resp[m]
-            H = R[key]
-            stable = loops[m].stable
-            H0 = resp["off"][key]
-            att = 0.0 if m == "off" else (_db_at(f, H0, f_r) - _db_at(f, H, f_r) if f_r is not None and math.isfinite(f_r) else None)
-            pk = _band_peak_db(f, H, f_r)
-            pred = 0.0 if m == "off" else ((peak0 - pk) if (pk is not None and peak0 is not None) else None)
-            f_pk = _band_peak_hz(f, H, f_r)
-            mg = metrics.margins(f, R["L"])
-            bw3 = metrics.bandwidth_3db(f, R["T"]) if stable else None
-            bw90 = metrics.bandwidth_90deg(f, R["T"]) if stable else None
-            poles_desc = ()
-            if not stable:
-                poles_desc = tuple((abs(np.angle(p)) / (2 * np.pi * loops[m].Ts), math.log(abs(p)) / loops[m].Ts)
-                                   for p in loops[m].poles if abs(p) >= 1 and p.imag >= 0)
-            this_path = path + (" ; adaptive notch at the frequency the time-domain runs converged to" if m == "adaptive" else "")
-            where = f"frequency.{dname}.{m}"
-            if not stable:
-                warnings.append(f"{where}.bandwidth_3db_hz, bandwidth_90deg_hz: null, the linearised closed loop is unstable")
-            if m != "off" and f_pk is None:
-                warnings.append(f"{where}.resonance_hz: null, no resonance peak in {f_r / 2:.1f}-{2 * f_r:.1f} Hz on the {key} path")
+            lp = loops[m]
+            where = f"{where0}.{m}"
+            stable = lp.stable
+            res_hz = peak_db = bw3 = bw90 = None
+            if stable:
+                _, band_max = xf.peak(H(m, "T"), f, seeds=_cl_pole_seeds(lp))
+                fpk, pk = (f_r, None) if m == "off" else xf.resonance(H(m, "T"), f, _cl_pole_seeds(lp))
+                if m == "off" and f_r is not None:
+                    pk = _db1(H("off", "T")(np.array([f_r]))[0])
+                if fpk is not None and math.isfinite(fpk):
+                    res_hz, peak_db = fpk, pk
+                elif m != "off":
+                    warnings.append(f"{where}.resonance_hz, peak_db: null, no lightly damped closed-loop pole shows a "
+                                    f"peak in {f[0]:g}-{f[-1]:g} Hz (the notch removed the resonance)")
+                dc = abs(complex(H(m, "T")(np.array([F_DC_HZ]))[0]))
+                b3 = xf.bandwidth_3db(H(m, "T"), f, dc)
+                bw3 = b3 if math.isfinite(b3) else None
+                b90 = xf.bandwidth_phase(H(m, "T"), f, -90.0)
+                bw90 = b90 if math.isfinite(b90) else None
+                if bw3 is None:
+                    warnings.append(f"{where}.bandwidth_3db_hz: null, |T| does not fall 3 dB below its DC gain in the band")
+                if bw90 is None:
+                    warnings.append(f"{where}.bandwidth_90deg_hz: null, the phase of T does not reach -90 deg in the band")
+            elif m != "off" or off.stable:
+                desc = ", ".join(f"{fp:.1f} Hz" for fp, _g in _unstable_poles(lp))
+                warnings.append(f"{where}: null closed-loop figures, the linearised closed loop is unstable (poles at {desc})")
+            mg = xf.margins(H(m, "L"), f)
+            # attenuation and peak reduction: closed-loop figures against the no-notch loop
+            if m == "off":
+                att = 0.0 if (off.stable and f_r is not None) else None
+                pred = 0.0 if off.stable else None
+                depth = 0.0
+            else:
+                att = pred = None
+                if off.stable and stable and f_r is not None:
+                    att = _db1(H("off", "T")(np.array([f_r]))[0]) - _db1(H(m, "T")(np.array([f_r]))[0])
+                    if not math.isfinite(att):
+                        warnings.append(f"{where}.attenuation_at_resonance_db: null, the notch zero sits exactly at f_r")
+                        att = None
+                elif off.stable and not stable:
+                    warnings.append(f"{where}.attenuation_at_resonance_db, peak_reduction_db: null, the loop with this "
+                                    f"notch is unstable")
+                if off.stable and stable and pk0 is not None:
+                    pred = pk0 - band_max
+                depth = None
+                if math.isfinite(f_h):
+                    depth = _db1(H("off", "L")(np.array([f_h]))[0]) - _db1(H(m, "L")(np.array([f_h]))[0])
+                    depth = depth if math.isfinite(depth) else None
+            path = "reference -> y (closed loop)"
+            if m == "adaptive":
+                path += "; adaptive notch at the frequency the time-domain runs converged to"
             figs[dname][m] = FrequencyFigures(
-                resonance_hz=f_r if m == "off" else f_pk,
-                peak_db=pk,
+                resonance_hz=res_hz, peak_db=peak_db,
                 bandwidth_3db_hz=bw3, bandwidth_90deg_hz=bw90,
                 gain_margin_db=mg.gain_margin_db, phase_margin_deg=mg.phase_margin_deg,
                 attenuation_at_resonance_db=att, peak_reduction_db=pred,
-                notch_frequency_hz=f_notch[m], path=this_path, stable=stable, closed_loop_poles_hz=poles_desc)
+                notch_frequency_hz=f_notch[m], path=path, stable=stable,
+                closed_loop_poles_hz=_unstable_poles(lp) if not stable else (),
+                loop_notch_depth_db=depth, plant_resonance_hz=f_h if math.isfinite(f_h) else None)
             curves.append(BodeCurve(dname, m, "closed loop", f, R["T"], "m/m"))
             curves.append(BodeCurve(dname, m, "loop", f, R["L"], "A/A"))
         curves.append(BodeCurve(dname, "off", "plant", f, resp["off"]["G_y"], "m/A"))
         curves.append(BodeCurve(dname, "off", "valve", f, resp["off"]["G_xv"], "m/A"))
     return figs, curves
-
-
-def _band(f, f_r):
-    if f_r is None or not math.isfinite(f_r):
-        return None
-    k = (f >= f_r / 2) & (f <= 2 * f_r)
-    return k if k.any() else None
-
-
-def _band_peak_db(f, H, f_r):
-    """Largest |H| [dB] in the resonance band [f_r/2, 2 f_r] (the "maximum" of the peak
-    reduction; on an integrating loop transfer the global maximum is at DC)."""
-    k = _band(f, f_r)
-    return None if k is None else float(20 * np.log10(np.max(np.abs(H[k]))))
-
-
-def _band_peak_hz(f, H, f_r):
-    """Frequency of the largest |H| in the resonance band, or None if that is at a band edge
-    (then there is no resonance peak in the band)."""
-    k = _band(f, f_r)
-    if k is None:
-        return None
-    j = int(np.argmax(np.abs(H[k])))
-    return None if j in (0, int(k.sum()) - 1) else float(f[k][j])
-
-
-def _db_at(f, H, f0):
-    return 20 * math.log10(abs(metrics.interp_response(f, H, f0)))
 
 
 def sensitivity_analysis(case, warnings: list):
@@ -312,17 +437,30 @@ def step_analysis(case, engine: Engine, warnings: list, adaptive_f0: float | Non
         ref = np.where(t > PREROLL_S + 0.5 / fs, sign * st.amplitude, 0.0)
         a_env = vibration.environment(case, t)
         figs[dname] = {}
+        # the direction's static load (operating.load_sense = "opposing": A_2 p_L pushing back
+        # on a retracting step); the same engine when the load does not change
+        pd = engine.plant.for_direction(sign)
+        eng = engine if pd is engine.plant else Engine(case, plant=pd)
         for m in MODES:
-            r = engine.simulate(ref, notch=m, a_env=a_env, f0=adaptive_f0 if m == "adaptive" else None)
+            r = eng.simulate(ref, notch=m, a_env=a_env, f0=adaptive_f0 if m == "adaptive" else None)
             ok = _check_run(r, f"step.{dname}.{m}", warnings)
             if ok:
-                sm = metrics.step_metrics(r.t, r.y, y_initial=0.0, reference=sign * st.amplitude, step_time=PREROLL_S)
+                # MATLAB stepinfo(y, t, yfinal, yinit) with the command as yfinal: the figures refer
+                # to the command, so a response that settles off it shows that (issue 10)
+                cmd = sign * st.amplitude
+                sm = metrics.step_metrics(r.t, r.y, y_initial=0.0, y_final=cmd, reference=cmd, step_time=PREROLL_S)
                 if not math.isfinite(sm.settling_time_s):
+                    if abs(sm.steady_state_error) > 0.02 * st.amplitude:
+                        why = (f"it settles at {sm.measured_final_value * 1e3:.4g} mm against the "
+                               f"{cmd * 1e3:.4g} mm command")
+                    else:
+                        why = "it keeps oscillating"
                     warnings.append(f"step.{dname}.{m}.settling_time_s: null, the response never stays within the "
-                                    f"2 % band in {st.duration:g} s (it keeps oscillating)")
+                                    f"2 % band of the command in {st.duration:g} s ({why})")
+                # peak_time_s counts from the step already (step_time = PREROLL_S)
                 figs[dname][m] = StepFigures(sm.rise_time_s, sm.overshoot_percent, sm.settling_time_s,
-                                             sm.peak_time_s - PREROLL_S if sm.peak_time_s is not None else None,
-                                             sm.steady_state_error, sm.initial_value, sm.final_value, sign * st.amplitude)
+                                             sm.peak_time_s, sm.steady_state_error, sm.initial_value,
+                                             sm.measured_final_value, cmd)
             else:
                 figs[dname][m] = StepFigures(None, None, None, None, None)
             rr = r.trimmed()
@@ -332,7 +470,8 @@ def step_analysis(case, engine: Engine, warnings: list, adaptive_f0: float | Non
 
 def sine_analysis(case, engine: Engine, warnings: list):
     """Sine runs (MODEL.md §7.3): each ``[[tests.sine]]`` command, each notch mode; THD of the
-    table displacement (harmonics up to 500 Hz; ``thd5_percent``: harmonics 2–5), IEC 60068-2-6
+    table displacement (harmonics up to 500 Hz; ``thd5_percent``, ``thd_matlab_percent`` in
+    results.json: harmonics 2–6, MATLAB ``thd`` parity), IEC 60068-2-6
     distortion on displacement and acceleration, amplitude ratio and phase lag (coherent,
     integer number of cycles after ``settle_cycles``)."""
     fs = engine.fs

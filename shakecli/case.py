@@ -388,7 +388,7 @@ def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path
         return SECTION_CLASSES[cls_key](**kwargs) if cls_key else kwargs
 
     top = build(_ROOT_TREE, "", "")
-    return Case(
+    case = Case(
         **top,
         sine_tests=tuple(SineTest(**s) for s in sines),
         environment=tuple(VibrationSource(**e) for e in envs),
@@ -399,6 +399,45 @@ def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path
         file=fname,
         sha256=sha256,
     )
+    static = _check_static_load(case, fname)
+    if static:
+        raise CaseError(static)
+    return case
+
+
+def _check_static_load(case: Case, fname: str) -> list[tuple[str, str, str]]:
+    """A vertical table (``table.orientation = "vertical"``) carries its weight
+    ``(m_t + m_payload) g`` as part of the static load (:mod:`shakecli.model.load`), so its load
+    pressure follows from the weight: the cylinder must lift it with the supply it has (``p_L <
+    p_s − p_t``) and the valve must hold it at rest — the standstill the engine starts from
+    (:meth:`shakecli.model.plant.Plant.standstill`, solved on the model itself, only for vertical
+    tables). Checked on the resolved case, after every other check passed. Returns the problems."""
+    if case.table.orientation != "vertical":
+        return []
+    from shakecli.model import load as ld
+
+    ps, pt, extra = case.operating.supply_pressure, case.operating.return_pressure, case.operating.load_pressure
+    A_1, n = case.cylinder.piston_area, case.cylinder.area_ratio
+    m, W, p_L = ld.moving_mass(case), ld.weight(case), ld.effective_load_pressure(case)
+    what = (f"the weight {W / 1e3:.4g} kN of the moving mass (load.mass + load.payload_mass = {m:.4g} kg) of a vertical "
+            f"table (table.orientation = 'vertical') is a load pressure (m_t + m_payload) g / A_1 = {W / A_1 / 1e6:.4g} MPa"
+            + (f", {p_L / 1e6:.4g} MPa with operating.load_pressure" if extra else ""))
+    if p_L >= ps - pt:
+        return [(fname, "load.mass", f"{what}, not below supply minus return ({(ps - pt) / 1e6:.4g} MPa): "
+                                     "the cylinder cannot lift the table")]
+    if p_L <= -(ps - pt) * n:
+        return [(fname, "operating.load_pressure", f"{what}: the process load pulls the table up harder than the "
+                                                   f"annulus can hold (n (p_s - p_t) = {n * (ps - pt) / 1e6:.4g} MPa)")]
+    from shakecli.errors import SimulationError
+    from shakecli.model.plant import Plant
+
+    try:
+        Plant.from_case(case).standstill()
+    except SimulationError:
+        return [(fname, "table.orientation", f"{what}: the valve cannot hold the table at rest against it (the "
+                                             f"model finds no standstill equilibrium within the spool stroke at p_s - p_t = "
+                                             f"{(ps - pt) / 1e6:.4g} MPa); lighten the load or raise the supply")]
+    return []
 
 
 def _read_criteria(doc, fname, problems):
@@ -571,7 +610,7 @@ def _cross_check(v, sines, envs, fname, problems, base_dir):
         problems.append((fname, "operating.load_pressure",
                          f"load pressure {pl/1e6:.4g} MPa must be below supply minus return ({(ps-pt)/1e6:.4g} MPa): the table could not extend"))
     n = v["cylinder.area_ratio"]
-    if pl <= -(ps - pt) * n:
+    if v["table.orientation"] != "vertical" and pl <= -(ps - pt) * n:  # vertical: _check_static_load, weight included
         problems.append((fname, "operating.load_pressure",
                          f"load pressure {pl/1e6:.4g} MPa pulls harder than the annulus can hold (n (p_s - p_t) = {n*(ps-pt)/1e6:.4g} MPa)"))
     half = v["cylinder.stroke"] / 2.0
@@ -598,6 +637,11 @@ def _cross_check(v, sines, envs, fname, problems, base_dir):
         problems.append((fname, "load.stiction_friction", "must not be below load.coulomb_friction"))
     if v["valve.spool.static_friction"] < v["valve.spool.coulomb_friction"]:
         problems.append((fname, "valve.spool.static_friction", "must not be below valve.spool.coulomb_friction"))
+    if v["valve.catalog.threshold"] > v["valve.catalog.hysteresis"]:  # issue 10
+        problems.append((fname, "valve.catalog.threshold",
+                         f"{v['valve.catalog.threshold'] * 100:.4g} % must not exceed valve.catalog.hysteresis "
+                         f"({v['valve.catalog.hysteresis'] * 100:.4g} %): a dead band of the threshold's width already "
+                         "makes a hysteresis loop that wide"))
     if v["tests.valve.f_min"] >= v["tests.valve.f_max"]:
         problems.append((fname, "tests.valve.f_min", "must be below tests.valve.f_max"))
     if v["tests.valve.f_max"] > v["tests.valve.sample_rate"] / 20:

@@ -110,10 +110,14 @@ def analyze(
     reference_column: Optional[str] = typer.Option(
         None,
         "--reference-column",
-        help="The command. Sine: amplitude ratio and phase lag against it. Step: the step time and the commanded value.",
+        help="The command. Sine: amplitude ratio and phase lag against it. Step: the step time and the commanded value "
+        "(the target of the steady-state error and, without --final, the final value of the figures).",
     ),
     initial: Optional[str] = typer.Option(None, "--initial", help="Step: value before the step (signal units)."),
-    final: Optional[str] = typer.Option(None, "--final", help="Step: steady-state value (signal units)."),
+    final: Optional[str] = typer.Option(
+        None, "--final", help="Step: commanded final value (signal units), which rise, overshoot and settling refer to "
+        "(MATLAB stepinfo yfinal). Default: the reference column's final value, else the measured end value."
+    ),
     step_time: Optional[str] = typer.Option(
         None, "--step-time", help="Step: time of the step (s). Default: from the reference column, else the first sample."
     ),
@@ -182,9 +186,11 @@ def analyze(
                     ("overshoot", res.overshoot_percent, "%"),
                     ("settling time (2 %)", res.settling_time_s, "s"),
                     ("peak time", res.peak_time_s, "s"),
-                    ("steady-state error", res.steady_state_error, "signal"),
+                    ("steady-state error (command − final value)", res.steady_state_error, "signal"),
                     ("initial value", res.initial_value, "signal"),
-                    ("final value", res.final_value, "signal"),
+                    ("final value (measured, mean of the last 5 %)", res.measured_final_value, "signal"),
+                    ("final value the figures refer to" + (" (command)" if (y_final is not None or reference is not None)
+                                                           else " (measured)"), res.final_value, "signal"),
                     ("peak value", res.peak_value, "signal"),
                     ("undershoot", res.undershoot_percent, "%"),
                     ("step time", res.step_time_s, "s"),
@@ -240,7 +246,7 @@ def analyze(
         f"analysed the last {res.cycles_used} whole cycle(s) of {f1:.6g} Hz, "
         f"{'coherent, rectangular' if res.coherent else res.window} window; "
         f"thd_percent sums harmonics 2..{res.harmonics_used} (up to {f_max:.6g} Hz), "
-        f"thd5 harmonics 2..6 (MATLAB thd)"
+        f"thd_matlab_percent harmonics 2..6 (MATLAB thd)"
     )
     if qty == "displacement":
         _note(f"distortion_accel_percent: the acceleration's IEC distortion from the displacement (f^4 weighting up to {f_max:.6g} Hz)")

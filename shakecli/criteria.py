@@ -18,8 +18,12 @@ _RULES = {
     "distortion_max": ("sine", "distortion_percent", 100.0, "max", "%"),
     "distortion_accel_max": ("sine", "distortion_accel_percent", 100.0, "max", "%"),
     "attenuation_min": ("frequency", "attenuation_at_resonance_db", 1.0, "min", "dB"),
+    # the notch's own depth on the loop transfer L at the plant resonance (a filter property)
+    "loop_notch_depth_min": ("frequency", "loop_notch_depth_db", 1.0, "min", "dB"),
     "overshoot_max": ("step", "overshoot_percent", 100.0, "max", "%"),
     "settling_max": ("step", "settling_time_s", 1.0, "max", "s"),
+    # issue 10: |command − measured final value| of the step ("maxabs" compares |value|)
+    "steady_state_error_max": ("step", "steady_state_error", 1.0, "maxabs", "m"),
     "bandwidth_min": ("frequency", "bandwidth_3db_hz", 1.0, "min", "Hz"),
     "gain_margin_min": ("frequency", "gain_margin_db", 1.0, "min", "dB"),
     "phase_margin_min": ("frequency", "phase_margin_deg", 1.0, "min", "deg"),
@@ -87,8 +91,8 @@ def evaluate_criteria(case, doc: dict, mode: str = "adaptive") -> list[Criterion
         lim = limit * scale
         for group, modes in (doc.get(section) or {}).items():
             v = (modes.get(mode) or {}).get(key)
-            ok = v is not None and math.isfinite(v) and (v <= lim if sense == "max" else v >= lim)
-            out.append(CriterionResult(f"{name}[{group}.{mode}]", v, lim, bool(ok), unit))
+            why = "" if v is not None else f"not computable: {section}.{group}.{mode}.{key} is null (see the warnings)"
+            out.append(CriterionResult(f"{name}[{group}.{mode}]", v, lim, _passes(v, lim, sense), unit, why))
     out += valve_criteria(case, doc.get("valve"))
     out += envelope_criteria(case, doc)
     return out
@@ -106,7 +110,9 @@ def _get(doc, path):
 _NOTES = {
     "kh_retract": "the paper's formula 4 beta_e A_1^2 / V_e with V_e = 4.1e-4 m^3 and the A_1, beta_e that meet the "
                   "extend value; the paper's 3e7 N/m does not follow from it (beta_e (A_1^2/V_1 + A_2^2/V_2) with "
-                  "V_1 = V_2 = 2.75e-4 m^3 gives about 3.0e7)",
+                  "V_1 = V_2 = 2.75e-4 m^3 gives about 3.0e7, the model's kh_model_retract)",
+    "kh_extend": "compared: the paper's closed form 4 beta_e A_1^2 / V_e; the model's own stiffness at the operating "
+                 "point is derived.kh_model_extend (the one its hydraulic frequency comes from)",
     "resonance_hz_min": "hydraulic mode of the linearised plant (extend); the paper gives a 40-50 Hz band",
     "resonance_hz_max": "hydraulic mode of the linearised plant (retract); the paper gives a 40-50 Hz band",
 }

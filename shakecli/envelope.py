@@ -10,15 +10,21 @@ A sine ``y = X sin(ωt)`` (``ω = 2πf``) needs
   ``x_v/i`` the static spool gain at the operating point) against the static load and the
   friction — the model's own flow at the operating valve drop (:func:`steady_velocity`), the
   smaller of extending and retracting, because a sine goes both ways;
-- peak dynamic force ``F = sqrt((m_t ω² X)² + (B_p ω X + F_c)²) ≤ F_max`` (``table.force_max``,
-  the driving-force rating; exact for the inertial and viscous parts, which are in quadrature, and
-  an upper bound with the Coulomb friction counted in phase with the velocity), and also
-  ``F ≤`` the hydraulic force left over the static load, ``min(A_1 (p_s − p_t) − F_ext,
-  A_2 (p_s − p_t) + F_ext)`` (stall, at the turning points where the valve drop is not needed).
+- peak force ``F = F_dyn + W ≤ F_max`` (``table.force_max``, the driving-force rating) with the
+  dynamic part ``F_dyn = sqrt((m ω² X)² + (B_p ω X + F_c)²)`` (``m = m_t + m_payload``, the moving
+  mass of :func:`shakecli.model.load.moving_mass`; exact for the inertial and viscous parts, which
+  are in quadrature, and an upper bound with the Coulomb friction counted in phase with the
+  velocity) and ``W = m g`` the weight on a vertical table (0 on a horizontal one,
+  :func:`shakecli.model.load.weight`): the cylinder lifts the table while it shakes it. Also
+  ``F_dyn ≤`` the hydraulic force left over the static load, ``min(A_1 (p_s − p_t) − F_ext,
+  A_2 (p_s − p_t) + F_ext)`` (stall, at the turning points where the valve drop is not needed;
+  ``F_ext`` holds the weight, so it is counted there once).
 
-The static load ``F_ext = A_1 p_L`` sets the valve drop and the hydraulic margin; it is not a
-dynamic force and does not count against ``F_max`` (the paper's table holds 40 kN statically at
-14 MPa and is rated 40 kN).
+The static load ``F_ext = W + A_1 p_L,extra`` sets the valve drop and the hydraulic margin. Its
+process part ``A_1 p_L,extra`` (``operating.load_pressure``) is not a dynamic force and does not
+count against ``F_max`` (the paper's table holds 40 kN statically at 14 MPa and is rated 40 kN);
+the weight of a vertical table does. A step (no frequency) checks its displacement, and on a
+vertical table ``F = W``.
 
 The envelope as a curve: the largest amplitude at each frequency, ``X(f) = min(X_max,
 V_max/ω, X_F(f))`` with ``X_F`` the root of the force bound, zero above ``f_max``
@@ -35,6 +41,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from shakecli.model import cylinder as cyl
+from shakecli.model import load as ld
 from shakecli.model import plant as pl
 from shakecli.model.plant import Plant
 from shakecli.results import EnvelopeCurve, EnvelopePoint, EnvelopeViolation
@@ -52,10 +59,11 @@ class TableLimits:
     velocity_extend: float  #: [m/s]
     velocity_retract: float  #: [m/s] (magnitude)
     spool_opening: float  #: x_o [m]
-    moving_mass: float  #: m_t [kg]
+    moving_mass: float  #: m = m_t + m_payload [kg]
     viscous_damping: float  #: B_p [N s/m]
     coulomb_friction: float  #: F_c [N]
     flow_extend: float  #: valve flow into chamber 1 at V_max extending [m³/s]
+    weight: float = 0.0  #: W = m g on a vertical table, 0 horizontal [N]
 
     @property
     def velocity_max(self) -> float:
@@ -63,14 +71,16 @@ class TableLimits:
 
     @property
     def force_limit(self) -> float:
-        return min(self.force_max, self.hydraulic_force)
+        """Largest peak force ``F = F_dyn + W`` of a sine [N]: ``F ≤ F_max`` and ``F_dyn ≤`` the
+        hydraulic margin."""
+        return min(self.force_max, self.hydraulic_force + self.weight)
 
     def as_dict(self) -> dict:
         return {"frequency_max": self.frequency_max, "amplitude_max": self.amplitude_max,
                 "force_max": self.force_max, "hydraulic_force": self.hydraulic_force,
                 "velocity_max": self.velocity_max, "velocity_extend": self.velocity_extend,
                 "velocity_retract": self.velocity_retract, "spool_opening": self.spool_opening,
-                "flow_extend": self.flow_extend, "moving_mass": self.moving_mass}
+                "flow_extend": self.flow_extend, "moving_mass": self.moving_mass, "weight": self.weight}
 
 
 def _spool_gain(plant: Plant) -> float:
@@ -133,34 +143,44 @@ def table_limits(case, plant: Plant | None = None) -> TableLimits:
     amp, src = (t.amplitude_max, "table.amplitude_max") if t.amplitude_max <= half else (half, "cylinder.stroke")
     return TableLimits(frequency_max=t.frequency_max, amplitude_max=amp, amplitude_source=src, force_max=t.force_max,
                        hydraulic_force=f_hyd, velocity_extend=max(v_e, 0.0), velocity_retract=max(-v_r, 0.0),
-                       spool_opening=x_o, moving_mass=case.load.mass, viscous_damping=case.load.viscous_damping,
-                       coulomb_friction=case.load.coulomb_friction, flow_extend=q_e)
+                       spool_opening=x_o, moving_mass=ld.moving_mass(case), viscous_damping=case.load.viscous_damping,
+                       coulomb_friction=case.load.coulomb_friction, flow_extend=q_e, weight=ld.weight(case))
+
+
+def dynamic_force(lim: TableLimits, frequency: float, amplitude: float) -> float:
+    """Dynamic force bound ``F_dyn = sqrt((m ω² X)² + (B_p ω X + F_c)²)`` [N] of ``X sin(2πft)``."""
+    w = 2 * math.pi * frequency
+    return math.hypot(lim.moving_mass * w * w * amplitude,
+                      lim.viscous_damping * w * amplitude + (lim.coulomb_friction if amplitude > 0 else 0.0))
 
 
 def sine_demand(lim: TableLimits, frequency: float, amplitude: float) -> tuple[float, float, float]:
-    """Peak velocity [m/s], acceleration [m/s²] and dynamic force bound [N] of ``X sin(2πft)``."""
+    """Peak velocity [m/s], acceleration [m/s²] and peak force bound ``F = F_dyn + W`` [N] of
+    ``X sin(2πft)`` (``W`` the weight of a vertical table, 0 horizontal)."""
     w = 2 * math.pi * frequency
     V = w * amplitude
     A = w * w * amplitude
-    F = math.hypot(lim.moving_mass * A, lim.viscous_damping * V + (lim.coulomb_friction if amplitude > 0 else 0.0))
-    return V, A, F
+    return V, A, dynamic_force(lim, frequency, amplitude) + lim.weight
 
 
 def check_command(lim: TableLimits, name: str, frequency: float, amplitude: float):
     """Check one command against the envelope: a sine of ``frequency`` [Hz] and peak
-    ``amplitude`` [m], or a step (``frequency = 0``: displacement only).
+    ``amplitude`` [m], or a step (``frequency = 0``: displacement only, and on a vertical table
+    the weight against ``table.force_max``).
 
     Returns ``(EnvelopePoint, [EnvelopeViolation, ...])``; the point's ``utilisation`` is the
     largest demand/limit ratio over the checks (≤ 1 inside the envelope).
     """
     amplitude = abs(amplitude)
-    V, A, F = sine_demand(lim, frequency, amplitude) if frequency > 0 else (0.0, 0.0, 0.0)
+    V, A, F = sine_demand(lim, frequency, amplitude) if frequency > 0 else (0.0, 0.0, lim.weight)
     checks = [("displacement [m]", amplitude, lim.amplitude_max)]
     if frequency > 0:
         checks += [("frequency [Hz]", frequency, lim.frequency_max),
                    ("velocity [m/s]", V, lim.velocity_max),
                    ("force [N]", F, lim.force_max),
-                   ("hydraulic force [N]", F, lim.hydraulic_force)]
+                   ("hydraulic force [N]", dynamic_force(lim, frequency, amplitude), lim.hydraulic_force)]
+    elif lim.weight > 0:  # a step on a vertical table: the cylinder holds the weight
+        checks += [("force [N]", F, lim.force_max)]
     viol = [EnvelopeViolation(name, q, float(v), float(l)) for q, v, l in checks if v > l * (1 + 1e-12)]
     util = max(v / l if l > 0 else math.inf for _, v, l in checks)
     return EnvelopePoint(name, float(frequency), amplitude, V, A, F, not viol, float(util)), viol
@@ -203,8 +223,9 @@ def envelope_curve(lim: TableLimits, f_min: float = 0.1, f_max: float | None = N
     w = 2 * np.pi * f
     x_disp = np.full_like(f, lim.amplitude_max)
     x_vel = lim.velocity_max / w
-    # force bound: (m w² X)² + (B w X + F_c)² = F_lim² -> quadratic in X
-    F_lim = lim.force_limit
+    # force bound: (m w² X)² + (B w X + F_c)² = F_lim² -> quadratic in X, F_lim the dynamic part
+    # of the peak-force limit (the weight of a vertical table takes the rest)
+    F_lim = max(lim.force_limit - lim.weight, 0.0)
     a = (lim.moving_mass * w * w) ** 2 + (lim.viscous_damping * w) ** 2
     b = 2 * lim.viscous_damping * w * lim.coulomb_friction
     c = lim.coulomb_friction ** 2 - F_lim ** 2

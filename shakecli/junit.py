@@ -25,7 +25,12 @@ def _fmt(v) -> str:
 
 
 def _sense(name: str) -> str:
+    from shakecli.criteria import _RULES, _VALVE_RULES
+
     base = name.split("[", 1)[0]
+    rule = _RULES.get(base) or _VALVE_RULES.get(base)
+    if rule is not None and "maxabs" in rule:  # compared on |value| (e.g. steady_state_error_max)
+        return "|value| <="
     return "<=" if base.endswith("_max") else (">=" if base.endswith("_min") else "vs")
 
 

@@ -20,8 +20,9 @@ nozzle-mismatch force) and the friction force ``F`` (column 3, entering as ``−
 sub-step ``F`` is held at its value at the end of the step, ``F = F_fric(v_end)``, so the end
 velocity solves the scalar equation ``v = c + g F_fric(v)`` (``c`` the friction-free end
 velocity, ``g = Γ_F[v] < 0``): implicit in the friction, exact in the rest
-(:func:`_friction_force_implicit`). The torque motor's hysteresis acts on the held coil current
-once per sample (:func:`shakecli.model.valve.hysteretic_current`).
+(:func:`_friction_force_implicit`). The torque motor's hysteresis (and the catalog valve's
+hysteresis and threshold) acts on the held coil current once per sample
+(:func:`shakecli.model.valve.threshold_hysteretic_current`).
 
 No allocation inside the loop: all work arrays are passed in.
 """
@@ -32,9 +33,9 @@ import math
 import numpy as np
 
 from shakecli._jit import njit
-from shakecli.model.plant import (N_STATES, P_A, P_F_CV, P_F_SV, P_HYST_REV, P_HYST_W, P_KAPPA, P_MODEL, P_V_EPSV,
-                                  P_V_SV, S_P1, S_P2, S_THETA, S_V, S_VV, S_XV, S_Y, hydraulic_rhs)
-from shakecli.model.valve import hysteretic_current, spool_friction, spool_friction_slope
+from shakecli.model.plant import (N_STATES, P_A, P_F_CV, P_F_SV, P_HYST_REV, P_HYST_THR, P_HYST_W, P_KAPPA, P_MODEL,
+                                  P_V_EPSV, P_V_SV, S_P1, S_P2, S_THETA, S_V, S_VV, S_XV, S_Y, hydraulic_rhs)
+from shakecli.model.valve import spool_friction, spool_friction_slope, threshold_hysteretic_current
 from shakecli.notch import notch_frequency_hz, notch_step
 
 STATUS_OK = 0
@@ -230,7 +231,9 @@ def run_loop(p, c, vidx, Phi_h, Gam_h, Phi_2, Gam_2, Phi_f, Gam_f, Phi_f2, Gam_f
     iv = friction_index(p, vidx)
     hyst_w = p[P_HYST_W]
     hyst_rev = p[P_HYST_REV]
-    play = ref[0] if open_loop else c[C_KAMP] * u_bias  # the play starts centred on the first current
+    hyst_thr = p[P_HYST_THR]
+    play = ref[0] if open_loop else c[C_KAMP] * u_bias  # the plays start centred on the first current
+    play_t = play
     acc = _derivative(p, x, u_bias * c[C_KAMP], a_env[0], dx, k1)
     integ = 0.0
     y_prev = x[S_Y]
@@ -275,8 +278,8 @@ def run_loop(p, c, vidx, Phi_h, Gam_h, Phi_2, Gam_2, Phi_f, Gam_f, Phi_f2, Gam_f
             i_cmd = -i_max
             n_sat += 1
         i_now = i_cmd
-        # torque-motor hysteresis on the held coil current (identity when hyst_w = 0)
-        i_coil, play = hysteretic_current(i_cmd, play, hyst_w, hyst_rev)
+        # hysteresis (and threshold) on the held coil current (identity when both are 0)
+        i_coil, play_t, play = threshold_hysteretic_current(i_cmd, play_t, play, hyst_w, hyst_rev, hyst_thr)
         # --- plant over one sample (ZOH current) ------------------------------------------------
         for _s in range(n_sub):
             if _s > 0:
@@ -327,26 +330,28 @@ def valve_open_loop(p, vidx, Phi_h, Gam_h, Phi_2, Gam_2, x, cur, n_sub, play, re
     x : initial plant state (only the valve states are used and advanced, in place)
     cur : coil current per sample [A] (held over the sample)
     n_sub : valve sub-steps per sample
-    play : initial state of the hysteresis play operator [A] (the current it is centred on)
+    play : initial state of the hysteresis play operators [A] (the current they are centred on)
     rec : output (n × 4): x_v [m], x_v' [m/s], θ [rad], effective coil current [A] at the end
         of each sample
 
     Returns
     -------
-    the final play state [A]
+    the final state of the (wide) hysteresis play [A]
 
     Notes
     -----
     The same valve step as the closed loop (:func:`_valve_advance`: exact in the linear valve,
-    implicit in the spool friction) and the same hysteresis (:func:`hysteretic_current`).
+    implicit in the spool friction) and the same hysteresis (:func:`threshold_hysteretic_current`).
     """
     nv = vidx.shape[0]
     iv = friction_index(p, vidx)
     z0 = np.empty(nv)
     zh = np.empty(nv)
     zf = np.empty(nv)
+    play_t = play
     for k in range(cur.shape[0]):
-        i_coil, play = hysteretic_current(cur[k], play, p[P_HYST_W], p[P_HYST_REV])
+        i_coil, play_t, play = threshold_hysteretic_current(cur[k], play_t, play, p[P_HYST_W], p[P_HYST_REV],
+                                                            p[P_HYST_THR])
         for _s in range(n_sub):
             _valve_advance(p, x, i_coil, 0.0, vidx, nv, iv, Phi_h, Gam_h, Phi_2, Gam_2, z0, zh, zf)
             for m in range(nv):

@@ -57,8 +57,12 @@ __all__ = [
 ]
 
 #: ``results.json`` keys of one step result (INTERFACE.md section 3, ``step``).
-STEP_KEYS = ("rise_time_s", "overshoot_percent", "settling_time_s", "peak_time_s", "steady_state_error")
-#: ``results.json`` keys of one sine result (INTERFACE.md section 3, ``sine``).
+#: ``final_value`` (added with issue 10) is the *measured* final value, the mean of the tail of the
+#: record; the figures refer to the commanded final value (see :func:`step_metrics`).
+STEP_KEYS = ("rise_time_s", "overshoot_percent", "settling_time_s", "peak_time_s", "steady_state_error",
+             "final_value")
+#: ``results.json`` keys of one sine result (INTERFACE.md section 3, ``sine``); ``thd_matlab_percent``
+#: (added with issue 10) is :attr:`SineMetrics.thd5_percent`, harmonics 2..6 as MATLAB ``thd``.
 SINE_KEYS = (
     "thd_percent",
     "distortion_percent",
@@ -66,6 +70,7 @@ SINE_KEYS = (
     "amplitude_ratio",
     "phase_lag_deg",
     "notch_frequency_hz",
+    "thd_matlab_percent",
 )
 #: ``results.json`` keys that :class:`Margins` feeds (INTERFACE.md section 3, ``frequency``).
 MARGIN_KEYS = ("gain_margin_db", "phase_margin_deg")
@@ -106,6 +111,10 @@ class _Frame:
 class StepMetrics(_Frame):
     """Step-response characteristics (MATLAB ``stepinfo`` semantics).
 
+    The "final value" of the figures is the one they refer to: the commanded final value when
+    one is given (``y_final``, else ``reference``), as MATLAB ``stepinfo(y, t, yfinal)``; only
+    without either is it the measured end value.
+
     Attributes
     ----------
     rise_time_s : float
@@ -114,7 +123,8 @@ class StepMetrics(_Frame):
         Largest excursion beyond the final value, in % of ``|final - initial|``. [%]
     settling_time_s : float
         Time, from the step, after which ``|y - final|`` stays within the settling band
-        (default 2 % of ``|final - initial|``); ``nan`` if the record ends outside the band. [s]
+        (default 2 % of ``|final - initial|``); ``nan`` if the record ends outside the band
+        (e.g. a response that settles off its command by more than the band). [s]
     peak_time_s : float
         Time, from the step, of the largest excursion in the direction of the step. [s]
     steady_state_error : float
@@ -123,7 +133,9 @@ class StepMetrics(_Frame):
     initial_value : float
         Initial value used (the value before the step). [signal unit]
     final_value : float
-        Final value used (the steady-state value the figures refer to). [signal unit]
+        Final value used (the value the figures refer to: the command when given). In
+        :meth:`to_dict` (``results.json``) the key ``final_value`` is instead
+        :attr:`measured_final_value`. [signal unit]
     peak_value : float
         Value at the peak (the extremum in the direction of the step). [signal unit]
     undershoot_percent : float
@@ -149,8 +161,14 @@ class StepMetrics(_Frame):
     measured_final_value: float = math.nan
 
     def to_dict(self) -> dict:
-        """The ``step`` keys of ``results.json`` (INTERFACE.md section 3); ``nan`` -> ``None``."""
-        return {k: _jf(getattr(self, k)) for k in STEP_KEYS}
+        """The ``step`` keys of ``results.json`` (INTERFACE.md section 3); ``nan`` -> ``None``.
+
+        ``final_value`` there is the *measured* final value (:attr:`measured_final_value`), shown
+        beside the figures that refer to the commanded one.
+        """
+        out = {k: _jf(getattr(self, k)) for k in STEP_KEYS if k != "final_value"}
+        out["final_value"] = _jf(self.measured_final_value)
+        return {k: out[k] for k in STEP_KEYS}
 
     def as_dict(self) -> dict:
         """Every field (``nan`` -> ``None``)."""
@@ -233,10 +251,12 @@ def step_metrics(
         Value before the step (``yinit``). Default: ``y`` at ``step_time`` (linear
         interpolation). [signal unit]
     y_final : float, optional
-        Steady-state value (``yfinal``). Default: the measured end value, the mean of ``y`` over
-        the last ``tail_fraction`` of the samples after the step. [signal unit]
+        Final value the figures refer to (``yfinal``), normally the commanded one. Default:
+        ``reference`` if given, else the measured end value, the mean of ``y`` over the last
+        ``tail_fraction`` of the samples after the step. [signal unit]
     reference : float, optional
-        Commanded final value; only used for the steady-state error. [signal unit]
+        Commanded final value: the target of the steady-state error, and the final value of
+        the figures when ``y_final`` is not given. [signal unit]
     step_time : float, optional
         Time at which the step is applied; samples before it are ignored. [s]
     settling_band : float, optional
@@ -273,9 +293,15 @@ def step_metrics(
       between the samples on either side of the boundary; ``nan`` when the last sample is
       still outside the band;
     - steady-state error: ``reference - y_end`` where ``y_end`` is the measured end value (mean
-      of the tail); without ``reference`` it is ``y_final - y_end`` when ``y_final`` is given
-      (the stated target minus what the record reached) and ``nan`` otherwise. The sign is
-      target minus measured in both cases.
+      of the tail, :attr:`StepMetrics.measured_final_value`); without ``reference`` it is
+      ``y_final - y_end`` when ``y_final`` is given (the stated target minus what the record
+      reached) and ``nan`` otherwise. The sign is target (command) minus measured in both cases:
+      positive when the response stops short of its command.
+
+    Because every figure refers to the commanded final value, a response that settles off its
+    command shows it: one that creeps to 0.89 of a unit command has no overshoot, no rise time
+    (it never reaches 0.9), no settling time (it never enters the 2 % band) and a steady-state
+    error of 0.11 — not a small overshoot about its own end value.
 
     These are the definitions of the MATLAB ``stepinfo`` documentation (Control System
     Toolbox, "stepinfo: rise time, settling time, and other step-response characteristics",
@@ -301,7 +327,12 @@ def step_metrics(
     y_end = float(np.mean(yy[-n_tail:]))
 
     y0 = y_at_step if y_initial is None else float(y_initial)
-    yf = y_end if y_final is None else float(y_final)
+    if y_final is not None:
+        yf = float(y_final)
+    elif reference is not None:
+        yf = float(reference)
+    else:
+        yf = y_end
     delta = yf - y0
     if not math.isfinite(delta) or delta == 0.0:
         raise DataError(
@@ -368,7 +399,9 @@ class SineMetrics(_Frame):
         frequency), RMS over the fundamental. This is the ``thd_percent`` of ``results.json``. [%]
     thd5_percent : float
         THD of the first five harmonics above the fundamental only (orders 2..6), the
-        MATLAB ``thd(x, fs)`` default (``nharm = 6`` components including the fundamental). [%]
+        MATLAB ``thd(x, fs)`` default (``nharm = 6`` components including the fundamental); the
+        "5" counts the harmonics, not the highest order. ``thd_matlab_percent`` in
+        ``results.json``. [%]
     harmonics_used : int
         Highest harmonic order in ``thd_percent``. [1]
     distortion_percent : float
@@ -423,7 +456,8 @@ class SineMetrics(_Frame):
         """The ``sine`` keys of ``results.json`` (INTERFACE.md section 3); ``nan`` -> ``None``.
 
         ``distortion_accel_percent`` and ``notch_frequency_hz`` are not properties of one
-        signal; the caller passes them (``None`` when not computed).
+        signal; the caller passes them (``None`` when not computed). ``thd_matlab_percent`` is
+        :attr:`thd5_percent` (harmonics 2..6, MATLAB ``thd`` parity).
         """
         return {
             "thd_percent": _jf(self.thd_percent),
@@ -432,6 +466,7 @@ class SineMetrics(_Frame):
             "amplitude_ratio": _jf(self.amplitude_ratio),
             "phase_lag_deg": _jf(self.phase_lag_deg),
             "notch_frequency_hz": _jf(notch_frequency_hz),
+            "thd_matlab_percent": _jf(self.thd5_percent),
         }
 
     def as_dict(self) -> dict:

@@ -16,10 +16,14 @@ DIRECTIONS = ("extend", "retract")
 MODES = ("off", "fixed", "adaptive")
 
 FREQ_KEYS = ("resonance_hz", "peak_db", "bandwidth_3db_hz", "bandwidth_90deg_hz", "gain_margin_db",
-             "phase_margin_deg", "attenuation_at_resonance_db", "peak_reduction_db", "notch_frequency_hz")
-STEP_KEYS = ("rise_time_s", "overshoot_percent", "settling_time_s", "peak_time_s", "steady_state_error")
+             "phase_margin_deg", "attenuation_at_resonance_db", "peak_reduction_db", "notch_frequency_hz",
+             "loop_notch_depth_db", "plant_resonance_hz")
+# issue 10: step ``final_value`` (the measured final value beside the figures, which refer to the
+# command) and sine ``thd_matlab_percent`` (harmonics 2..6, MATLAB thd parity)
+STEP_KEYS = ("rise_time_s", "overshoot_percent", "settling_time_s", "peak_time_s", "steady_state_error",
+             "final_value")
 SINE_KEYS = ("thd_percent", "distortion_percent", "distortion_accel_percent", "amplitude_ratio", "phase_lag_deg",
-             "notch_frequency_hz")
+             "notch_frequency_hz", "thd_matlab_percent")
 VALVE_KEYS = ("rated_flow", "flow_gain", "linearity_percent", "hysteresis_percent", "symmetry_percent",
               "null_bias_percent", "null_leakage", "pressure_gain", "threshold_percent", "bandwidth_3db_hz",
               "bandwidth_90deg_hz", "step_time_s",
@@ -53,6 +57,8 @@ class FrequencyFigures:
     path: str = ""  #: the transfer the figures were computed on ("reference -> y (closed loop)", ...)
     stable: bool = True  #: linearised closed loop stable
     closed_loop_poles_hz: tuple = ()  #: unstable closed-loop poles as (frequency Hz, growth 1/s)
+    loop_notch_depth_db: float | None = None  #: |L_off|/|L_notch| at the plant resonance (the filter's depth)
+    plant_resonance_hz: float | None = None  #: hydraulic resonance of the plant path (current -> velocity peak)
 
     def to_dict(self):
         return {k: _num(getattr(self, k)) for k in FREQ_KEYS}
@@ -60,14 +66,19 @@ class FrequencyFigures:
 
 @dataclass(frozen=True)
 class StepFigures:
+    """Step figures of one direction and notch mode (MODEL.md §7.2): MATLAB ``stepinfo`` with the
+    initial value 0 and the *commanded* final value ``amplitude``; times from the step.
+    ``steady_state_error`` = command − ``final_value``, the measured final value (mean of the
+    last 5 % of the record) [m]."""
+
     rise_time_s: float | None
     overshoot_percent: float | None
     settling_time_s: float | None
     peak_time_s: float | None
     steady_state_error: float | None
     initial_value: float | None = None
-    final_value: float | None = None
-    amplitude: float | None = None
+    final_value: float | None = None  #: measured final value [m]
+    amplitude: float | None = None  #: the command (the final value the figures refer to) [m]
 
     def to_dict(self):
         return {k: _num(getattr(self, k)) for k in STEP_KEYS}
@@ -85,6 +96,12 @@ class SineFigures:
     harmonics_used: int | None = None
     fundamental_hz: float | None = None
     amplitude: float | None = None
+
+    @property
+    def thd_matlab_percent(self):
+        """THD of harmonics 2..6 only (MATLAB ``thd`` default), the ``results.json`` name of
+        ``thd5_percent``."""
+        return self.thd5_percent
 
     def to_dict(self):
         return {k: _num(getattr(self, k)) for k in SINE_KEYS}
@@ -139,9 +156,13 @@ class CriterionResult:
     limit: float
     passed: bool
     unit: str = ""
+    reason: str = ""  #: why the value is null ("not computable: ...") or empty
 
     def to_dict(self):
-        return {"name": self.name, "value": _num(self.value), "limit": _num(self.limit), "passed": bool(self.passed)}
+        d = {"name": self.name, "value": _num(self.value), "limit": _num(self.limit), "passed": bool(self.passed)}
+        if self.reason:
+            d["reason"] = self.reason
+        return d
 
 
 @dataclass(frozen=True)
@@ -173,7 +194,7 @@ class EnvelopeViolation:
 class EnvelopePoint:
     """A test command's operating point against the table envelope (MODEL.md §7.5, SI):
     frequency [Hz] (0 for a step), displacement amplitude [m], peak velocity [m/s], peak
-    acceleration [m/s²], peak dynamic force [N], whether it lies inside, and its utilisation
+    acceleration [m/s²], peak force [N] (dynamic, plus the weight on a vertical table), whether it lies inside, and its utilisation
     (the largest demand / limit ratio; ≤ 1 inside)."""
 
     test: str

@@ -56,8 +56,19 @@ KEYS: tuple[Key, ...] = (
     K("operating.supply_pressure", "pressure", REQUIRED, "p_s", "Supply pressure.", 0.5e6, 70e6, "positive"),
     K("operating.return_pressure", "pressure", 0.0, "p_t", "Return (tank) pressure.", 0.0, 5e6, "nonneg"),
     K("operating.load_pressure", "pressure", 0.0, "p_L",
-      "Static load pressure p_L = F_ext/A_1 resisting extension (the same static force acts in both directions).",
+      "Static load pressure p_L = F_ext/A_1 resisting extension (the same static force acts in both directions). "
+      "On a vertical table (table.orientation = \"vertical\") it is an additional process load on top of the weight: "
+      "the model's load pressure is then (m_t + m_payload) g / A_1 + this value (shakecli show: derived "
+      "load_pressure_effective).",
       -70e6, 70e6),
+    K("operating.load_sense", "enum", "extension", "",
+      "How the load pressure p_L acts: \"extension\", a static force A_1 p_L resisting extension in every "
+      "run and linearisation (a preload, a vertical table's weight); \"opposing\", a static load that "
+      "opposes the motion of each analysed direction: A_1 p_L for the extend linearisation and step, "
+      "A_2 p_L pushing back for the retract ones (the valve then works at p_L in both directions, as the "
+      "paper's linearisation assumes); the sine runs, which move both ways, keep A_1 p_L. "
+      "See docs/model.md, load sense.",
+      choices=("extension", "opposing")),
     # --- fluid --------------------------------------------------------------------------------
     K("fluid.density", "density", 850.0, "rho", "Oil density.", 600.0, 1300.0, "positive"),
     K("fluid.bulk_modulus", "pressure", 1.0e9, "beta_e", "Effective bulk modulus (oil, hoses, entrained air).", 5e7, 3e9, "positive"),
@@ -124,6 +135,13 @@ KEYS: tuple[Key, ...] = (
     K("valve.catalog.damping_ratio", "dimensionless", 0.7, "zeta_v", "Catalog spool damping ratio.", 0.01, 10.0, "positive"),
     K("valve.catalog.acceleration_sensitivity", "accel_sensitivity", 0.0, "S_a",
       "Catalog spool displacement per unit body acceleration along the spool.", -1e-3, 1e-3),
+    K("valve.catalog.hysteresis", "fraction", 0.0, "h_cat",
+      "Datasheet hysteresis of the catalog valve: loop width in the current, as a fraction of the rated current "
+      "(model = catalog only; the torque-motor keys apply to the other models).", 0.0, 0.2, "nonneg"),
+    K("valve.catalog.threshold", "fraction", 0.0, "t_cat",
+      "Datasheet threshold of the catalog valve: the current reversal, as a fraction of the rated current, before "
+      "the spool moves at all (a dead band; at most valve.catalog.hysteresis). Hysteresis and threshold are the "
+      "two-play operator i_eff = (play_t(i) + play_W(i))/2, W = 2 h - t.", 0.0, 0.2, "nonneg"),
     # --- cylinder -----------------------------------------------------------------------------
     K("cylinder.piston_area", "area", REQUIRED, "A_1", "Rodless (cap-side) piston area.", 1e-6, 1.0, "positive"),
     K("cylinder.area_ratio", "dimensionless", 1.0, "n", "Annulus over piston area, n = A_2/A_1 in (0, 1].", 0.0, 1.0, "fraction01"),
@@ -138,7 +156,11 @@ KEYS: tuple[Key, ...] = (
       note="if absent: volume_extend / 2"),
     K("cylinder.stroke", "length", REQUIRED, "L", "Total piston stroke (y in [-L/2, L/2]).", 1e-4, 10.0, "positive"),
     # --- load / table ---------------------------------------------------------------------------
-    K("load.mass", "mass", REQUIRED, "m_t", "Moving mass: table, specimen, piston and rod.", 1e-3, 1e6, "positive"),
+    K("load.mass", "mass", REQUIRED, "m_t", "Moving mass: table, piston and rod (and the specimen, unless given as "
+      "load.payload_mass); the dynamics move m_t + m_payload.", 1e-3, 1e6, "positive"),
+    K("load.payload_mass", "mass", 0.0, "m_payload",
+      "Specimen bolted to the table, moving with it: added to load.mass in the dynamics, the envelope and, on a "
+      "vertical table, the weight.", 0.0, 1e6, "nonneg"),
     K("load.viscous_damping", "damping", 0.0, "B_p", "Viscous damping of the table.", 0.0, 1e8, "nonneg"),
     K("load.stiffness", "stiffness", 0.0, "K", "Load spring stiffness.", 0.0, 1e10, "nonneg"),
     K("load.coulomb_friction", "force", 0.0, "F_c", "Coulomb friction force.", 0.0, 1e6, "nonneg"),
@@ -227,6 +249,11 @@ KEYS: tuple[Key, ...] = (
     K("table.positioning_accuracy", "length", 5e-4, "", "Positioning accuracy.", 0.0, 1.0, "nonneg"),
     K("table.size", "length", 0.5, "", "Table side length.", 0.0, 100.0, "nonneg"),
     K("table.envelope", "enum", "warn", "", "What a test outside the envelope does.", choices=("warn", "enforce")),
+    K("table.orientation", "enum", "horizontal", "",
+      "Direction of the cylinder axis: \"horizontal\" (gravity across the axis) or \"vertical\" (the cylinder lifts "
+      "the table: the weight (m_t + m_payload) g, g = 9.80665 m/s², resists extension, adds to the static load and "
+      "the load pressure, is held by the equilibrium current and counts against table.force_max).",
+      choices=("horizontal", "vertical")),
 )
 
 #: Items of the arrays of tables ([[tests.sine]], [[vibration.environment]]): item key -> Key
@@ -255,9 +282,15 @@ CRITERIA: dict[str, tuple[str, str]] = {
     "thd_max": ("fraction", "Largest THD of the table displacement, adaptive notch, every sine test."),
     "distortion_max": ("fraction", "Largest IEC 60068-2-6 distortion (displacement), adaptive notch."),
     "distortion_accel_max": ("fraction", "Largest IEC 60068-2-6 distortion on acceleration, adaptive notch."),
-    "attenuation_min": ("db", "Smallest attenuation at the resonance by the adaptive notch, each direction."),
+    "attenuation_min": ("db", "Smallest attenuation |T_off(f_r)|/|T_notch(f_r)| of the closed loop at the no-notch "
+                               "resonance, adaptive notch, each direction; fails as not computable when the no-notch "
+                               "closed loop is unstable."),
+    "loop_notch_depth_min": ("db", "Smallest depth of the adaptive notch on the loop transfer L at the plant's "
+                                   "hydraulic resonance, each direction (a property of the filter and its placement)."),
     "overshoot_max": ("fraction", "Largest step overshoot, adaptive notch, each direction."),
     "settling_max": ("time", "Largest 2 % settling time, adaptive notch, each direction."),
+    "steady_state_error_max": ("length", "Largest absolute steady-state error of the step (command minus the measured "
+                                         "final value), adaptive notch, each direction."),
     "bandwidth_min": ("frequency", "Smallest -3 dB bandwidth of the closed loop, adaptive notch."),
     "gain_margin_min": ("db", "Smallest gain margin, adaptive notch."),
     "phase_margin_min": ("angle_deg", "Smallest phase margin in degrees, adaptive notch."),
@@ -282,6 +315,8 @@ REFERENCE: dict[str, tuple[str, str]] = {
     "kce_retract": ("derived.kce_retract", "Total flow-pressure coefficient K_ce retracting [m^5/(N s)]"),
     "kh_extend": ("derived.kh_extend", "Hydraulic stiffness K_h extending [N/m]"),
     "kh_retract": ("derived.kh_retract", "Hydraulic stiffness K_h retracting [N/m]"),
+    "kh_model_extend": ("derived.kh_model_extend", "Model hydraulic stiffness beta_e (A_1^2/V_1 + A_2^2/V_2) extending [N/m]"),
+    "kh_model_retract": ("derived.kh_model_retract", "Model hydraulic stiffness beta_e (A_1^2/V_1 + A_2^2/V_2) retracting [N/m]"),
     "resonance_hz_min": ("derived.hydraulic_frequency_hz_extend", "Lower edge of the resonance band [Hz]"),
     "resonance_hz_max": ("derived.hydraulic_frequency_hz_extend", "Upper edge of the resonance band [Hz]"),
     "attenuation_extend_db": ("frequency.extend.adaptive.attenuation_at_resonance_db", "Peak gain reduction extending [dB]"),

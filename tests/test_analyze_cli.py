@@ -68,6 +68,21 @@ def test_sine_json_matches_library(sine_csv):
     assert out["notch_frequency_hz"] is None
 
 
+def test_sine_json_has_the_matlab_parity_thd(tmp_path):
+    """``thd_matlab_percent`` counts harmonics 2..6 only (MATLAB ``thd`` default), ``thd_percent``
+    every harmonic to 500 Hz: a 7th harmonic of 3 % is in the latter only."""
+    fs, f1 = 1000.0, 2.0
+    t = np.arange(5000) / fs
+    w = 2 * np.pi * f1
+    x = np.sin(w * t) + 0.1 * np.sin(3 * w * t) + 0.03 * np.sin(7 * w * t)
+    p = _write(tmp_path / "h7.csv", "t,x", [t, x], fmt="%.15g")
+    out = _json(_run("analyze", p, "--kind", "sine", "--fundamental", "2", "--json"))
+    assert out["thd_matlab_percent"] == pytest.approx(10.0, abs=1e-6)
+    assert out["thd_percent"] == pytest.approx(100 * math.hypot(0.1, 0.03), abs=1e-6)
+    t_, y_, _ = m.read_measured_csv(p)
+    assert out["thd_matlab_percent"] == pytest.approx(m.thd(y_, fs, f1, n_harmonics=m.MATLAB_THD_NHARM), rel=1e-9)
+
+
 def test_sine_estimates_the_fundamental(sine_csv):
     res = _run("analyze", sine_csv, "--kind", "sine", "--signal-column", "1", "--json")
     out = _json(res)
@@ -96,7 +111,11 @@ def test_step_json_matches_library(step_csv):
     t, y, _ = m.read_measured_csv(step_csv)
     lib = m.step_metrics(t, y, y_initial=0.0, y_final=2.5, step_time=t[0])
     for key in m.STEP_KEYS:
-        assert out[key] == pytest.approx(getattr(lib, key), rel=1e-12), key
+        # results.json's final_value is the measured one; the figures refer to --final
+        attr = "measured_final_value" if key == "final_value" else key
+        assert out[key] == pytest.approx(getattr(lib, attr), rel=1e-12), key
+    assert out["final_value"] == pytest.approx(float(np.mean(y[-300:])), rel=1e-12)  # mean of the last 5 %
+    assert out["steady_state_error"] == pytest.approx(2.5 - out["final_value"], rel=1e-12)  # command − measured
     # the MATLAB stepinfo example (tests/data/README.md, Metrics)
     assert out["rise_time_s"] == pytest.approx(3.8456, rel=0.005)
     assert out["settling_time_s"] == pytest.approx(27.9762, rel=0.005)
@@ -104,17 +123,51 @@ def test_step_json_matches_library(step_csv):
 
 
 def test_step_reference_column_gives_step_time_and_error(tmp_path):
+    """The reference column gives the step time and the command; the figures refer to the
+    command (MATLAB stepinfo with yfinal = the command, as `shakecli run`): a lag that settles
+    1 % short of a −3 mm command, s(t) = 0.99 (1 − e^(−t/τ)) of the command, rises from 10 % to
+    90 % of the command in τ ln((0.99 − 0.1)/(0.99 − 0.9)) and enters its ±2 % band at
+    τ ln(0.99/0.01) = τ ln 99. With --final at the settled value the figures refer to that
+    instead (τ ln 9, τ ln 50); the steady-state error is command − measured either way."""
+    tau = 0.1
     t = np.arange(-1.0, 5.0, 0.001)
     r = np.where(t >= 0.0, -3e-3, 0.0)  # retract by 3 mm at t = 0
-    y = np.where(t >= 0.0, -2.97e-3 * (1 - np.exp(-np.clip(t, 0, None) / 0.1)), 0.0)
+    y = np.where(t >= 0.0, -2.97e-3 * (1 - np.exp(-np.clip(t, 0, None) / tau)), 0.0)
     p = _write(tmp_path / "retract.csv", "time,x,ref", [t, y, r], fmt="%.12g")
     res = _run("analyze", p, "--kind", "step", "--signal-column", "x", "--reference-column", "ref", "--json")
     out = _json(res)
     assert "step time" in res.stderr
-    assert out["rise_time_s"] == pytest.approx(math.log(9) * 0.1, rel=1e-3)
-    assert out["settling_time_s"] == pytest.approx(math.log(50) * 0.1, rel=1e-3)
+    assert out["rise_time_s"] == pytest.approx(tau * math.log(0.89 / 0.09), rel=1e-3)
+    assert out["settling_time_s"] == pytest.approx(tau * math.log(99), rel=1e-3)
+    assert out["steady_state_error"] == pytest.approx(-3e-3 - (-2.97e-3), abs=1e-9)
+    assert out["final_value"] == pytest.approx(-2.97e-3, abs=1e-12)
+    assert out["overshoot_percent"] == pytest.approx(0.0, abs=1e-6)
+    # the figures about the settled value instead: --final (the previous default of this test)
+    res = _run("analyze", p, "--kind", "step", "--signal-column", "x", "--reference-column", "ref",
+               "--final", "-2.97e-3", "--json")
+    out = _json(res)
+    assert out["rise_time_s"] == pytest.approx(math.log(9) * tau, rel=1e-3)
+    assert out["settling_time_s"] == pytest.approx(math.log(50) * tau, rel=1e-3)
     assert out["steady_state_error"] == pytest.approx(-3e-3 - (-2.97e-3), abs=1e-9)
     assert out["overshoot_percent"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_step_settling_off_the_command_shows_in_the_figures(tmp_path):
+    """Issue 10: a response that creeps to 0.89 mm for a 1 mm command (--final 1e-3) has no
+    overshoot, no rise time (it never reaches 90 %), no settling time (never within ±2 % of the
+    command) and a steady-state error of +0.11 mm; the human table prints the measured final
+    value beside the commanded one."""
+    t = np.arange(0.0, 3.0, 0.001)
+    y = 0.89e-3 * (1 - np.exp(-t / 0.05))
+    p = _write(tmp_path / "short.csv", "t,y", [t, y], fmt="%.12g")
+    out = _json(_run("analyze", p, "--kind", "step", "--initial", "0", "--final", "1e-3", "--json"))
+    assert out["overshoot_percent"] == 0.0
+    assert out["rise_time_s"] is None and out["settling_time_s"] is None
+    assert out["final_value"] == pytest.approx(0.89e-3, rel=1e-12)
+    assert out["steady_state_error"] == pytest.approx(0.11e-3, rel=1e-9)
+    res = _run("analyze", p, "--kind", "step", "--initial", "0", "--final", "1e-3")
+    assert res.exit_code == 0 and res.stdout == ""
+    assert "final value (measured" in res.stderr and "(command)" in res.stderr and "0.00089" in res.stderr
 
 
 def _bad_rows(tmp_path, mutate, name="bad.csv"):

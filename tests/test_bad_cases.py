@@ -143,13 +143,15 @@ def test_validate_on_many_files_lists_every_file_in_a_real_process():
     traceback, nothing on stdout; the valid shipped case in the same call is reported ok."""
     root = Path(__file__).resolve().parent.parent
     good = root / "cases" / "catalog-symmetric.toml"
+    vertical = root / "cases" / "vertical-catalog.toml"  # a valid vertical table beside the too heavy ones
     paths = [str(BAD / n) for n in FILES]
-    proc = subprocess.run([sys.executable, "-m", "shakecli", "validate", str(good), *paths],
+    proc = subprocess.run([sys.executable, "-m", "shakecli", "validate", str(good), str(vertical), *paths],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert proc.stdout == ""
     assert "Traceback" not in proc.stderr
     assert f"{good}: ok" in proc.stderr
+    assert f"{vertical}: ok" in proc.stderr
     for n in FILES:
         spec = EXPECTED[n]
         prefix = f"shakecli: error: {BAD / n}: {spec['key']}: "

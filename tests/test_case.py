@@ -21,6 +21,7 @@ from shakecli.model.derived import derived_quantities
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "cases" / "paper-14mpa.toml"
 CATALOG = ROOT / "cases" / "catalog-symmetric.toml"
+VERTICAL = ROOT / "cases" / "vertical-catalog.toml"
 
 #: The paper's published §3 values (MODEL.md §3 table).
 PAPER_VALUES = {
@@ -216,8 +217,9 @@ def _assignments(text: str):
             yield section, m.group(1), comment
 
 
-def test_catalog_case_every_value_has_a_provenance_comment():
-    text = CATALOG.read_text(encoding="utf-8")
+@pytest.mark.parametrize("path", [CATALOG, VERTICAL], ids=lambda p: p.name)
+def test_catalog_case_every_value_has_a_provenance_comment(path):
+    text = path.read_text(encoding="utf-8")
     lines = [a for a in _assignments(text) if a[0] not in ("case", "provenance")]
     assert len(lines) > 50
     missing = [f"[{s}] {k}" for s, k, c in lines
@@ -323,6 +325,123 @@ def test_load_pressure_just_inside_the_limits_is_accepted():
     assert c.operating.load_pressure == pytest.approx(20.9e6)
     c = resolve(with_changes(paper_doc(), **{"operating.load_pressure": "-10 MPa"}))  # n p_s = 10.29 MPa
     assert c.operating.load_pressure == pytest.approx(-10e6)
+
+
+# ------------------------------------------------------------------------------------------
+# gravity: table.orientation, load.payload_mass (issue 10 item 6; MODEL.md §3)
+# ------------------------------------------------------------------------------------------
+G_N = 9.80665  # standard gravity [m/s²]
+
+
+def test_orientation_and_payload_defaults_leave_the_shipped_horizontal_cases_alone():
+    from shakecli.model import load as ld
+
+    for path in (PAPER, CATALOG):
+        c = load_case(path)
+        assert c.table.orientation == "horizontal" and c.load.payload_mass == 0.0
+        assert c.provenance["table.orientation"] == "default" and c.provenance["load.payload_mass"] == "default"
+        assert ld.moving_mass(c) == c.load.mass
+        assert ld.weight(c) == 0.0
+        assert ld.effective_load_pressure(c) == pytest.approx(c.operating.load_pressure, rel=1e-15, abs=0.0)
+
+
+def test_vertical_case_load_pressure_follows_from_the_weight():
+    """cases/vertical-catalog.toml: 220 kg table + 200 kg payload on 2.1e-3 m², no process load:
+    p_L = 420 kg x 9.80665 m/s² / 2.1e-3 m² = 1.96133 MPa, in the plant (F_ext, the flow forces at
+    p_s − p_L) and in show's derived block; a process load adds A_1 p_L,extra."""
+    from shakecli.model import load as ld
+    from shakecli.model import valve as vlv
+    from shakecli.model.plant import Plant
+
+    c = load_case(VERTICAL)
+    assert c.table.orientation == "vertical"
+    assert (c.load.mass, c.load.payload_mass, c.operating.load_pressure) == (220.0, 200.0, 0.0)
+    assert ld.moving_mass(c) == 420.0
+    assert ld.weight(c) == 420.0 * G_N
+    assert ld.effective_load_pressure(c) == pytest.approx(420.0 * G_N / 2.1e-3, rel=1e-15)
+    assert ld.effective_load_pressure(c) == pytest.approx(1.96133e6, rel=1e-6)
+    g = Plant.from_case(c).param
+    assert g("m_t") == 420.0
+    assert g("F_ext") == pytest.approx(420.0 * G_N, rel=1e-15)
+    sp = c.valve.spool
+    assert g("K_f0") == vlv.steady_flow_stiffness(sp.area_gradient, 28e6 - ld.effective_load_pressure(c))
+    d = derived_quantities(c)
+    assert d["load_pressure_effective"] == pytest.approx(1.96133e6, rel=1e-6)
+    extra = resolve(with_changes(tomllib.loads(VERTICAL.read_text()), **{"operating.load_pressure": "0.5 MPa"}))
+    assert ld.static_load_force(extra) == pytest.approx(420.0 * G_N + 2.1e-3 * 0.5e6, rel=1e-15)
+    assert Plant.from_case(extra).param("F_ext") == pytest.approx(420.0 * G_N + 2.1e-3 * 0.5e6, rel=1e-15)
+    # horizontal: the payload still moves with the table, but has no weight along the axis
+    flat = resolve(with_changes(tomllib.loads(VERTICAL.read_text()), **{"table.orientation": "horizontal"}))
+    assert Plant.from_case(flat).param("m_t") == 420.0 and Plant.from_case(flat).param("F_ext") == 0.0
+
+
+@pytest.mark.parametrize(
+    "changes, key, phrases",
+    [
+        # (400 + 6000) kg g / 2.86e-3 m² = 21.94 MPa >= p_s - p_t = 21 MPa
+        ({"load.payload_mass": "6000 kg"}, "load.mass", ["table.orientation = 'vertical'", "21.94 MPa", "cannot lift"]),
+        # weight 1.37 MPa + 19.7 MPa process load = 21.07 MPa
+        ({"operating.load_pressure": "19.7 MPa"}, "load.mass", ["21.07 MPa with operating.load_pressure", "cannot lift"]),
+        # the weight 1.37 MPa does not make up for a process load pulling up with 12 MPa: -10.6 < -n p_s = -10.5
+        ({"operating.load_pressure": "-12 MPa"}, "operating.load_pressure", ["pulls the table up", "annulus"]),
+    ],
+)
+def test_a_vertical_table_the_supply_cannot_hold_is_refused_naming_the_key(changes, key, phrases):
+    doc = with_changes(paper_doc(), **{"table.orientation": "vertical", "operating.load_pressure": "0 MPa", **changes})
+    probs = problems_of(doc)
+    assert [k for _, k, _ in probs] == [key], probs
+    assert all(p in probs[0][2] for p in phrases), probs
+
+
+def test_the_weight_changes_which_process_loads_are_feasible():
+    """Horizontal, -11 MPa pulls harder than the annulus holds (n (p_s - p_t) = 10.5 MPa); on a
+    vertical table carrying 2000 kg the weight, 2000 kg g / 2.86e-3 m² = 6.86 MPa, takes up most
+    of it (-4.14 MPa). The paper case stood up: 14 MPa + 400 kg g / A_1 = 15.37 MPa."""
+    from shakecli.model import load as ld
+
+    assert any(k == "operating.load_pressure" and "annulus" in r
+               for _, k, r in problems_of(with_changes(paper_doc(), **{"operating.load_pressure": "-11 MPa"})))
+    c = resolve(with_changes(paper_doc(), **{"table.orientation": "vertical", "operating.load_pressure": "-11 MPa",
+                                             "load.payload_mass": "1600 kg"}))
+    assert ld.effective_load_pressure(c) == pytest.approx(-11e6 + 2000 * G_N / 2.86e-3, rel=1e-12)
+    c = resolve(with_changes(paper_doc(), **{"table.orientation": "vertical"}))
+    assert ld.effective_load_pressure(c) == pytest.approx(14e6 + 400 * G_N / 2.86e-3, rel=1e-12)
+
+
+def test_no_standstill_refusal_is_the_valves_limit():
+    """tests/data/bad_cases/vertical_no_standstill.toml: 6100 kg on 2.86e-3 m² is 20.92 MPa, below
+    p_s − p_t = 21 MPa, yet refused (table.orientation). Independently: with the spool at its stroke
+    limit and the table at rest (p_1' = p_2' = 0 on the plant's right-hand side, no current
+    involved) the chambers hold at most A_1 p_1 − A_2 p_2 = A_1 x 20.37 MPa against the null
+    leakage K_c = 1.13e-11 m⁵/(N s) of that valve; 5000 kg (18.5 MPa) is accepted, held inside
+    the spool stroke."""
+    import numpy as np
+    from scipy.optimize import fsolve
+
+    from shakecli.model import plant as pm
+    from shakecli.model.plant import Plant
+
+    bad = ROOT / "tests" / "data" / "bad_cases" / "vertical_no_standstill.toml"
+    with pytest.raises(CaseError) as info:
+        load_case(bad)
+    (_, key, reason), = info.value.problems
+    assert key == "table.orientation" and "20.92 MPa" in reason
+    doc = tomllib.loads(bad.read_text())
+    ok = resolve(with_changes(doc, **{"load.payload_mass": "4600 kg"}))  # 5000 kg in all
+    P = Plant(pm.plant_params(ok, load_pressure=0.0))  # the same valve and cylinder
+
+    def chambers(z):
+        x = np.zeros(pm.N_STATES)
+        x[pm.S_XV], x[pm.S_P1], x[pm.S_P2] = P.param("x_vmax"), z[0] * 1e7, z[1] * 1e7
+        dx = P.rhs(x, 0.0)
+        return [dx[pm.S_P1] / 1e9, dx[pm.S_P2] / 1e9]
+
+    p_1, p_2 = fsolve(chambers, [2.0, 0.1], xtol=1e-12) * 1e7
+    p_hold = (P.param("A_1") * p_1 - P.param("A_2") * p_2) / P.param("A_1")
+    print(f"\nvertical, bad-case valve: largest holdable load pressure {p_hold / 1e6:.4f} MPa")
+    assert 20.3e6 < p_hold < 20.45e6 < 6100 * G_N / 2.86e-3
+    op = Plant.from_case(ok).standstill()
+    assert 0 < op.x[pm.S_XV] < P.param("x_vmax")
 
 
 def test_unknown_keys_get_did_you_mean_at_every_level():

@@ -18,6 +18,11 @@ SHIPPED = sorted((ROOT / "cases").glob("*.toml"))
 DERIVED_KEYS = {"kc", "ctc_extend", "ctc_retract", "kce_extend", "kce_retract", "kh_extend", "kh_retract",
                 "hydraulic_frequency_hz_extend", "hydraulic_frequency_hz_retract",
                 "hydraulic_damping_extend", "hydraulic_damping_retract"}
+#: added (issue 10 item 6, README "Additions to INTERFACE.md"): the model's static load pressure
+#: F_ext / A_1 [Pa], weight included on a vertical table (zero on an unloaded horizontal one)
+DERIVED_KEYS |= {"load_pressure_effective"}
+#: added: the stiffness the model has at each direction's operating point (docs/model.md)
+DERIVED_KEYS |= {"kh_model_extend", "kh_model_retract"}
 SOURCES = {"given", "default", "derived", "paper", "inferred", "typical", "calibrated"}
 
 runner = CliRunner()
@@ -25,7 +30,7 @@ runner = CliRunner()
 
 def test_both_shipped_cases_exist():
     names = {p.name for p in SHIPPED}
-    assert {"paper-14mpa.toml", "catalog-symmetric.toml"} <= names
+    assert {"paper-14mpa.toml", "catalog-symmetric.toml", "vertical-catalog.toml"} <= names
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
@@ -60,7 +65,7 @@ def test_show_json_has_derived_keys_and_sources(shown, name):
     assert doc["case"]["file"].endswith(name) and len(doc["case"]["sha256"]) == 64
     assert set(doc["derived"]) == DERIVED_KEYS
     for k, v in doc["derived"].items():
-        assert isinstance(v, float) and math.isfinite(v) and v > 0, (k, v)
+        assert isinstance(v, float) and math.isfinite(v) and (v > 0 or k == "load_pressure_effective" and v >= 0), (k, v)
     params = {r["key"]: r for r in doc["parameters"]}
     assert set(params) == {k.path for k in schema.KEYS}
     for r in doc["parameters"]:
@@ -88,6 +93,19 @@ def test_show_json_paper_case_numbers(shown):
     assert params["cylinder.area_ratio"]["source"] == "inferred"
     assert params["cylinder.chamber_volume_1"]["source"] == "derived"
     assert params["vibration.spring_tube_family"]["value"] == pytest.approx([1.65, 3.3, 6.6])
+
+
+def test_show_json_vertical_case_shows_the_load_pressure_of_the_weight(shown):
+    """cases/vertical-catalog.toml: p_L = (220 + 200) kg x 9.80665 m/s² / 2.1e-3 m² = 1.96133 MPa,
+    though operating.load_pressure (the process load on top) is 0."""
+    _, doc = shown["vertical-catalog.toml"]
+    assert doc["derived"]["load_pressure_effective"] == pytest.approx(420 * 9.80665 / 2.1e-3, rel=1e-12)
+    params = {r["key"]: r for r in doc["parameters"]}
+    assert params["operating.load_pressure"]["value"] == 0.0
+    assert params["table.orientation"]["value"] == "vertical" and params["table.orientation"]["source"] == "typical"
+    assert params["load.payload_mass"]["value"] == 200.0 and params["load.payload_mass"]["unit"] == "kg"
+    _, paper = shown["paper-14mpa.toml"]
+    assert paper["derived"]["load_pressure_effective"] == pytest.approx(14e6, rel=1e-12)  # horizontal: as given
 
 
 def test_show_json_catalog_case_numbers(shown):

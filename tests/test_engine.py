@@ -93,11 +93,105 @@ def test_open_loop_current_sine_matches_radau():
     assert err < 1e-4, err
 
 
+#: issue 10 item 4: a catalog valve on a symmetric cylinder holding a static load under P
+#: control, fixed notch at 65 Hz; ``{catalog}`` adds valve.catalog keys
+STATIC_LOAD = """
+schema = 1
+[case]
+name = "static-load"
+[operating]
+supply_pressure = "28 MPa"
+return_pressure = "0.3 MPa"
+load_pressure = "1.96 MPa"
+[fluid]
+density = "870 kg/m^3"
+bulk_modulus = "1.0 GPa"
+viscosity = "0.040 Pa*s"
+[valve]
+model = "catalog"
+rated_current = "15 mA"
+max_spool_stroke = "0.5 mm"
+[valve.catalog]
+rated_flow = "63 L/min"
+natural_frequency = "120 Hz"
+damping_ratio = 0.7
+{catalog}
+[cylinder]
+piston_area = "2.1e-3 m^2"
+area_ratio = 1.0
+internal_leakage = "2e-13 m^5/(N*s)"
+chamber_volume_1 = "2.5e-4 m^3"
+chamber_volume_2 = "2.5e-4 m^3"
+volume_extend = "5e-4 m^3"
+stroke = "100 mm"
+[load]
+mass = "420 kg"
+viscous_damping = "1000 N*s/m"
+coulomb_friction = "100 N"
+[controller]
+kp = "0.3 A/m"
+current_limit = "15 mA"
+[notch]
+initial_frequency = "65 Hz"
+"""
+
+
+def static_load_case(catalog=""):
+    return resolve(tomllib.loads(STATIC_LOAD.replace("{catalog}", catalog)), "static-load")
+
+
+def _step_end(eng, notch, amp=1e-3, t_end=1.05):
+    n = int(round(t_end * eng.fs))
+    t = (np.arange(n) + 1) / eng.fs
+    r = eng.simulate(np.where(t > 0.05 + 0.5 / eng.fs, amp, 0.0), notch=notch)
+    assert r.ok
+    return r
+
+
+@pytest.mark.kernel
+def test_unity_dc_notch_does_not_move_the_static_load_steady_state():
+    """Issue 10 item 4. The null-bias trim i0/K_amp holding the static load is added after the
+    notch (whose states start at rest, the steady state of its zero input), and the delay line
+    and the hysteresis plays start at it: at rest the loop sits at y = 0 with i = i0 for every
+    notch mode, and after a 1 mm step the fixed notch settles where the no-notch loop does."""
+    eng = Engine(static_load_case())
+    _, i0 = eng.equilibrium()
+    assert i0 > 0  # the load needs a null-bias current
+    ends = {}
+    for notch in ("off", "fixed"):
+        r = _step_end(eng, notch)
+        k0 = int(0.05 * eng.fs) - 1  # the last sample before the step
+        assert np.max(np.abs(r.y[:k0])) < 1e-12 and np.allclose(r.i[:k0], i0, rtol=1e-9, atol=0)
+        ends[notch] = (r.y[-1], r.i[-1])
+    assert abs(ends["off"][0] - 1e-3) < 1e-9
+    assert ends["fixed"][0] == pytest.approx(ends["off"][0], abs=1e-10)
+    assert ends["fixed"][1] == pytest.approx(i0, rel=1e-6)
+
+
+@pytest.mark.kernel
+@pytest.mark.parametrize("thr", [0.0, 0.01])
+def test_catalog_hysteresis_band_of_a_p_loop(thr):
+    """A P loop through a valve with hysteresis h stops wherever the effective current holds the
+    load, so anywhere with |i − i0| <= h I_n/2 (the loop's half width), i.e. within
+    ±h I_n/(2 kp) = ±0.5 mm of the command (h = 2 %, I_n = 15 mA, kp = 0.3 A/m). With a 1 %
+    threshold the 1 mm step (0.3 mA of current) pushes both plays up and the loop comes down the
+    descending branch to its end, i = i0 − h I_n/2: 0.5 mm past the command, exactly."""
+    case = static_load_case(f'hysteresis = "2 %"\nthreshold = "{100 * thr:g} %"')
+    eng = Engine(case)
+    _, i0 = eng.equilibrium()
+    off = _step_end(eng, "off", t_end=2.05)
+    band = 0.02 * 15e-3 / 2  # h I_n / 2 [A]
+    if thr > 0:
+        assert off.i[-1] == pytest.approx(i0 - band, abs=1e-3 * band)
+        assert off.y[-1] == pytest.approx(1e-3 + band / 0.3, rel=1e-3)  # 1.5 mm
+    assert abs(off.i[-1] - i0) <= band * (1 + 1e-6)
+
+
 def _fallback_script():
     return r"""
 import json, sys, numpy as np
 sys.path.insert(0, sys.argv[1])
-from test_engine import quiet_case
+from test_engine import quiet_case, static_load_case
 from shakecli import _jit
 from shakecli.engine import Engine
 assert _jit.BACKEND == sys.argv[2], _jit.BACKEND
@@ -109,6 +203,10 @@ out = {}
 for mode in ("off", "fixed", "adaptive"):
     r = eng.simulate(ref, notch=mode)
     out[mode] = [r.y.tolist(), r.i.tolist()]
+# the catalog valve's two-play hysteresis with a threshold (issue 10)
+eng = Engine(static_load_case('hysteresis = "2 %"\nthreshold = "0.5 %"'))
+r = eng.simulate(ref, notch="fixed")
+out["catalog-threshold"] = [r.y.tolist(), r.i.tolist()]
 print(json.dumps(out))
 """
 
@@ -123,7 +221,7 @@ def test_compiled_and_fallback_agree():
                            capture_output=True, text=True, timeout=600)
         assert p.returncode == 0, p.stderr[-3000:]
         res[backend] = json.loads(p.stdout.strip().splitlines()[-1])
-    for mode in ("off", "fixed", "adaptive"):
+    for mode in ("off", "fixed", "adaptive", "catalog-threshold"):
         a = np.array(res["numba"][mode][0])
         b = np.array(res["python"][mode][0])
         assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(a)), mode
@@ -185,3 +283,45 @@ def test_divergence_is_reported_not_nan():
     assert "left the cylinder stroke at t =" in r.message
     tr = r.trimmed()
     assert np.all(np.isfinite(tr.y))
+
+
+def vertical_case(orientation="vertical", **over):
+    """cases/vertical-catalog.toml (420 kg lifted by 2.1e-3 m²) without sensor noise."""
+    doc = tomllib.loads((CASES / "vertical-catalog.toml").read_text())
+    over = {"sensors.displacement_noise": 0.0, "sensors.acceleration_noise": 0.0,
+            "table.orientation": orientation, **over}
+    for key, val in over.items():
+        *sec, name = key.split(".")
+        d = doc
+        for s in sec:
+            d = d.setdefault(s, {})
+        d[name] = val
+    return resolve(doc, f"vertical-{orientation}")
+
+
+@pytest.mark.kernel
+@pytest.mark.parametrize("extra", [0.0, 0.5e6], ids=["weight-only", "weight+0.5MPa"])
+def test_vertical_table_holds_its_weight_from_t0(extra):
+    """MODEL.md §3: on a vertical table ``F_ext`` includes the weight ``(m_t + m_payload) g``, so
+    the standstill the engine starts from (``Plant.standstill``) carries it: the chamber forces
+    balance ``A_1 p_1 − A_2 p_2 = (m_t + m_payload) g + A_1 p_L,extra`` (to 1e-6; measured 4e-16)
+    and, with a zero reference, the notch off and no sensor noise, the table does not sag
+    (|y| < 1 nm over 0.2 s; measured 2.7e-18 m). Started instead from the horizontal twin's
+    standstill (pressures without the weight) the same loop drops by W / K_h = 58 µm and more
+    (measured 115 µm): the bound is not met by accident."""
+    from shakecli.model.plant import S_P1, S_P2
+
+    case = vertical_case(**{"operating.load_pressure": extra})
+    eng = Engine(case)
+    x0, i0 = eng.equilibrium()
+    cy = case.cylinder
+    F = cy.piston_area * x0[S_P1] - cy.area_ratio * cy.piston_area * x0[S_P2]
+    expected = (220.0 + 200.0) * 9.80665 + cy.piston_area * extra
+    assert F == pytest.approx(expected, rel=1e-6)
+    n = int(round(0.2 * eng.fs))
+    r = eng.simulate(np.zeros(n), notch="off")
+    assert r.ok
+    assert np.max(np.abs(r.y)) < 1e-9
+    x_h, _ = Engine(vertical_case("horizontal", **{"operating.load_pressure": extra})).equilibrium()
+    drop = eng.simulate(np.zeros(n), notch="off", x0=x_h)
+    assert drop.y.min() < -50e-6

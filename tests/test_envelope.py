@@ -110,6 +110,75 @@ def test_valve_velocity_limit_against_the_orifice_law():
     assert lim.velocity_retract == pytest.approx(lim.velocity_extend, rel=1e-9)  # symmetric
 
 
+@pytest.fixture(scope="module")
+def vertical_limits():
+    """cases/vertical-catalog.toml (220 kg table + 200 kg payload, lifted) and its horizontal twin."""
+    return {o: E.table_limits(case_with("vertical-catalog.toml", **{"table.orientation": o}))
+            for o in ("vertical", "horizontal")}
+
+
+def test_vertical_force_demand_is_the_horizontal_one_plus_the_weight(vertical_limits):
+    """MODEL.md §3, §7.5: the weight W = (m_t + m_payload) g = 420 kg x 9.80665 m/s² = 4118.793 N
+    counts against table.force_max on a vertical table; for the same command the peak force is
+    the horizontal one plus W exactly (the dynamic part m ω² X, B_p ω X + F_c with m = 420 kg,
+    payload included, is the same). A step demands W."""
+    v, h = vertical_limits["vertical"], vertical_limits["horizontal"]
+    W = (220.0 + 200.0) * 9.80665
+    assert v.moving_mass == h.moving_mass == 420.0  # load.mass + load.payload_mass, both orientations
+    assert v.weight == W and h.weight == 0.0
+    for f, X in ((2.0, 5e-3), (0.5, 1e-3), (40.0, 0.2e-3)):
+        pv, _ = E.check_command(v, "s", f, X)
+        ph, _ = E.check_command(h, "s", f, X)
+        assert pv.force == ph.force + W  # exactly
+        w = 2 * math.pi * f
+        assert ph.force == pytest.approx(math.hypot(420.0 * w * w * X, 1000.0 * w * X + 100.0), rel=1e-12)
+    # the case's own 2 Hz, 5 mm sine: 368.4 N dynamic + 4118.8 N weight
+    pv, _ = E.check_command(v, "sine_2hz", 2.0, 5e-3)
+    print(f"\nvertical-catalog sine_2hz: F = {pv.force:.1f} N (weight {W:.1f} N), F_max {v.force_max:.0f} N")
+    assert E.check_command(v, "step", 0.0, 1e-3)[0].force == W
+    assert E.check_command(h, "step", 0.0, 1e-3)[0].force == 0.0
+    # a force rating between the two demands: the horizontal table passes, the vertical one fails on force
+    F_dyn = E.check_command(h, "s", 2.0, 5e-3)[0].force
+    lim_v = E.table_limits(case_with("vertical-catalog.toml", **{"table.force_max": W + F_dyn / 2}))
+    lim_h = E.table_limits(case_with("vertical-catalog.toml", **{"table.force_max": W + F_dyn / 2,
+                                                                  "table.orientation": "horizontal"}))
+    assert E.check_command(lim_h, "s", 2.0, 5e-3)[0].inside
+    pt, viol = E.check_command(lim_v, "s", 2.0, 5e-3)
+    assert not pt.inside and [e.quantity for e in viol] == ["force [N]"]
+    _, viol = E.check_command(lim_v, "step", 0.0, 1e-3)  # W < W + F_dyn/2: the weight alone is held
+    assert viol == []
+    lim_w = E.table_limits(case_with("vertical-catalog.toml", **{"table.force_max": 0.9 * W}))
+    _, viol = E.check_command(lim_w, "step", 0.0, 1e-3)  # a rating below the weight fails even a step
+    assert [(e.quantity, e.value) for e in viol] == [("force [N]", W)]
+
+
+def test_vertical_hydraulic_margin_holds_the_weight_once(vertical_limits):
+    """The static load F_ext = W (no process load) leaves min(A_1 (p_s − p_t) − W, A_2 (p_s − p_t)
+    + W) for the dynamic force; the weight is not counted a second time there."""
+    v, h = vertical_limits["vertical"], vertical_limits["horizontal"]
+    W = (220.0 + 200.0) * 9.80665
+    A, dp = 2.1e-3, 28e6 - 0.3e6
+    assert h.hydraulic_force == pytest.approx(A * dp, rel=1e-12)
+    assert v.hydraulic_force == pytest.approx(min(A * dp - W, A * dp + W), rel=1e-12)
+    assert v.force_limit == min(v.force_max, v.hydraulic_force + W)
+
+
+def test_vertical_envelope_curve_is_the_boundary_of_check_command(vertical_limits):
+    lim = vertical_limits["vertical"]
+    c = E.envelope_curve(lim, f_min=0.5, f_max=200.0, points=50)
+    for f, x_f in zip(c.f_hz, c.force):  # on the force curve the peak force, weight included, is the limit
+        _, _, F = E.sine_demand(lim, f, x_f)
+        assert F == pytest.approx(lim.force_limit, rel=1e-9)
+    for f, x in zip(c.f_hz, c.envelope):
+        if f > lim.frequency_max or x <= 0:
+            continue
+        assert E.check_command(lim, "in", f, 0.999 * x)[0].inside
+        assert not E.check_command(lim, "out", f, 1.001 * x)[0].inside
+    # the weight lowers the force-limited amplitude against the horizontal twin
+    ch = E.envelope_curve(vertical_limits["horizontal"], f_min=0.5, f_max=200.0, points=50)
+    assert np.all(c.force < ch.force)
+
+
 def test_check_case_and_enforce_mode_become_criteria():
     over = {"tests.sine": [{"name": "ok", "amplitude": "2 mm", "frequency": "1 Hz"},
                            {"name": "too_fast", "amplitude": "5 mm", "frequency": "100 Hz"}],

@@ -136,6 +136,55 @@ def test_steady_state_error_definitions():
     assert list(with_ref.to_dict()) == list(m.STEP_KEYS)
 
 
+def test_figures_refer_to_the_commanded_final_value():
+    """Issue 10 (MATLAB stepinfo(y, t, yfinal) with yfinal the command): a lag that ends 1 %
+    *above* a unit command, y = 1.01 (1 − e^(−t/τ)), has s = y/1 so its overshoot is the 1 %
+    (less the unfinished e^(−12) tail), rise 10–90 % of the command
+    τ ln((1.01 − 0.1)/(1.01 − 0.9)), and enters the ±2 % band at τ ln(1.01/0.03) — measured
+    against its own end value it would show no overshoot and τ ln 50."""
+    tau = 0.2
+    t = np.linspace(0.0, 12 * tau, 24001)
+    y = 1.01 * (1.0 - np.exp(-t / tau))
+    r = m.step_metrics(t, y, y_initial=0.0, y_final=1.0, reference=1.0)
+    assert r.overshoot_percent == pytest.approx(100 * (y[-1] - 1.0), rel=1e-9)
+    assert r.overshoot_percent == pytest.approx(1.0 - 1.01e2 * math.exp(-12), rel=1e-9)
+    assert r.rise_time_s == pytest.approx(tau * math.log(0.91 / 0.11), rel=1e-6)
+    assert r.settling_time_s == pytest.approx(tau * math.log(1.01 / 0.03), rel=1e-6)
+    assert r.peak_time_s == pytest.approx(12 * tau, rel=1e-12)  # still creeping up at the end
+    assert r.final_value == 1.0 and r.measured_final_value == pytest.approx(float(np.mean(y[-1200:])), rel=1e-12)
+    assert r.steady_state_error == pytest.approx(1.0 - r.measured_final_value, rel=1e-12)  # command − measured
+    assert r.steady_state_error < 0  # it ended past the command
+    # the command alone (reference) is the final value of the figures too
+    r2 = m.step_metrics(t, y, y_initial=0.0, reference=1.0)
+    for key in ("overshoot_percent", "rise_time_s", "settling_time_s", "peak_time_s", "steady_state_error"):
+        assert getattr(r2, key) == getattr(r, key), key
+    # about its own end value instead (no command given): the old, misleading figures
+    own = m.step_metrics(t, y, y_initial=0.0)
+    assert own.overshoot_percent < 1e-3  # "2e-4 % overshoot": the last samples above the tail mean
+    assert own.settling_time_s == pytest.approx(tau * math.log(50.0), rel=1e-3)
+    # results.json: final_value is the measured one
+    d = r.to_dict()
+    assert list(d) == list(m.STEP_KEYS) and d["final_value"] == r.measured_final_value
+
+
+def test_settling_off_the_command_is_not_settled():
+    """A response that creeps to 0.89 mm for a 1 mm command: no overshoot, no rise time (never
+    at 90 %), no settling time (never within ±2 % of the command), error +0.11 mm; had the end
+    value been the final value it would read "settled, no error"."""
+    t = np.linspace(0.0, 2.0, 4001)
+    y = 0.89e-3 * (1.0 - np.exp(-t / 0.05))
+    r = m.step_metrics(t, y, y_initial=0.0, y_final=1e-3, reference=1e-3)
+    assert r.overshoot_percent == 0.0
+    assert math.isnan(r.rise_time_s) and math.isnan(r.settling_time_s)
+    assert r.steady_state_error == pytest.approx(0.11e-3, rel=1e-9)
+    assert r.measured_final_value == pytest.approx(0.89e-3, rel=1e-12)
+    assert r.to_dict()["settling_time_s"] is None and r.to_dict()["final_value"] == pytest.approx(0.89e-3, rel=1e-12)
+    # the settling time is where it enters the band when it does: 0.99 of the command, e^(-t/τ) = 0.01/0.99
+    y2 = 0.99e-3 * (1.0 - np.exp(-t / 0.05))
+    r2 = m.step_metrics(t, y2, y_initial=0.0, y_final=1e-3)
+    assert r2.settling_time_s == pytest.approx(0.05 * math.log(99.0), rel=1e-5)  # linear interpolation, dt = tau/100
+
+
 def test_not_settled_gives_nan():
     t = np.linspace(0.0, 1.0, 101)
     y = 1.0 - np.exp(-t / 0.5)  # still 13.5 % short at the end of the record

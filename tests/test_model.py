@@ -462,6 +462,34 @@ def test_catalog_case_has_a_sensible_hydraulic_mode():
     assert wc / TWO_PI == pytest.approx(10.0 / TWO_PI, rel=0.1)  # K_v ≈ 10 1/s
 
 
+@pytest.mark.kernel
+def test_vertical_case_moves_the_payload_and_carries_the_weight():
+    """cases/vertical-catalog.toml (MODEL.md §3, vertical table): the hydraulic mode is
+    sqrt(4 β_e A²/(V_e (m_t + m_payload)))/(2π) = 65.2 Hz — the payload moves with the table
+    (the table alone, 220 kg, would put it at 90 Hz); in steady motion either way the chambers
+    carry the weight plus the friction, A_1 p_1 − A_2 p_2 = m g + B_p v + F_c tanh(v/v_eps)
+    (m = 420 kg), and at rest the spool stands open towards lifting (x_v > 0) against the leakage."""
+    case = load_case(ROOT / "cases" / "vertical-catalog.toml")
+    plant = Plant.from_case(case)
+    derived = derived_quantities(case, plant)
+    K_h = 4 * 1e9 * 2.1e-3 ** 2 / 2.5e-4
+    f_cf = math.sqrt(K_h / 420.0) / TWO_PI
+    print(f"\nvertical-catalog: hydraulic mode {derived['hydraulic_frequency_hz_extend']:.3f} Hz "
+          f"(closed form {f_cf:.3f} Hz; table alone {math.sqrt(K_h / 220.0) / TWO_PI:.1f} Hz)")
+    for name in ("extend", "retract"):
+        assert derived[f"hydraulic_frequency_hz_{name}"] == pytest.approx(f_cf, rel=0.005)
+    W = 420.0 * 9.80665
+    for d in (1, -1):
+        op = plant.operating_point(d)
+        v = op.velocity
+        F = 2.1e-3 * (op.p_1 - op.p_2)
+        fric = 1000.0 * v + 100.0 * math.tanh(v / case.load.friction_smoothing_velocity)
+        assert F == pytest.approx(W + fric, rel=1e-6), (d, F, W + fric)
+    st = plant.standstill()
+    assert 2.1e-3 * (st.p_1 - st.p_2) == pytest.approx(W, rel=1e-9)
+    assert st.x[S_XV] > 0
+
+
 # ------------------------------------------------------------------------------------------
 # kernels: orifice law, null leakage, operating point
 # ------------------------------------------------------------------------------------------
@@ -585,3 +613,138 @@ def test_valve_on_the_table_sign_of_the_inertial_loop():
         z[kappa] = hydraulic_mode(plant.linearize(1))[1]
     print(f"\nhydraulic damping, paper case extending: kappa -1: {z[-1.0]:.4f}, 0: {z[0.0]:.4f}, +1: {z[1.0]:.4f}")
     assert z[1.0] > z[0.0] > 0 > z[-1.0]
+
+
+# ------------------------------------------------------------------------------------------------
+# catalog valve hysteresis and threshold (issue 10)
+# ------------------------------------------------------------------------------------------------
+def _drive(i_seq, width, rho, thr):
+    o_t = o_w = float(i_seq[0])
+    out = []
+    for i in i_seq:
+        i_eff, o_t, o_w = vlv.threshold_hysteretic_current(float(i), o_t, o_w, width, rho, thr)
+        out.append(i_eff)
+    return np.array(out)
+
+
+def test_threshold_hysteresis_operator_dead_band_and_loop_width_are_exact():
+    """``i_eff = rho P_t + (1 − rho) P_W``, ``W = (h − rho t)/(1 − rho)``, on a triangle of ±10 mA
+    (step 1 µA): no output change at all for the first ``t`` of every reversal, then slope rho
+    until ``W``, then slope 1; branches ``h/2`` either side of the input (loop ``h`` wide)."""
+    h, t, rho = 0.4e-3, 0.1e-3, 0.5
+    W = (h - rho * t) / (1 - rho)  # 0.7 mA
+    up = np.arange(0, 10001) * 1e-6
+    seq = np.concatenate([up, up[::-1][1:], -up[1:], -up[::-1][1:]])  # 0 -> 10 -> 0 -> -10 -> 0 mA
+    seq = np.concatenate([seq, seq[1:]])  # two cycles: the second one is the steady loop
+    out = _drive(seq, h, rho, t)
+    k_top = 40000 + 10000  # the top of the second cycle (10 mA; a cycle is 40000 samples), then the current falls
+    assert seq[k_top] == pytest.approx(10e-3)
+    # ascending branch: i_eff = i − h/2 exactly
+    assert out[k_top] == pytest.approx(seq[k_top] - h / 2, abs=1e-15)
+    fall = out[k_top:k_top + 1500] - out[k_top]
+    di = seq[k_top] - seq[k_top:k_top + 1500]  # the reversal so far [A]
+    dead = di < t - 1e-12
+    assert np.all(fall[dead] == 0.0)  # a true dead band of the threshold's width
+    mid = (di > t + 1e-12) & (di < W - 1e-12)
+    assert np.allclose(fall[mid], -rho * (di[mid] - t), atol=1e-15)  # slope rho
+    late = di > W + 1e-12
+    assert np.allclose(fall[late], -(rho * (W - t) + (di[late] - W)), atol=1e-15)  # slope 1
+    # descending branch far from the reversal: i_eff = i + h/2 (loop width h)
+    k = k_top + 5000
+    assert out[k] == pytest.approx(seq[k] + h / 2, abs=1e-15)
+
+
+def test_threshold_zero_is_the_torque_motor_operator_bit_for_bit():
+    rng = np.random.default_rng(3)
+    seq = np.cumsum(rng.standard_normal(5000)) * 1e-5
+    o_w = o = seq[0]
+    o_t = seq[0]
+    for i in seq:
+        a, o = vlv.hysteretic_current(i, o, 0.3e-3, 0.5)
+        b, o_t, o_w = vlv.threshold_hysteretic_current(i, o_t, o_w, 0.3e-3, 0.5, 0.0)
+        assert a == b and o == o_w
+
+
+def test_catalog_valve_takes_its_own_hysteresis_keys_not_the_torque_motor_ones():
+    """valve.model = "catalog" packs valve.catalog.hysteresis/threshold (fractions of the rated
+    current) with rho = 1/2; the torque-motor hysteresis (default 2 %) no longer reaches it."""
+    doc = tomllib.loads((ROOT / "cases" / "catalog-symmetric.toml").read_text())
+    doc["valve"].setdefault("torque_motor", {})["hysteresis"] = 0.05
+    p = Plant.from_case(resolve(doc, "cat")).p
+    assert p[PARAM_NAMES.index("hyst_w")] == 0.0 and p[PARAM_NAMES.index("hyst_thr")] == 0.0
+    doc["valve"]["catalog"]["hysteresis"] = "2 %"
+    doc["valve"]["catalog"]["threshold"] = "0.5 %"
+    p = Plant.from_case(resolve(doc, "cat")).p
+    I_n = 15e-3
+    assert p[PARAM_NAMES.index("hyst_w")] == pytest.approx(0.02 * I_n, rel=1e-12)
+    assert p[PARAM_NAMES.index("hyst_thr")] == pytest.approx(0.005 * I_n, rel=1e-12)
+    assert p[PARAM_NAMES.index("hyst_rev")] == vlv.CATALOG_HYSTERESIS_REVERSIBLE == 0.5
+    # a two-stage valve keeps the torque-motor keys and has no threshold play
+    paper = load_case(ROOT / "cases" / "paper-14mpa.toml")
+    pp = Plant.from_case(paper).p
+    assert pp[PARAM_NAMES.index("hyst_w")] == pytest.approx(paper.valve.torque_motor.hysteresis * paper.valve.rated_current)
+    assert pp[PARAM_NAMES.index("hyst_thr")] == 0.0
+
+
+# --- load sense (docs/model.md, load sense) ------------------------------------------------------
+def _symmetric(sense: str):
+    import tomllib
+
+    from shakecli.case import resolve
+
+    doc = tomllib.loads((ROOT / "cases" / "catalog-symmetric.toml").read_text())
+    doc["operating"]["load_sense"] = sense
+    doc["operating"]["load_pressure"] = "7 MPa"
+    return resolve(doc, "sym.toml", base_dir=ROOT / "cases")
+
+
+def test_opposing_load_on_a_symmetric_cylinder_is_the_same_extending_and_retracting():
+    """A load opposing the motion in each direction on a symmetric cylinder: the retract
+    linearisation mirrors the extend one, so |G_y| and the hydraulic mode agree to rounding;
+    the static extension-resisting load does not (it aids retraction)."""
+    import control
+
+    f = 2 * math.pi * np.logspace(0, 2.5, 200)
+    for sense, same in (("opposing", True), ("extension", False)):
+        plant = Plant.from_case(_symmetric(sense))
+        G = [np.abs(control.frequency_response(plant.for_direction(d).linearize(d)[OUTPUT_NAMES.index("y"), 0], f).complex)
+             for d in (1, -1)]
+        rel = float(np.max(np.abs(G[0] - G[1]) / G[0]))
+        if same:
+            assert rel < 1e-6, rel
+        else:
+            assert rel > 0.05, rel
+
+
+def test_opposing_load_force_per_direction():
+    """A_1 p_L extending, -A_2 p_L retracting (the load pressure across the driving area), and
+    the static A_1 p_L for the undirected sine runs; "extension" always A_1 p_L."""
+    case = load_case(PAPER)
+    A1, n, pL = case.cylinder.piston_area, case.cylinder.area_ratio, case.operating.load_pressure
+    ext = Plant.from_case(case)
+    assert [ext.load_force_of(d) for d in (1, -1, 0)] == pytest.approx([A1 * pL] * 3)
+    import dataclasses
+
+    opp = Plant.from_case(dataclasses.replace(case, operating=dataclasses.replace(case.operating, load_sense="opposing")))
+    assert [opp.load_force_of(d) for d in (1, -1, 0)] == pytest.approx([A1 * pL, -n * A1 * pL, A1 * pL])
+    op = opp.for_direction(-1).operating_point(-1)
+    # retracting against the load: A_2 p_2 - A_1 p_1 = A_2 p_L (+ friction), so p_2 - p_1/n ~ p_L
+    assert op.p_2 - op.p_1 / n == pytest.approx(pL, rel=0.02)
+
+
+def test_opposing_load_on_a_vertical_table_keeps_the_weight_down():
+    """Vertical + opposing: the weight resists extension in both views; only the process load
+    p_L,extra reverses: extend W + A_1 p, retract W - A_2 p."""
+    import dataclasses
+
+    from shakecli.model import load as ld
+
+    case = load_case(PAPER)
+    case = dataclasses.replace(case, operating=dataclasses.replace(case.operating, load_sense="opposing",
+                                                                   load_pressure=2e6),
+                               table=dataclasses.replace(case.table, orientation="vertical"))
+    W = ld.weight(case)
+    A1, n = case.cylinder.piston_area, case.cylinder.area_ratio
+    pl = Plant.from_case(case)
+    assert pl.load_force_of(1) == pytest.approx(W + A1 * 2e6)
+    assert pl.load_force_of(-1) == pytest.approx(W - n * A1 * 2e6)

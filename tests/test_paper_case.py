@@ -1,18 +1,22 @@
-"""The paper case reproduces the paper's phenomena, computed (issue 4; MODEL.md §7, §8).
+"""The two shipped readings of the paper case (docs/model.md, "The paper case").
 
-The calibration is in the case file and marked `calibrated` there (controller.kp, the sin(t)
-amplitude); these tests pin what it gives. Paper: resonance 40–50 Hz; peak gain reduction
-39.5 dB extending / 40.4 dB retracting; overshoot reduced; THD 12–13 % → 2–2.5 % (sin t) and
-14–15 % → 2.5–3 % (sin 2πt).
+``cases/paper-14mpa.toml``: a stable, lightly damped no-notch loop in both directions with the
+vibration on (the paper's mechanism). ``cases/paper-limit-cycle.toml``: the gain above the
+no-notch critical gain, no vibration. The calibration is in the case files and marked
+``calibrated`` there; these tests pin what it gives, row by row, against the paper (resonance
+40–50 Hz; peak gain reduction 39.5 / 40.4 dB; THD 12–13 % → 2–2.5 % (sin t) and 14–15 % →
+2.5–3 % (sin 2πt)), including the rows that the measured map shows this model cannot reach.
 """
 from __future__ import annotations
 
-import json
+import math
 
 import pytest
 
+from shakecli import analyses
 from shakecli.case import load_case
 from shakecli.cli_common import dumps
+from shakecli.model.plant import Plant
 from shakecli.run import run_case
 
 from conftest import CASES
@@ -25,48 +29,83 @@ def paper():
     return case, res, res.to_json()
 
 
-def test_resonance_in_paper_band(paper):
+@pytest.fixture(scope="module")
+def limit_cycle():
+    case = load_case(CASES / "paper-limit-cycle.toml")
+    res = run_case(case)
+    return case, res, res.to_json()
+
+
+def rows(doc):
+    return {r["quantity"]: r for r in doc["reference"]}
+
+
+def test_paper_case_no_notch_loop_stable_both_directions_and_vibration_on(paper):
+    case, _, doc = paper
+    assert case.environment, "the vibration environment is on"
+    for d, sign in (("extend", 1), ("retract", -1)):
+        lin = Plant.from_case(case).for_direction(sign).linearize(sign)
+        assert analyses.linear_loop(case, lin, None).stable, d
+        assert doc["frequency"][d]["off"]["peak_reduction_db"] == 0.0
+    assert not any("without notch is unstable" in w for w in doc["warnings"])
+    # lightly damped retracting: a closed-loop resonance within the paper's band
+    assert 40.0 <= doc["frequency"]["retract"]["off"]["resonance_hz"] <= 50.0
+
+
+def test_paper_case_reproduction_rows(paper):
     _, _, doc = paper
-    for d in ("extend", "retract"):
-        assert 40.0 <= doc["derived"][f"hydraulic_frequency_hz_{d}"] <= 50.0
-        assert 40.0 <= doc["frequency"][d]["off"]["resonance_hz"] <= 50.0
+    r = rows(doc)
+    # reached: within 10 % (a range: inside or within 10 % of the nearer edge)
+    for q in ("Null flow-pressure coefficient K_c [m^5/(N s)]", "Hydraulic stiffness K_h extending [N/m]",
+              "Peak gain reduction retracting [dB]", "THD of sin(t) without notch [%]",
+              "THD of sin(2 pi t) without notch [%]"):
+        assert abs(r[q]["difference"]) <= 0.10, (q, r[q])
+    # not reached, as the measured map in docs/model.md shows: at a gain stable retracting the
+    # extend loop is well damped (its attenuation 33 dB, -16 %), and the notch removes only
+    # about 15 % of the vibration THD (the paper: about 80 %)
+    assert -0.25 < r["Peak gain reduction extending [dB]"]["difference"] < -0.10
+    for q in ("THD of sin(t) with the adaptive notch [%]", "THD of sin(2 pi t) with the adaptive notch [%]"):
+        assert r[q]["difference"] > 1.0
+    for name in ("sin_t", "sin_2pi_t"):
+        s = doc["sine"][name]
+        assert s["adaptive"]["thd_percent"] < s["off"]["thd_percent"]  # the notch does help, a little
+    # K_h retract: the paper's own contradiction, reported not fitted
+    assert r["Hydraulic stiffness K_h retracting [N/m]"]["difference"] > 1.0
+    # the model's own stiffness is reported beside the paper formula: sqrt(K/m) = 43.76 Hz
+    kh = doc["derived"]["kh_model_extend"]
+    assert math.sqrt(kh / 400.0) / (2 * math.pi) == pytest.approx(43.76, abs=0.02)
+    assert doc["derived"]["kh_model_retract"] == pytest.approx(3.02e7, rel=0.01)
 
 
-def test_adaptive_notch_attenuates_resonance_35db(paper):
+def test_paper_case_fails_the_paper_acceptance_honestly(paper):
     _, _, doc = paper
-    for d in ("extend", "retract"):
-        f = doc["frequency"][d]
-        assert f["adaptive"]["attenuation_at_resonance_db"] >= 35.0
-        assert f["off"]["attenuation_at_resonance_db"] == 0.0
-        # the adaptive notch sits where the time-domain adaptation converged, inside the band
-        assert 40.0 <= f["adaptive"]["notch_frequency_hz"] <= 50.0
+    crit = {c["name"]: c for c in doc["criteria"]}
+    assert not crit["thd_max[sin_t.adaptive]"]["passed"]
+    assert crit["attenuation_min[retract.adaptive]"]["passed"]
+    assert crit["attenuation_min[extend.adaptive]"]["passed"]
+    assert doc["passed"] is False
 
 
-def test_notch_reduces_step_overshoot(paper):
-    _, _, doc = paper
-    for d in ("extend", "retract"):
-        s = doc["step"][d]
-        assert s["adaptive"]["overshoot_percent"] < 0.5 * s["off"]["overshoot_percent"]
-        assert s["fixed"]["overshoot_percent"] < 0.5 * s["off"]["overshoot_percent"]
-
-
-def test_sine_thd_without_and_with_notch(paper):
-    _, _, doc = paper
+def test_limit_cycle_case(limit_cycle):
+    _, _, doc = limit_cycle
+    assert any("without notch is unstable" in w for w in doc["warnings"])
+    r = rows(doc)
+    assert r["Peak gain reduction extending [dB]"]["shakecli"] is None
+    assert r["Peak gain reduction retracting [dB]"]["shakecli"] is None
     for name in ("sin_t", "sin_2pi_t"):
         s = doc["sine"][name]
         assert s["off"]["thd_percent"] >= 10.0, name
         assert s["adaptive"]["thd_percent"] <= 3.0, name
         assert s["adaptive"]["amplitude_ratio"] == pytest.approx(1.0, abs=0.1)
-
-
-def test_unstable_no_notch_loop_is_said_and_criteria_pass(paper):
-    _, res, doc = paper
-    assert any("without notch is unstable" in w for w in doc["warnings"])
-    assert any(w.startswith("calibrated parameter controller.kp") for w in doc["warnings"])
-    assert doc["passed"] is True and all(c["passed"] for c in doc["criteria"])
-    ref = {r["quantity"]: r for r in doc["reference"]}
-    kh_r = [r for q, r in ref.items() if "K_h retracting" in q][0]
-    assert kh_r["difference"] > 1.0  # the paper's 3e7 does not follow from its formula: reported, not fitted
+    crit = {c["name"]: c for c in doc["criteria"]}
+    for d in ("extend", "retract"):
+        assert not crit[f"attenuation_min[{d}.adaptive]"]["passed"]
+        # the notch's own depth on L at the plant resonance: 44.00 dB extending, on the exact path
+        assert crit[f"loop_notch_depth_min[{d}.adaptive]"]["passed"]
+    assert doc["frequency"]["extend"]["adaptive"]["loop_notch_depth_db"] == pytest.approx(44.0, abs=0.05)
+    for d in ("extend", "retract"):
+        s = doc["step"][d]
+        assert s["adaptive"]["overshoot_percent"] < 0.5 * s["off"]["overshoot_percent"]
 
 
 def test_results_json_is_deterministic(paper):

@@ -37,7 +37,7 @@ HEADINGS = ["Parameters", "Frequency response", "Step response", "Sine response"
             "Acceptance criteria", "Warnings"]
 TABLES = ["parameters", "derived", "frequency", "step", "sine", "reference", "criteria", "envelope"]
 FIGURES = ["fig-bode-extend", "fig-bode-retract", "fig-paths", "fig-sensitivity", "fig-step-extend",
-           "fig-step-retract", "fig-sine-sin-5hz", "fig-notch", "fig-envelope"]
+           "fig-step-retract", "fig-sine-sin-half-hz", "fig-notch", "fig-envelope"]
 
 
 @pytest.fixture(scope="module")
@@ -177,9 +177,9 @@ def test_step_sine_reference_and_criteria_tables(doc, res):
     ids = by_id(doc)
     assert len(_body_rows(ids["table-step"])) == 6
     sine = _body_rows(ids["table-sine"])
-    assert [text_of(r.find("td")) for r in sine] == ["sin_5hz"] * 3
+    assert [text_of(r.find("td")) for r in sine] == ["sin_half_hz"] * 3
     thd = [text_of(r.findall("td")[2]) for r in sine]
-    assert thd == [render.fmt(res.sine["sin_5hz"][m].thd_percent) for m in ("off", "fixed", "adaptive")]
+    assert thd == [render.fmt(res.sine["sin_half_hz"][m].thd_percent) for m in ("off", "fixed", "adaptive")]
     ref = _body_rows(ids["table-reference"])
     assert len(ref) == len(res.reference) > 0
     for r, rr in zip(ref, res.reference):
@@ -321,8 +321,8 @@ def test_svg_is_deterministic_and_valid(doc, res):
         root = ET.fromstring(svg.encode())
         assert root.tag.endswith("svg")
         assert "<dc:date>" not in svg
-    a = P.sine_figure(res, "sin_5hz")
-    b = P.sine_figure(res, "sin_5hz")
+    a = P.sine_figure(res, "sin_half_hz")
+    b = P.sine_figure(res, "sin_half_hz")
     assert a.uri == b.uri
 
 
@@ -358,7 +358,7 @@ def test_a_200k_sample_trace_gives_a_small_svg(res):
     ref = 1e-3 * np.sin(2 * np.pi * 1.0 * t)
     rng = np.random.default_rng(0)
     y = ref + 2e-4 * np.sin(2 * np.pi * 43 * t) + 1e-6 * rng.standard_normal(n)
-    fig = res.sine["sin_5hz"]["off"]
+    fig = res.sine["sin_half_hz"]["off"]
     big = dataclasses.replace(
         res, traces=[Trace("sine", "long", m, t, ref, y, np.zeros(n), np.zeros(n), np.full(n, 43.0)) for m in ("off", "fixed", "adaptive")],
         sine={"long": {m: dataclasses.replace(fig, fundamental_hz=1.0) for m in ("off", "fixed", "adaptive")}})

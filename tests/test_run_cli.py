@@ -1,7 +1,7 @@
 """`shakecli run` at the typer edge (CliRunner against shakecli.cli.app): every exit code, the
 folder layout, JUnit XML, the index page of several cases, and atomic writes.
 
-The cases are the paper case cut down (80 frequency points, 0.3 s steps, one 5 Hz sine of two
+The cases are the paper case cut down (80 frequency points, 0.3 s steps, one 0.5 Hz sine of two
 cycles), so one run takes about a second of simulation; PDFs are made only where a test needs one.
 """
 from __future__ import annotations
@@ -37,9 +37,9 @@ amplitude = "1 mm"
 duration = "0.3 s"
 
 [[tests.sine]]
-name = "sin_5hz"
+name = "sin_half_hz"
 amplitude = "1 mm"
-frequency = "5 Hz"
+frequency = "0.5 Hz"
 cycles = 2
 settle_cycles = 1
 
@@ -106,7 +106,7 @@ def test_exit_1_impossible_criterion_and_junit(tmp_path):
     doc = json.loads((out / "strict" / "results.json").read_text())
     assert doc["passed"] is False
     failed = {c["name"] for c in doc["criteria"] if not c["passed"]}
-    assert failed == {"thd_max[sin_5hz.adaptive]"}
+    assert failed == {"thd_max[sin_half_hz.adaptive]"}
 
     root = ET.parse(junit).getroot()
     assert root.tag == "testsuites"
@@ -316,3 +316,158 @@ def test_allowed_divergence_is_reported_but_does_not_exit_3(tmp_path):
     doc = json.loads((out / "wild_ok" / "results.json").read_text())
     sim = [w for w in doc["warnings"] if "the simulation" in w]
     assert len(sim) == 9 and all(w.startswith("(allowed by tests.allow_divergence)") for w in sim)
+
+
+# ----------------------------------------------------------------------------------------------
+# step figures against the command (issue 10)
+# ----------------------------------------------------------------------------------------------
+#: A catalog valve on a symmetric cylinder holding a static load (p_L = 1.96 MPa) under P control,
+#: with a fixed notch at 65 Hz (unity DC gain): the case of issue 10 item 4, steps only.
+STATIC_LOAD_CASE = """
+schema = 1
+[case]
+name = "static-load-notch"
+[operating]
+supply_pressure = "28 MPa"
+return_pressure = "0.3 MPa"
+load_pressure = "1.96 MPa"
+[fluid]
+density = "870 kg/m^3"
+bulk_modulus = "1.0 GPa"
+viscosity = "0.040 Pa*s"
+[valve]
+model = "catalog"
+rated_current = "15 mA"
+max_spool_stroke = "0.5 mm"
+[valve.catalog]
+rated_flow = "63 L/min"
+rated_pressure_drop = "7 MPa"
+natural_frequency = "120 Hz"
+damping_ratio = 0.7
+{catalog}
+[cylinder]
+piston_area = "2.1e-3 m^2"
+area_ratio = 1.0
+internal_leakage = "2e-13 m^5/(N*s)"
+chamber_volume_1 = "2.5e-4 m^3"
+chamber_volume_2 = "2.5e-4 m^3"
+volume_extend = "5e-4 m^3"
+stroke = "100 mm"
+[load]
+mass = "420 kg"
+viscous_damping = "1000 N*s/m"
+coulomb_friction = "100 N"
+[controller]
+kp = "0.3 A/m"
+current_limit = "15 mA"
+[notch]
+initial_frequency = "65 Hz"
+[tests.frequency]
+points = 60
+[tests.step]
+amplitude = "1 mm"
+duration = "0.8 s"
+[criteria]
+steady_state_error_max = "0.05 mm"
+"""
+
+
+def _static_load_case(tmp_path, stem="static", catalog=""):
+    p = tmp_path / f"{stem}.toml"
+    p.write_text(STATIC_LOAD_CASE.replace("{catalog}", catalog))
+    return p
+
+
+def test_fixed_notch_step_has_the_no_notch_steady_state_error_under_a_static_load(tmp_path):
+    """Issue 10 item 4. The null-bias trim that holds the load is added after the notch (its
+    states start at the zero-input steady state) and the delay line and the hysteresis play
+    start at the bias, so a unity-DC-gain notch cannot change where a P loop settles. The
+    1.2e-4 m error seen before came from the torque motor's 2 % hysteresis that the catalog
+    valve silently inherited: with P control a play on the current lets the loop stop anywhere
+    in ±h I_n/(2 kp) (±0.5 mm here), and the notch's transient left it 0.12 mm off. With the
+    catalog valve's own hysteresis (default 0) both settle on the command to about 1e-9 m."""
+    case = _static_load_case(tmp_path)
+    out = tmp_path / "out"
+    r = run(case, "--out", out, "--format", "json")
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads((out / "static" / "results.json").read_text())
+    for d, cmd in (("extend", 1e-3), ("retract", -1e-3)):
+        off, fixed = doc["step"][d]["off"], doc["step"][d]["fixed"]
+        print(f"\n{d}: steady-state error off {off['steady_state_error']:.3e} m, fixed {fixed['steady_state_error']:.3e} m")
+        assert abs(off["steady_state_error"]) < 1e-8  # 1e-5 of the command after 0.8 s
+        assert fixed["steady_state_error"] == pytest.approx(off["steady_state_error"], abs=1e-8)  # was 1.2e-4 apart
+        for m in ("off", "fixed", "adaptive"):
+            s = doc["step"][d][m]
+            assert s["final_value"] == pytest.approx(cmd, abs=1e-8)
+            assert s["steady_state_error"] == pytest.approx(cmd - s["final_value"], abs=1e-15)  # command − measured
+            assert s["settling_time_s"] is not None
+    assert all(c["passed"] for c in doc["criteria"] if c["name"].startswith("steady_state_error_max"))
+
+
+def test_a_step_that_settles_off_its_command_shows_it_and_fails_steady_state_error_max(tmp_path):
+    """A catalog valve with 2 % hysteresis and a 1 % threshold (a dead band of 0.15 mA): the P
+    loop (0.3 A/m) comes down its descending branch and stops where the effective current holds
+    the load, h I_n/2 = 0.15 mA below the null current: 0.5 mm past the 1 mm command. The figures
+    refer to the command (MATLAB stepinfo with yfinal = 1 mm): overshoot 50 %, no settling time,
+    steady-state error −0.5 mm; steady_state_error_max = 0.05 mm fails (exit 1)."""
+    case = _static_load_case(tmp_path, "offset", 'hysteresis = "2 %"\nthreshold = "1 %"')
+    out = tmp_path / "out"
+    r = run(case, "--out", out, "--format", "json")
+    assert r.exit_code == 1, r.stderr
+    doc = json.loads((out / "offset" / "results.json").read_text())
+    h_band = 0.02 * 15e-3 / 2 / 0.3  # h I_n / (2 kp) = 0.5 mm
+    for d, cmd in (("extend", 1e-3), ("retract", -1e-3)):
+        s = doc["step"][d]["adaptive"]
+        print(f"\n{d}: final {s['final_value']:.6e} m, error {s['steady_state_error']:.4e} m, "
+              f"overshoot {s['overshoot_percent']:.3f} %, settling {s['settling_time_s']}")
+        assert s["final_value"] == pytest.approx(cmd * (1 + h_band / 1e-3), rel=2e-3)  # 1.5 mm
+        assert s["steady_state_error"] == pytest.approx(cmd - s["final_value"], abs=1e-15)
+        assert s["steady_state_error"] == pytest.approx(-cmd * h_band / 1e-3, rel=2e-3)  # -0.5 mm
+        assert s["overshoot_percent"] >= 100 * h_band / 1e-3 * (1 - 2e-3)  # ~50 % of the command
+        assert s["settling_time_s"] is None  # never inside ±2 % of the command
+        assert any(w.startswith(f"step.{d}.adaptive.settling_time_s: null") and "against the" in w
+                   for w in doc["warnings"])
+    crit = {c["name"]: c for c in doc["criteria"]}
+    for d in ("extend", "retract"):
+        c = crit[f"steady_state_error_max[{d}.adaptive]"]
+        assert c["passed"] is False and c["limit"] == pytest.approx(5e-5)
+        assert abs(c["value"]) == pytest.approx(h_band, rel=2e-3)
+
+
+def test_step_peak_time_from_run_equals_analyze_on_the_same_trace(tmp_path):
+    """Issue 10 item 3: results.json's peak_time_s counts from the step (metrics.step_metrics
+    with step_time = the pre-roll), not 0.05 s early; `shakecli analyze --kind step` on the run's
+    own trace (time, y, reference) gives the same peak time, overshoot, settling time, error and
+    final value."""
+    import numpy as np
+
+    from shakecli.analyses import PREROLL_S
+    from shakecli.case import load_case
+    from shakecli.run import run_case
+
+    path = write_case(tmp_path, "peak")
+    res = run_case(load_case(path))
+    doc = res.to_json()
+    n_checked = 0
+    for tr in res.traces:
+        if tr.kind != "step":
+            continue
+        fig = doc["step"][tr.name][tr.mode]
+        # the trace's time is the end of each controller period; the command at sample k acts
+        # from k Ts on, so the step is at PREROLL_S
+        csv = tmp_path / f"{tr.name}-{tr.mode}.csv"
+        np.savetxt(csv, np.column_stack([tr.t, tr.y, tr.ref]), delimiter=",", header="t,y,ref", comments="",
+                   fmt="%.17g")
+        r = runner.invoke(app, ["analyze", str(csv), "--kind", "step", "--initial", "0", "--reference-column", "ref",
+                                "--step-time", repr(PREROLL_S), "--json"])
+        assert r.exit_code == 0, r.stderr
+        out = json.loads(r.stdout)
+        for key in ("peak_time_s", "overshoot_percent", "rise_time_s", "settling_time_s", "steady_state_error",
+                    "final_value"):
+            if fig[key] is None:
+                assert out[key] is None, key
+            else:
+                assert out[key] == pytest.approx(fig[key], rel=1e-9, abs=1e-15), (tr.name, tr.mode, key)
+        assert 0 < fig["peak_time_s"] <= 0.3 + 1e-12  # within the 0.3 s run after the step
+        n_checked += 1
+    assert n_checked == 6

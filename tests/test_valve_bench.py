@@ -39,7 +39,7 @@ from conftest import CASES
 runner = CliRunner()
 
 
-def _doc(name="paper-14mpa.toml", **over):
+def _doc(name="paper-limit-cycle.toml", **over):
     doc = tomllib.loads((CASES / name).read_text())
     doc.setdefault("tests", {}).setdefault("valve", {})
     for key, val in over.items():
@@ -54,7 +54,7 @@ def _doc(name="paper-14mpa.toml", **over):
     return doc
 
 
-def case_with(name="paper-14mpa.toml", **over):
+def case_with(name="paper-limit-cycle.toml", **over):
     return resolve(_doc(name, **over), f"<{name}>")
 
 
@@ -157,17 +157,44 @@ def test_typical_defaults_give_datasheet_figures():
 def test_catalog_valve_rated_flow_is_the_datasheet_value():
     """cases/catalog-symmetric.toml: 63 L/min at rated current and 7 MPa. The bench runs at
     21 − 0.3 MPa and converts by the square-root law. Without hysteresis the loop tip is the
-    datasheet flow (within 1 %, measured far closer); with the default 2 % the tip of the ascending
-    branch sits half the loop width below the hysteresis-free curve, as on a real bench."""
+    datasheet flow (within 1 %, measured far closer); with 2 % hysteresis the tip of the ascending
+    branch sits half the loop width below the hysteresis-free curve, as on a real bench.
+
+    Issue 10: the catalog valve has its own hysteresis (``valve.catalog.hysteresis``, default 0);
+    it no longer inherits the torque motor's 2 % default, which cost it 1 % of its rated flow."""
     q_n = 63e-3 / 60
-    f0 = vb.run_bench(case_with("catalog-symmetric.toml", **{"valve.torque_motor.hysteresis": 0.0}),
+    f0 = vb.run_bench(case_with("catalog-symmetric.toml"), items=("flow",)).figures
+    f_tm = vb.run_bench(case_with("catalog-symmetric.toml", **{"valve.torque_motor.hysteresis": 0.05}),
+                        items=("flow",)).figures
+    assert f_tm["rated_flow"] == f0["rated_flow"]  # the torque-motor key does not reach a catalog valve
+    fh = vb.run_bench(case_with("catalog-symmetric.toml", **{"valve.catalog.hysteresis": 0.02}),
                       items=("flow",)).figures
-    fh = vb.run_bench(case_with("catalog-symmetric.toml"), items=("flow",)).figures
     print(f"\ncatalog rated flow {f0['rated_flow'] * 6e4:.4f} L/min ({(f0['rated_flow'] / q_n - 1) * 100:+.4f} %); "
           f"with 2 % hysteresis {fh['rated_flow'] * 6e4:.4f} L/min ({(fh['rated_flow'] / q_n - 1) * 100:+.3f} %)")
     assert f0["rated_flow"] == pytest.approx(q_n, rel=0.01)
     assert f0["rated_flow"] == pytest.approx(q_n, rel=1e-3)
     assert fh["rated_flow"] == pytest.approx(q_n * (1 - 0.02 / 2), rel=1e-3)
+
+
+@pytest.mark.parametrize("thr", [0.0, 0.005, 0.02])
+def test_catalog_hysteresis_and_threshold_are_the_datasheet_figures(thr):
+    """The catalog valve's two-play operator (issue 10), ``i_eff = (P_t(i) + P_W(i))/2`` with
+    ``W = 2h − t``: the bench measures a loop ``h`` wide (plus the valve's own lag, the
+    hysteresis-free figure) and a threshold of ``t`` (the dead band) plus the reversal the
+    detection needs on the slope-1/2 branch, ``eps (1/rho − 1)`` with rho = 1/2, plus the
+    hysteresis-free threshold; ``t = h`` is a pure play (threshold = hysteresis)."""
+    h = 0.02
+    base = vb.run_bench(case_with("catalog-symmetric.toml"), items=("flow", "threshold")).figures
+    case = case_with("catalog-symmetric.toml", **{"valve.catalog.hysteresis": h, "valve.catalog.threshold": thr})
+    f = vb.run_bench(case, items=("flow", "threshold")).figures
+    eps = case.tests.valve.threshold_detection
+    print(f"\ncatalog h = 2 %, t = {100 * thr:g} %: hysteresis {f['hysteresis_percent']:.4f} %, "
+          f"threshold {f['threshold_percent']:.4f} % (without: {base['hysteresis_percent']:.4f} %, "
+          f"{base['threshold_percent']:.4f} %)")
+    assert base["hysteresis_percent"] < 0.05 and base["threshold_percent"] < 0.01
+    assert f["hysteresis_percent"] == pytest.approx(100 * h + base["hysteresis_percent"], abs=2e-3)
+    expect = 100 * thr + (100 * eps * (1 / 0.5 - 1) if thr < h else 0.0) + base["threshold_percent"]
+    assert f["threshold_percent"] == pytest.approx(expect, abs=2e-3)
 
 
 def test_pressure_gain_is_the_orifice_law_inverted():
@@ -410,7 +437,7 @@ def _toml(doc) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _case_file(tmp_path, name="paper-14mpa.toml", **over):
+def _case_file(tmp_path, name="paper-limit-cycle.toml", **over):
     path = tmp_path / f"case-{len(list(tmp_path.glob('case-*.toml')))}.toml"
     doc = _doc(name, **over)
     path.write_text(_toml(doc))
@@ -419,7 +446,9 @@ def _case_file(tmp_path, name="paper-14mpa.toml", **over):
 
 
 def test_cli_valve_json_and_out(tmp_path):
-    path = _case_file(tmp_path, "catalog-symmetric.toml", **{"tests.valve.items": ["flow", "step"]})
+    # the catalog valve's own 2 % hysteresis (issue 10; it used to inherit the torque motor's default)
+    path = _case_file(tmp_path, "catalog-symmetric.toml", **{"tests.valve.items": ["flow", "step"],
+                                                             "valve.catalog.hysteresis": 0.02})
     r = runner.invoke(app, ["valve", str(path), "--json", "--out", str(tmp_path / "out")])
     assert r.exit_code == 0, r.output
     doc = json.loads(r.stdout)

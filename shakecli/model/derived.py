@@ -3,14 +3,19 @@ on the case (MODEL.md §3), and the hydraulic mode of the linearised plant in ea
 from __future__ import annotations
 
 from shakecli.model import cylinder as cyl
-from shakecli.model.plant import Plant, hydraulic_mode
+from shakecli.model.plant import S_Y, Plant, hydraulic_mode
 
 
 def derived_quantities(case, plant: Plant | None = None) -> dict[str, float]:
-    """Closed forms (``kc`` … ``kh_retract``) and linearised-plant mode (``hydraulic_*``).
+    """Closed forms (``kc`` … ``kh_retract``), linearised-plant mode (``hydraulic_*``) and the
+    model's static load pressure ``load_pressure_effective = F_ext / A_1`` [Pa] (on a vertical
+    table the weight's share included, :mod:`shakecli.model.load`).
 
-    ``kh_retract`` uses the paper's own formula ``4 β_e A_1² / V_e`` with the retract volume;
-    whether it matches the paper's printed 3e7 N/m is for the reproduction table to show.
+    ``kh_extend`` / ``kh_retract`` are the paper's closed form ``4 β_e A_1² / V_e`` (its
+    symmetric-cylinder formula) with each direction's ``V_e``; whether the retract one matches
+    the paper's printed 3e7 N/m is for the reproduction table to show. ``kh_model_*`` is the
+    stiffness the model actually has at that direction's operating point,
+    ``β_e (A_1²/V_1 + A_2²/V_2)``, the one its hydraulic frequency comes from.
     """
     cy, fl = case.cylinder, case.fluid
     n = cy.area_ratio
@@ -28,7 +33,18 @@ def derived_quantities(case, plant: Plant | None = None) -> dict[str, float]:
     }
     plant = plant or Plant.from_case(case)
     for d, name in ((1, "extend"), (-1, "retract")):
-        f_h, z_h = hydraulic_mode(plant.linearize(d))
+        pd = plant.for_direction(d)  # the direction's static load (operating.load_sense)
+        op = pd.operating_point(d)
+        f_h, z_h = hydraulic_mode(pd.linearize(d, op=op))
         out[f"hydraulic_frequency_hz_{name}"] = f_h
         out[f"hydraulic_damping_{name}"] = z_h
+        # the stiffness the model has at that operating point, beta_e (A_1^2/V_1 + A_2^2/V_2),
+        # the one its hydraulic frequency comes from (kh_* above is the paper's closed form)
+        y = float(op.x[S_Y])
+        out[f"kh_model_{name}"] = cyl.kh_general(fl.bulk_modulus, cy.piston_area, n * cy.piston_area,
+                                                 cy.chamber_volume_1 + cy.piston_area * y,
+                                                 cy.chamber_volume_2 - n * cy.piston_area * y)
+    # the model's static load pressure F_ext / A_1 [Pa]: operating.load_pressure, plus the
+    # weight (m_t + m_payload) g / A_1 on a vertical table (shakecli.model.load)
+    out["load_pressure_effective"] = plant.param("F_ext") / plant.param("A_1")
     return out

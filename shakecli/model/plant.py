@@ -20,7 +20,9 @@ idx   symbol    meaning
 
 Inputs: coil current ``i`` [A] and the environmental body acceleration ``a_env`` [m/s²]. The
 valve body sees ``a_b = κ y'' + a_env`` (MODEL.md §4); its spool-axis and armature-normal
-projections are ``c_s a_b`` and ``c_a a_b``. The static external force is ``F_ext = A_1 p_L``.
+projections are ``c_s a_b`` and ``c_a a_b``. The external load is ``F_ext = A_1 p_L`` resisting
+extension; with ``operating.load_sense = "opposing"`` the retract analyses use
+``F_ext = −A_2 p_L`` instead (:meth:`Plant.for_direction`).
 
 Spool–sleeve dry friction (:func:`shakecli.model.valve.spool_friction`, parameters ``F_cv``,
 ``F_sv``, ``v_sv``, ``v_epsv``) is part of :func:`plant_rhs`, smoothed and complex-safe. The
@@ -38,6 +40,7 @@ import numpy as np
 from shakecli._jit import njit
 from shakecli.errors import SimulationError
 from shakecli.model import cylinder as cyl
+from shakecli.model import load as ld
 from shakecli.model import valve as vlv
 
 N_STATES = 9
@@ -63,6 +66,10 @@ PARAM_NAMES = (
     "kappa", "c_s", "c_a",
     # appended (issue 6): spool-sleeve friction, nozzle-area mismatch, torque-motor hysteresis
     "F_cv", "F_sv", "v_sv", "v_epsv", "dA_N", "hyst_w", "hyst_rev",
+    "hyst_thr",  # issue 10: threshold (dead band) of the catalog valve's hysteresis [A]
+    # load sense: 0 a static force F_ext resisting extension; 1 a load opposing each direction's
+    # motion (F_ext = A_1 p_L extending, -F_ret = -A_2 p_L retracting; Plant.for_direction)
+    "load_sense", "F_ret",
 )
 N_PARAMS = len(PARAM_NAMES)
 P_MODEL = 0
@@ -70,7 +77,9 @@ P_MODEL = 0
  P_M_V, P_A_V, P_B_V, P_K_F, P_B_F0, P_K_F0, P_W, P_C_D, P_K_C, P_X_VMAX, P_DP_LAM, P_OMEGA_V,
  P_ZETA_V, P_K_I, P_S_A, P_P_S, P_P_T, P_RHO, P_BETA_E, P_A_1, P_A_2, P_C_IP, P_C_EP, P_V_10, P_V_20,
  P_V_MIN, P_M_T, P_B_P, P_K, P_F_C, P_F_S, P_V_S, P_V_EPS, P_F_EXT, P_KAPPA, P_C_S, P_C_A,
- P_F_CV, P_F_SV, P_V_SV, P_V_EPSV, P_DA_N, P_HYST_W, P_HYST_REV) = range(1, N_PARAMS)
+ P_F_CV, P_F_SV, P_V_SV, P_V_EPSV, P_DA_N, P_HYST_W, P_HYST_REV, P_HYST_THR, P_LOAD_SENSE, P_F_RET) = range(1, N_PARAMS)
+#: load-sense codes of ``operating.load_sense``
+LOAD_SENSE_CODES = {"extension": 0, "opposing": 1}
 #: parameters of the spool-sleeve dry friction (zeroed for the linear "sliding" view)
 FRICTION_PARAMS = (P_F_CV, P_F_SV)
 
@@ -186,10 +195,14 @@ def plant_params(case, supply_pressure=None, load_pressure=None, spring_tube_sti
 
     The flow forces ``B_f0`` (P 6) and ``K_f0`` (P 7) are evaluated at the case's operating
     valve drop ``p_s − p_L``, as in the paper; overrides serve sweeps and the Figure 6 family.
+
+    The moving mass ``m_t`` is ``load.mass + load.payload_mass`` and the load pressure ``p_L`` the
+    model's, weight included (:mod:`shakecli.model.load`: on a vertical table ``F_ext = m g +
+    A_1 p_L,extra``); ``load_pressure`` overrides that total (the valve bench: 0, no load).
     """
     v, tm, pl, sp, cat = case.valve, case.valve.torque_motor, case.valve.pilot, case.valve.spool, case.valve.catalog
     p_s = case.operating.supply_pressure if supply_pressure is None else supply_pressure
-    p_L = case.operating.load_pressure if load_pressure is None else load_pressure
+    p_L = ld.effective_load_pressure(case) if load_pressure is None else load_pressure
     dp = max(p_s - p_L, 0.0)
     W = sp.area_gradient
     vals = dict(
@@ -211,13 +224,21 @@ def plant_params(case, supply_pressure=None, load_pressure=None, spring_tube_sti
         C_ip=case.cylinder.internal_leakage, C_ep=case.cylinder.external_leakage,
         V_10=case.cylinder.chamber_volume_1, V_20=case.cylinder.chamber_volume_2,
         V_min=0.02 * min(case.cylinder.chamber_volume_1, case.cylinder.chamber_volume_2),
-        m_t=case.load.mass, B_p=case.load.viscous_damping, K=case.load.stiffness,
+        m_t=ld.moving_mass(case), B_p=case.load.viscous_damping, K=case.load.stiffness,
         F_c=case.load.coulomb_friction, F_s=case.load.stiction_friction, v_s=case.load.stribeck_velocity,
         v_eps=case.load.friction_smoothing_velocity, F_ext=case.cylinder.piston_area * p_L,
         kappa=case.vibration.coupling, c_s=case.vibration.spool_cosine, c_a=case.vibration.armature_cosine,
         F_cv=sp.coulomb_friction, F_sv=sp.static_friction, v_sv=sp.friction_velocity,
         v_epsv=sp.friction_smoothing_velocity, dA_N=pl.nozzle_area_mismatch,
-        hyst_w=tm.hysteresis * v.rated_current, hyst_rev=tm.hysteresis_reversible,
+        # hysteresis by valve model (issue 10): the catalog valve's own keys, else the torque motor's
+        **(dict(hyst_w=cat.hysteresis * v.rated_current, hyst_rev=vlv.CATALOG_HYSTERESIS_REVERSIBLE,
+                hyst_thr=cat.threshold * v.rated_current) if v.model == "catalog" else
+           dict(hyst_w=tm.hysteresis * v.rated_current, hyst_rev=tm.hysteresis_reversible, hyst_thr=0.0)),
+        load_sense=float(LOAD_SENSE_CODES[case.operating.load_sense]),
+        # retract views of an opposing load: the process load p_L - W/A_1 across the driving
+        # area A_2 pushes back; a vertical table's weight W still resists extension
+        F_ret=(case.cylinder.area_ratio * case.cylinder.piston_area * (p_L - ld.weight(case) / case.cylinder.piston_area)
+               - ld.weight(case)),
     )
     return np.array([float(vals[n]) for n in PARAM_NAMES], dtype=np.float64)
 
@@ -307,6 +328,29 @@ class Plant:
             return (r + b) * K_t / K_a
         return vlv.static_spool_gain(*(self.param(n) for n in ("K_t", "K_f", "r", "b", "A_N", "A_v")))
 
+    def load_force_of(self, direction: int) -> float:
+        """The static load force [N] (positive resists extension) that the runs and the
+        linearisation of ``direction`` (+1 extend, −1 retract, 0 undirected: the sine runs)
+        see, by ``operating.load_sense``: ``"extension"``, ``F_ext = A_1 p_L`` always;
+        ``"opposing"``, ``A_1 p_L`` for extend and ``−A_2 p_L`` for retract (the load pressure
+        across the driving area, opposing the motion), and ``A_1 p_L`` for an undirected run.
+        On a vertical table the weight ``W`` resists extension in every view; only the process
+        load ``p_L − W/A_1`` reverses (``−F_ret = W − A_2 (p_L − W/A_1)``)."""
+        p = self.p
+        if p[P_LOAD_SENSE] > 0.5 and direction < 0:
+            return -float(p[P_F_RET])
+        return float(p[P_F_EXT])
+
+    def for_direction(self, direction: int) -> "Plant":
+        """The plant whose static load is :meth:`load_force_of` ``direction`` (itself when that
+        is the load it already carries)."""
+        F = self.load_force_of(direction)
+        if F == self.p[P_F_EXT]:
+            return self
+        q = self.p.copy()
+        q[P_F_EXT] = F
+        return Plant(q)
+
     # -- operating point ---------------------------------------------------------------------
     def operating_point(self, direction: int, velocity: float | None = None) -> OperatingPoint:
         """Steady motion of the table in ``direction`` (+1 extend, −1 retract).
@@ -320,7 +364,7 @@ class Plant:
         spool opening, current, armature state and chamber pressures follow from setting every
         derivative but ``y'`` to zero (Levenberg–Marquardt on scaled unknowns, started from the
         leakage-free pressures of :func:`shakecli.model.cylinder.steady_pressures`). The static
-        load ``F_ext = A_1 p_L`` acts in both directions.
+        load ``F_ext`` of this parameter vector acts (see :meth:`for_direction`).
         """
         from scipy.optimize import least_squares
 
@@ -342,8 +386,8 @@ class Plant:
             "check the load pressure against the supply and the area ratio")
 
     def standstill(self) -> OperatingPoint:
-        """The table at rest at ``y = 0`` holding the static load ``A_1 p_L`` (the current
-        balances the load and the null leakage)."""
+        """The table at rest at ``y = 0`` holding the static load ``F_ext = A_1 p_L`` (the current
+        balances the load — on a vertical table the weight — and the null leakage)."""
         n = self.p[P_A_2] / self.p[P_A_1]
         p1g, p2g = cyl.steady_pressures(self.p[P_P_S], self.p[P_P_T], self.p[P_F_EXT] / self.p[P_A_1], n, 1)
         op = self._steady_motion(1, 0.0, p1g, p2g)

@@ -19,6 +19,10 @@ MODEL_TWO_STAGE = 0
 MODEL_CATALOG = 1
 MODEL_PAPER_REDUCED = 2
 MODEL_CODES = {"two-stage": MODEL_TWO_STAGE, "catalog": MODEL_CATALOG, "paper-reduced": MODEL_PAPER_REDUCED}
+#: weight of the threshold play in the catalog valve's hysteresis (:func:`threshold_hysteretic_current`):
+#: the torque motor's default reversible share, so a catalog valve with no threshold behaves as a
+#: two-stage torque motor with the same hysteresis
+CATALOG_HYSTERESIS_REVERSIBLE = 0.5
 
 
 @njit
@@ -190,6 +194,46 @@ def hysteretic_current(i, out_prev, width, reversible):
         return i, i
     out = play_operator(i, out_prev, 0.5 * width / (1.0 - reversible))
     return reversible * i + (1.0 - reversible) * out, out
+
+
+@njit
+def threshold_hysteretic_current(i, out_t, out_w, width, reversible, threshold):
+    """Effective coil current with hysteresis *and* a threshold (a dead band on reversal) [A].
+
+    Parameters
+    ----------
+    i : coil current [A]
+    out_t, out_w : previous outputs of the threshold play and of the wide play [A] (the state)
+    width : loop width ``h I_n`` of the hysteresis in the current [A]
+    reversible : weight ``ρ`` of the threshold play, ``0 <= ρ < 1``
+    threshold : threshold ``t I_n`` [A], ``0 <= threshold <= width``
+
+    Returns
+    -------
+    (i_eff, out_t, out_w) — effective current and the new states of the two plays.
+
+    Notes
+    -----
+    A two-play Prandtl–Ishlinskii operator ``i_eff = ρ P_t(i) + (1 − ρ) P_W(i)``, ``P_r`` the
+    play of full width ``r`` (:func:`play_operator`, half-width ``r/2``) and
+    ``W = (width − ρ t) / (1 − ρ)`` (so ``W >= t`` when ``t <= width``):
+
+    - after a reversal neither play moves until the current has come back by ``t``: the output
+      does not change at all, a dead band (threshold) of exactly ``t``; then it moves with slope
+      ``ρ`` until the reversal reaches ``W``, then with slope 1;
+    - on a loop that moves both plays the branches are ``i ∓ (ρ t + (1 − ρ) W)/2 = i ∓ width/2``:
+      the loop is ``width`` wide in the current, as ISO 10770-1 measures the hysteresis.
+
+    ``threshold = 0`` is exactly :func:`hysteretic_current` (``P_0`` is the identity), the
+    torque motor's reversible magnetisation; the catalog valve uses ``ρ = 1/2``
+    (:data:`CATALOG_HYSTERESIS_REVERSIBLE`). ``width = threshold`` gives ``W = t``, a pure play.
+    """
+    if threshold <= 0.0:
+        i_eff, o_w = hysteretic_current(i, out_w, width, reversible)
+        return i_eff, i, o_w
+    o_t = play_operator(i, out_t, 0.5 * threshold)
+    o_w = play_operator(i, out_w, 0.5 * (width - reversible * threshold) / (1.0 - reversible))
+    return reversible * o_t + (1.0 - reversible) * o_w, o_t, o_w
 
 
 @njit

@@ -169,10 +169,14 @@ DERIVED_LABELS = {
     "kce_retract": ("K_ce", "total flow-pressure coefficient, retracting", "m⁵/(N·s)"),
     "kh_extend": ("K_h", "hydraulic stiffness, extending (paper closed form)", "N/m"),
     "kh_retract": ("K_h", "hydraulic stiffness, retracting (paper closed form)", "N/m"),
+    "kh_model_extend": ("K_h,model", "hydraulic stiffness the model has, β_e(A₁²/V₁ + A₂²/V₂), extending", "N/m"),
+    "kh_model_retract": ("K_h,model", "hydraulic stiffness the model has, β_e(A₁²/V₁ + A₂²/V₂), retracting", "N/m"),
     "hydraulic_frequency_hz_extend": ("f_h", "hydraulic mode of the linearised plant, extending", "Hz"),
     "hydraulic_frequency_hz_retract": ("f_h", "hydraulic mode of the linearised plant, retracting", "Hz"),
     "hydraulic_damping_extend": ("ζ_h", "damping ratio of that mode, extending", "1"),
     "hydraulic_damping_retract": ("ζ_h", "damping ratio of that mode, retracting", "1"),
+    "load_pressure_effective": ("p_L", "static load pressure of the model, F_ext/A_1 (weight included on a vertical "
+                                       "table)", "Pa"),
 }
 
 
@@ -255,21 +259,23 @@ def frequency_table(res, df) -> Table:
 
 STEP_COLS = [("rise_time_s", "Rise 10–90 % [s]"), ("overshoot_percent", "Overshoot [%]"),
              ("settling_time_s", "Settling 2 % [s]"), ("peak_time_s", "Peak time [s]"),
-             ("steady_state_error", "Steady-state error [m]")]
+             ("steady_state_error", "Steady-state error [m]"), ("final_value", "Final value [m]")]
 
 
 def step_table(res, df) -> Table:
     rows = [Row([Cell(str(r["direction"])), Cell(MODE_TEXT.get(r["notch"], str(r["notch"])))]
                 + [_num_cell(r.get(k)) for k, _ in STEP_COLS]) for r in df.to_dict("records")]
     return Table("table-step", "Step-response figures", ["Direction", "Notch"] + [lab for _, lab in STEP_COLS], rows,
-                 csv="tables/step.csv", widths=(12, 16) + (14.4,) * 5,
+                 csv="tables/step.csv", widths=(12, 16) + (12,) * 6,
                  caption="MATLAB stepinfo semantics with explicit initial (0) and final (the command) values, "
-                         "interpolated between samples; times from the step instant. Positive steps extend, "
-                         "negative steps retract.")
+                         "interpolated between samples; times from the step instant: rise, overshoot and the 2 % "
+                         "settling band all refer to the command, so a response that settles off its command has "
+                         "no settling time (—). Steady-state error: command minus the final value, the measured "
+                         "mean of the last 5 % of the record. Positive steps extend, negative steps retract.")
 
 
 SINE_COLS = [("thd_percent", "THD [%]"), ("harmonics_used", "H"),
-             ("thd5_percent", "THD₂₋₆ [%]"), ("distortion_percent", "d (disp.) [%]"),
+             ("thd_matlab_percent", "THD₂₋₆ [%]"), ("distortion_percent", "d (disp.) [%]"),
              ("distortion_accel_percent", "d (acc.) [%]"), ("amplitude_ratio", "Amp. ratio [1]"),
              ("phase_lag_deg", "Phase lag [deg]"), ("notch_frequency_hz", "Notch [Hz]")]
 
@@ -314,6 +320,8 @@ def criteria_table(res, df) -> Table:
     for c in res.criteria:
         base = c.name.split("[", 1)[0]
         sense = "≤" if base.endswith("_max") else ("≥" if base.endswith("_min") else "")
+        if base in ("steady_state_error_max", "valve_null_bias_max"):  # compared on |value|
+            sense = "|value| ≤"
         where = c.name[len(base):].strip("[]")
         rows.append(Row([Cell(base, "key"), Cell(where), Cell(f"{fmt(c.value)} {c.unit}".strip(), "num"),
                          Cell(f"{sense} {fmt(c.limit)} {c.unit}".strip(), "num"),
