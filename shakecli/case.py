@@ -90,6 +90,9 @@ class Case:
     environment: tuple = ()
     criteria: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
     reference: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
+    #: ``[reference_notes]``: the case's own word on a reproduction row (why it differs), shown in
+    #: the report's note column
+    reference_notes: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
     provenance: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
     notes: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
     file: str = "<memory>"
@@ -333,7 +336,7 @@ def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path
     """Validate a parsed TOML document and build the :class:`Case` (see :func:`load_case`)."""
     problems: list[tuple[str, str, str]] = []
     # [sweep] (zip, [sweep.vary]) is read and checked by shakecli.sweep, not by the case loader
-    extra = {"tests.sine", "vibration.environment", "criteria", "reference", "provenance", "sweep"}
+    extra = {"tests.sine", "vibration.environment", "criteria", "reference", "reference_notes", "provenance", "sweep"}
     tree = {**_ROOT_TREE}
     tree.setdefault("tests", {})
     for e in extra:  # allowed sections handled elsewhere
@@ -364,6 +367,7 @@ def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path
     envs = _read_items(doc, "vibration.environment", ENV_KEYS, fname, problems)
     criteria = _read_criteria(doc, fname, problems)
     reference = _read_reference(doc, fname, problems)
+    reference_notes = _read_reference_notes(doc, reference, fname, problems)
     notes = _read_provenance(doc, fname, problems)
 
     if not problems:
@@ -394,6 +398,7 @@ def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path
         environment=tuple(VibrationSource(**e) for e in envs),
         criteria=MappingProxyType(criteria),
         reference=MappingProxyType(reference),
+        reference_notes=MappingProxyType(reference_notes),
         provenance=MappingProxyType(source),
         notes=MappingProxyType(notes),
         file=fname,
@@ -477,6 +482,31 @@ def _read_reference(doc, fname, problems):
             problems.append((fname, path, "expected a finite number or a [low, high] range"))
             continue
         out[name] = tuple(float(v) for v in vals)
+    return out
+
+
+def _read_reference_notes(doc, reference, fname, problems):
+    """``[reference_notes]``: ``name = "text"`` for names of ``[reference]`` (at most 500
+    characters each)."""
+    raw, present = _lookup(doc, "reference_notes")
+    out: dict[str, str] = {}
+    if not present:
+        return out
+    if not isinstance(raw, dict):
+        problems.append((fname, "reference_notes", "expected a table"))
+        return out
+    for name, val in raw.items():
+        path = f"reference_notes.{name}"
+        if name not in REFERENCE:
+            problems.append((fname, path, f"unknown reference figure{_suggest(name, REFERENCE)}"))
+        elif name not in reference:
+            problems.append((fname, path, f"no [reference] value {name} to annotate"))
+        elif not isinstance(val, str) or not val.strip():
+            problems.append((fname, path, "expected a non-empty string"))
+        elif len(val) > 500:
+            problems.append((fname, path, f"at most 500 characters (got {len(val)})"))
+        else:
+            out[name] = val.strip()
     return out
 
 

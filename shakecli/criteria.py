@@ -139,5 +139,8 @@ def reference_table(case, doc: dict) -> list[ReferenceRow]:
             else:
                 lo, hi = paper
                 diff = 0.0 if lo <= v <= hi else ((v - lo) / lo if v < lo else (v - hi) / hi)
-        rows.append(ReferenceRow(REFERENCE[name][1], paper, v, diff, _NOTES.get(name, path)))
+        note = _NOTES.get(name, path)
+        if name in case.reference_notes:
+            note = f"{note}. {case.reference_notes[name]}"
+        rows.append(ReferenceRow(REFERENCE[name][1], paper, v, diff, note))
     return rows

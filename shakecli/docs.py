@@ -65,6 +65,9 @@ def case_file_reference() -> str:
     out += ["## `[reference]`", "", "The paper's published figures; a number or a `[low, high]` range.", "",
             "| name | compared with (results.json) | meaning |", "|---|---|---|"]
     out += [f"| `{n}` | `{p}` | {m} |" for n, (p, m) in REFERENCE.items()] + [""]
+    out += ["## `[reference_notes]`", "",
+            'Optional: `name = "text"` for a name of `[reference]`: the case\'s own word on that row (why it',
+            "differs from the paper), added to the reproduction table's note (at most 500 characters).", ""]
     out += ["## `[provenance]`", "",
             'Optional: `"dotted.key" = "kind: note"` with kind one of `paper`, `inferred`, `typical`,',
             "`calibrated`. `shakecli show` and the report mark those keys with the kind.", ""]

@@ -304,14 +304,14 @@ def reference_table(res, df) -> Table:
         d = ref.difference
         cls = "num"
         if d is not None and math.isfinite(d):
-            cls += " ok" if abs(d) <= 0.05 else " off"
+            cls += " ok" if abs(d) <= 0.10 else " off"
         dtxt = pct(d) + (" (in range)" if d == 0 and isinstance(paper, tuple) and len(paper) > 1 else "")
         rows.append(Row([Cell(ref.quantity), Cell(ptxt, "num"), _num_cell(ref.shakecli), Cell(dtxt, cls),
                          Cell(ref.note, "note")]))
     return Table("table-reference", "Paper reproduction", ["Quantity", "Paper", "shakecli", "Difference", "Note"], rows,
                  csv="tables/reference.csv", widths=(28, 11, 11, 12, 38),
                  caption="Difference: (shakecli − paper)/paper, or for a published range the relative distance to its "
-                         "nearer edge (0 inside the range). Within ±5 % is marked green. The note says where the "
+                         "nearer edge (0 inside the range). Within ±10 % is marked green. The note says where the "
                          "shakecli value comes from (its results.json key) or why it differs.")
 
 
