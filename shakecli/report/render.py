@@ -225,7 +225,8 @@ def derived_table(res, df) -> Table:
         rows.append(Row([Cell(k, "key"), Cell(sym, "sym"), Cell(meaning), _num_cell(r["value"]), Cell(unit)]))
     return Table("table-derived", "Derived quantities", ["Quantity", "Symbol", "Meaning", "Value", "Unit"], rows,
                  csv="tables/derived.csv", widths=(28, 8, 44, 11, 9),
-                 caption="K_c … K_h are the paper's closed forms (MODEL.md §3) on this case; f_h and ζ_h are the "
+                 caption="K_c … K_h are the paper's closed forms (docs/model.md) on this case; K_h,model the stiffness "
+                         "the model has at the operating point; f_h and ζ_h are the "
                          "hydraulic mode of the linearised plant (current → table displacement), which includes "
                          "everything the closed forms leave out.")
 
@@ -234,7 +235,7 @@ FREQ_COLS = [("resonance_hz", "f_r [Hz]"), ("peak_db", "Peak [dB]"),
              ("attenuation_at_resonance_db", "Att. at f_r [dB]"), ("peak_reduction_db", "Max. red. [dB]"),
              ("bandwidth_3db_hz", "BW −3 dB [Hz]"), ("bandwidth_90deg_hz", "BW −90° [Hz]"),
              ("gain_margin_db", "GM [dB]"), ("phase_margin_deg", "PM [deg]"),
-             ("notch_frequency_hz", "Notch [Hz]")]
+             ("notch_frequency_hz", "Notch [Hz]"), ("loop_notch_depth_db", "L depth [dB]")]
 
 
 def frequency_table(res, df) -> Table:
@@ -247,14 +248,16 @@ def frequency_table(res, df) -> Table:
     return Table("table-frequency", "Frequency-response figures and peak gain reduction",
                  ["Direction", "Notch", "Path", "Stable"] + [lab for _, lab in FREQ_COLS], rows,
                  csv="tables/frequency.csv", cls="wide",
-                 widths=(7.5, 8, 20, 5.5) + (6.55,) * 9,
-                 caption="f_r: the resonance of the no-notch path, or with a notch the frequency of the largest "
-                         "gain in [f_r/2, 2 f_r] (— when that is at the band edge: no peak left). Att. at f_r: the "
-                         "paper's “peak gain reduction” |H₀(jω_r)|/|H₁(jω_r)| at the resonance of the no-notch path. "
-                         "Max. red.: reduction of the largest gain in [f_r/2, 2 f_r]. BW: −3 dB and −90° band-widths "
-                         "(only for a stable closed loop). GM, PM: gain and phase margins of the loop transfer. "
-                         "Stable: the linearised closed loop. Every row names the path it was computed on; the "
-                         "adaptive rows use the notch frequency the time-domain runs converged to.")
+                 widths=(7.5, 8, 17, 5.5) + (6.2,) * 10,
+                 caption="Every figure is evaluated on the linearised loop at exact frequencies (docs/metrics.md). "
+                         "f_r, Peak: the peak of |T| next to the least damped closed-loop poles (— when no pole shows "
+                         "a peak, e.g. the notch removed it). Att. at f_r: the paper's “peak gain reduction” "
+                         "|T_off(f_r)|/|T_notch(f_r)| at the no-notch resonance. Max. red.: max|T_off| − max|T_notch| "
+                         "over the band (the new maximum may be at low frequency). BW: −3 dB below the DC gain and "
+                         "−90° of T. GM, PM: margins of the loop transfer L. L depth: |L_off|/|L_notch| at the plant "
+                         "resonance, the notch's own depth (not the paper's attenuation). A closed loop that is "
+                         "unstable has no frequency response: its figures are —. The adaptive rows use the notch "
+                         "frequency the time-domain runs converged to.")
 
 
 STEP_COLS = [("rise_time_s", "Rise 10–90 % [s]"), ("overshoot_percent", "Overshoot [%]"),
