@@ -259,18 +259,18 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
     """Figures of docs/metrics.md (frequency response) for each direction and notch mode.
 
     Every figure is computed on the linearised discrete loop at exact frequencies
-    (:mod:`shakecli.exact_frequency`); the grid of ``[tests.frequency]`` brackets the searches
-    and draws the plots:
+    (:mod:`shakecli.exact_frequency`, all searches of all loops driven together); the grid of
+    ``[tests.frequency]`` brackets the searches and draws the plots:
 
     - ``resonance_hz`` / ``peak_db``: from the poles, the local maximum of ``|T|`` (reference →
       y) next to a lightly damped closed-loop pole pair (the largest if several), refined by a
-      bounded search; null when no such pole shows a peak;
+      bracketed search; null when no such pole shows a peak;
     - ``attenuation_at_resonance_db``: ``|T_off(f_r)| / |T_notch(f_r)|`` at the no-notch
       closed-loop resonance ``f_r`` (the paper's peak gain reduction);
     - ``peak_reduction_db``: ``max|T_off| − max|T_notch|`` over the band (the new maximum may be
       elsewhere, at low frequency for a notched loop);
     - ``bandwidth_3db_hz``: first frequency 3 dB below the DC gain ``|T(z → 1)|``;
-      ``bandwidth_90deg_hz``: first −90° of ``T``; margins on ``L``, crossovers by ``brentq``;
+      ``bandwidth_90deg_hz``: first −90° of ``T``; margins on ``L``;
     - ``loop_notch_depth_db``: ``|L_off| / |L_notch|`` at the plant's hydraulic resonance (the
       notch's own depth there, a property of the filter; not the paper's attenuation).
 
@@ -289,37 +289,62 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
     from shakecli import exact_frequency as xf
 
     f = frequency_grid(case)
-    figs, curves = {}, []
+    loops, resp, f_notch = {}, {}, {}
     for dname, sign in DIR_SIGN.items():
         lin = plant.for_direction(sign).linearize(sign)
-        f_notch = {"off": None, "fixed": case.notch.fixed_frequency, "adaptive": notch_hz.get(dname)}
-        loops, resp = {}, {}
+        f_notch[dname] = {"off": None, "fixed": case.notch.fixed_frequency, "adaptive": notch_hz.get(dname)}
         for m in MODES:
-            fn = f_notch[m]
+            fn = f_notch[dname][m]
             design = None if (m == "off" or fn is None) else notch_design(case, fn)
-            loops[m] = linear_loop(case, lin, design)
-            resp[m] = loop_responses(case, loops[m], f)
+            loops[dname, m] = linear_loop(case, lin, design)
+            resp[dname, m] = loop_responses(case, loops[dname, m], f)
 
-        def H(m, key):
-            return lambda ff, _m=m: loop_responses(case, loops[_m], np.asarray(ff, float), loop_only=True)[key]
+    def evaluate(loop, ff):
+        R = loop_responses(case, loop, ff, loop_only=True)
+        R["Gv"] = R["G_y"] * (2j * np.pi * ff)  # current -> table velocity
+        return R
 
-        # the plant's hydraulic resonance: the peak of current -> table velocity
-        f_h, _ = xf.peak(lambda ff: H("off", "G_y")(ff) * (2j * np.pi * np.asarray(ff, float)), f,
-                         seeds=_cl_pole_seeds(loops["off"]))
-        if not f[0] < f_h < f[-1]:
-            f_h = math.nan
-        off = loops["off"]
-        f_r = pk0 = None
+    # phase 1: every search of every loop, in lockstep
+    jobs, names = [], []
+    for (dname, m), lp in loops.items():
+        seeds = _cl_pole_seeds(lp)
+        todo = {"margins": xf.margins_search("L", f)}
+        if m == "off":
+            todo["f_h"] = xf.peak_search("Gv", f, seeds=seeds)
+        if lp.stable:
+            todo |= {"band_max": xf.peak_search("T", f, seeds=seeds), "res": xf.resonance_search("T", f, seeds),
+                     "bw3": xf.bandwidth_3db_search("T", f, F_DC_HZ), "bw90": xf.bandwidth_phase_search("T", f)}
+        for what, gen in todo.items():
+            jobs.append((lp, gen))
+            names.append((dname, m, what))
+    got = dict(zip(names, xf.drive(evaluate, jobs)))
+
+    # phase 2: the point values at the no-notch resonance and the plant resonance
+    f_r, f_h = {}, {}
+    for dname in DIR_SIGN:
+        fh = got[dname, "off", "f_h"][0]
+        f_h[dname] = fh if f[0] < fh < f[-1] else math.nan
+        fr = got.get((dname, "off", "res"), (math.nan, math.nan))[0]
+        f_r[dname] = fr if math.isfinite(fr) else None
+    jobs, names = [], []
+    for (dname, m), lp in loops.items():
+        if f_r[dname] is not None:
+            jobs.append((lp, xf.values_search("T", [f_r[dname]])))
+            names.append((dname, m, "T(f_r)"))
+        if math.isfinite(f_h[dname]):
+            jobs.append((lp, xf.values_search("L", [f_h[dname]])))
+            names.append((dname, m, "L(f_h)"))
+    got |= {k: complex(v[0]) for k, v in zip(names, xf.drive(evaluate, jobs))}
+
+    figs, curves = {}, []
+    for dname in DIR_SIGN:
+        off = loops[dname, "off"]
         where0 = f"frequency.{dname}"
-        if off.stable:
-            _, pk0 = xf.peak(H("off", "T"), f, seeds=_cl_pole_seeds(off))
-            fr, _ = xf.resonance(H("off", "T"), f, _cl_pole_seeds(off))
-            if math.isfinite(fr):
-                f_r = fr
-            else:
-                warnings.append(f"{where0}.off.resonance_hz: null, no lightly damped closed-loop pole of the no-notch "
-                                f"loop shows a peak in {f[0]:g}-{f[-1]:g} Hz, so attenuation_at_resonance_db is null")
-        else:
+        pk0 = got[dname, "off", "band_max"][1] if off.stable else None
+        if off.stable and f_r[dname] is None:
+            warnings.append(f"{where0}.off.resonance_hz: null, no lightly damped closed-loop pole of the no-notch "
+                            f"loop shows a peak in {f[0]:g}-{f[-1]:g} Hz, so attenuation_at_resonance_db is null")
+        if not off.stable:
             desc = ", ".join(f"{fp:.1f} Hz (growth {g:.3g} 1/s)" for fp, g in _unstable_poles(off))
             warnings.append(f"{where0}: the linearised closed loop without notch is unstable (poles outside the unit "
                             f"circle at {desc}): its frequency response does not exist, so resonance_hz, peak_db, "
@@ -328,25 +353,19 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
                             f"the loop transfer L")
         figs[dname] = {}
         for m in MODES:
-            R = resp[m]
-            lp = loops[m]
+            R, lp = resp[dname, m], loops[dname, m]
             where = f"{where0}.{m}"
             stable = lp.stable
             res_hz = peak_db = bw3 = bw90 = None
             if stable:
-                _, band_max = xf.peak(H(m, "T"), f, seeds=_cl_pole_seeds(lp))
-                fpk, pk = (f_r, None) if m == "off" else xf.resonance(H(m, "T"), f, _cl_pole_seeds(lp))
-                if m == "off" and f_r is not None:
-                    pk = _db1(H("off", "T")(np.array([f_r]))[0])
-                if fpk is not None and math.isfinite(fpk):
+                fpk, pk = got[dname, m, "res"]
+                if math.isfinite(fpk):
                     res_hz, peak_db = fpk, pk
                 elif m != "off":
                     warnings.append(f"{where}.resonance_hz, peak_db: null, no lightly damped closed-loop pole shows a "
                                     f"peak in {f[0]:g}-{f[-1]:g} Hz (the notch removed the resonance)")
-                dc = abs(complex(H(m, "T")(np.array([F_DC_HZ]))[0]))
-                b3 = xf.bandwidth_3db(H(m, "T"), f, dc)
+                b3, b90 = got[dname, m, "bw3"], got[dname, m, "bw90"]
                 bw3 = b3 if math.isfinite(b3) else None
-                b90 = xf.bandwidth_phase(H(m, "T"), f, -90.0)
                 bw90 = b90 if math.isfinite(b90) else None
                 if bw3 is None:
                     warnings.append(f"{where}.bandwidth_3db_hz: null, |T| does not fall 3 dB below its DC gain in the band")
@@ -355,16 +374,16 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
             elif m != "off" or off.stable:
                 desc = ", ".join(f"{fp:.1f} Hz" for fp, _g in _unstable_poles(lp))
                 warnings.append(f"{where}: null closed-loop figures, the linearised closed loop is unstable (poles at {desc})")
-            mg = xf.margins(H(m, "L"), f)
+            mg = got[dname, m, "margins"]
             # attenuation and peak reduction: closed-loop figures against the no-notch loop
             if m == "off":
-                att = 0.0 if (off.stable and f_r is not None) else None
+                att = 0.0 if (off.stable and f_r[dname] is not None) else None
                 pred = 0.0 if off.stable else None
                 depth = 0.0
             else:
                 att = pred = None
-                if off.stable and stable and f_r is not None:
-                    att = _db1(H("off", "T")(np.array([f_r]))[0]) - _db1(H(m, "T")(np.array([f_r]))[0])
+                if off.stable and stable and f_r[dname] is not None:
+                    att = _db1(got[dname, "off", "T(f_r)"]) - _db1(got[dname, m, "T(f_r)"])
                     if not math.isfinite(att):
                         warnings.append(f"{where}.attenuation_at_resonance_db: null, the notch zero sits exactly at f_r")
                         att = None
@@ -372,10 +391,10 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
                     warnings.append(f"{where}.attenuation_at_resonance_db, peak_reduction_db: null, the loop with this "
                                     f"notch is unstable")
                 if off.stable and stable and pk0 is not None:
-                    pred = pk0 - band_max
+                    pred = pk0 - got[dname, m, "band_max"][1]
                 depth = None
-                if math.isfinite(f_h):
-                    depth = _db1(H("off", "L")(np.array([f_h]))[0]) - _db1(H(m, "L")(np.array([f_h]))[0])
+                if math.isfinite(f_h[dname]):
+                    depth = _db1(got[dname, "off", "L(f_h)"]) - _db1(got[dname, m, "L(f_h)"])
                     depth = depth if math.isfinite(depth) else None
             path = "reference -> y (closed loop)"
             if m == "adaptive":
@@ -385,13 +404,13 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
                 bandwidth_3db_hz=bw3, bandwidth_90deg_hz=bw90,
                 gain_margin_db=mg.gain_margin_db, phase_margin_deg=mg.phase_margin_deg,
                 attenuation_at_resonance_db=att, peak_reduction_db=pred,
-                notch_frequency_hz=f_notch[m], path=path, stable=stable,
+                notch_frequency_hz=f_notch[dname][m], path=path, stable=stable,
                 closed_loop_poles_hz=_unstable_poles(lp) if not stable else (),
-                loop_notch_depth_db=depth, plant_resonance_hz=f_h if math.isfinite(f_h) else None)
+                loop_notch_depth_db=depth, plant_resonance_hz=f_h[dname] if math.isfinite(f_h[dname]) else None)
             curves.append(BodeCurve(dname, m, "closed loop", f, R["T"], "m/m"))
             curves.append(BodeCurve(dname, m, "loop", f, R["L"], "A/A"))
-        curves.append(BodeCurve(dname, "off", "plant", f, resp["off"]["G_y"], "m/A"))
-        curves.append(BodeCurve(dname, "off", "valve", f, resp["off"]["G_xv"], "m/A"))
+        curves.append(BodeCurve(dname, "off", "plant", f, resp[dname, "off"]["G_y"], "m/A"))
+        curves.append(BodeCurve(dname, "off", "valve", f, resp[dname, "off"]["G_xv"], "m/A"))
     return figs, curves
 
 
