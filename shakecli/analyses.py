@@ -21,6 +21,7 @@ from shakecli.engine import Engine, SimResult, notch_config
 from shakecli.model.derived import derived_quantities
 from shakecli.model.plant import OUTPUT_NAMES, Plant
 from shakecli.notch import design_from_rejection
+from shakecli.schema import sine_record_samples
 from shakecli.results import (MODES, BodeCurve, FrequencyFigures, SensitivityCurve, SineFigures, StepFigures, Trace)
 
 DIR_SIGN = {"extend": 1, "retract": -1}
@@ -496,7 +497,7 @@ def sine_analysis(case, engine: Engine, warnings: list):
     fs = engine.fs
     figs, traces, conv = {}, [], {}
     for s in case.sine_tests:
-        n = int(round((s.settle_cycles + s.cycles) / s.frequency * fs))
+        n = sine_record_samples(s.settle_cycles, s.cycles, s.frequency, fs)
         t = (np.arange(n) + 1) / fs
         ref = s.amplitude * np.sin(2 * np.pi * s.frequency * t)
         a_env = vibration.environment(case, t)

@@ -129,6 +129,9 @@ def _check_value(k: Key, raw, problems, fname, path=None):
         if not isinstance(raw, str):
             problems.append((fname, path, f"expected a string, got {type(raw).__name__}"))
             return None
+        if k.max_len is not None and len(raw) > k.max_len:
+            problems.append((fname, path, f"at most {k.max_len} characters (got {len(raw)})"))
+            return None
         return raw
     if k.dim == "enum":
         if raw not in k.choices:
@@ -232,6 +235,19 @@ def _lookup(doc: dict, path: str):
     return node, True
 
 
+def _not_a_table(doc: dict, path: str) -> bool:
+    """Whether a section above ``path`` is given as a value (``operating = 5``), which
+    :func:`_walk_unknown` reports once as "expected a table"."""
+    node = doc
+    for p in path.split(".")[:-1]:
+        if not isinstance(node, dict) or p not in node:
+            return False
+        node = node[p]
+        if not isinstance(node, dict):
+            return True
+    return False
+
+
 def _read_items(doc, section_path, keys, fname, problems):
     """Arrays of tables: [[tests.sine]], [[vibration.environment]]."""
     raw, present = _lookup(doc, section_path)
@@ -323,13 +339,31 @@ def load_case(path, text: str | None = None) -> Case:
             raise CaseError([(fname, key, f"not UTF-8 text (byte 0x{data[exc.start]:02x} at line {line}); save the file as UTF-8")]) from None
     else:
         data = text.encode()
+    doc = parse_toml(text, fname)
     try:
-        doc = tomllib.loads(text)
+        return resolve(doc, fname, hashlib.sha256(data).hexdigest(), base_dir=Path(fname).parent)
+    except RecursionError:  # a deeply nested table the parser still took (issue 11)
+        raise CaseError([(fname, "-", TOO_DEEP)]) from None
+
+
+#: the one-line reason for a TOML document nested deeper than Python's recursion allows
+TOO_DEEP = "TOML nesting too deep"
+
+
+def parse_toml(text: str, fname: str) -> dict:
+    """``tomllib.loads`` of a case file's text, every failure a :class:`CaseError` naming the
+    file: a leading UTF-8 byte-order mark (Windows editors write one) is dropped; a syntax error
+    names the key written on its line; arrays or inline tables nested too deep for the parser
+    (thousands of levels, a ``RecursionError``) are one line ``TOML nesting too deep``."""
+    text = text.removeprefix("\ufeff")
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"at line (\d+)", str(exc))
         key = _key_at_line(text, int(m.group(1))) if m else "-"
         raise CaseError([(fname, key, f"TOML syntax error: {exc}")]) from None
-    return resolve(doc, fname, hashlib.sha256(data).hexdigest(), base_dir=Path(fname).parent)
+    except RecursionError:
+        raise CaseError([(fname, "-", TOO_DEEP)]) from None
 
 
 def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path | None = None) -> Case:
@@ -352,8 +386,14 @@ def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path
     for k in KEYS:
         raw, present = _lookup(doc, k.path)
         if present and not isinstance(raw, dict):
+            if k.path == "schema" and isinstance(raw, float):  # 1.0 is not the version 1
+                problems.append((fname, "schema", f"must be the integer 1, got {raw!r}"))
+                values[k.path] = None
+                continue
             values[k.path] = _check_value(k, raw, problems, fname)
             source[k.path] = "given"
+        elif k.required and _not_a_table(doc, k.path):
+            values[k.path] = None  # its section is a value: reported once, "expected a table"
         elif k.required:
             problems.append((fname, k.path, "missing required key"))
             values[k.path] = None
@@ -367,13 +407,18 @@ def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path
     envs = _read_items(doc, "vibration.environment", ENV_KEYS, fname, problems)
     criteria = _read_criteria(doc, fname, problems)
     reference = _read_reference(doc, fname, problems)
+    if not any(k.startswith("tests.sine") for _, k, _ in problems):  # else the names are not known
+        _check_reference_tests(reference, sines, fname, problems)
     reference_notes = _read_reference_notes(doc, reference, fname, problems)
     notes = _read_provenance(doc, fname, problems)
 
+    tv, valve_present = _lookup(doc, "tests.valve")
+    valve_present = valve_present and isinstance(tv, dict)
     if not problems:
         _derive(values, source, fname, problems)
-        _derive_valve_tests(values, source, _lookup(doc, "tests.valve")[1], criteria, fname, problems)
-        _cross_check(values, sines, envs, fname, problems, base_dir)
+        _derive_valve_tests(values, source, valve_present, criteria, fname, problems)
+        _check_criteria_tests(criteria, sines, fname, problems)
+        _cross_check(values, sines, envs, fname, problems, base_dir, valve_present)
     if problems:
         raise CaseError(problems)
 
@@ -404,10 +449,58 @@ def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path
         file=fname,
         sha256=sha256,
     )
-    static = _check_static_load(case, fname)
-    if static:
-        raise CaseError(static)
+    late = _check_notch(case, fname) + _check_static_load(case, fname)
+    if late:
+        raise CaseError(late)
     return case
+
+
+#: CLI option names of shakecli.notch's messages -> the case keys they come from
+_NOTCH_OPTION_KEYS = {
+    "--fs": "controller.sample_rate", "--f-min": "notch.frequency_min", "--f-max": "notch.frequency_max",
+    "--uncertainty": "notch.uncertainty", "--rejection": "notch.rejection", "--algorithm": "notch.algorithm",
+    "--step-size": "notch.step_size", "--forgetting": "notch.forgetting", "--warmup": "notch.warmup",
+    "--freeze-ratio": "notch.freeze_ratio", "--slew": "notch.slew_limit",
+}
+
+
+def _check_notch(case: Case, fname: str) -> list[tuple[str, str, str]]:
+    """The notch the runs build, built here (issue 11: at 100 Hz a 20 dB / 4 Hz notch is
+    infeasible, and run said so after simulating, naming --rejection): the adaptive and the
+    fixed tracker exactly as the engine configures them (:func:`shakecli.engine.notch_config`),
+    and the fixed design at both ends of the clamp range, where the frequency analyses may put
+    the adapted notch. The messages of :mod:`shakecli.notch` name CLI options; here they name
+    the case keys. Returns the problems (each key once)."""
+    from shakecli.engine import notch_config
+    from shakecli.notch import InfeasibleNotchError, NotchOptionError, design_from_rejection
+
+    n, fs = case.notch, case.controller.sample_rate
+    out: dict[str, str] = {}
+
+    def record(exc, f_key):
+        keys = {**_NOTCH_OPTION_KEYS, "--f-init": f_key, "--f0": f_key}
+        if isinstance(exc, InfeasibleNotchError):
+            key = "notch.rejection"
+            reason = (f"{n.rejection:g} dB over notch.uncertainty = {n.uncertainty:g} Hz is infeasible at "
+                      f"controller.sample_rate = {fs:g} Hz (tan(pi df/f_s) sqrt(10^(JSR/10) - 1) >= 1): with this "
+                      f"uncertainty notch.rejection must be below {exc.max_rejection_db:.4g} dB, or with this "
+                      f"rejection notch.uncertainty below {exc.max_uncertainty_hz:.4g} Hz")
+        else:
+            key = keys.get(exc.key, "notch")
+            reason = re.sub(r"--[a-z][a-z0-9-]*", lambda m: keys.get(m.group(0), m.group(0)), exc.reason)
+        out.setdefault(key, reason)
+
+    for mode, f_key in (("adaptive", "notch.initial_frequency"), ("fixed", "notch.fixed_frequency")):
+        try:
+            notch_config(case, mode)
+        except NotchOptionError as exc:
+            record(exc, f_key)
+    for f_key in ("notch.frequency_min", "notch.frequency_max"):
+        try:
+            design_from_rejection(fs, case.get(f_key), n.uncertainty, n.rejection)
+        except NotchOptionError as exc:
+            record(exc, f_key)
+    return [(fname, k, r) for k, r in out.items()]
 
 
 def _check_static_load(case: Case, fname: str) -> list[tuple[str, str, str]]:
@@ -481,8 +574,24 @@ def _read_reference(doc, fname, problems):
         if not (1 <= len(vals) <= 2) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in vals):
             problems.append((fname, path, "expected a finite number or a [low, high] range"))
             continue
+        if len(vals) == 2 and vals[0] > vals[1]:
+            problems.append((fname, path, f"range [{vals[0]!r}, {vals[1]!r}]: low must not be above high"))
+            continue
         out[name] = tuple(float(v) for v in vals)
     return out
+
+
+def _check_reference_tests(reference, sines, fname, problems):
+    """A ``[reference]`` figure of a sine test (``thd_sin_t_off_percent``: the test named
+    ``sin_t``) needs that ``[[tests.sine]]`` test; without it the figure would be compared with
+    nothing (null, silently)."""
+    names = [s["name"] for s in sines if s["name"] is not None]
+    for name in reference:
+        parts = REFERENCE[name][0].split(".")
+        if parts[0] == "sine" and parts[1] not in names:
+            have = f"the case's sine tests are {', '.join(map(repr, names))}" if names else "the case has no [[tests.sine]]"
+            problems.append((fname, f"reference.{name}", f"compares with the sine test named {parts[1]!r}, which the "
+                                                         f"case does not run ({have})"))
 
 
 def _read_reference_notes(doc, reference, fname, problems):
@@ -629,18 +738,38 @@ def _derive_valve_tests(v, source, present, criteria, fname, problems):
     if valve_criteria and not present:
         problems.append((fname, f"criteria.{valve_criteria[0]}", "a valve criterion needs a [tests.valve] table "
                                                                   "(the valve bench runs in shakecli run only then)"))
+    elif present and model != "paper-reduced":
+        for c in valve_criteria:
+            item = schema.CRITERION_TEST[c].partition(":")[2]
+            if item not in v["tests.valve.items"]:
+                problems.append((fname, f"criteria.{c}", f"needs the valve bench item {item!r}, which tests.valve.items "
+                                                         f"does not run (it runs: {', '.join(v['tests.valve.items']) or 'none'}"
+                                                         f"{'' if item in can else f'; valve.model = {model!r} cannot run it'})"))
 
 
-def _cross_check(v, sines, envs, fname, problems, base_dir):
-    """Combinations that are individually plausible but together infeasible."""
+def _check_criteria_tests(criteria, sines, fname, problems):
+    """A criterion on the sine tests needs a ``[[tests.sine]]`` test: without one it would be
+    evaluated on nothing and the case would pass (issue 11). The step and frequency analyses
+    always run; the valve criteria are checked by :func:`_derive_valve_tests`."""
+    for c in criteria:
+        if schema.CRITERION_TEST[c] == "sine" and not sines:
+            problems.append((fname, f"criteria.{c}", "is evaluated on every [[tests.sine]] test and the case has none: "
+                                                     "add a [[tests.sine]] table or remove the criterion"))
+
+
+def _cross_check(v, sines, envs, fname, problems, base_dir, valve_present=True):
+    """Combinations that are individually plausible but together infeasible (and, issue 11,
+    every value the runs would refuse or choke on only after simulating: what validate accepts,
+    run accepts). ``valve_present``: the case has a ``[tests.valve]`` table (its pressures are
+    checked only then)."""
     ps, pt, pl = v["operating.supply_pressure"], v["operating.return_pressure"], v["operating.load_pressure"]
     if pt >= ps:
         problems.append((fname, "operating.return_pressure", f"return pressure {pt:.4g} Pa must be below the supply pressure {ps:.4g} Pa"))
-    if pl >= ps - pt:
+    elif pl >= ps - pt:  # (with pt >= ps the load checks below would only repeat it)
         problems.append((fname, "operating.load_pressure",
                          f"load pressure {pl/1e6:.4g} MPa must be below supply minus return ({(ps-pt)/1e6:.4g} MPa): the table could not extend"))
     n = v["cylinder.area_ratio"]
-    if v["table.orientation"] != "vertical" and pl <= -(ps - pt) * n:  # vertical: _check_static_load, weight included
+    if pt < ps and v["table.orientation"] != "vertical" and pl <= -(ps - pt) * n:  # vertical: _check_static_load, weight included
         problems.append((fname, "operating.load_pressure",
                          f"load pressure {pl/1e6:.4g} MPa pulls harder than the annulus can hold (n (p_s - p_t) = {n*(ps-pt)/1e6:.4g} MPa)"))
     half = v["cylinder.stroke"] / 2.0
@@ -677,11 +806,18 @@ def _cross_check(v, sines, envs, fname, problems, base_dir):
     if v["tests.valve.f_max"] > v["tests.valve.sample_rate"] / 20:
         problems.append((fname, "tests.valve.f_max", f"must be at most tests.valve.sample_rate/20 = "
                                                      f"{v['tests.valve.sample_rate'] / 20:.4g} Hz for a resolved response"))
-    if v["tests.valve.supply_pressure"] <= pt:
+    if valve_present and v["tests.valve.supply_pressure"] <= pt:
         problems.append((fname, "tests.valve.supply_pressure", "must be above operating.return_pressure"))
-    for j, pj in enumerate(v["tests.valve.supply_pressures"]):
+    for j, pj in enumerate(v["tests.valve.supply_pressures"] if valve_present else ()):
         if pj <= pt:
             problems.append((fname, f"tests.valve.supply_pressures[{j}]", "must be above operating.return_pressure"))
+    if v["tests.frequency.f_max"] >= fs / 2:
+        problems.append((fname, "tests.frequency.f_max", f"{v['tests.frequency.f_max']:.6g} Hz is not below half the sample "
+                                                         f"rate (controller.sample_rate/2 = {fs / 2:.6g} Hz): the discrete "
+                                                         "loop has no response there"))
+    _check_plant_against_sample_rate(v, fname, problems)
+    _check_step(v, fname, problems)
+    _check_sample_budget(v, sines, fname, problems)
     names = set()
     for i, s in enumerate(sines):
         p = f"tests.sine[{i}]"
@@ -693,6 +829,10 @@ def _cross_check(v, sines, envs, fname, problems, base_dir):
             names.add(s["name"])
         if s["frequency"] is not None and s["frequency"] >= fs / 20:
             problems.append((fname, f"{p}.frequency", f"must be below f_s/20 = {fs/20:.4g} Hz for a resolved analysis"))
+        if s["amplitude"] is not None and s["amplitude"] >= half:
+            problems.append((fname, f"{p}.amplitude", f"{s['amplitude'] * 1e3:.4g} mm is not below half the cylinder "
+                                                      f"stroke (cylinder.stroke/2 = {half * 1e3:.4g} mm): the table "
+                                                      "would leave the stroke"))
     for i, e in enumerate(envs):
         p = f"vibration.environment[{i}]"
         kind = e["kind"]
@@ -706,8 +846,95 @@ def _cross_check(v, sines, envs, fname, problems, base_dir):
         if kind == "random" and e["f_high"] >= fs / 2:
             problems.append((fname, f"{p}.f_high", "must be below half the sample rate"))
         if kind == "csv" and e["file"] is not None and base_dir is not None:
-            if not (Path(base_dir) / e["file"]).is_file():
-                problems.append((fname, f"{p}.file", f"file not found: {e['file']}"))
+            f = Path(base_dir) / e["file"]
+            try:
+                exists, regular = f.exists(), f.is_file()
+            except (OSError, ValueError) as exc:  # e.g. a NUL byte in the name
+                problems.append((fname, f"{p}.file", f"cannot use the path {e['file']!r}: {exc}"))
+                continue
+            if not exists:
+                problems.append((fname, f"{p}.file", f"file not found: {e['file']} (relative to the case's folder)"))
+            elif not regular:
+                problems.append((fname, f"{p}.file", f"not a regular file: {e['file']} (a CSV file is needed)"))
+
+
+#: time at rest before each step run [s]; equal to shakecli.analyses.PREROLL_S (tests/test_case.py)
+STEP_PREROLL_S = 0.05
+
+
+def _hydraulic_frequency_hz(v) -> tuple[float, float, float]:
+    """Estimate of the plant's hydraulic natural frequency from the case, at mid stroke:
+    ``f_h = sqrt((K_h + K) / m) / 2 pi`` with ``K_h = beta_e (A_1^2/V_10 + A_2^2/V_20)`` (the
+    model's stiffness, derived ``kh_model_*``), ``K`` = load.stiffness and ``m`` = load.mass +
+    load.payload_mass. Returns (f_h [Hz], K_h [N/m], m [kg])."""
+    A_1 = v["cylinder.piston_area"]
+    A_2 = v["cylinder.area_ratio"] * A_1
+    k_h = v["fluid.bulk_modulus"] * (A_1 ** 2 / v["cylinder.chamber_volume_1"] + A_2 ** 2 / v["cylinder.chamber_volume_2"])
+    m = v["load.mass"] + v["load.payload_mass"]
+    return math.sqrt((k_h + v["load.stiffness"]) / m) / (2 * math.pi), k_h, m
+
+
+def _check_plant_against_sample_rate(v, fname, problems):
+    """The discrete controller must resolve the plant's fastest mode, the hydraulic one: above
+    ``schema.PLANT_NYQUIST_FRACTION`` x f_s it is not controlled (a mode above Nyquist aliases),
+    the sub-stepping that keeps the integration stable grows without bound and the frequency
+    analyses find no resonance (issue 11: "load.mass = 0.01 kg" ran for minutes)."""
+    fs = v["controller.sample_rate"]
+    f_h, k_h, m = _hydraulic_frequency_hz(v)
+    lim = schema.PLANT_NYQUIST_FRACTION * fs
+    if f_h > lim:
+        problems.append((fname, "controller.sample_rate",
+                         f"{fs:.6g} Hz is too slow for the plant: its hydraulic natural frequency sqrt((K_h + K)/m)/(2 pi) = "
+                         f"{f_h:.4g} Hz (K_h = beta_e (A_1^2/V_10 + A_2^2/V_20) = {k_h:.4g} N/m, K = load.stiffness, m = load.mass + "
+                         f"load.payload_mass = {m:.4g} kg) is above f_s/{1 / schema.PLANT_NYQUIST_FRACTION:g} = {lim:.4g} Hz; "
+                         f"raise controller.sample_rate to at least {f_h / schema.PLANT_NYQUIST_FRACTION:.4g} Hz "
+                         "or check load.mass"))
+
+
+def _sine_samples(s, fs) -> int:
+    """Samples of one run of a sine test (shakecli.analyses.sine_analysis)."""
+    return schema.sine_record_samples(s["settle_cycles"], s["cycles"], s["frequency"], fs)
+
+
+def _step_samples(v) -> int:
+    """Samples of one step run (shakecli.analyses.step_analysis)."""
+    return int(round((STEP_PREROLL_S + v["tests.step.duration"]) * v["controller.sample_rate"]))
+
+
+def _check_sample_budget(v, sines, fname, problems):
+    """The time-domain runs of a case together, against ``schema.MAX_CASE_SAMPLES``: each sine
+    test's record and the step record in each direction (each run three times, once per notch
+    mode; the traces are all kept for the report). Names the largest contributor (issue 11:
+    10000 + 10000 cycles of sin(t) asked for 6.3e8 samples and ran out of memory)."""
+    fs = v["controller.sample_rate"]
+    parts = [("tests.step.duration", 2 * _step_samples(v), f"the step, {v['tests.step.duration']:.6g} s in each direction")]
+    for i, s in enumerate(sines):
+        if None not in (s["frequency"], s["cycles"], s["settle_cycles"]):
+            parts.append((f"tests.sine[{i}].cycles", _sine_samples(s, fs),
+                          f"sine test {s['name']!r}, settle_cycles + cycles = {s['settle_cycles'] + s['cycles']} periods "
+                          f"of {s['frequency']:.6g} Hz"))
+    total = sum(n for _, n, _ in parts)
+    if total > schema.MAX_CASE_SAMPLES:
+        key, n, what = max(parts, key=lambda x: x[1])
+        problems.append((fname, key, f"{what}, needs {n:.4g} samples at controller.sample_rate = {fs:.6g} Hz; the "
+                                     f"case's time-domain runs together need {total:.4g}, above the limit of "
+                                     f"{schema.MAX_CASE_SAMPLES:.3g} samples (about {schema.BYTES_PER_SAMPLE} bytes "
+                                     f"each in memory, {schema.MAX_CASE_SAMPLES * schema.BYTES_PER_SAMPLE / 1e9:.2g} GB)"))
+
+
+def _check_step(v, fname, problems):
+    """The step runs (shakecli.analyses.step_analysis): ``STEP_PREROLL_S + duration`` at the
+    controller rate, from mid stroke to ``amplitude`` either way."""
+    fs, st_a, st_d = v["controller.sample_rate"], v["tests.step.amplitude"], v["tests.step.duration"]
+    half = v["cylinder.stroke"] / 2.0
+    if st_a >= half:
+        problems.append((fname, "tests.step.amplitude", f"{st_a * 1e3:.4g} mm is not below half the cylinder stroke "
+                                                        f"(cylinder.stroke/2 = {half * 1e3:.4g} mm): the step would "
+                                                        "leave the stroke"))
+    if st_d * fs < schema.STEP_MIN_SAMPLES:
+        problems.append((fname, "tests.step.duration", f"{st_d:.6g} s is fewer than {schema.STEP_MIN_SAMPLES} samples "
+                                                       f"at controller.sample_rate = {fs:.6g} Hz: there is no step "
+                                                       "response to analyse"))
 
 
 # --------------------------------------------------------------------------------------------

@@ -220,6 +220,8 @@ def analyze(
     t, signals, fs, names = metrics.read_measured_columns(data, extra, time_col=time_column, signal_col=signal_column)
     y = signals[0]
     reference = signals[1] if reference_column is not None else None
+    if t_settle is not None and t_settle >= t[-1] - t[0]:
+        raise OptionError(f"--settle-time: {t_settle:.6g} s is not shorter than the {t[-1] - t[0]:.6g} s record of {data}")
     if f1 is None:
         try:
             f1 = metrics.estimate_fundamental(t, y)
@@ -230,6 +232,11 @@ def analyze(
         raise OptionError(f"--fundamental: {f1:.6g} Hz is not below the Nyquist frequency {fs / 2:.6g} Hz of {data}")
     if f_max < 2 * f1:
         raise OptionError(f"--max-harmonic-hz: {f_max:.6g} Hz is below the second harmonic ({2 * f1:.6g} Hz)")
+    if t_settle is not None:
+        i0 = metrics._settle_index(t, f1, t_settle, None, fs)
+        if (t.size - i0) * f1 / fs < 1.0 - 1e-9:
+            raise OptionError(f"--settle-time: {t_settle:.6g} s leaves less than one whole cycle of {f1:.6g} Hz of the "
+                              f"{t[-1] - t[0]:.6g} s record of {data}")
     try:
         res = metrics.sine_metrics(t, y, f1, reference=reference, settle_time=t_settle, max_harmonic_hz=f_max)
         accel = None

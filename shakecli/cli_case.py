@@ -5,9 +5,10 @@ from pathlib import Path
 from typing import List
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
-from shakecli.cli_common import err_console, guarded, print_json
+from shakecli.cli_common import err_console, guarded, load_case_file, print_json, term
 
 
 def register(app: typer.Typer) -> None:
@@ -15,14 +16,13 @@ def register(app: typer.Typer) -> None:
     @guarded
     def validate(cases: List[Path] = typer.Argument(..., help="Case files (TOML).")):
         """Check case files and print every problem: file, key and reason."""
-        from shakecli.case import load_case
         from shakecli.errors import CaseError
 
         problems = []
         for c in cases:
             try:
-                load_case(c)
-                err_console.print(f"{c}: ok")
+                load_case_file(c)
+                err_console.print(f"{term(c)}: ok", markup=False)
             except CaseError as exc:
                 problems.extend(exc.problems)
         if problems:
@@ -34,23 +34,23 @@ def register(app: typer.Typer) -> None:
              as_json: bool = typer.Option(False, "--json", help="Print JSON on stdout.")):
         """Print the resolved SI parameters (given / inferred / typical / calibrated / default /
         derived) and the derived quantities."""
-        from shakecli.case import load_case, parameter_rows
+        from shakecli.case import parameter_rows
         from shakecli.model.derived import derived_quantities
 
-        c = load_case(case)
+        c = load_case_file(case)
         rows = parameter_rows(c)
         derived = derived_quantities(c)
         if as_json:
             print_json({"case": {"name": c.name, "file": str(case), "sha256": c.sha256},
                         "parameters": rows, "derived": derived})
             return
-        t = Table(title=f"{c.name}: resolved parameters (SI)")
+        t = Table(title=escape(f"{term(c.name)}: resolved parameters (SI)"))
         for col in ("key", "value", "unit", "source", "symbol"):
             t.add_column(col)
         for r in rows:
             v = r["value"]
             vs = f"{v:.6g}" if isinstance(v, float) else str(v)
-            t.add_row(r["key"], vs, r["unit"], r["source"], r["symbol"])
+            t.add_row(r["key"], escape(term(vs)), r["unit"], r["source"], r["symbol"])
         err_console.print(t)
         d = Table(title="derived")
         d.add_column("quantity")

@@ -1,11 +1,15 @@
-"""Shared helpers for the typer edge: error -> exit-code mapping, stderr console, JSON out."""
+"""Shared helpers for the typer edge: error -> exit-code mapping (:func:`exit_code_of`, used by
+:func:`guarded` on every command), terminal-safe text (:func:`term`), the case-file path check
+(:func:`load_case_file`), stderr console, JSON out."""
 from __future__ import annotations
 
 import functools
 import json
 import math
+import re
 import sys
 import traceback
+from pathlib import Path
 
 import typer
 from rich.console import Console
@@ -24,12 +28,47 @@ def fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
-def guarded(fn):
-    """Decorator for typer commands: map domain errors to exit codes, never a traceback.
+#: bidirectional-text controls (U+061C, U+200E/F, U+202A..E, U+2066..9): a case name or a
+#: file name with U+202E would reorder what the terminal shows
+_BIDI = "\u061c\u200e\u200f\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069"
+_UNSAFE = re.compile("[\x00-\x08\x0a-\x1f\x7f-\x9f" + _BIDI + "]")
+_SHORT = {"\n": "\\n", "\r": "\\r"}
 
-    :class:`ShakeInputError` -> 2, :class:`SimulationError` -> 3. Unexpected exceptions print a
-    one-line message and exit 3 (a traceback only with ``--debug``).
+
+def term(text) -> str:
+    """``text`` safe to print on a terminal as one line: bidi controls and other control
+    characters (escape sequences, carriage returns, newlines) are shown as escapes (``\\u202e``,
+    ``\\n``) instead of acting."""
+    return _UNSAFE.sub(lambda m: _SHORT.get(m.group(), f"\\u{ord(m.group()):04x}"), str(text))
+
+
+def exit_code_of(exc: BaseException) -> tuple[int, list[str]]:
+    """The one mapping from an exception to ``(exit code, message lines)`` for every command:
+
+    - :class:`ShakeInputError` (bad case, option, data, output path) -> 2, one line per problem;
+    - :class:`OSError` that reached the edge (a file that cannot be read or written) -> 2, the
+      path and the OS reason;
+    - :class:`ShakeError` -> its ``exit_code`` (:class:`SimulationError`: 3, a simulation
+      diverged);
+    - anything else is a bug -> 4, one line (the traceback only with ``--debug``).
     """
+    if isinstance(exc, ShakeInputError):
+        return 2, str(exc).splitlines() or [exc.__class__.__name__]
+    if isinstance(exc, ShakeError):
+        return exc.exit_code, [str(exc) or exc.__class__.__name__]
+    if isinstance(exc, OSError):
+        from shakecli.outdir import os_reason
+
+        where = ": ".join(str(f) for f in (exc.filename, exc.filename2) if f is not None)
+        return 2, [f"{where}: {os_reason(exc)}" if where else os_reason(exc)]
+    msg = " ".join(str(exc).split())
+    return 4, [f"internal error: {exc.__class__.__name__}{': ' + msg if msg else ''} (a bug; rerun with --debug "
+               "for the traceback)"]
+
+
+def guarded(fn):
+    """Decorator for typer commands: map errors to exit codes with :func:`exit_code_of`, each
+    message one line on stderr, never a traceback (except with ``--debug``)."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
@@ -37,27 +76,40 @@ def guarded(fn):
             return fn(*args, **kwargs)
         except typer.Exit:
             raise
-        except ShakeInputError as exc:
-            if DEBUG["on"]:
-                traceback.print_exc()
-            for line in str(exc).splitlines() or [exc.__class__.__name__]:
-                typer.echo(f"shakecli: error: {line}", err=True)
-            raise typer.Exit(2) from None
-        except ShakeError as exc:
-            if DEBUG["on"]:
-                traceback.print_exc()
-            typer.echo(f"shakecli: error: {exc}", err=True)
-            raise typer.Exit(exc.exit_code) from None
         except KeyboardInterrupt:
             typer.echo("shakecli: interrupted", err=True)
             raise typer.Exit(130) from None
         except Exception as exc:  # noqa: BLE001 - the edge must not leak tracebacks
             if DEBUG["on"]:
                 traceback.print_exc()
-            typer.echo(f"shakecli: error: internal error: {exc.__class__.__name__}: {exc} (rerun with --debug)", err=True)
-            raise typer.Exit(3) from None
+            code, lines = exit_code_of(exc)
+            for line in lines:
+                typer.echo(f"shakecli: error: {term(line)}", err=True)
+            raise typer.Exit(code) from None
 
     return wrapper
+
+
+def load_case_file(path):
+    """:func:`shakecli.case.load_case` after the checks of the path itself that every command
+    taking a case makes (run, valve, validate, show): not a folder, and a file name whose stem
+    can name a report folder (``..toml`` would make ``OUT/.``). Raises
+    :class:`~shakecli.errors.CaseError`."""
+    from shakecli.case import load_case
+    from shakecli.errors import CaseError
+    from shakecli.outdir import STALE_NAME
+
+    p = Path(path)
+    if p.is_dir():
+        raise CaseError([(str(p), "-", "is a directory, not a case file")])
+    stem = p.stem
+    if not stem.strip("."):
+        raise CaseError([(str(p), "-", f"the file name has no usable stem ({stem!r}) to name its report folder "
+                                       "OUT/<stem>; rename the file")])
+    if STALE_NAME.match(stem):
+        raise CaseError([(str(p), "-", f"the file name's stem {stem!r} has the form of shakecli's temporary "
+                                       "folders; rename the file")])
+    return load_case(p)
 
 
 def _clean(obj):

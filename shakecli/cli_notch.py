@@ -136,43 +136,28 @@ def read_signal_csv(path: Path, time_column: Optional[str], signal_column: Optio
     """Read a recorded signal: a time column [s] and a signal column (and optionally a separate
     adaptation column). Returns ``(t, u, v, fs)``; ``v`` is None when no adaptation column.
 
+    The reader of ``shakecli analyze`` (:func:`shakecli.metrics.read_measured_columns`): ``,``,
+    ``;``, tab or whitespace separated, ``#`` comments, an optional header; columns by name or
+    0-based index.
+
     Raises
     ------
     DataError
-        Missing file or column, fewer than 16 samples, non-finite or non-uniform time.
+        One line naming the file and the column (and data row): missing file or column, fewer
+        than 16 samples, an empty cell, NaN, inf or an absurd magnitude, non-uniform time.
     """
-    import numpy as np
-    import pandas as pd
+    from shakecli import metrics
 
-    if not path.is_file():
-        raise DataError(f"{path}: no such file")
+    extra = (adapt_column,) if adapt_column is not None else ()
     try:
-        df = pd.read_csv(path)
-    except Exception as exc:  # noqa: BLE001 - any parse failure is bad input
-        raise DataError(f"{path}: cannot read CSV: {exc}") from None
-    cols = list(df.columns)
-    if len(cols) < 2 and (time_column is None or signal_column is None):
-        raise DataError(f"{path}: needs a time column and a signal column, found {cols}")
-    tc = time_column if time_column is not None else cols[0]
-    sc = signal_column if signal_column is not None else [c for c in cols if c != tc][0]
-    for key, c in (("--time-column", tc), ("--signal-column", sc), ("--adapt-column", adapt_column)):
-        if c is not None and c not in cols:
-            raise DataError(f"{path}: {key}: no column {c!r} (columns: {', '.join(map(str, cols))})")
-    try:
-        t = df[tc].to_numpy(dtype=float)
-        u = df[sc].to_numpy(dtype=float)
-        v = None if adapt_column is None else df[adapt_column].to_numpy(dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise DataError(f"{path}: non-numeric data: {exc}") from None
-    if t.size < 16:
-        raise DataError(f"{path}: needs at least 16 samples, got {t.size}")
-    if not np.all(np.isfinite(t)):
-        raise DataError(f"{path}: {tc}: time values must be finite")
-    dt = np.diff(t)
-    step = float(np.median(dt))
-    if not step > 0.0 or np.max(np.abs(dt - step)) > 1e-3 * step:
-        raise DataError(f"{path}: {tc}: time must increase with a uniform step (median step {step:g} s)")
-    return t, u, v, 1.0 / step
+        t, signals, fs, _ = metrics.read_measured_columns(path, extra, time_col=time_column, signal_col=signal_column)
+    except DataError as exc:
+        msg = str(exc)
+        for what, option in (("time", "--time-column"), ("signal", "--signal-column"), ("reference", "--adapt-column")):
+            if f": no {what} column " in msg:  # name the option of this command
+                raise DataError(msg.replace(f": no {what} column ", f": {option}: no column ", 1)) from None
+        raise
+    return t, signals[0], (signals[1] if adapt_column is not None else None), fs
 
 
 @notch_app.command("track")

@@ -3,8 +3,13 @@
 Exit codes: 0 every criterion passed (or none was set), 1 a criterion failed, 2 bad input
 (every case file and option is checked before anything is simulated, so nothing is written),
 3 a simulation failed or diverged (unless the case sets ``tests.allow_divergence = true``; then
-the divergence is reported and the criteria decide). The report of a diverged run is still
-written (it shows where the run stopped).
+the divergence is reported and the criteria decide), 4 an internal error (a bug). The report of a
+diverged run is still written (it shows where the run stopped).
+
+Output paths are checked before anything is simulated (:mod:`shakecli.outdir`): ``OUT/<stem>``
+must be absent or a report folder shakecli wrote (``--force`` replaces anything), ``--out`` and
+``--junit`` are created and test-written (an OS error is exit 2 with the path and the reason),
+and the temporary folders of killed runs in ``OUT`` are removed.
 
 Progress (one line per analysis with its wall time, and a bar) goes to stderr, only when stderr
 is a terminal and ``--quiet`` is not given; the one-line verdict per case goes to stderr unless
@@ -21,8 +26,9 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
+from rich.markup import escape
 
-from shakecli.cli_common import err_console, guarded
+from shakecli.cli_common import err_console, guarded, load_case_file, term
 from shakecli.errors import CaseError, OptionError
 
 
@@ -36,16 +42,33 @@ def _formats(text: str):
     return fmts
 
 
-def _check_writable_dir(path: Path, option: str) -> None:
-    """Bad input, before anything is simulated: ``path`` must be, or be creatable as, a folder."""
+def _check_out_option(path: Path, option: str) -> None:
+    """Bad input that needs no writing: ``path`` (or an ancestor) exists and is not a folder."""
     p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise OptionError(f"{option}: {p} exists and is not a folder")
     q = p
-    while not q.exists():
+    while not (q.exists() or q.is_symlink()) and q.parent != q:
         q = q.parent
-    if not q.is_dir() or not os.access(q, os.W_OK | os.X_OK):
-        raise OptionError(f"{option}: cannot create or write {p}")
+    if (q.exists() or q.is_symlink()) and not q.is_dir():
+        raise OptionError(f"{option}: {q} exists and is not a folder" + ("" if q == p else f" (in {p})"))
+
+
+def _check_index(out: Path, force: bool) -> None:
+    """OUT/index.html of a several-case run replaces only an index shakecli wrote."""
+    from shakecli.errors import OutputError
+
+    index = Path(out) / "index.html"
+    if force or not (index.exists() or index.is_symlink()):
+        return
+    ours = False
+    if index.is_file() and not index.is_symlink():
+        try:
+            with open(index, "rb") as fh:
+                ours = b'<meta name="generator" content="shakecli">' in fh.read(4096)
+        except OSError:
+            ours = False
+    if not ours:
+        raise OutputError(f"--out: {index} was not written by shakecli; refusing to replace it with the index of "
+                          "this run (move it away, choose another --out, or give --force)")
 
 
 class _Display:
@@ -110,25 +133,29 @@ def register(app: typer.Typer) -> None:
         fmt: str = typer.Option("html,pdf,json,csv", "--format", help="Comma-separated: html, pdf, json, csv."),
         junit: Optional[Path] = typer.Option(None, "--junit", help="Write JUnit XML of the criteria to FILE."),
         quiet: bool = typer.Option(False, "--quiet", help="No progress or summary on stderr."),
+        force: bool = typer.Option(False, "--force", help="Replace OUT/<case-stem> (and OUT/index.html) even when "
+                                   "shakecli did not write it: a user's folder, a file, a folder with added files."),
     ):
         """Run every test of the case(s): frequency, step and sine; extend and retract; notch off,
         fixed and adaptive. Writes OUT/<case-stem>/report.html, report.pdf, results.json and
         tables/*.csv (and OUT/index.html for several cases). Exit 0 all criteria pass, 1 a
-        criterion failed, 2 bad input (nothing simulated), 3 a simulation failed."""
-        from shakecli.case import load_case
+        criterion failed, 2 bad input (nothing simulated), 3 a simulation failed, 4 internal error.
+        OUT/<case-stem> is replaced only when it is a report folder shakecli wrote (--force:
+        always); the output paths are checked before anything is simulated."""
+        from shakecli import outdir
         from shakecli.run import run_case, simulation_failed, write_outputs
 
         t_start = time.perf_counter()
         formats = _formats(fmt)
-        _check_writable_dir(out, "--out")
+        _check_out_option(out, "--out")
         if junit is not None:
-            if junit.exists() and junit.is_dir():
+            if junit.is_dir():
                 raise OptionError(f"--junit: {junit} is a folder")
-            _check_writable_dir(junit.parent if str(junit.parent) else Path("."), "--junit")
+            _check_out_option(junit.parent if str(junit.parent) else Path("."), "--junit")
         loaded, problems = [], []
         for c in cases:  # validate everything before simulating anything
             try:
-                loaded.append((c, load_case(c)))
+                loaded.append((c, load_case_file(c)))
             except CaseError as exc:
                 problems.extend(exc.problems)
         if problems:
@@ -136,27 +163,42 @@ def register(app: typer.Typer) -> None:
         stems = [c.stem for c, _ in loaded]
         if len(set(stems)) != len(stems):
             raise OptionError("CASE: two case files have the same stem; their report folders would collide")
+        # the output paths, before anything is simulated: nothing replaced that shakecli did not
+        # write, every folder creatable and writable (a refusal costs nothing and writes nothing)
+        for stem in stems:
+            outdir.check_target(out / stem, "run", force)
+        if len(loaded) > 1 and ("html" in formats or "pdf" in formats):
+            _check_index(out, force)
+        created = outdir.prepare_dir(out, "--out")
+        if junit is not None:
+            try:
+                outdir.check_file_target(junit, "--junit")
+            except BaseException:
+                outdir.undo_dirs(created)
+                raise
+        outdir.remove_stale(out)  # the hidden temporary folders of killed runs
         show = not quiet and sys.stderr.isatty()
         results, worst, all_timings = [], 0, {}
         with _Display(show) as display:
             for path, case in loaded:
                 t0 = time.perf_counter()
-                task = display.start(case.name)
+                label = escape(term(case.name))  # the progress display renders rich markup
+                task = display.start(label)
 
-                def progress(name, dt, _c=case, _t=task):
-                    display.done(_t, _c.name, name, dt)
+                def progress(name, dt, _l=label, _t=task):
+                    display.done(_t, _l, name, dt)
 
                 if not quiet:
-                    err_console.print(f"shakecli: running {case.name} ({path})")
+                    err_console.print(f"shakecli: running {term(case.name)} ({term(path)})", markup=False)
                 res = run_case(case, progress=progress)
                 t1 = time.perf_counter()
-                display.writing(task, case.name, formats)
+                display.writing(task, label, formats)
                 try:
-                    folder = write_outputs(res, out, path.stem, formats)
+                    folder = write_outputs(res, out, path.stem, formats, force=force)
                 finally:
                     display.resume()
                 t_write = time.perf_counter() - t1
-                display.done(task, case.name, "report", t_write)
+                display.done(task, label, "report", t_write)
                 display.finish(task)
                 results.append((path, res, folder))
                 all_timings[path.stem] = dict(res.timings, write_outputs=t_write, case_total=time.perf_counter() - t0)
@@ -166,16 +208,16 @@ def register(app: typer.Typer) -> None:
                 if not quiet:
                     n_fail = sum(not c.passed for c in res.criteria)
                     verdict = "PASS" if res.passed else f"FAIL ({n_fail} of {len(res.criteria)} criteria)"
-                    err_console.print(f"  {case.name}: {verdict}; {len(res.warnings)} warnings; "
-                                      f"{time.perf_counter() - t0:.1f} s -> {folder}")
+                    err_console.print(f"  {term(case.name)}: {verdict}; {len(res.warnings)} warnings; "
+                                      f"{time.perf_counter() - t0:.1f} s -> {term(folder)}", markup=False)
                     for w in failed_sims:
-                        err_console.print(f"  error: {w}")
+                        err_console.print(f"  error: {term(w)}", markup=False)
         if len(results) > 1 and ("html" in formats or "pdf" in formats):
             from shakecli.report.render import render_index
 
             index = render_index([(p, r, f) for p, r, f in results], out)
             if not quiet:
-                err_console.print(f"shakecli: index of {len(results)} cases -> {index}")
+                err_console.print(f"shakecli: index of {len(results)} cases -> {term(index)}", markup=False)
         if junit is not None:
             from shakecli.junit import write_junit
 

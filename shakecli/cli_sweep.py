@@ -66,6 +66,9 @@ def register(app: typer.Typer) -> None:
         dask_local: Optional[int] = typer.Option(None, "--dask-local", help="Run on a local Dask cluster of N worker processes."),
         out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default shakecli-reports/<case-stem>-sweep)."),
         resume: bool = typer.Option(False, "--resume", help="Run only the points missing from OUT's journal."),
+        force: bool = typer.Option(False, "--force", help="Write into OUT even if it holds an earlier sweep (replaced, "
+                                   "unless --resume) or is not a folder a sweep created."),
+        yes: bool = typer.Option(False, "--yes", help="Run a plan of more than 10,000 points."),
         zip_: bool = typer.Option(False, "--zip", help="Pair the k-th values of every key instead of the full grid."),
         keep_traces: bool = typer.Option(False, "--keep-traces", help="Keep every point's time series in OUT/traces/."),
         quiet: bool = typer.Option(False, "--quiet", help="No progress bar or summary on stderr."),
@@ -73,31 +76,62 @@ def register(app: typer.Typer) -> None:
         """Run a case over a grid of parameter values: one row per point (swept values, status,
         every metric of results.json) in OUT/results.parquet and results.csv, an append-only
         journal (OUT/journal.jsonl, for --resume) and OUT/sweep.html. Points that fail validation
-        are skipped with the reason; a failed point never stops the sweep. Exit 0 every point ran
-        and passed, 1 a criterion failed, 2 bad input, 3 a point failed or went unstable."""
+        are skipped with the reason; a failed point never stops the sweep. OUT must be new (or
+        empty); a folder holding an earlier sweep needs --resume or --force, any other folder or
+        a file --force. A plan of more than 10,000 points needs --yes. Exit 0 every point ran and
+        passed, 1 a criterion failed, 2 bad input (nothing run or written), 3 a point failed or
+        diverged."""
         from shakecli.sweep import run_sweep
 
         out_dir = out if out is not None else Path("shakecli-reports") / f"{case.stem}-sweep"
         show_bar = not quiet and sys.stderr.isatty()
+
+        def warn(msg: str) -> None:
+            err_console.print(f"shakecli: warning: {msg}", markup=False)
+
         try:
             with _Progress(show_bar) as progress:
                 df = run_sweep(case, list(vary or []), jobs=jobs, scheduler=scheduler, dask_local=dask_local,
-                               out=out_dir, resume=resume, zip=zip_, progress=progress, keep_traces=keep_traces)
+                               out=out_dir, resume=resume, force=force, yes=yes, zip=zip_, progress=progress,
+                               keep_traces=keep_traces, warn=warn)
         except KeyboardInterrupt:
-            typer.echo(f"shakecli: interrupted; the finished points are in {out_dir / 'journal.jsonl'}: "
-                       "rerun with --resume to complete the sweep", err=True)
+            journal = out_dir / "journal.jsonl"
+            if journal.exists():
+                typer.echo(f"shakecli: interrupted; the finished points are in {journal}: "
+                           "rerun with --resume to complete the sweep", err=True)
+            else:
+                typer.echo("shakecli: interrupted before any point finished; nothing was written", err=True)
             raise typer.Exit(130) from None
         info = df.attrs["sweep"]
         if not quiet:
-            c = info["counts"]
-            err_console.print(
-                f"shakecli: sweep of {case}: {info['n_points']} points ({c['ok']} ok, {c['failed']} failed, "
-                f"{c['unstable']} unstable, {c['skipped']} skipped); {info['computed']} run, {info['reused']} from the "
-                f"journal; {info['wall_s']:.1f} s{(' on ' + info['backend']) if info['backend'] else ''} -> {out_dir}",
-                markup=False)
-            bad = df[df["status"] != "ok"]
-            for _, r in bad.head(10).iterrows():
+            err_console.print(f"shakecli: sweep of {case}: {summary(info)}; {info['computed']} run, "
+                              f"{info['reused']} from the journal; {info['wall_s']:.1f} s"
+                              f"{(' on ' + info['backend']) if info['backend'] else ''} -> {out_dir}", markup=False)
+            shown = 0
+            for _, r in df[df["status"] != "ok"].iterrows():
+                if shown == 10:
+                    break
                 err_console.print(f"  point {int(r['point'])}: {r['status']}: {r['error']}", markup=False)
-            if len(bad) > 10:
-                err_console.print(f"  ... {len(bad) - 10} more in {out_dir / 'sweep.html'}", markup=False)
+                shown += 1
+            for _, r in df[(df["status"] == "ok") & ~df["passed"].fillna(False).astype(bool)].iterrows():
+                if shown == 10:
+                    break
+                err_console.print(f"  point {int(r['point'])}: failed criteria: {r['criteria_failed']}", markup=False)
+                shown += 1
+            v = info["verdicts"]
+            rest = v["failed criteria"] + v["diverged"] + v["failed to run"] + v["skipped"] - shown
+            if rest > 0:
+                err_console.print(f"  ... {rest} more in {out_dir / 'sweep.html'}", markup=False)
         raise typer.Exit(info["exit_code"])
+
+
+def summary(info: dict) -> str:
+    """``9 points: 4 passed, 5 failed criteria, 0 diverged, 0 failed to run, 0 skipped`` (and
+    the criteria that failed, with how many points failed each)."""
+    v = info["verdicts"]
+    text = f"{info['n_points']} points: " + ", ".join(f"{v[k]} {k}" for k in v)
+    crit = info.get("criteria") or {}
+    if crit:
+        text += " (" + ", ".join(f"{name} failed on {k}" for name, k in list(crit.items())[:4])
+        text += (f", {len(crit) - 4} more" if len(crit) > 4 else "") + ")"
+    return text

@@ -1,17 +1,18 @@
 """`shakecli valve`: the virtual servo-valve characteristic tests (the paper's Table 1; ISO 10770-1
 items), :mod:`shakecli.valve_bench` at the edge. Exit 0 every valve criterion passes (or none is
 set), 1 one failed, 2 bad input (the key named; e.g. a ``paper-reduced`` valve, which has no flow
-characteristic), 3 a valve simulation diverged."""
+characteristic; an --out that cannot be written or holds something shakecli did not write), 3 a
+valve simulation diverged, 4 internal error."""
 from __future__ import annotations
 
 import shutil
-import tempfile
 from pathlib import Path
 from typing import Optional
 
 import typer
+from rich.markup import escape
 
-from shakecli.cli_common import dumps, err_console, guarded, print_json
+from shakecli.cli_common import dumps, err_console, guarded, load_case_file, print_json, term
 
 #: which y-quantity each item's figure shows on a log-frequency axis
 _LOG_X = {"frequency"}
@@ -78,21 +79,27 @@ def _figures(res, folder: Path) -> None:
         fig.savefig(folder / f"{_safe(item)}.svg", format="svg", metadata={"Date": None})
 
 
-def write_bench_outputs(case, res, criteria, out_dir: Path, stem: str) -> Path:
+def write_bench_outputs(case, res, criteria, out_dir: Path, stem: str, force: bool = False) -> Path:
     """``OUT/<stem>/``: ``valve.json``, ``tables/valve.csv`` (figures), ``tables/valve_table.csv``
     (Table 1), ``curves/<item>--<name>.csv`` (the plot data, SI) and ``figures/<item>.svg`` —
-    written to a temporary folder and renamed into place when complete."""
+    written to a temporary folder (with the marker ``.shakecli-output``) and renamed into place
+    when complete; an existing ``OUT/<stem>`` is replaced only when it is a valve folder shakecli
+    wrote (or ``force``). An OS error while writing is an OutputError naming the path."""
     import pandas as pd
 
+    from shakecli.errors import OutputError
+    from shakecli.outdir import new_partial, os_reason, write_marker
     from shakecli.results import VALVE_KEYS, _num
     from shakecli.run import publish_folder
     from shakecli.valve_bench import with_limits
 
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     final = out_dir / stem
-    tmp = Path(tempfile.mkdtemp(prefix=f".{stem}.valve-partial-", dir=out_dir))
+    tmp = None
     try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        tmp = new_partial(out_dir, stem, "valve-partial")
+        write_marker(tmp, "valve")
         (tmp / "valve.json").write_text(dumps(bench_document(case, res, criteria)) + "\n")
         (tmp / "tables").mkdir()
         pd.DataFrame([{"quantity": k, "value": _num(res.figures.get(k))} for k in VALVE_KEYS]).to_csv(
@@ -105,9 +112,16 @@ def write_bench_outputs(case, res, criteria, out_dir: Path, stem: str) -> Path:
                 tmp / "curves" / f"{_safe(c.item)}--{_safe(c.name)}.csv", index=False, float_format="%.10g")
         (tmp / "figures").mkdir()
         _figures(res, tmp / "figures")
-        publish_folder(tmp, final)
+        publish_folder(tmp, final, "valve", force)
+    except OSError as exc:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        where = f" ({exc.filename})" if exc.filename else ""
+        raise OutputError(f"--out: cannot write {final}{where}: {os_reason(exc)}; "
+                          f"{'the previous output is unchanged' if final.exists() else 'nothing was written'}") from None
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
         raise
     return final
 
@@ -119,33 +133,41 @@ def register(app: typer.Typer) -> None:
         case: Path = typer.Argument(..., help="Case file (TOML)."),
         out: Optional[Path] = typer.Option(None, "--out", help="Write OUT/<case-stem>/valve.json, tables, curves and figures."),
         as_json: bool = typer.Option(False, "--json", help="Print the results as JSON on stdout."),
+        force: bool = typer.Option(False, "--force", help="Replace OUT/<case-stem> even when shakecli did not write "
+                                   "it: a user's folder, a file, a folder with added files."),
     ):
         """Run the virtual servo-valve characteristic tests (the paper's Table 1; ISO 10770-1 /
         SAE ARP490 items): no-load flow, internal leakage, pressure gain, threshold, frequency and
         step response, null shift. The items are tests.valve.items, or all the valve model can
-        run. Exit 0 pass, 1 a valve criterion failed, 2 bad input, 3 a simulation failed."""
-        from shakecli.case import load_case
+        run. Exit 0 pass, 1 a valve criterion failed, 2 bad input (also an --out that cannot be
+        written or holds something shakecli did not write; checked before anything is simulated),
+        3 a simulation failed, 4 internal error."""
+        from shakecli import outdir
         from shakecli.criteria import valve_criteria
         from shakecli.valve_bench import check_bench_case, run_bench, with_limits
 
-        c = load_case(case)
+        c = load_case_file(case)
         check_bench_case(c)
+        if out is not None:
+            outdir.check_target(out / case.stem, "valve", force)
+            outdir.prepare_dir(out, "--out")
+            outdir.remove_stale(out)
         res = run_bench(c)
         crit = valve_criteria(c, res.figures)
         if out is not None:
-            folder = write_bench_outputs(c, res, crit, out, case.stem)
-            err_console.print(f"shakecli valve: {c.name} -> {folder}")
+            folder = write_bench_outputs(c, res, crit, out, case.stem, force=force)
+            err_console.print(f"shakecli valve: {term(c.name)} -> {term(folder)}", markup=False)
         if as_json:
             print_json(bench_document(c, res, crit))
         else:
             from rich.table import Table
 
-            t = Table(title=f"{c.name}: servo-valve characteristics (Table 1)")
+            t = Table(title=escape(f"{term(c.name)}: servo-valve characteristics (Table 1)"))
             for col in ("characteristic", "test item", "characteristic curve", "parameters", "limits"):
                 t.add_column(col)
             for r in with_limits(res.table, crit):
                 t.add_row(r.characteristic, r.test_item, r.curve, r.parameters, r.limits)
             err_console.print(t)
             for w in res.warnings:
-                err_console.print(f"warning: {w}")
+                err_console.print(f"warning: {term(w)}", markup=False)
         raise typer.Exit(0 if all(x.passed for x in crit) else 1)

@@ -2,6 +2,7 @@
 
 - :class:`ShakeInputError` and subclasses -> exit 2 (bad input, nothing simulated)
 - :class:`SimulationError` -> exit 3 (a simulation failed or went unstable)
+- any other exception (a bug) -> exit 4, one line (the traceback only with ``--debug``)
 """
 from __future__ import annotations
 
@@ -40,6 +41,12 @@ class OptionError(ShakeInputError):
 
 class DataError(ShakeInputError):
     """Bad measured data (CSV): missing column, non-uniform time, gaps..."""
+
+
+class OutputError(ShakeInputError):
+    """An output path that cannot be written (the OS reason named), or that would replace a
+    folder or file shakecli did not create. Exit code 2; checked before anything is simulated
+    where possible, and a failed write never leaves a half-written report."""
 
 
 class SimulationError(ShakeError):

@@ -80,6 +80,10 @@ MARGIN_KEYS = ("gain_margin_db", "phase_margin_deg")
 #: the numerator). :attr:`SineMetrics.thd5_percent` uses the same orders.
 MATLAB_THD_NHARM = 6
 
+#: Largest magnitude :func:`read_measured_columns` accepts in a cell: beyond it the squares and
+#: sums of squares of the metrics (power, RMS, THD) overflow to inf and every figure is NaN.
+MAX_ABS_VALUE = 1e150
+
 #: Fewest samples :func:`read_measured_columns` accepts.
 MIN_SAMPLES = 16
 
@@ -1455,8 +1459,9 @@ def read_measured_columns(path, columns=(), *, time_col=None, signal_col=None, m
     ------
     DataError
         One line naming the file and the column or data row (1-based, after the header):
-        missing file or column, text or empty cells, NaN, too few samples, time not
-        increasing, a gap (a step over 1.5 times the median step) or a non-uniform step.
+        missing file or column, text or empty cells, NaN or inf, an absurd magnitude (above
+        :data:`MAX_ABS_VALUE`), too few samples, time not increasing, a gap (a step over 1.5
+        times the median step) or a non-uniform step.
     """
     import pandas as pd
 
@@ -1499,6 +1504,11 @@ def read_measured_columns(path, columns=(), *, time_col=None, signal_col=None, m
             txt = str(raw.iloc[r]).strip()
             what = "empty cell" if txt == "" else f"not a finite number ({txt!r})"
             raise DataError(f"{p}: column '{names[i]}', data row {r + 1}: {what}")
+        huge = np.abs(vals) > MAX_ABS_VALUE
+        if np.any(huge):
+            r = int(np.flatnonzero(huge)[0])
+            raise DataError(f"{p}: column '{names[i]}', data row {r + 1}: {str(raw.iloc[r]).strip()!r} is out of range "
+                            f"(|value| > {MAX_ABS_VALUE:g}; its square would overflow)")
         return vals
 
     t = numeric(it)

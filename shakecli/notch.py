@@ -356,7 +356,16 @@ def design_from_bandwidth(fs: float, f0: float, bandwidth_hz: float) -> NotchDes
                                f"(alpha > 0), got {bw:g} Hz")
     t = math.tan(math.pi * bw / fs)
     alpha = (1.0 - t) / (1.0 + t)
+    _check_resolvable(fs, f0, alpha, f"a -3 dB width of {bw:g} Hz")
     return NotchDesign(fs=fs, f0=f0, alpha=alpha, beta=math.cos(2.0 * math.pi * f0 / fs))
+
+
+def _check_resolvable(fs: float, f0: float, alpha: float, width: str) -> None:
+    """Bad input (naming --fs) when the notch's width is too small a fraction of the sample rate
+    for double precision: ``alpha`` rounds to 1 (``NotchDesign`` needs ``0 < alpha < 1``)."""
+    if not alpha < 1.0:
+        raise NotchOptionError("--fs", f"{fs:g} Hz is too high for {width}: the notch's pole radius rounds to 1 in "
+                               "double precision (no notch); lower --fs or widen the notch")
 
 
 def _s_of(rejection_db: float) -> float:
@@ -446,6 +455,7 @@ def design_from_rejection(fs: float, f0: float, uncertainty_hz: float, rejection
             f"with --rejection {jsr:g} dB the uncertainty must be below {dfmax:.4g} Hz",
             jmax, dfmax)
     alpha = (1.0 - c) / (1.0 + c)
+    _check_resolvable(fs, f0, alpha, f"--uncertainty {df:g} Hz with --rejection {jsr:g} dB")
     w = 2.0 * math.pi * f0 / fs
     if not centre:
         return NotchDesign(fs=fs, f0=f0, alpha=alpha, beta=math.cos(w))

@@ -7,9 +7,7 @@ folder beside it, which is renamed into place only when complete.
 """
 from __future__ import annotations
 
-import os
 import shutil
-import tempfile
 import time
 from pathlib import Path
 
@@ -66,39 +64,41 @@ def simulation_failed(res: CaseResults) -> list[str]:
     return [w for w in res.warnings if "the simulation" in w and not w.startswith(ALLOWED)]
 
 
-def publish_folder(tmp: Path, final: Path) -> None:
+def publish_folder(tmp: Path, final: Path, kind: str = "run", force: bool = False) -> None:
     """Put the complete folder ``tmp`` in place of ``final`` (renames only): an existing
-    ``final`` is moved aside first and restored if the rename fails, then removed."""
-    if final.exists():
-        old = final.parent / f".{final.name}.old-{os.getpid()}"
-        final.rename(old)
-        try:
-            tmp.rename(final)
-        except BaseException:
-            old.rename(final)
-            raise
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        tmp.rename(final)
+    ``final`` is checked (only a folder shakecli published for ``kind`` is replaced, unless
+    ``force``), moved aside first and restored if the rename fails, then removed
+    (:func:`shakecli.outdir.publish`)."""
+    from shakecli.outdir import publish
+
+    publish(tmp, final, kind, force)
 
 
-def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS) -> Path:
+def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS, *, force: bool = False) -> Path:
     """Write the case's folder ``out_dir/stem`` atomically; returns its path.
 
-    Everything goes into a hidden temporary folder ``out_dir/.<stem>.partial-*`` first, which is
-    renamed to ``out_dir/stem`` only when every file is complete. If any step fails (the PDF, a
-    full disk, an interrupt), the temporary folder is removed and a previous ``out_dir/stem`` is
-    left as it was, so there is never a half-written report in a folder that looks finished.
+    Everything goes into a hidden temporary folder ``out_dir/.<stem>.partial-<pid>-*`` first,
+    with the marker :data:`shakecli.outdir.MARKER`, which is renamed to ``out_dir/stem`` only
+    when every file is complete. If any step fails (the PDF, a full disk, an interrupt), the
+    temporary folder is removed and a previous ``out_dir/stem`` is left as it was, so there is
+    never a half-written report in a folder that looks finished. An existing ``out_dir/stem`` is
+    replaced only when it is a report folder shakecli wrote (or ``force``); an OS error while
+    writing (a full disk, a read-only file system) is an :class:`~shakecli.errors.OutputError`
+    naming the path and the reason.
     The wall time of each step is added to ``res.timings`` (``write_json``, ``write_csv``,
     ``report_plots``, ``report_html``, ``report_pdf``; not part of results.json).
     """
+    from shakecli.errors import OutputError
+    from shakecli.outdir import new_partial, os_reason, write_marker
+
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     final = out_dir / stem
-    tmp = Path(tempfile.mkdtemp(prefix=f".{stem}.partial-", dir=out_dir))
-    os.chmod(tmp, 0o777 & ~_umask())
+    tmp = None
     timings = {}
     try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        tmp = new_partial(out_dir, stem)
+        write_marker(tmp, "run")
         if "json" in formats:
             t0 = time.perf_counter()
             (tmp / "results.json").write_text(dumps(res.to_json()) + "\n")
@@ -113,16 +113,17 @@ def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS) -
             from shakecli.report.render import render_report
 
             timings.update(render_report(res, tmp, html="html" in formats, pdf="pdf" in formats))
-        publish_folder(tmp, final)
+        publish_folder(tmp, final, "run", force)
+    except OSError as exc:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        where = f" ({exc.filename})" if exc.filename else ""
+        raise OutputError(f"--out: cannot write {final}{where}: {os_reason(exc)}; "
+                          f"{'the previous report is unchanged' if final.exists() else 'nothing was written'}") from None
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
         raise
     if isinstance(res.timings, dict):
         res.timings.update(timings)
     return final
-
-
-def _umask() -> int:
-    m = os.umask(0)
-    os.umask(m)
-    return m

@@ -13,6 +13,29 @@ from dataclasses import dataclass
 
 REQUIRED = object()  #: marker: the key has no default and must be given
 
+#: Largest number of controller samples of a case's time-domain runs together: the record of
+#: each sine test plus the step record in each direction (each is run once per notch mode). A
+#: case that needs more is refused (issue 11: 10000 + 10000 cycles of sin(t) asked for 6.3e8
+#: samples and the run was killed for lack of memory).
+def sine_record_samples(settle_cycles: float, cycles: float, frequency: float, fs: float) -> int:
+    """Samples of one run of a sine test: ``settle_cycles + cycles`` periods of ``frequency``
+    [Hz] at ``fs`` [Hz], rounded up, plus one sample, so that the analysis window (the whole
+    cycles after the settling, which starts to half a sample) always holds ``cycles`` periods
+    whatever the rounding."""
+    import math
+
+    return int(math.ceil((settle_cycles + cycles) / frequency * fs - 1e-9)) + 1
+
+
+MAX_CASE_SAMPLES = 20_000_000
+#: Memory per sample of those records, rounded up from a measurement (a sine test of 4e5 and of
+#: 1e6 samples, results.json only: 320 bytes per sample, its three notch modes' traces included).
+BYTES_PER_SAMPLE = 320
+#: The plant's hydraulic natural frequency must be at most this fraction of the sample rate.
+PLANT_NYQUIST_FRACTION = 0.25
+#: A step run must last at least this many controller samples.
+STEP_MIN_SAMPLES = 10
+
 
 @dataclass(frozen=True)
 class Key:
@@ -26,6 +49,7 @@ class Key:
     check: str = ""  #: "positive", "nonneg", "fraction01" (0 < x <= 1), "" (any finite)
     choices: tuple = ()
     note: str = ""  #: what happens when absent / how it is derived
+    max_len: int | None = None  #: "str" keys: the longest accepted text, in characters
 
     @property
     def section(self) -> str:
@@ -47,11 +71,12 @@ VALVE_ITEMS = ("flow", "leakage", "pressure_gain", "threshold", "frequency", "st
 
 #: Keys of the top-level and the single tables.
 KEYS: tuple[Key, ...] = (
-    K("schema", "int", REQUIRED, "", "Case-file format version; must be 1.", 1, 1),
+    K("schema", "int", REQUIRED, "", "Case-file format version; must be the integer 1 (not 1.0).", 1, 1),
     # --- case -------------------------------------------------------------------------------
-    K("case.name", "str", REQUIRED, "", "Short name of the case (report title)."),
-    K("case.description", "str", "", "", "Free-text description."),
-    K("case.reference", "str", "", "", "Source of the case (paper, drawing, test report)."),
+    K("case.name", "str", REQUIRED, "", "Short name of the case (report title); at most 200 characters.", max_len=200),
+    K("case.description", "str", "", "", "Free-text description; at most 5000 characters.", max_len=5000),
+    K("case.reference", "str", "", "", "Source of the case (paper, drawing, test report); at most 500 characters.",
+      max_len=500),
     # --- operating point --------------------------------------------------------------------
     K("operating.supply_pressure", "pressure", REQUIRED, "p_s", "Supply pressure.", 0.5e6, 70e6, "positive"),
     K("operating.return_pressure", "pressure", 0.0, "p_t", "Return (tank) pressure.", 0.0, 5e6, "nonneg"),
@@ -169,7 +194,9 @@ KEYS: tuple[Key, ...] = (
     K("load.stribeck_velocity", "velocity", 0.01, "v_s", "Stribeck velocity.", 1e-6, 10.0, "positive"),
     K("load.friction_smoothing_velocity", "velocity", 1e-3, "v_eps", "Velocity scale of the tanh smoothing of sign(y').", 1e-7, 1.0, "positive"),
     # --- controller -----------------------------------------------------------------------------
-    K("controller.sample_rate", "frequency", 5000.0, "f_s", "Controller sample rate.", 100.0, 1e6, "positive"),
+    K("controller.sample_rate", "frequency", 5000.0, "f_s", "Controller sample rate; at least 4 x the plant's hydraulic "
+      "natural frequency sqrt((K_h + K)/(m_t + m_payload))/(2 pi), K_h = beta_e (A_1^2/V_10 + A_2^2/V_20) (a faster "
+      "mode is not controlled by the sampled loop).", 100.0, 1e6, "positive"),
     K("controller.kp", "kp", REQUIRED, "K_p", "Position gain: current command per metre of error.", 0.0, 1e6, "nonneg"),
     K("controller.ki", "ki", 0.0, "K_i", "Integral gain.", 0.0, 1e8, "nonneg"),
     K("controller.kv", "kv", 0.0, "K_v", "Velocity feedback gain.", 0.0, 1e6, "nonneg"),
@@ -190,13 +217,15 @@ KEYS: tuple[Key, ...] = (
     K("notch.frequency_min", "frequency", 20.0, "f_min", "Lower clamp of the adaptive frequency.", 0.1, 1e4, "positive"),
     K("notch.frequency_max", "frequency", 200.0, "f_max", "Upper clamp of the adaptive frequency.", 0.1, 1e4, "positive"),
     K("notch.uncertainty", "frequency", 4.0, "Delta f", "Frequency uncertainty the notch must cover.", 1e-3, 1e3, "positive"),
-    K("notch.rejection", "db", 20.0, "JSR", "Required rejection over the uncertainty band.", 0.1, 120.0, "positive"),
+    K("notch.rejection", "db", 20.0, "JSR", "Required rejection over the uncertainty band; with the uncertainty it must "
+      "be feasible at the sample rate, tan(pi Delta f/f_s) sqrt(10^(JSR/10) - 1) < 1 (the validator names the largest "
+      "feasible values).", 0.1, 120.0, "positive"),
     K("notch.algorithm", "enum", "regalia", "", "Adaptation algorithm.", choices=("regalia", "least-squares", "joint-process")),
-    K("notch.step_size", "dimensionless", 2e-3, "mu", "Adaptation step size (normalised).", 0.0, 1.0, "nonneg"),
-    K("notch.forgetting", "dimensionless", 0.995, "lambda", "Forgetting factor of the power estimate.", 0.5, 1.0, "positive"),
+    K("notch.step_size", "dimensionless", 2e-3, "mu", "Adaptation step size (normalised); 0 < mu < 0.5 (the tracker's range).", 0.0, 1.0, "nonneg"),
+    K("notch.forgetting", "dimensionless", 0.995, "lambda", "Forgetting factor of the power estimate; below 1.", 0.5, 1.0, "positive"),
     K("notch.warmup", "time", 0.1, "", "Time before adaptation starts.", 0.0, 100.0, "nonneg"),
     K("notch.freeze_ratio", "dimensionless", 0.02, "",
-      "Adapt only while the narrow-band power exceeds this fraction of the adaptation input's power.", 0.0, 1.0, "nonneg"),
+      "Adapt only while the narrow-band power exceeds this fraction of the adaptation input's power; below 1.", 0.0, 1.0, "nonneg"),
     K("notch.slew_limit", "frequency_rate", 100.0, "", "Largest rate of change of the notch frequency.", 1e-3, 1e6, "positive"),
     K("notch.adapt_signal", "enum", "notch-input", "", "Signal that drives the adaptation.",
       choices=("notch-input", "acceleration-error", "valve-current")),
@@ -209,12 +238,17 @@ KEYS: tuple[Key, ...] = (
       note="if empty: 0.5, 1, 2 x spring_tube_stiffness"),
     # --- tests ----------------------------------------------------------------------------------
     K("tests.frequency.f_min", "frequency", 1.0, "", "Lowest analysis frequency.", 1e-3, 1e5, "positive"),
-    K("tests.frequency.f_max", "frequency", 200.0, "", "Highest analysis frequency.", 1e-3, 1e5, "positive"),
+    K("tests.frequency.f_max", "frequency", 200.0, "", "Highest analysis frequency; below half the sample rate.",
+      1e-3, 1e5, "positive"),
     K("tests.frequency.points", "int", 600, "", "Number of log-spaced frequencies.", 10, 100000),
     K("tests.allow_divergence", "bool", False, "",
       "A diverging run is expected (e.g. a study of an unstable mounting): report it, exit 0/1 instead of 3."),
-    K("tests.step.amplitude", "length", 1e-3, "", "Step amplitude (positive extend, negative retract).", 1e-7, 1.0, "positive"),
-    K("tests.step.duration", "time", 1.0, "", "Simulated time of each step run.", 1e-3, 100.0, "positive"),
+    K("tests.step.amplitude", "length", 1e-3, "", "Step amplitude (positive extend, negative retract); below half the "
+      "cylinder stroke.", 1e-7, 1.0, "positive"),
+    K("tests.step.duration", "time", 1.0, "", "Simulated time of each step run; at least 10 samples, and the case's "
+      "time-domain runs together (each sine test's record and this duration in each direction, plus 0.05 s at rest "
+      "before each step) at most 2e7 samples of the sample rate (about 320 bytes each in memory).",
+      1e-3, 100.0, "positive"),
     K("tests.valve.items", "enum_list", None, "",
       "Valve bench items to run (MODEL.md §7.4, the paper's Table 1).", choices=VALVE_ITEMS,
       note="if absent: every item the valve model can run when a [tests.valve] table is given (two-stage: all; "
@@ -259,9 +293,12 @@ KEYS: tuple[Key, ...] = (
 #: Items of the arrays of tables ([[tests.sine]], [[vibration.environment]]): item key -> Key
 SINE_KEYS: tuple[Key, ...] = (
     K("tests.sine.name", "str", REQUIRED, "", "Test name (the results.json key)."),
-    K("tests.sine.amplitude", "length", REQUIRED, "", "Command amplitude (peak).", 1e-7, 1.0, "positive"),
+    K("tests.sine.amplitude", "length", REQUIRED, "", "Command amplitude (peak); below half the cylinder stroke.",
+      1e-7, 1.0, "positive"),
     K("tests.sine.frequency", "frequency", REQUIRED, "", "Command frequency (sin(t): 1/(2 pi) Hz).", 1e-3, 1e4, "positive"),
-    K("tests.sine.cycles", "int", 2, "", "Cycles analysed after the transient.", 1, 10000),
+    K("tests.sine.cycles", "int", 2, "", "Cycles analysed after the transient. The run, (settle_cycles + cycles) / "
+      "frequency x f_s samples rounded to whole samples, must leave at least one whole cycle after the settling, and "
+      "counts against the case's limit of 2e7 samples (tests.step.duration).", 1, 10000),
     K("tests.sine.settle_cycles", "int", 1, "", "Cycles discarded as transient.", 0, 10000),
 )
 ENV_KEYS: tuple[Key, ...] = (
@@ -273,15 +310,20 @@ ENV_KEYS: tuple[Key, ...] = (
     K("vibration.environment.psd", "psd_accel", None, "", "Random: flat acceleration PSD (e.g. '0.01 g^2/Hz').", 0.0, 1e6, "nonneg"),
     K("vibration.environment.f_low", "frequency", 5.0, "", "Random: lower band edge.", 1e-3, 1e5, "positive"),
     K("vibration.environment.f_high", "frequency", 200.0, "", "Random: upper band edge.", 1e-3, 1e5, "positive"),
-    K("vibration.environment.file", "str", None, "", "CSV: file with time and acceleration columns (relative to the case)."),
+    K("vibration.environment.file", "str", None, "", "CSV: file with time and acceleration columns (relative to the "
+      "case's folder; an absolute path is taken as it is); it must exist and be a regular file. A case file is trusted "
+      "input, like a script: it may name any file its user can read."),
     K("vibration.environment.seed", "int", 0, "", "Random: seed.", 0, 2**31 - 1),
 )
 
 #: Acceptance criteria: name -> (dimension, meaning, applies-to)
 CRITERIA: dict[str, tuple[str, str]] = {
-    "thd_max": ("fraction", "Largest THD of the table displacement, adaptive notch, every sine test."),
-    "distortion_max": ("fraction", "Largest IEC 60068-2-6 distortion (displacement), adaptive notch."),
-    "distortion_accel_max": ("fraction", "Largest IEC 60068-2-6 distortion on acceleration, adaptive notch."),
+    "thd_max": ("fraction", "Largest THD of the table displacement, adaptive notch, every sine test (the case needs "
+                            "a [[tests.sine]] test)."),
+    "distortion_max": ("fraction", "Largest IEC 60068-2-6 distortion (displacement), adaptive notch, every sine test "
+                                   "(needs a [[tests.sine]] test)."),
+    "distortion_accel_max": ("fraction", "Largest IEC 60068-2-6 distortion on acceleration, adaptive notch, every sine "
+                                         "test (needs a [[tests.sine]] test)."),
     "attenuation_min": ("db", "Smallest attenuation |T_off(f_r)|/|T_notch(f_r)| of the closed loop at the no-notch "
                                "resonance, adaptive notch, each direction; fails as not computable when the no-notch "
                                "closed loop is unstable."),
@@ -294,7 +336,9 @@ CRITERIA: dict[str, tuple[str, str]] = {
     "bandwidth_min": ("frequency", "Smallest -3 dB bandwidth of the closed loop, adaptive notch."),
     "gain_margin_min": ("db", "Smallest gain margin, adaptive notch."),
     "phase_margin_min": ("angle_deg", "Smallest phase margin in degrees, adaptive notch."),
-    "valve_hysteresis_max": ("fraction", "Largest flow-curve hysteresis of the valve bench, of rated current."),
+    "valve_hysteresis_max": ("fraction", "Largest flow-curve hysteresis of the valve bench, of rated current (every "
+                                         "valve_* criterion needs a [tests.valve] table whose items include its bench "
+                                         "item)."),
     "valve_threshold_max": ("fraction", "Largest valve threshold, of rated current."),
     "valve_linearity_max": ("fraction", "Largest flow-gain non-linearity, of rated current."),
     "valve_symmetry_max": ("fraction", "Largest flow-gain asymmetry between polarities."),
@@ -304,6 +348,22 @@ CRITERIA: dict[str, tuple[str, str]] = {
     "valve_bandwidth_min": ("frequency", "Smallest -3 dB frequency of the valve (first frequency-response amplitude)."),
     "valve_phase_bandwidth_min": ("frequency", "Smallest -90 deg frequency of the valve (first frequency-response amplitude)."),
     "valve_step_time_max": ("time", "Largest time to 90 % of the valve step response."),
+}
+
+#: The test each criterion is evaluated on: "sine" (every [[tests.sine]] test), "step" and
+#: "frequency" (always run: [tests.step] and [tests.frequency] have defaults), or the valve-bench
+#: item (run only with a [tests.valve] table that lists it). A criterion whose test the case does
+#: not run is bad input (issue 11), not a pass over nothing. shakecli.criteria evaluates them.
+CRITERION_TEST: dict[str, str] = {
+    "thd_max": "sine", "distortion_max": "sine", "distortion_accel_max": "sine",
+    "attenuation_min": "frequency", "loop_notch_depth_min": "frequency", "bandwidth_min": "frequency",
+    "gain_margin_min": "frequency", "phase_margin_min": "frequency",
+    "overshoot_max": "step", "settling_max": "step", "steady_state_error_max": "step",
+    "valve_hysteresis_max": "valve:flow", "valve_threshold_max": "valve:threshold",
+    "valve_linearity_max": "valve:flow", "valve_symmetry_max": "valve:flow", "valve_null_bias_max": "valve:flow",
+    "valve_null_shift_max": "valve:zero_drift", "valve_rated_flow_min": "valve:flow",
+    "valve_bandwidth_min": "valve:frequency", "valve_phase_bandwidth_min": "valve:frequency",
+    "valve_step_time_max": "valve:step",
 }
 
 #: Reference figures the report compares against: name -> (results path, meaning)

@@ -24,7 +24,9 @@ Each value is a number in SI (``0``, ``1.4e7``), a value with a unit (``14MPa``,
 or a value relative to another key *of the same point*: ``0.8*supply`` is 0.8 times the point's
 ``operating.supply_pressure`` (swept or not), ``supply`` alone is 1 times it. Enumerations,
 strings and booleans take lists only (``notch.algorithm=regalia,least-squares``); integer keys
-(``sensors.seed=1:5:5``) need integer values.
+take integer grids: ``sensors.seed=0:99:100`` is the seeds 0 … 99 (a linear range is computed in
+integers; a value within 1e-9 of a whole number is that number), and a range whose step is not
+whole (``seed=0:10:4``) is bad input naming the option.
 
 Absolute values are checked against the key's dimension and plausible range when the sweep is
 parsed: a bad unit or an implausible value is bad input (exit code 2), as in a case file. A
@@ -33,6 +35,13 @@ point whose combination fails validation (e.g. ``load_pressure >= supply_pressur
 
 The full grid (every combination, the first key varying slowest) is the default; ``zip``
 pairs the k-th values of every key (all keys must have the same number of values).
+
+Plans stream: :func:`plan_sweep` parses the keys and counts the points without making them;
+the points are generated (and validated) one at a time as the workers take them
+(:meth:`Plan.iter_points`; :meth:`Plan.values_at` for one), so a plan of a million points costs
+no more memory than one of nine. A plan of more than :data:`MAX_POINTS` (10⁴) points is refused
+(exit 2, its size and an estimated time at :data:`SECONDS_PER_POINT`) unless ``yes``
+(``--yes``).
 
 The ``[sweep]`` table of a case file (ignored by ``run``/``validate``; read here)::
 
@@ -68,18 +77,42 @@ one row of plain floats and strings; the bulky parts of ``CaseResults`` (``trace
 ``sensitivity``) are dropped in the worker unless ``keep_traces`` asks for them (they are then
 written to ``OUT/traces/point-NNNNN.npz`` by the parent and not kept in memory). Each worker
 process runs OpenBLAS with one thread (:func:`single_thread_blas`): the analyses' many small
-LAPACK calls run faster that way, and the workers do not compete for the cores.
+LAPACK calls run faster that way, and the workers do not compete for the cores. The local
+pool's workers end with the sweep (:func:`_worker_init`: ``prctl(PR_SET_PDEATHSIG, SIGKILL)``,
+and for ``forkserver`` workers a pidfd watch of the sweep process), so a killed sweep leaves no
+worker running. A ``--scheduler`` address is checked for its form (:func:`check_scheduler_address`)
+before anything starts, and the output folder is created only once the backend is up: a bad or
+unreachable scheduler is bad input that leaves nothing behind.
 
 Files (``OUT``)
 ---------------
+A sweep writes only into a folder that is its own: one it creates (or an empty one), marked by
+:data:`MARKER` (``.shakecli-output``, JSON ``{"tool": "shakecli", "kind": "sweep", ...}``, the
+same file ``run`` and ``valve`` mark their folders with). Into a folder that holds an earlier
+sweep it writes only with ``resume`` (complete it) or ``force`` (replace it: the earlier
+sweep's own files, :data:`OUT_FILES` and ``traces/``, are removed, nothing else); a folder
+without the marker, one of another command, or a file is refused unless ``force``. The checks
+come before anything runs and write or delete nothing (:class:`OutDir`); a sweep holds a lock
+on its folder while it runs, and removes the ``.NAME.partial-PID`` files a killed sweep left.
+
 ``journal.jsonl`` — append-only: a header line (the plan), then one line per finished point,
 each written with one ``write`` and ``fsync``-ed, so a killed sweep loses no finished point; a
-torn last line is ignored. ``resume=True`` reuses every journal row whose point (index and
-values) matches the plan and runs only the missing points. ``results.parquet`` and
-``results.csv`` (sorted by point index) and ``sweep.html`` are written at the end, each
-atomically (temporary file + rename). The final table is always built from the rows as they
-are journaled (a JSON round trip), so a resumed sweep gives the same table as an uninterrupted
-one.
+torn last line is ignored. ``resume=True`` reuses every journal row that matches its point of
+the plan (index, swept values, key) and whose checksum (``sha``, of the row as written) is
+intact, and runs only the other points: a row edited by hand is computed again, with a warning
+naming the point and the line; a line that is not a point record (``[1,2,3]``, broken JSON) is
+skipped with a warning naming the line; an empty or unreadable header (line 1) is bad input
+saying so. ``results.parquet`` and ``results.csv`` (sorted by point index) and ``sweep.html``
+are written at the end, each atomically (temporary file + rename). The final table is always
+built from the rows as they are journaled (a JSON round trip, read back from the journal a chunk
+at a time), so a resumed sweep gives the same table as an uninterrupted one.
+
+Verdicts
+--------
+A point is ``passed`` (ran, every criterion met), ``failed criteria`` (ran, a criterion
+failed: ``criteria_failed`` names them), ``diverged`` (``unstable``), ``failed to run``
+(``failed``) or ``skipped`` (:func:`verdict_counts`); the summary and the report count them
+separately, and the report's pass/fail map labels each point with the criteria it failed.
 """
 from __future__ import annotations
 
@@ -98,6 +131,7 @@ import socket
 import time
 import tomllib
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -108,6 +142,11 @@ from shakecli.case import Case, resolve
 from shakecli.errors import CaseError, OptionError, UnitError
 from shakecli.schema import ENV_KEYS, SINE_KEYS, Key, key_index
 from shakecli.units import si_unit, to_si
+
+try:  # an output path that cannot or must not be written: exit 2
+    from shakecli.errors import OutputError
+except ImportError:  # pragma: no cover - an errors module without it
+    OutputError = OptionError
 
 #: Short names accepted for the most-swept keys.
 ALIASES: dict[str, str] = {
@@ -124,7 +163,27 @@ ALIASES: dict[str, str] = {
 
 STATUSES = ("ok", "failed", "unstable", "skipped")
 JOURNAL = "journal.jsonl"
-JOURNAL_FORMAT = 1
+JOURNAL_FORMAT = 2  #: 2: every point line carries ``sha``, the checksum of its row
+#: the marker file of a folder shakecli created (the same name as ``run`` / ``valve`` output)
+MARKER = ".shakecli-output"
+#: the files a sweep writes in OUT (``--force`` removes these, and only these, of an old sweep)
+OUT_FILES = ("journal.jsonl", "journal.jsonl.prev", "results.parquet", "results.csv", "sweep.html")
+#: a plan with more points than this is refused unless ``yes`` (``--yes``)
+MAX_POINTS = 10_000
+#: the per-point time the refusal's estimate uses: the paper case on one core (README)
+SECONDS_PER_POINT = 5.0
+#: a value of an integer key within this (relative) distance of a whole number is that number
+INT_TOLERANCE = 1e-9
+#: how long to wait for a Dask scheduler to answer, and for its first worker [s]
+SCHEDULER_TIMEOUT_S = 15.0
+WORKER_WAIT_S = 60.0
+#: a Dask scheduler address: [PROTOCOL://]HOST:PORT
+_ADDRESS = re.compile(r"^(?:(?P<proto>[A-Za-z][A-Za-z0-9+.-]*)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[^\s:/\[\]]+)"
+                      r":(?P<port>\d+)/?$")
+_PROTOCOLS = ("tcp", "tls", "ws", "wss", "ucx")
+#: temporary names of a sweep's own files: ``.results.csv.partial-<pid>`` (and the
+#: ``.results.csv.tmp-<pid>`` of older versions)
+_PARTIAL = re.compile(r"^\.(?P<name>.+)\.(?:partial|tmp)-(?P<pid>\d+)$")
 _NUMERIC_DIMS_EXCLUDED = ("str", "enum", "bool", "int")
 _ITEM = re.compile(r"^(tests\.sine|vibration\.environment)\[([^\]]+)\]\.([A-Za-z_]+)$")
 _REL = re.compile(r"^\s*(?:([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*\*\s*)?([A-Za-z_][\w.\[\]-]*)"
@@ -269,6 +328,9 @@ class Vary:
                 v = a
             elif k == self.n - 1:
                 v = b
+            elif (self.target.dim == "int" and not self.log and isinstance(a, int) and isinstance(b, int)
+                  and (b - a) % (self.n - 1) == 0):
+                v = a + (b - a) // (self.n - 1) * k  # exact: no float rounding (13.000000000000002)
             elif self.log:
                 if not (a > 0 and b > 0) and not (a < 0 and b < 0):
                     raise _PointSkip(f"{self.target.path}: log spacing needs start and stop of one sign "
@@ -278,9 +340,10 @@ class Vary:
                 v = a + (b - a) * (k / (self.n - 1))
         if self.target.dim == "int":
             if isinstance(v, float):
-                if not v.is_integer():
+                r = round(v) if math.isfinite(v) else None
+                if r is None or abs(v - r) > INT_TOLERANCE * max(1.0, abs(v)):
                     raise _PointSkip(f"{self.target.path}: {v:.6g} is not an integer")
-                v = int(v)
+                v = int(r)
         elif self.target.numeric:
             v = float(v)
         return v
@@ -422,11 +485,19 @@ def parse_spec(key: str, spec, doc: dict, where: str) -> Vary:
         stop = _parse_value(parts[1], target, doc, where)
         vary = Vary(target, "range", start=start, stop=stop, n=n, log=spacing == "log", where=where, text=spec)
         if start.ref is None and stop.ref is None:
-            for k in range(n):  # absolute ranges are checked now: bad input, not skipped points
-                try:
-                    vary.value(k, {})
-                except _PointSkip as exc:
-                    raise OptionError(f"{where}: {exc}") from None
+            # absolute ranges are checked now (bad input, not skipped points), without walking a
+            # long range value by value: a linear range of floats cannot fail
+            a, b = start.value, stop.value
+            if target.dim == "int" and not vary.log and n > 1 and (b - a) % (n - 1):
+                raise OptionError(f"{where}: {target.path}: the step ({b} - {a})/({n} - 1) = {(b - a) / (n - 1):.6g} "
+                                  f"is not an integer, and an integer key takes whole values; choose N so that "
+                                  f"N - 1 divides {b - a} (N = {abs(b - a) + 1} gives a step of 1)")
+            if vary.log:  # the signs of the bounds; an integer key: every value whole
+                for k in range(1, n - 1) if target.dim == "int" else range(1, min(2, n - 1)):
+                    try:
+                        vary.value(k, {})
+                    except _PointSkip as exc:
+                        raise OptionError(f"{where}: {exc}") from None
         return vary
     items = tuple(_parse_value(v, target, doc, where) for v in spec.split(","))
     return Vary(target, "list", items=items, where=where, text=spec)
@@ -474,27 +545,149 @@ class Point:
         return hashlib.sha256(_dumps([self.index, list(self.values.items())]).encode()).hexdigest()[:16]
 
 
+def _canon(e: Expr | None):
+    """A spec value independent of its spelling (``14MPa`` / ``14 MPa`` / ``1.4e7``,
+    ``0.8*supply`` / ``supply*0.8``)."""
+    if e is None:
+        return None
+    return ["abs", e.value] if e.ref is None else ["rel", e.value, e.ref.path]
+
+
 @dataclass(frozen=True)
 class Plan:
+    """A parsed sweep: the base case and the swept keys. Its points are generated on demand
+    (:meth:`iter_values`, :meth:`values_at`, :meth:`point`), never all at once: a plan of a
+    million points costs no more memory than one of nine. :attr:`points` materialises them (for
+    small plans and tests)."""
+
     case_path: str
     sha256: str
     doc: dict  #: the case document with values in SI, without [sweep] (what workers receive)
     base: Case
     varies: tuple
     zip: bool
-    points: tuple
     base_dir: str
 
     @property
     def keys(self) -> list[str]:
         return [v.target.path for v in self.varies]
 
+    @cached_property
+    def counts(self) -> list[int]:
+        return [v.n_values for v in self.varies]
+
     @property
+    def shape(self) -> list[int]:
+        """Values per key (grid), or ``[n]`` (zip)."""
+        return [self.counts[0]] if self.zip else list(self.counts)
+
+    @cached_property
+    def n_points(self) -> int:
+        return self.counts[0] if self.zip else math.prod(self.counts)
+
+    @cached_property
     def plan_hash(self) -> str:
-        # the points' exact values, not the spelling of the specs ("14MPa" or "14 MPa", aliases)
-        body = {"version": __version__, "case_sha256": self.sha256, "keys": self.keys,
-                "points": [p.key for p in self.points]}
+        """Identity of the plan for ``--resume``: the case file, and each swept key's values as
+        numbers (not their spelling: ``14MPa`` or ``14 MPa``, aliases, ``0.8*supply`` or
+        ``supply*0.8``), the order of the keys and grid or zip. Computed from the specs, not by
+        walking the points."""
+        varies = [{"key": v.target.path, "kind": v.kind, "n": v.n_values, "log": v.log,
+                   "start": _canon(v.start), "stop": _canon(v.stop), "items": [_canon(e) for e in v.items]}
+                  for v in self.varies]
+        body = {"version": __version__, "format": JOURNAL_FORMAT, "case_sha256": self.sha256, "zip": self.zip,
+                "varies": varies}
         return hashlib.sha256(_dumps(body).encode()).hexdigest()
+
+    @cached_property
+    def _eval(self):
+        """(evaluation order, values of the referenced keys that are not swept)."""
+        order = _order(self.varies)
+        swept = {v.target.path for v in self.varies}
+        targets = {}
+        for v in self.varies:
+            for e in ((v.start, v.stop) if v.kind == "range" else v.items):
+                if e is not None and e.ref is not None:
+                    targets[e.ref.path] = e.ref
+        base_env = {path: base_value(self.base, t) for path, t in targets.items() if path not in swept}
+        return order, base_env
+
+    def combo(self, index: int) -> tuple:
+        """The index of each key's value at point ``index`` (first key slowest)."""
+        if not 0 <= index < self.n_points:
+            raise IndexError(f"point {index} is not in the plan ({self.n_points} points)")
+        if self.zip:
+            return (index,) * len(self.varies)
+        out = []
+        for c in reversed(self.counts):
+            index, r = divmod(index, c)
+            out.append(r)
+        return tuple(reversed(out))
+
+    def _values(self, combo) -> tuple[dict, str | None]:
+        order, base_env = self._eval
+        env = dict(base_env)
+        vals, skip = {}, None
+        for i in order:
+            path = self.varies[i].target.path
+            try:
+                vals[path] = env[path] = self.varies[i].value(combo[i], env)
+            except _PointSkip as exc:
+                skip = str(exc)
+                vals[path] = None
+                env[path] = float("nan")
+        return {v.target.path: vals[v.target.path] for v in self.varies}, skip
+
+    def values_at(self, index: int) -> tuple[tuple, dict, str | None]:
+        """``(combo, values, skip)`` of point ``index``, without validating the point's case
+        (``skip`` is set only when a value cannot be formed)."""
+        combo = self.combo(index)
+        return (combo, *self._values(combo))
+
+    def iter_values(self):
+        """``(index, combo, values, skip)`` of every point in order, lazily (see
+        :meth:`values_at`)."""
+        for index, combo in enumerate(self._combos()):
+            yield (index, combo, *self._values(combo))
+
+    def _combos(self):
+        """Every combo in point order (an odometer: ``itertools.product`` would first make a
+        tuple of each key's indices, a million of them for ``kp=3:5:1000000``)."""
+        m = len(self.varies)
+        if self.zip:
+            yield from ((k,) * m for k in range(self.counts[0]))
+            return
+        idx = [0] * m
+        for _ in range(self.n_points):
+            yield tuple(idx)
+            for j in range(m - 1, -1, -1):
+                idx[j] += 1
+                if idx[j] < self.counts[j]:
+                    break
+                idx[j] = 0
+
+    def validate(self, values: dict) -> str | None:
+        """Why the case with these swept values fails validation, or None."""
+        overrides = [(v.target.doc_path, values[v.target.path]) for v in self.varies]
+        try:
+            resolve(apply_overrides(self.doc, overrides), self.case_path, self.sha256, base_dir=Path(self.base_dir))
+        except CaseError as exc:
+            return _problems_text(exc)
+        return None
+
+    def point(self, index: int) -> Point:
+        """Point ``index``, validated (``skip`` is the reason it cannot run)."""
+        combo, values, skip = self.values_at(index)
+        return Point(index, values, combo, skip if skip is not None else self.validate(values))
+
+    def iter_points(self):
+        """Every point in order, validated, lazily."""
+        for index, combo, values, skip in self.iter_values():
+            yield Point(index, values, combo, skip if skip is not None else self.validate(values))
+
+    @cached_property
+    def points(self) -> tuple:
+        """Every point, validated (materialised: for small plans)."""
+        return tuple(self.iter_points())
 
 
 def _order(varies) -> list[int]:
@@ -525,45 +718,27 @@ def base_value(case: Case, t: Target):
     return case.get(t.path)
 
 
+def _check_zip(varies) -> None:
+    counts = [v.n_values for v in varies]
+    if len(set(counts)) > 1:
+        desc = ", ".join(f"{v.target.path} {c}" for v, c in zip_(varies, counts))
+        raise OptionError(f"--zip: every swept key needs the same number of values ({desc})")
+
+
 def grid_points(varies, base: Case, zip: bool = False) -> list[tuple[tuple, dict, str | None]]:
-    """Every point of the sweep as ``(grid index, values, skip reason)``.
+    """Every point of the sweep as ``(grid index, values, skip reason)`` (a list: for small
+    plans; :meth:`Plan.iter_values` generates them lazily).
 
     Full grid (first key slowest) or, with ``zip``, the k-th value of every key. Relative values
     are evaluated per point against the point's own values (swept keys) or the base case.
     """
-    varies = list(varies)
+    varies = tuple(varies)
     if not varies:
         return [((), {}, None)]
-    counts = [v.n_values for v in varies]
     if zip:
-        if len(set(counts)) != 1:
-            desc = ", ".join(f"{v.target.path} {c}" for v, c in zip_(varies, counts))
-            raise OptionError(f"--zip: every swept key needs the same number of values ({desc})")
-        combos = [(k,) * len(varies) for k in range(counts[0])]
-    else:
-        combos = list(itertools.product(*[range(c) for c in counts]))
-    order = _order(varies)
-    refs = {r for v in varies for r in v.refs}
-    swept = {v.target.path for v in varies}
-    all_targets = {}
-    for v in varies:
-        for e in ((v.start, v.stop) if v.kind == "range" else v.items):
-            if e is not None and e.ref is not None:
-                all_targets[e.ref.path] = e.ref
-    out = []
-    for combo in combos:
-        env = {p: base_value(base, all_targets[p]) for p in refs - swept}
-        skip = None
-        vals = {}
-        for i in order:
-            try:
-                vals[varies[i].target.path] = env[varies[i].target.path] = varies[i].value(combo[i], env)
-            except _PointSkip as exc:
-                skip = str(exc)
-                vals[varies[i].target.path] = None
-                env[varies[i].target.path] = float("nan")
-        out.append((combo, {v.target.path: vals[v.target.path] for v in varies}, skip))
-    return out
+        _check_zip(varies)
+    plan = Plan("", "", {}, base, varies, zip, "")
+    return [(combo, values, skip) for _, combo, values, skip in plan.iter_values()]
 
 
 zip_ = zip  # the builtin, under a name the ``zip`` parameters do not shadow
@@ -620,9 +795,11 @@ def _problems_text(exc: CaseError) -> str:
 
 
 def plan_sweep(case_path, varies=None, zip: bool = False) -> Plan:
-    """Read the case, parse the swept keys and build every point (validated; invalid points get
-    a skip reason). ``varies``: ``--vary`` strings or :class:`Vary` objects; empty or None takes
-    the case's ``[sweep]`` table. Raises :class:`CaseError` / :class:`OptionError` (exit 2)."""
+    """Read the case and parse the swept keys. The points are not built here: the plan
+    generates them on demand (:class:`Plan`; each validated when it is generated, an invalid
+    point gets a skip reason). ``varies``: ``--vary`` strings or :class:`Vary` objects; empty or
+    None takes the case's ``[sweep]`` table. Raises :class:`CaseError` / :class:`OptionError`
+    (exit 2)."""
     case_path = Path(case_path)
     fname = str(case_path)
     try:
@@ -634,7 +811,7 @@ def plan_sweep(case_path, varies=None, zip: bool = False) -> Plan:
     from shakecli.case import load_case
 
     base = load_case(case_path)  # the base case must be valid; it gives every value not swept
-    doc = tomllib.loads(data.decode("utf-8"))
+    doc = tomllib.loads(data.decode("utf-8").removeprefix("\ufeff"))  # load_case took it: it parses
     sha = hashlib.sha256(data).hexdigest()
     parsed = []
     for v in varies or []:
@@ -652,18 +829,11 @@ def plan_sweep(case_path, varies=None, zip: bool = False) -> Plan:
             raise OptionError(f"{v.where}: {v.target.path} is swept twice")
         seen.add(v.target.path)
     zipped = bool(zip or case_zip)
+    if zipped:
+        _check_zip(parsed)
+    _order(parsed)  # circular relative values are bad input now, not at the first point
     si_doc = _si_document(doc, base)
-    base_dir = str(case_path.parent)
-    points = []
-    for i, (combo, values, skip) in enumerate(grid_points(parsed, base, zipped)):
-        if skip is None:
-            overrides = [(v.target.doc_path, values[v.target.path]) for v in parsed]
-            try:
-                resolve(apply_overrides(si_doc, overrides), fname, sha, base_dir=Path(base_dir))
-            except CaseError as exc:
-                skip = _problems_text(exc)
-        points.append(Point(i, values, combo, skip))
-    return Plan(fname, sha, si_doc, base, tuple(parsed), zipped, tuple(points), base_dir)
+    return Plan(fname, sha, si_doc, base, tuple(parsed), zipped, str(case_path.parent))
 
 
 # ============================================================================================
@@ -771,6 +941,69 @@ def single_thread_blas() -> bool:
     return done
 
 
+PR_SET_PDEATHSIG = 1  #: linux/prctl.h
+
+
+def die_with_parent(parent_pid: int | None = None) -> bool:
+    """Have the kernel SIGKILL this process when its parent dies (Linux
+    ``prctl(PR_SET_PDEATHSIG, SIGKILL)``), so that a worker of a killed sweep does not run on
+    (and hold its memory) as an orphan. True if it could. If the parent is already gone
+    (``parent_pid`` given and no longer the parent: it died between the fork and this call), the
+    process exits at once."""
+    import ctypes
+    import signal
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        ok = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return False
+    if parent_pid is not None and os.getppid() != parent_pid:
+        os._exit(1)
+    return ok
+
+
+def exit_with(pid: int) -> None:
+    """Exit this process (``os._exit``) as soon as process ``pid`` ends: a daemon thread waits on
+    a pidfd of it (Linux >= 5.3; it becomes readable when the process ends, even if nobody reaps
+    it), or polls once a second where there is none. For a worker whose parent is not the sweep
+    (a ``forkserver`` worker's parent is the fork server, which stays up as long as its workers
+    hold its pipe), so :func:`die_with_parent` alone would not end it."""
+    import select
+    import threading
+
+    try:
+        fd = os.pidfd_open(pid)
+    except ProcessLookupError:
+        os._exit(1)  # already gone
+    except (AttributeError, OSError):  # pragma: no cover - no pidfd: poll
+        fd = None
+
+    def watch():
+        if fd is not None:
+            select.select([fd], [], [])
+        else:  # pragma: no cover
+            while _pid_alive(pid):
+                time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name=f"shakecli-exit-with-{pid}", daemon=True).start()
+
+
+def _worker_init(sweep_pid: int | None = None, direct: bool = True) -> None:
+    """Initializer of the local pool's worker processes: end with the sweep process
+    ``sweep_pid`` — :func:`die_with_parent` when the sweep is the parent (``fork``), else
+    :func:`exit_with` it (``forkserver``: the worker's parent is the fork server, which then
+    exits too) — and run OpenBLAS with one thread (:func:`single_thread_blas`)."""
+    if direct:
+        die_with_parent(sweep_pid)
+    else:
+        die_with_parent()
+        if sweep_pid is not None:
+            exit_with(sweep_pid)
+    single_thread_blas()
+
+
 def run_point(task: dict) -> dict:
     """Run one point (in a worker). ``task`` is plain data: ``index``, ``values`` (path ->
     value), ``overrides`` (``[(doc_path, value)]``), ``doc`` (the SI case document), ``fname``,
@@ -856,11 +1089,35 @@ def _process_backend(jobs: int) -> _Backend:
     def make():
         ctx = _pool_context()
         backend.name = f"local process pool ({jobs} worker{'s' if jobs != 1 else ''}, {ctx.get_start_method()})"
-        return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+        direct = ctx.get_start_method() == "fork"  # else the workers are the fork server's children
+        return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
+                                      initargs=(os.getpid(), direct))
 
     backend = _Backend(make, lambda: jobs, f"local process pool ({jobs} worker{'s' if jobs != 1 else ''})",
                        restartable=True)
     return backend
+
+
+def check_scheduler_address(addr) -> str:
+    """A Dask scheduler address as given to ``--scheduler``, checked for its form
+    (``[PROTOCOL://]HOST:PORT``, PROTOCOL one of tcp, tls, ws, wss, ucx) before anything is
+    started or created; raises :class:`OptionError` naming the address and what is wrong."""
+    text = str(addr).strip()
+    where = f"--scheduler {addr}"
+    m = _ADDRESS.match(text)
+    if not m:
+        rest = text.split("://", 1)[-1]
+        why = "no host and port" if not rest else "no port" if ":" not in rest else "cannot read it"
+        raise OptionError(f"{where}: not a scheduler address ({why}; expected tcp://HOST:PORT, e.g. "
+                          "tcp://10.0.0.5:8786)")
+    proto = (m.group("proto") or "tcp").lower()
+    if proto not in _PROTOCOLS:
+        raise OptionError(f"{where}: unknown protocol {proto!r} (expected one of {', '.join(_PROTOCOLS)}: "
+                          "tcp://HOST:PORT)")
+    port = int(m.group("port"))
+    if not 1 <= port <= 65535:
+        raise OptionError(f"{where}: port {port} is outside 1..65535")
+    return text
 
 
 def _dask_backend(scheduler=None, dask_local: int | None = None) -> _Backend:
@@ -881,18 +1138,21 @@ def _dask_backend(scheduler=None, dask_local: int | None = None) -> _Backend:
     else:
         addr = getattr(scheduler, "scheduler_address", scheduler)
         try:
-            client = Client(addr, timeout="15s")
-        except (OSError, TimeoutError) as exc:
-            raise OptionError(f"--scheduler {addr}: cannot connect to the Dask scheduler ({exc})") from None
+            client = Client(addr, timeout=f"{SCHEDULER_TIMEOUT_S:g}s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            why = " ".join(str(exc).split()) or exc.__class__.__name__
+            raise OptionError(f"--scheduler {addr}: cannot connect to the Dask scheduler ({why})") from None
         name = f"Dask cluster at {addr}"
     try:
-        client.wait_for_workers(1, timeout=60)
+        client.wait_for_workers(1, timeout=WORKER_WAIT_S)
     except (TimeoutError, OSError) as exc:
         if own_client:
             client.close()
         if cluster is not None:
             cluster.close()
-        raise OptionError(f"--scheduler: no Dask worker joined within 60 s ({exc})") from None
+        where = "--dask-local" if dask_local is not None else f"--scheduler {name.removeprefix('Dask cluster at ')}"
+        why = " ".join(str(exc).split()) or exc.__class__.__name__
+        raise OptionError(f"{where}: no Dask worker joined within {WORKER_WAIT_S:g} s ({why})") from None
 
     def parallelism():
         try:
@@ -919,22 +1179,31 @@ def _drive(backend: _Backend, tasks, on_result, on_start=None):
     that were in flight are retried one at a time in a new pool, and a point that breaks the
     pool on its own is ``failed`` ("worker process died"). ``on_start()`` is called once the first
     tasks are submitted (the workers exist), e.g. to start a progress display's thread.
+
+    ``tasks`` may be any iterable, and is consumed lazily: a task is taken only when there is
+    room in flight for it (a generator of a million points is never materialised).
     """
-    queue = list(tasks)
-    queue.reverse()
+    end = object()
+    it = iter(tasks)
+    nxt = next(it, end)
     suspects: list[dict] = []
     executor = backend.make()
     try:
         inflight: dict = {}
-        while queue or inflight or suspects:
+        while nxt is not end or inflight or suspects:
             isolate = bool(suspects)
             limit = 1 if isolate else max(1, 2 * backend.parallelism())
-            while len(inflight) < limit and (suspects or (queue and not isolate)):
-                task = suspects.pop() if suspects else queue.pop()
+            while len(inflight) < limit and (suspects or (nxt is not end and not isolate)):
+                if suspects:
+                    task = suspects.pop()
+                else:
+                    task, nxt = nxt, next(it, end)
                 inflight[executor.submit(run_point, task)] = task
             if on_start is not None:
                 on_start()
                 on_start = None
+            if not inflight:
+                break
             done, _ = cf.wait(list(inflight), return_when=cf.FIRST_COMPLETED)
             broken = []
             for fut in done:
@@ -992,66 +1261,187 @@ def _dumps(obj) -> str:
     return json.dumps(_clean(obj), allow_nan=False, separators=(",", ":"))
 
 
-class Journal:
-    """The append-only ``journal.jsonl`` of a sweep (see the module docstring)."""
+def _row_digest(row: dict) -> str:
+    """Checksum of a journal row (as written: :func:`_dumps`), to tell a row edited after it was
+    written."""
+    return hashlib.sha256(_dumps(row).encode()).hexdigest()[:16]
 
-    def __init__(self, path: Path, header: dict, resume: bool):
+
+_JSON_TYPES = {list: "an array", str: "a string", int: "a number", float: "a number", bool: "true or false",
+               type(None): "null", dict: "an object"}
+
+
+def _record_problem(rec) -> str | None:
+    """Why a parsed journal line is not a point record, or None."""
+    if not isinstance(rec, dict):
+        return f"not a point record (it is {_JSON_TYPES.get(type(rec), 'not an object')})"
+    if rec.get("type") != "point":
+        return f"not a point record (type {rec.get('type')!r})"
+    row = rec.get("row")
+    if not isinstance(row, dict):
+        return "a point record without a row"
+    i = row.get("point")
+    if not isinstance(i, int) or isinstance(i, bool) or i < 0:
+        return "a point record whose row has no point number"
+    if not isinstance(rec.get("key"), str):
+        return f"the record of point {i} has no key"
+    return None
+
+
+class Journal:
+    """The append-only ``journal.jsonl`` of a sweep (see the module docstring).
+
+    Reading is separate from writing: :meth:`load` reads and checks an existing journal (for
+    ``--resume``) and changes nothing; :meth:`create` writes a new journal's header (atomically)
+    and :meth:`append` appends a point line (the first append to a loaded journal drops a torn
+    last line). Only the byte offset of each point's accepted line is kept in memory
+    (:attr:`offsets`); :meth:`records` reads the records back from the file, in point order.
+    """
+
+    def __init__(self, path: Path):
         self.path = Path(path)
-        self.rows: dict[int, dict] = {}
-        self.replaced: Path | None = None
-        if resume and self.path.exists():
-            self._load(header)
-        else:
-            if self.path.exists():
-                self.replaced = self.path.with_name(self.path.name + ".prev")
-                os.replace(self.path, self.replaced)
-            tmp = self.path.with_name(f".{self.path.name}.tmp-{os.getpid()}")
+        self.offsets: dict[int, int] = {}  #: point -> byte offset of its accepted line
+        self.skipped: set[int] = set()  #: the done points whose accepted line is a skipped one
+        self._fd: int | None = None
+        self._end: int | None = None  #: length of the whole lines of a loaded journal (a torn tail after it)
+
+    @property
+    def done(self):
+        """The points that have an accepted line."""
+        return self.offsets.keys()
+
+    def load(self, header: dict, check=None, warn=None) -> None:
+        """Read an existing journal for ``--resume``: its header must be this plan's
+        (``header["plan_hash"]``), else :class:`OptionError` says what differs or what is wrong
+        with line 1. A point line is accepted if it is well formed, ``check(record)`` (the plan's
+        test: its point, values and key) returns None and its checksum matches its row; else the
+        point is computed again and ``warn(message)`` says why, naming the line. A line that is
+        not a point record (``[1,2,3]``, broken JSON) is skipped with a warning; a torn last line
+        (a killed sweep) is ignored silently. Reads the file; changes nothing."""
+        warn = warn or (lambda msg: None)
+        where = f"--resume: {self.path}"
+        try:
+            fh = open(self.path, "rb")  # noqa: SIM115 - closed by the with below
+        except OSError as exc:
+            raise OptionError(f"{where}: cannot read the journal: {exc.strerror or exc}") from None
+        with fh:
+            first = fh.readline()
+            if not first.strip():
+                what = "is empty" if not first else "has an empty line 1"
+                raise OptionError(f"{where} {what}: no header at line 1, so it cannot say which sweep it "
+                                  "belongs to; rerun with --force instead of --resume to start the sweep over")
+            if not first.endswith(b"\n"):
+                raise OptionError(f"{where}: line 1 (the header) is incomplete; rerun with --force instead of "
+                                  "--resume to start the sweep over")
+            try:
+                head = json.loads(first)
+            except (ValueError, UnicodeDecodeError):
+                raise OptionError(f"{where}: line 1 is not a journal header (not valid JSON): the journal is "
+                                  "damaged; rerun with --force instead of --resume to start the sweep over") from None
+            if not isinstance(head, dict) or head.get("type") != "header":
+                what = (f"its type is {head.get('type')!r}" if isinstance(head, dict)
+                        else f"it is {_JSON_TYPES.get(type(head), 'not an object')}")
+                raise OptionError(f"{where}: line 1 is not a journal header ({what}): the journal is damaged; "
+                                  "rerun with --force instead of --resume to start the sweep over")
+            if head.get("plan_hash") != header["plan_hash"]:
+                why = []
+                if head.get("case_sha256") != header.get("case_sha256"):
+                    why.append("the case file changed")
+                if head.get("keys") != header.get("keys") or head.get("n_points") != header.get("n_points"):
+                    why.append("the swept keys or the number of points differ")
+                elif head.get("case_sha256") == header.get("case_sha256"):
+                    why.append("the swept values differ")
+                if head.get("shakecli_version") != header.get("shakecli_version"):
+                    why.append("another shakecli version wrote it")
+                elif head.get("format") != header.get("format"):
+                    why.append(f"it is journal format {head.get('format')!r}, not {header.get('format')!r}")
+                raise OptionError(f"{where} belongs to a different sweep ({'; '.join(why) or 'another plan'}); "
+                                  "rerun without --resume (with --force to replace it) or choose another --out")
+            pos = len(first)
+            problems: dict[int, tuple[int, str]] = {}
+            for lineno, line in enumerate(fh, start=2):
+                offset, pos = pos, pos + len(line)
+                if not line.endswith(b"\n"):  # a torn last line from a killed sweep: dropped
+                    self._end = offset
+                    break
+                if not line.strip():
+                    continue
+                try:
+                    rec = json.loads(line)
+                except (ValueError, UnicodeDecodeError):
+                    warn(f"{self.path} line {lineno}: not valid JSON; line skipped")
+                    continue
+                bad = _record_problem(rec)
+                if bad:
+                    warn(f"{self.path} line {lineno}: {bad}; line skipped")
+                    continue
+                i = rec["row"]["point"]
+                why = check(rec) if check is not None else None
+                if why is None and rec.get("sha") != _row_digest(rec["row"]):
+                    why = ("its row was changed after it was written (the checksum does not match)" if rec.get("sha")
+                           else "its row has no checksum")
+                if why is None and rec["row"].get("status") not in STATUSES:
+                    why = f"unknown status {rec['row'].get('status')!r}"
+                if why is not None:
+                    problems[i] = (lineno, why)
+                    continue
+                self.offsets[i] = offset
+                (self.skipped.add if rec["row"]["status"] == "skipped" else self.skipped.discard)(i)
+        for i, (lineno, why) in sorted(problems.items()):
+            if i not in self.offsets:  # a point with no good line left: it runs again
+                warn(f"{self.path} line {lineno}: point {i}: {why}; the point is computed again")
+
+    def create(self, header: dict) -> None:
+        """Write a new journal: the header line (replacing any file of that name, atomically)."""
+        tmp = self.path.with_name(f".{self.path.name}.partial-{os.getpid()}")
+        try:
             with open(tmp, "w") as fh:
                 fh.write(_dumps({"type": "header", **header}) + "\n")
                 fh.flush()
                 os.fsync(fh.fileno())
             os.replace(tmp, self.path)
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+            raise
+        self.offsets.clear()
+        self.skipped.clear()
+        self._end = None
+
+    def _open(self) -> None:
+        if self._end is not None:  # drop the torn last line of a killed sweep before appending
+            with open(self.path, "r+b") as fh:
+                fh.truncate(self._end)
+            self._end = None
         self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
 
-    def _load(self, header: dict):
-        raw = self.path.read_bytes()
-        end = raw.rfind(b"\n") + 1
-        if end < len(raw):  # a torn last line from a killed sweep: drop it
-            with open(self.path, "r+b") as fh:
-                fh.truncate(end)
-        lines = raw[:end].decode("utf-8", errors="replace").splitlines()
-        try:
-            head = json.loads(lines[0]) if lines else {}
-        except json.JSONDecodeError:
-            head = {}
-        if head.get("type") != "header" or head.get("plan_hash") != header["plan_hash"]:
-            why = []
-            if head.get("case_sha256") != header["case_sha256"]:
-                why.append("the case file changed")
-            if head.get("keys") != header.get("keys") or head.get("n_points") != header.get("n_points"):
-                why.append("the swept keys or the number of points differ")
-            elif head.get("case_sha256") == header["case_sha256"]:
-                why.append("the swept values differ")
-            if head.get("shakecli_version") != header["shakecli_version"]:
-                why.append("another shakecli version wrote it")
-            raise OptionError(f"--resume: {self.path} belongs to a different sweep ({'; '.join(why) or 'another plan'}); "
-                              "rerun without --resume or choose another --out")
-        for line in lines[1:]:
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if rec.get("type") == "point":
-                self.rows[rec["row"]["point"]] = rec
-
-    def append(self, record: dict):
-        data = (_dumps({"type": "point", **record}) + "\n").encode()
-        os.write(self._fd, data)  # one write per line: a kill leaves whole lines or a torn last one
+    def append(self, record: dict) -> dict:
+        """Append one point line (``key``, ``row``, ``meta``; its checksum is added): one
+        ``write`` and ``fsync``, so a kill leaves whole lines or a torn last one. Returns the
+        record as it reads back (a JSON round trip)."""
+        if self._fd is None:
+            self._open()
+        row = record["row"]
+        data = (_dumps({"type": "point", "key": record["key"], "sha": _row_digest(row), "row": row,
+                        "meta": record.get("meta", {})}) + "\n").encode()
+        offset = os.lseek(self._fd, 0, os.SEEK_END)
+        os.write(self._fd, data)
         os.fsync(self._fd)
-        self.rows[record["row"]["point"]] = json.loads(data)
+        self.offsets[row["point"]] = offset
+        (self.skipped.add if row.get("status") == "skipped" else self.skipped.discard)(row["point"])
+        return json.loads(data)
 
-    def close(self):
-        os.close(self._fd)
+    def records(self):
+        """The accepted record of every done point, in point order (read from the file)."""
+        with open(self.path, "rb") as fh:
+            for i in sorted(self.offsets):
+                fh.seek(self.offsets[i])
+                yield json.loads(fh.readline())
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 _HEAD = ("point",)
@@ -1059,22 +1449,43 @@ _STATUS_COLS = ("status", "error", "passed", "criteria_failed", "n_warnings", "e
 _TAIL = ("warnings",)
 
 
-def table(rows: list[dict], keys: list[str], kinds: dict[str, str] | None = None) -> pd.DataFrame:
+def table(rows, keys: list[str], kinds: dict[str, str] | None = None, chunk: int = 5000) -> pd.DataFrame:
     """The sweep table from (JSON round-tripped) rows: sorted by point; columns ``point``, the
     swept keys, the status columns, the metrics (``linear.*``, then results.json order) and
     ``warnings``. Metric columns are float64, ``passed`` nullable boolean, texts ``string``.
-    ``kinds`` gives each swept key's column type (``float``, ``int``, ``bool``, ``string``)."""
+    ``kinds`` gives each swept key's column type (``float``, ``int``, ``bool``, ``string``).
+
+    ``rows`` is a list (sorted here) or any iterable in point order (e.g. read from the journal
+    as it goes): it is converted ``chunk`` rows at a time, so a long sweep's rows are never all
+    held as Python dicts at once."""
     kinds = kinds or {}
-    rows = sorted(rows, key=lambda r: r["point"])
+    if isinstance(rows, list):
+        rows = sorted(rows, key=lambda r: r["point"])
+    fixed = list(_HEAD) + list(keys) + list(_STATUS_COLS)
     metric_cols: list[str] = []
-    seen = set(_HEAD) | set(keys) | set(_STATUS_COLS) | set(_TAIL)
-    for r in rows:
-        for k in r:
-            if k not in seen:
-                seen.add(k)
-                metric_cols.append(k)
-    cols = list(_HEAD) + list(keys) + list(_STATUS_COLS) + metric_cols + list(_TAIL)
-    df = pd.DataFrame([{c: r.get(c) for c in cols} for r in rows], columns=cols)
+    seen = set(fixed) | set(_TAIL)
+    parts = []
+    it = iter(rows)
+    while batch := list(itertools.islice(it, chunk)):
+        for r in batch:
+            for k in r:
+                if k not in seen:
+                    seen.add(k)
+                    metric_cols.append(k)
+        cols = fixed + metric_cols + list(_TAIL)
+        part = pd.DataFrame({c: [r.get(c) for r in batch] for c in cols}, columns=cols)
+        for c in metric_cols:
+            part[c] = pd.to_numeric(part[c], errors="coerce").astype("float64")
+        parts.append(part)
+        del batch
+    cols = fixed + metric_cols + list(_TAIL)
+    if not parts:
+        df = pd.DataFrame(columns=cols)
+    elif len(parts) == 1:
+        df = parts[0]
+    else:
+        df = pd.concat(parts, ignore_index=True, sort=False)[cols]
+    del parts
     df["point"] = df["point"].astype("int64")
     for c in metric_cols:
         df[c] = pd.to_numeric(df[c], errors="coerce").astype("float64")
@@ -1093,6 +1504,7 @@ def table(rows: list[dict], keys: list[str], kinds: dict[str, str] | None = None
             df[k] = df[k].astype("boolean")
         else:
             df[k] = df[k].astype("string")
+    df = df.sort_values("point", kind="stable") if not df["point"].is_monotonic_increasing else df
     return df.reset_index(drop=True).copy()  # one block per dtype (the casts above fragment it)
 
 
@@ -1116,13 +1528,41 @@ def exit_code(df: pd.DataFrame) -> int:
     return 0
 
 
+#: the verdict of a point, in the order the summary and the report give them
+VERDICTS = ("passed", "failed criteria", "diverged", "failed to run", "skipped")
+
+
+def verdict_counts(df: pd.DataFrame) -> dict[str, int]:
+    """Points per verdict (:data:`VERDICTS`): ``passed`` (ran, every criterion met), ``failed
+    criteria`` (ran, a criterion failed), ``diverged`` (status ``unstable``: a time-domain run
+    diverged or left the stroke), ``failed to run`` (status ``failed``), ``skipped``."""
+    st = df["status"].astype(str)
+    ok = (st == "ok").to_numpy()
+    passed = df["passed"].fillna(False).astype(bool).to_numpy()
+    return {"passed": int((ok & passed).sum()), "failed criteria": int((ok & ~passed).sum()),
+            "diverged": int((st == "unstable").sum()), "failed to run": int((st == "failed").sum()),
+            "skipped": int((st == "skipped").sum())}
+
+
+def criteria_counts(df: pd.DataFrame) -> dict[str, int]:
+    """Points that ran (``ok``) and failed each criterion (``thd_max[s5.adaptive]``: count),
+    most frequent first."""
+    out: dict[str, int] = {}
+    sel = df[(df["status"].astype(str) == "ok")]["criteria_failed"].dropna()
+    for text in sel:
+        for name in str(text).split(", "):
+            if name:
+                out[name] = out.get(name, 0) + 1
+    return dict(sorted(out.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
 def _save_npz(path: Path, arrays: dict) -> None:
     with open(path, "wb") as fh:
         np.savez_compressed(fh, **arrays)
 
 
 def _atomic_write(path: Path, write):
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
     try:
         write(tmp)
         os.replace(tmp, path)
@@ -1144,6 +1584,200 @@ def read_table(path) -> pd.DataFrame:
 
 
 # ============================================================================================
+# the output folder
+# ============================================================================================
+def _read_marker(folder: Path) -> dict | None:
+    """The :data:`MARKER` of ``folder`` (a dict with ``tool`` shakecli), or None."""
+    try:
+        doc = json.loads((folder / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) and doc.get("tool") == "shakecli" else None
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except (ProcessLookupError, OverflowError):
+        return False
+    except OSError:
+        return True
+    return True
+
+
+def _os_reason(exc: OSError) -> str:
+    return exc.strerror or str(exc) or exc.__class__.__name__
+
+
+class OutDir:
+    """A sweep's output folder ``OUT`` and the rules for writing into it (module docstring,
+    "Files"). The constructor only looks (and takes the folder's lock if it exists): a refusal
+    is :class:`OutputError` (exit 2) with nothing written or deleted. :meth:`prepare` creates the
+    folder, its marker and lock, removes a killed sweep's ``.partial-*`` files and (``force``
+    without ``resume``) the files of the sweep it replaces; :meth:`undo` removes what
+    :meth:`prepare` created; :meth:`close` releases the lock."""
+
+    def __init__(self, path, resume: bool = False, force: bool = False):
+        self.path = Path(path)
+        self.resume, self.force = resume, force
+        self.state = ""  #: new | file (a file --force replaces) | empty | sweep | adopt (--force)
+        self.created: list[Path] = []  #: folders :meth:`prepare` created, outermost first
+        self.wrote_marker = False
+        self._lock_fd: int | None = None
+        self._check()
+
+    def _check(self) -> None:
+        p, where = self.path, f"--out {self.path}"
+        if p.is_symlink() and not p.exists():
+            raise OutputError(f"{where}: is a broken symbolic link; choose another --out")
+        if p.exists() and not p.is_dir():
+            if not self.force:
+                raise OutputError(f"{where}: is a file, not a folder; choose another --out (or give --force to "
+                                  "replace the file by the sweep's folder)")
+            self.state = "file"
+            return
+        if not p.exists():
+            q = p.parent
+            while not q.exists() and q != q.parent:
+                q = q.parent
+            if not q.is_dir():
+                raise OutputError(f"{where}: cannot create the folder: {q} is a file, not a folder")
+            if not os.access(q, os.W_OK | os.X_OK):
+                raise OutputError(f"{where}: cannot create the folder: {q} is not writable")
+            self.state = "new"
+            return
+        if not os.access(p, os.W_OK | os.X_OK):
+            raise OutputError(f"{where}: the folder is not writable")
+        marker = _read_marker(p)
+        if marker is not None:
+            kind = str(marker.get("kind") or "?")
+            if kind != "sweep":
+                if not self.force:
+                    raise OutputError(f"{where}: holds the output of `shakecli {kind}`, not a sweep; choose another "
+                                      "--out (or give --force to write the sweep into it)")
+                self.state = "adopt"
+            else:
+                if not (self.resume or self.force):
+                    of = f" of {marker['case']}" if isinstance(marker.get("case"), str) else ""
+                    raise OutputError(f"{where}: holds an earlier sweep{of}; give --resume to complete it or --force "
+                                      "to replace it (or choose another --out)")
+                self.state = "sweep"
+        else:
+            try:
+                entries = os.listdir(p)
+            except OSError as exc:
+                raise OutputError(f"{where}: cannot list the folder: {_os_reason(exc)}") from None
+            if not entries:
+                self.state = "empty"
+            elif not self.force:
+                hint = " (with --resume to continue its journal.jsonl)" if JOURNAL in entries else ""
+                raise OutputError(f"{where}: is a folder shakecli sweep did not create (no {MARKER} marker); choose "
+                                  f"another --out, or give --force to write into it{hint}")
+            else:
+                self.state = "adopt"
+        self._lock()
+
+    def _lock(self) -> None:
+        import fcntl
+
+        fd = os.open(self.path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise OutputError(f"--out {self.path}: another shakecli sweep is running in this folder; wait for it "
+                              "to finish or choose another --out") from None
+        self._lock_fd = fd
+
+    def prepare(self, case: str, replace: bool = False) -> None:
+        """Make the folder ready for a sweep of ``case`` (see the class docstring); ``replace``:
+        remove the files of the sweep it holds (``force`` and nothing to resume)."""
+        p, where = self.path, f"--out {self.path}"
+        try:
+            if self.state == "file":
+                p.unlink()
+            if self.state in ("new", "file"):
+                missing = []
+                q = p
+                while not q.exists():
+                    missing.append(q)
+                    q = q.parent
+                for d in reversed(missing):
+                    d.mkdir()
+                    self.created.append(d)
+                self._lock()
+            if self.state != "sweep" or _read_marker(p) is None:
+                doc = {"tool": "shakecli", "kind": "sweep", "version": __version__, "case": str(case),
+                       "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+                _atomic_write(p / MARKER, lambda t: t.write_text(json.dumps(doc) + "\n", encoding="utf-8"))
+                self.wrote_marker = True
+            self.remove_partials()
+            if replace:
+                self.remove_old()
+        except OSError as exc:
+            self.undo()
+            raise OutputError(f"{where}: cannot prepare the output folder: {_os_reason(exc)}") from None
+
+    def remove_partials(self) -> list[Path]:
+        """Remove the ``.NAME.partial-PID`` files a killed sweep left (its own file names only,
+        and only when that process is gone)."""
+        removed = []
+        for d in (self.path, self.path / "traces"):
+            try:
+                names = os.listdir(d)
+            except OSError:
+                continue
+            for name in names:
+                m = _PARTIAL.match(name)
+                if not m:
+                    continue
+                own = m["name"] in OUT_FILES or m["name"] == MARKER if d == self.path else \
+                    re.fullmatch(r"point-\d+\.npz", m["name"]) is not None
+                pid = int(m["pid"])
+                if own and (pid == os.getpid() or not _pid_alive(pid)):
+                    with contextlib.suppress(FileNotFoundError):
+                        (d / name).unlink()
+                        removed.append(d / name)
+        return removed
+
+    def remove_old(self) -> None:
+        """Remove the files of the sweep ``--force`` replaces (:data:`OUT_FILES`,
+        ``traces/point-*.npz``), nothing else."""
+        for name in OUT_FILES:
+            with contextlib.suppress(FileNotFoundError):
+                (self.path / name).unlink()
+        traces = self.path / "traces"
+        if traces.is_dir() and not traces.is_symlink():
+            for f in traces.glob("point-*.npz"):
+                with contextlib.suppress(FileNotFoundError):
+                    f.unlink()
+            with contextlib.suppress(OSError):
+                traces.rmdir()
+
+    def undo(self) -> None:
+        """Remove what :meth:`prepare` (and a sweep that then ran no point) created: the journal
+        of a new folder, the marker it wrote, the folders it made."""
+        if self.created or self.state == "empty":
+            for name in (JOURNAL, MARKER):
+                with contextlib.suppress(OSError):
+                    (self.path / name).unlink()
+            with contextlib.suppress(OSError):
+                (self.path / "traces").rmdir()
+        elif self.wrote_marker:
+            with contextlib.suppress(OSError):
+                (self.path / MARKER).unlink()
+        for d in reversed(self.created):
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        self.created = []
+
+    def close(self) -> None:
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+
+# ============================================================================================
 # the sweep
 # ============================================================================================
 @dataclass
@@ -1152,16 +1786,19 @@ class SweepInfo:
 
     n_points: int = 0
     computed: int = 0  #: points run by this call
-    reused: int = 0  #: points taken from the journal (resume)
+    reused: int = 0  #: points that ran, taken from the journal (resume)
     skipped: int = 0
     backend: str = ""
     wall_s: float = 0.0
     worker_s: float = 0.0  #: sum of the points' run times in the workers
     exit_code: int = 0
-    counts: dict = field(default_factory=dict)
+    counts: dict = field(default_factory=dict)  #: points per status (ok, failed, unstable, skipped)
+    verdicts: dict = field(default_factory=dict)  #: points per verdict (:data:`VERDICTS`)
+    criteria: dict = field(default_factory=dict)  #: points that failed each criterion
     keys: list = field(default_factory=list)
     shape: list = field(default_factory=list)  #: values per key (grid), or [n] (zip)
     out: str | None = None
+    warnings: list = field(default_factory=list)  #: what the sweep warned about (journal lines not reused)
 
 
 def _default_jobs() -> int:
@@ -1171,9 +1808,56 @@ def _default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 2 * 3600:
+        return f"{seconds / 60:.0f} minutes"
+    if seconds < 2 * 86400:
+        return f"{seconds / 3600:.0f} hours"
+    return f"{seconds / 86400:,.0f} days"
+
+
+def _too_big(plan: Plan, where: str, workers: int | None) -> str:
+    n = plan.n_points
+    dims = f" ({' x '.join(f'{c:,}' for c in plan.shape)})" if len(plan.shape) > 1 else ""
+    if workers:
+        t, on = n * SECONDS_PER_POINT / workers, f"on {workers} worker{'s' if workers != 1 else ''}"
+    else:
+        t, on = n * SECONDS_PER_POINT, "on one worker (the cluster's size is not known before it runs)"
+    return (f"{where}: the plan has {n:,} points{dims}, more than {MAX_POINTS:,}: at about {SECONDS_PER_POINT:g} s "
+            f"per point (the paper case on one core) {on} that is about {_duration(t)}; give --yes to run it, "
+            "or sweep fewer points")
+
+
+def _plan_check(plan: Plan):
+    """The journal's test of a point record against the plan (:meth:`Journal.load`): the point
+    is in the plan, its row's swept values are the plan's, and its key is the point's."""
+
+    def fmt(v):
+        return f"{v:.6g}" if isinstance(v, float) else repr(v)
+
+    def check(rec) -> str | None:
+        row = rec["row"]
+        i = row["point"]
+        if i >= plan.n_points:
+            return f"not in the plan (it has {plan.n_points} points)"
+        combo, values, _ = plan.values_at(i)
+        for k, v in values.items():
+            if k not in row:
+                return f"its row has no {k}"
+            if _dumps(row[k]) != _dumps(v):
+                return f"{k} is {fmt(row[k])} in the journal but {fmt(v)} in the plan"
+        if rec["key"] != Point(i, values, combo).key:
+            return "its key is not the plan's point's"
+        return None
+
+    return check
+
+
 def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None, dask_local: int | None = None,
-              out=None, resume: bool = False, zip: bool = False, progress=None, keep_traces: bool = False,
-              report: bool = True) -> pd.DataFrame:
+              out=None, resume: bool = False, force: bool = False, yes: bool = False, zip: bool = False,
+              progress=None, keep_traces: bool = False, report: bool = True, warn=None) -> pd.DataFrame:
     """Run a sweep of a case (see the module docstring) and return its table.
 
     Parameters
@@ -1185,23 +1869,30 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
     scheduler : a Dask scheduler address (``tcp://host:8786``), ``Client`` or ``LocalCluster``
     dask_local : run on a local Dask cluster of this many worker processes
     out : folder for the journal, ``results.parquet``, ``results.csv``, ``sweep.html``
-        (None: nothing is written and ``resume`` is not possible)
+        (None: nothing is written and ``resume`` is not possible). It must not exist, be empty,
+        or hold a sweep (with ``resume`` or ``force``); see the module docstring, "Files"
     resume : reuse the rows of ``out``'s journal and run only the missing points
+    force : write into ``out`` even if it holds an earlier sweep (replaced, unless ``resume``),
+        another shakecli output or a folder shakecli did not create (or is a file)
+    yes : run a plan of more than :data:`MAX_POINTS` points
     zip : pair the k-th values of every key instead of the full grid
     progress : called as ``progress(done, total, row)`` in the parent (``row`` None for the
-        initial call)
+        initial call, made once the workers exist)
     keep_traces : keep each point's time series and frequency responses in
         ``out/traces/point-NNNNN.npz``
     report : write ``sweep.html``
+    warn : called as ``warn(message)`` for each warning (a journal line not reused, and why);
+        they are also in ``SweepInfo.warnings``
 
     Returns
     -------
     pandas.DataFrame, one row per point sorted by ``point``; ``df.attrs["sweep"]`` is a
-    :class:`SweepInfo` as a dict (``exit_code``, ``computed``, ``reused``, ...).
+    :class:`SweepInfo` as a dict (``exit_code``, ``computed``, ``reused``, ``verdicts``, ...).
 
     Raises
     ------
-    CaseError, OptionError : bad input (nothing was run); also when every point is skipped.
+    CaseError, OptionError, OutputError : bad input (nothing was run, nothing written or
+        deleted); also when every point is skipped.
     """
     t_start = time.perf_counter()
     if sum(x is not None for x in (scheduler, dask_local)) > 1:
@@ -1214,57 +1905,64 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
         raise OptionError(f"--dask-local: must be at least 1, got {dask_local}")
     if resume and out is None:
         raise OptionError("--resume: needs --out (the folder that holds the journal)")
+    if force and out is None:
+        raise OptionError("--force: needs --out (the folder to write into)")
+    if isinstance(scheduler, (str, os.PathLike)):
+        scheduler = check_scheduler_address(scheduler)
     plan = plan_sweep(case_path, varies, zip=zip)
     keys = plan.keys
-    runnable = [p for p in plan.points if p.skip is None]
-    if not runnable:
-        reasons = sorted({p.skip for p in plan.points})
-        raise OptionError(f"--vary: every one of the {len(plan.points)} points fails validation, e.g. {reasons[0]}")
+    n = plan.n_points
+    where = "--vary" if varies else f"{plan.case_path}: sweep.vary"
+    if n > MAX_POINTS and not yes:
+        workers = jobs or dask_local or (None if scheduler is not None else _default_jobs())
+        raise OptionError(_too_big(plan, where, workers))
     header = {"format": JOURNAL_FORMAT, "shakecli_version": __version__, "case": plan.case_path,
               "case_sha256": plan.sha256, "varies": [v.describe() for v in plan.varies], "zip": plan.zip,
-              "keys": keys, "n_points": len(plan.points), "plan_hash": plan.plan_hash}
-    shape = [plan.varies[0].n_values] if plan.zip else [v.n_values for v in plan.varies]
-    info = SweepInfo(n_points=len(plan.points), keys=keys, shape=shape, out=None if out is None else str(out))
-    journal = None
+              "keys": keys, "n_points": n, "plan_hash": plan.plan_hash}
+    info = SweepInfo(n_points=n, keys=keys, shape=plan.shape, out=None if out is None else str(out))
+
+    def note(msg: str) -> None:
+        info.warnings.append(msg)
+        if warn is not None:
+            warn(msg)
+
+    outdir = OutDir(out, resume=resume, force=force) if out is not None else None  # looks; refuses
+    journal = Journal(outdir.path / JOURNAL) if outdir is not None else None
     mem_rows: dict[int, dict] = {}
-    if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        if not resume:
-            for name in ("results.parquet", "results.csv", "sweep.html"):
-                with contextlib.suppress(FileNotFoundError):
-                    (out / name).unlink()
-        journal = Journal(out / JOURNAL, header, resume)
+    prepared = False
+    ran = [0]  #: points run and journaled by this call
     try:
-        have = journal.rows if journal is not None else mem_rows
-        by_index = {p.index: p for p in plan.points}
-        # journal rows that do not match the plan's point are stale: run the point again
-        for i in [i for i, rec in have.items() if i not in by_index or rec.get("key") != by_index[i].key]:
-            have.pop(i)
-        info.reused = sum(1 for i in have if by_index[i].skip is None)
+        resuming = bool(resume and journal is not None and journal.path.exists())
+        if resume and not resuming and not force and outdir.state == "sweep":
+            left = [f for f in OUT_FILES if f != JOURNAL and (outdir.path / f).exists()]
+            if left:
+                raise OutputError(f"--resume: {outdir.path} has no {JOURNAL} to resume, only the results of an "
+                                  f"earlier sweep ({', '.join(left)}); give --force to replace that sweep")
+        if resuming:
+            journal.load(header, check=_plan_check(plan), warn=note)  # reads; refuses another sweep's
+        done = journal.done if journal is not None else mem_rows.keys()
+        n_done = len(done)
+        info.reused = n_done - (len(journal.skipped) if journal is not None else 0)
 
-        def record(point: Point, result: dict):
-            rec = {"key": point.key, "row": result["row"], "meta": result.get("meta", {})}
-            if journal is not None:
-                journal.append(rec)
-            else:
-                mem_rows[point.index] = json.loads(_dumps({"type": "point", **rec}))
+        # the points still to do, generated and validated lazily, up to the first one that runs
+        def pending():
+            for index, combo, values, skip in plan.iter_values():
+                if index not in done:
+                    yield Point(index, values, combo, skip if skip is not None else plan.validate(values))
 
-        for p in plan.points:  # skipped points are rows too
-            if p.skip is not None and p.index not in have:
-                record(p, {"row": {"point": p.index, **p.values, "status": "skipped", "error": p.skip}})
-        info.skipped = sum(1 for p in plan.points if p.skip is not None)
-        todo = [p for p in runnable if p.index not in have]
-        total = len(plan.points)
-        done_count = [total - len(todo)]
+        gen = pending()
+        head: list[Point] = []
+        for p in gen:
+            head.append(p)
+            if p.skip is None:
+                break
+        has_work = bool(head) and head[-1].skip is None
+        if not has_work and info.reused == 0:
+            reasons = sorted({p.skip for p in head})
+            raise OptionError(f"{where}: every one of the {n} points fails validation, e.g. {reasons[0]}")
 
-        def started():
-            if progress:
-                progress(done_count[0], total, None)
-
-        if not todo:
-            started()
-        else:
+        backend = None
+        if has_work:  # the backend first: an unreachable scheduler leaves nothing behind
             if scheduler is not None or dask_local is not None:
                 backend = _dask_backend(scheduler, dask_local)
             else:
@@ -1272,44 +1970,95 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
 
                 backend = _process_backend(jobs or _default_jobs())
             info.backend = backend.name
-            tasks = [{"index": p.index, "values": p.values,
-                      "overrides": [(v.target.doc_path, p.values[v.target.path]) for v in plan.varies],
-                      "doc": plan.doc, "fname": plan.case_path, "sha256": plan.sha256, "base_dir": plan.base_dir,
-                      "keep_traces": bool(keep_traces and out is not None), "parent_pid": os.getpid()} for p in todo]
+        try:
+            if outdir is not None:
+                outdir.prepare(plan.case_path, replace=force and not resuming)
+                prepared = True
+                if not resuming:
+                    journal.create(header)
+            count = [n_done]
+            started = [False]
+
+            def record(point: Point, result: dict):
+                rec = {"key": point.key, "row": result["row"], "meta": result.get("meta", {})}
+                if journal is not None:
+                    journal.append(rec)
+                else:
+                    mem_rows[point.index] = json.loads(_dumps({"type": "point", **rec}))
+                if result["row"].get("status") != "skipped":
+                    ran[0] += 1
+                count[0] += 1
+                if progress and started[0]:
+                    progress(count[0], n, result["row"])
+
+            def on_start():
+                started[0] = True
+                if progress:
+                    progress(count[0], n, None)
+
+            def tasks():
+                for p in itertools.chain(head, gen):
+                    if p.skip is not None:  # skipped points are rows too
+                        record(p, {"row": {"point": p.index, **p.values, "status": "skipped", "error": p.skip}})
+                        continue
+                    yield {"index": p.index, "values": p.values,
+                           "overrides": [(v.target.doc_path, p.values[v.target.path]) for v in plan.varies],
+                           "doc": plan.doc, "fname": plan.case_path, "sha256": plan.sha256, "base_dir": plan.base_dir,
+                           "keep_traces": bool(keep_traces and out is not None), "parent_pid": os.getpid()}
 
             def on_result(task, result):
-                point = by_index[task["index"]]
+                point = Point(task["index"], task["values"], ())
                 arrays = result.pop("arrays", None)
                 if arrays is not None:
-                    tdir = out / "traces"
+                    tdir = outdir.path / "traces"
                     tdir.mkdir(exist_ok=True)
                     _atomic_write(tdir / f"point-{point.index:05d}.npz", lambda pth: _save_npz(pth, arrays))
                 record(point, result)
                 info.computed += 1
-                done_count[0] += 1
-                if progress:
-                    progress(done_count[0], total, result["row"])
 
-            try:
-                _drive(backend, tasks, on_result, on_start=started)
-            finally:
+            if backend is None:
+                for _ in tasks():  # only skipped points are left
+                    raise AssertionError("a point to run without a backend")  # pragma: no cover
+                on_start()
+            else:
+                _drive(backend, tasks(), on_result, on_start=on_start)
+                info.backend = backend.name
+        finally:
+            if backend is not None:
                 backend.close()
-            info.backend = backend.name
-        rows = [rec["row"] for rec in have.values()]
-        info.worker_s = float(sum((rec.get("meta") or {}).get("elapsed_s") or 0.0 for rec in have.values()))
-    finally:
         if journal is not None:
             journal.close()
-    df = table(rows, keys, {v.target.path: _kind(v.target) for v in plan.varies})
-    info.counts = {s: int((df["status"] == s).sum()) for s in STATUSES}
-    info.exit_code = exit_code(df)
-    info.wall_s = time.perf_counter() - t_start
-    df.attrs["sweep"] = dataclasses.asdict(info)
-    if out is not None:
-        write_tables(df, out)
-        if report:
-            from shakecli.sweep_report import render_sweep_report
+        worker_s = [0.0]
 
-            render_sweep_report(df, out, keys=keys, info=dataclasses.asdict(info), case_name=plan.base.name,
-                                varies=[v.describe() for v in plan.varies], zip=plan.zip)
+        def rows():
+            recs = journal.records() if journal is not None else (mem_rows[i] for i in sorted(mem_rows))
+            for rec in recs:
+                worker_s[0] += float((rec.get("meta") or {}).get("elapsed_s") or 0.0)
+                yield rec["row"]
+
+        df = table(rows(), keys, {v.target.path: _kind(v.target) for v in plan.varies})
+        info.worker_s = worker_s[0]
+        info.counts = {s: int((df["status"] == s).sum()) for s in STATUSES}
+        info.verdicts = verdict_counts(df)
+        info.criteria = criteria_counts(df)
+        info.skipped = info.counts["skipped"]
+        info.exit_code = exit_code(df)
+        info.wall_s = time.perf_counter() - t_start
+        df.attrs["sweep"] = dataclasses.asdict(info)
+        if outdir is not None:
+            write_tables(df, outdir.path)
+            if report:
+                from shakecli.sweep_report import render_sweep_report
+
+                render_sweep_report(df, outdir.path, keys=keys, info=dataclasses.asdict(info),
+                                    case_name=plan.base.name, varies=[v.describe() for v in plan.varies], zip=plan.zip)
+    except BaseException:
+        if journal is not None:
+            journal.close()
+        if prepared and ran[0] == 0 and not resuming:
+            outdir.undo()  # nothing of value was written: leave no folder or journal behind
+        raise
+    finally:
+        if outdir is not None:
+            outdir.close()
     return df

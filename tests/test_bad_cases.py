@@ -101,6 +101,39 @@ def test_show_refuses_with_a_one_line_message_naming_file_and_key(name, json_fla
     _check_refusal(result, path, EXPECTED[name], "show " + " ".join(json_flag))
 
 
+@pytest.mark.parametrize("name", sorted(n for n, spec in EXPECTED.items() if "all_keys" in spec))
+def test_files_with_all_keys_name_exactly_those(name):
+    """Where EXPECTED.toml lists ``all_keys``, the message lines name those keys and no others
+    (issue 11: ``operating = 5`` is one "expected a table", not also every key of [operating]
+    as missing; a return pressure above supply is not also the pressures of an absent
+    [tests.valve])."""
+    path = BAD / name
+    result = runner.invoke(app, ["validate", str(path)])
+    lines = _check_refusal(result, path, EXPECTED[name], "validate")
+    named = [ln[len(f"shakecli: error: {path}: "):].split(": ", 1)[0] for ln in lines]
+    assert sorted(named) == sorted(EXPECTED[name]["all_keys"]), lines
+
+
+@pytest.mark.parametrize("name", FILES)
+def test_run_refuses_before_simulating(name, tmp_path):
+    """What validate refuses, run refuses too, before anything is simulated (issue 11): exit 2,
+    the same one-line message, no "running" line and nothing written under --out."""
+    path = BAD / name
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["run", str(path), "--out", str(out), "--format", "json"])
+    _check_refusal(result, path, EXPECTED[name], "run")
+    assert "running" not in result.stderr
+    assert not out.exists() or not any(out.iterdir()), list(out.iterdir())
+
+
+@pytest.mark.parametrize("name", ["toml_nesting_too_deep_array.toml", "toml_nesting_too_deep_inline_table.toml",
+                                  "criterion_without_sine_test.toml", "notch_infeasible_at_sample_rate.toml"])
+def test_valve_refuses_too(name, tmp_path):
+    path = BAD / name
+    result = runner.invoke(app, ["valve", str(path), "--out", str(tmp_path / "out")])
+    _check_refusal(result, path, EXPECTED[name], "valve")
+
+
 def test_a_file_with_several_problems_lists_them_all():
     name = "several_problems.toml"
     path = BAD / name

@@ -11,6 +11,7 @@ import re
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from shakecli import schema
@@ -517,3 +518,201 @@ def test_provenance_kinds_mark_given_keys_only():
     assert c.provenance["operating.supply_pressure"] == "paper"
     assert c.notes["operating.supply_pressure"] == "paper: p_s, section 5"
     assert c.provenance["load.stribeck_velocity"] == "default"
+
+
+# ------------------------------------------------------------------------------------------
+# issue 11: what validate accepts, run accepts
+# ------------------------------------------------------------------------------------------
+def keys_of(doc: dict) -> list[str]:
+    return [k for _, k, _ in problems_of(doc)]
+
+
+def test_a_utf8_byte_order_mark_is_read(tmp_path):
+    raw = PAPER.read_bytes()
+    bom = tmp_path / "bom.toml"
+    bom.write_bytes(b"\xef\xbb\xbf" + raw)
+    c = load_case(bom)
+    assert c.name == "paper-14mpa"
+    import hashlib
+
+    assert c.sha256 == hashlib.sha256(b"\xef\xbb\xbf" + raw).hexdigest()  # the file's own bytes
+
+
+@pytest.mark.parametrize("text", ["x = " + "[" * 5000 + "]" * 5000, "x = " + "{a = " * 3000 + "1" + "}" * 3000])
+def test_toml_nested_too_deep_is_one_line_naming_the_file(tmp_path, text):
+    path = tmp_path / "deep.toml"
+    path.write_text("schema = 1\n" + text + "\n")
+    with pytest.raises(CaseError) as info:
+        load_case(path)
+    assert info.value.problems == [(str(path), "-", "TOML nesting too deep")]
+
+
+@pytest.mark.parametrize("section", ["operating", "valve.spool", "tests.valve", "load"])
+def test_a_section_given_as_a_value_is_one_problem(section):
+    doc = paper_doc()
+    node = doc
+    *parents, last = section.split(".")
+    for p in parents:
+        node = node[p]
+    node[last] = 5
+    assert keys_of(doc) == [section]
+
+
+def test_schema_must_be_the_integer_1():
+    assert keys_of(with_changes(paper_doc(), schema=1.0)) == ["schema"]
+    assert "integer 1" in problems_of(with_changes(paper_doc(), schema=1.0))[0][2]
+    assert resolve(with_changes(paper_doc(), schema=1)).schema == 1
+
+
+@pytest.mark.parametrize("key, limit", [("case.name", 200), ("case.description", 5000), ("case.reference", 500)])
+def test_free_text_is_capped(key, limit):
+    assert resolve(with_changes(paper_doc(), **{key: "x" * limit})).get(key) == "x" * limit
+    (_, k, r), = problems_of(with_changes(paper_doc(), **{key: "x" * (limit + 1)}))
+    assert k == key and f"at most {limit} characters" in r
+
+
+def test_a_return_pressure_above_supply_is_one_problem_without_a_valve_bench():
+    ch = {"operating.supply_pressure": "3 MPa", "operating.return_pressure": "4 MPa", "operating.load_pressure": "0 MPa"}
+    assert keys_of(with_changes(paper_doc(), **ch)) == ["operating.return_pressure"]
+    # with a [tests.valve] the bench pressures are its own and are checked
+    doc = with_changes(paper_doc(), **ch, **{"tests.valve.supply_pressures": ["3.5 MPa", "6 MPa"]})
+    assert "tests.valve.supply_pressures[0]" in keys_of(doc)
+
+
+def test_reference_ranges_and_the_sine_tests_they_name():
+    doc = paper_doc()
+    doc["reference"]["thd_sin_t_off_percent"] = [12, 12]  # a degenerate range is a number
+    assert resolve(doc).reference["thd_sin_t_off_percent"] == (12.0, 12.0)
+    doc["reference"]["thd_sin_t_off_percent"] = [13, 12]
+    (_, k, r), = problems_of(doc)
+    assert k == "reference.thd_sin_t_off_percent" and "low must not be above high" in r
+    doc = paper_doc()
+    doc["tests"]["sine"][0]["name"] = "sin_one"  # the paper's sin_t renamed: its two THD rows name nothing
+    probs = problems_of(doc)
+    assert sorted(k for _, k, _ in probs) == ["reference.thd_sin_t_adaptive_percent", "reference.thd_sin_t_off_percent"]
+    assert all("'sin_t'" in r and "'sin_one', 'sin_2pi_t'" in r for _, _, r in probs)
+
+
+def test_a_criterion_needs_the_test_it_is_evaluated_on():
+    from shakecli import criteria as cr
+
+    # one definition of which test each criterion reads (schema) and the rules that read it
+    assert set(schema.CRITERION_TEST) == set(schema.CRITERIA)
+    for name, rule in cr._RULES.items():
+        assert schema.CRITERION_TEST[name] == rule[0], name
+    for name, item in cr.VALVE_ITEM_OF.items():
+        assert schema.CRITERION_TEST[name] == f"valve:{item}", name
+    doc = paper_doc()
+    del doc["tests"]["sine"]
+    doc["reference"] = {k: v for k, v in doc["reference"].items() if not k.startswith("thd_sin")}
+    doc["reference_notes"] = {k: v for k, v in doc["reference_notes"].items() if not k.startswith("thd_sin")}
+    doc["criteria"] = {"thd_max": "3 %", "distortion_max": "5 %", "overshoot_max": "20 %", "attenuation_min": "1 dB"}
+    assert sorted(keys_of(doc)) == ["criteria.distortion_max", "criteria.thd_max"]
+    doc["criteria"] = {"overshoot_max": "20 %", "attenuation_min": "1 dB"}  # step and frequency always run
+    assert resolve(doc).criteria["overshoot_max"] == pytest.approx(0.2)
+    # a valve criterion needs its bench item among tests.valve.items
+    doc["tests"]["valve"] = {"items": ["flow"]}
+    doc["criteria"] = {"valve_hysteresis_max": "3 %", "valve_step_time_max": "10 ms"}
+    (_, k, r), = problems_of(doc)
+    assert k == "criteria.valve_step_time_max" and "'step'" in r and "tests.valve.items" in r
+    doc["tests"]["valve"] = {"items": ["flow", "step"]}
+    assert set(resolve(doc).criteria) == {"valve_hysteresis_max", "valve_step_time_max"}
+    cat = tomllib.loads(CATALOG.read_text(encoding="utf-8"))
+    cat["tests"]["valve"] = {}
+    cat["criteria"] = {"valve_null_shift_max": "1 %"}  # the catalog valve has no zero_drift item
+    (_, k, r), = problems_of(cat)
+    assert k == "criteria.valve_null_shift_max" and "cannot run it" in r
+
+
+def test_step_preroll_is_the_analyses_one():
+    from shakecli import analyses
+    from shakecli.case import STEP_PREROLL_S
+
+    assert STEP_PREROLL_S == analyses.PREROLL_S
+
+
+@pytest.mark.parametrize("fs", [1000.0, 1234.5, 2000.0, 3000.0, 4000.0, 5000.0, 7000.0])
+def test_every_sine_record_holds_its_analysis_window(fs):
+    """The record a sine run builds (schema.sine_record_samples, on the engine's time axis)
+    always leaves the analysis (shakecli.metrics: whole cycles after the settling) its cycles:
+    rounding the record to the nearest sample used to leave sin(t), 1 + 1 cycles at 1 or 4 kHz,
+    a fraction of a sample short of one cycle."""
+    from shakecli import metrics
+    from shakecli.schema import sine_record_samples
+
+    for f in (1 / (2 * math.pi), 1.0, 0.3, 7.7, 1 / 3):
+        for cycles in (1, 2, 3):
+            for settle in (0, 1, 2):
+                n = sine_record_samples(settle, cycles, f, fs)
+                t = np.arange(n) * (1 / fs) + 1 / fs
+                r = metrics.sine_metrics(t, np.sin(2 * np.pi * f * t), f, settle_time=settle / f)
+                assert r.cycles_used == cycles, (fs, f, cycles, settle)
+
+
+def test_sin_t_at_1_and_4_khz_is_accepted():
+    for fs in ("1000 Hz", "4000 Hz"):
+        assert resolve(with_changes(paper_doc(), **{"controller.sample_rate": fs})).controller.sample_rate > 0
+
+
+def test_the_hydraulic_mode_against_the_sample_rate(paper, paper_derived):
+    from shakecli.case import _hydraulic_frequency_hz
+
+    f_h, k_h, m = _hydraulic_frequency_hz(paper.values())
+    assert k_h == pytest.approx(paper_derived["kh_model_extend"], rel=1e-9)  # mid stroke: the operating point
+    assert f_h == pytest.approx(paper_derived["hydraulic_frequency_hz_extend"], rel=0.02)  # the linearised plant's
+    # the limit is f_s/4: 400 kg (43.8 Hz) is fine at 5 kHz; m with f_h = 1250 Hz is the boundary
+    m_lim = k_h / (2 * math.pi * 1250.0) ** 2
+    assert resolve(with_changes(paper_doc(), **{"load.mass": f"{m_lim * 1.01} kg"})).load.mass == pytest.approx(m_lim * 1.01)
+    (_, k, r), = problems_of(with_changes(paper_doc(), **{"load.mass": f"{m_lim * 0.99} kg"}))
+    assert k == "controller.sample_rate" and "f_s/4 = 1250 Hz" in r and "load.mass" in r
+    (_, k, r), = problems_of(with_changes(paper_doc(), **{"load.mass": "0.01 kg"}))
+    assert k == "controller.sample_rate" and "8753 Hz" in r and "0.01 kg" in r
+
+
+def test_stroke_sample_budget_and_frequency_range():
+    reasons = {k: r for _, k, r in problems_of(with_changes(paper_doc(), **{"tests.step.amplitude": "30 mm"}))}
+    assert "half the cylinder stroke" in reasons["tests.step.amplitude"]
+    assert resolve(with_changes(paper_doc(), **{"tests.step.amplitude": "29 mm"})).tests.step.amplitude == pytest.approx(0.029)
+    doc = paper_doc()
+    doc["tests"]["sine"][1]["amplitude"] = "31 mm"
+    assert keys_of(doc) == ["tests.sine[1].amplitude"]
+    # the sample budget: the case's runs together, the largest contributor named
+    doc = paper_doc()
+    doc["tests"]["sine"][1]["cycles"] = 3990  # 1 Hz: (1 + 3990) s x 5 kHz = 1.9955e7 samples, + the others
+    (_, k, r), = problems_of(doc)
+    assert k == "tests.sine[1].cycles" and "limit of 2e+07 samples" in r
+    doc["tests"]["sine"][1]["cycles"] = 3900
+    assert resolve(doc).sine_tests[1].cycles == 3900
+    # analysis frequencies below Nyquist
+    assert keys_of(with_changes(paper_doc(), **{"tests.frequency.f_max": "2500 Hz"})) == ["tests.frequency.f_max"]
+    assert resolve(with_changes(paper_doc(), **{"tests.frequency.f_max": "2400 Hz"})).tests.frequency.f_max == 2400.0
+
+
+def test_the_notch_is_checked_as_the_runs_build_it():
+    from shakecli.notch import max_rejection_db
+
+    jmax = max_rejection_db(5000.0, 4.0)
+    assert resolve(with_changes(paper_doc(), **{"notch.rejection": f"{jmax - 0.01} dB"})).notch.rejection < jmax
+    (_, k, r), = problems_of(with_changes(paper_doc(), **{"notch.rejection": f"{jmax + 0.01} dB"}))
+    assert k == "notch.rejection" and "notch.uncertainty" in r and "--" not in r
+    # the tracker's own limits, named by their case keys
+    (_, k, r), = problems_of(with_changes(paper_doc(), **{"notch.forgetting": 1.0}))
+    assert k == "notch.forgetting" and "--" not in r
+    assert keys_of(with_changes(paper_doc(), **{"notch.step_size": 0.5})) == ["notch.step_size"]
+    assert resolve(with_changes(paper_doc(), **{"notch.step_size": 0.49})).notch.step_size == 0.49
+
+
+def test_a_csv_vibration_file_must_be_a_regular_file(tmp_path):
+    csv = tmp_path / "acc.csv"
+    csv.write_text("t,a\n0,0\n0.001,1\n")
+    (tmp_path / "folder.csv").mkdir()
+    for name, phrase in (("acc.csv", None), ("folder.csv", "not a regular file"), ("nope.csv", "file not found")):
+        doc = paper_doc()
+        doc["vibration"]["environment"] = [{"kind": "csv", "file": name}]
+        if phrase is None:
+            assert resolve(doc, str(tmp_path / "c.toml"), base_dir=tmp_path).environment[0].file == name
+        else:
+            with pytest.raises(CaseError) as info:
+                resolve(doc, str(tmp_path / "c.toml"), base_dir=tmp_path)
+            (_, k, r), = info.value.problems
+            assert k == "vibration.environment[0].file" and phrase in r

@@ -31,6 +31,13 @@ def _doc(name="paper-14mpa.toml", **over):
         for s in sec:
             d = d.setdefault(s, {})
         d[last] = val
+    if "tests.sine" in over:  # a [reference] row of a sine test the case no longer runs is refused (issue 11)
+        from shakecli.schema import REFERENCE
+
+        names = {t["name"] for t in over["tests.sine"]}
+        for sec in ("reference", "reference_notes"):
+            doc[sec] = {k: v for k, v in doc.get(sec, {}).items()
+                        if not (REFERENCE[k][0].startswith("sine.") and REFERENCE[k][0].split(".")[1] not in names)}
     return doc
 
 

@@ -555,3 +555,17 @@ def test_results_are_data():
 
     json.dumps(s.as_dict(), allow_nan=False)  # nan -> None, tuples -> lists
     json.dumps(r.as_dict(), allow_nan=False)
+
+
+@pytest.mark.parametrize("fs", [1000.0, 4000.0, 5000.0])
+def test_sine_record_always_holds_its_cycles(fs):
+    """sin(t), 1 settling + 1 analysed cycle: the record length of schema.sine_record_samples
+    (rounded up, plus one sample) leaves one whole cycle after the settling at any sample rate
+    (rounding to the nearest sample left 6283 samples of a 6283.19-sample cycle at 1 kHz)."""
+    from shakecli.schema import sine_record_samples
+
+    f = 1 / (2 * np.pi)
+    n = sine_record_samples(1, 1, f, fs)
+    t = (np.arange(n) + 1) / fs
+    r = m.sine_metrics(t, 2e-3 * np.sin(2 * np.pi * f * t), f, settle_time=1 / f)
+    assert r.thd_percent < 0.01  # computed (a non-integer cycle of samples leaks a little)

@@ -100,9 +100,15 @@ def test_limit_cycle_case(limit_cycle):
     crit = {c["name"]: c for c in doc["criteria"]}
     for d in ("extend", "retract"):
         assert not crit[f"attenuation_min[{d}.adaptive]"]["passed"]
-        # the notch's own depth on L at the plant resonance: 44.00 dB extending, on the exact path
+        # the notch's own depth on L at the plant resonance
         assert crit[f"loop_notch_depth_min[{d}.adaptive]"]["passed"]
-    assert doc["frequency"]["extend"]["adaptive"]["loop_notch_depth_db"] == pytest.approx(44.0, abs=0.05)
+    # L_off/L_notch = 1/|N(f_h)|: the depth is the notch's own gain at the plant resonance
+    case = limit_cycle[0]
+    for d in ("extend", "retract"):
+        fa = doc["frequency"][d]["adaptive"]
+        N = analyses.notch_design(case, fa["notch_frequency_hz"])
+        assert fa["loop_notch_depth_db"] == pytest.approx(-float(N.gain_db([fa["plant_resonance_hz"]])[0]), abs=1e-6)
+        assert fa["loop_notch_depth_db"] > 30.0
     for d in ("extend", "retract"):
         s = doc["step"][d]
         assert s["adaptive"]["overshoot_percent"] < 0.5 * s["off"]["overshoot_percent"]

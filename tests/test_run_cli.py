@@ -90,7 +90,8 @@ def test_exit_0_all_criteria_pass(tmp_path):
     doc = json.loads((folder / "results.json").read_text())
     assert doc["passed"] is True
     assert doc["criteria"] and all(c["passed"] for c in doc["criteria"])
-    assert {p.name for p in folder.iterdir()} == {"results.json", "tables"}  # only the formats asked for
+    # only the formats asked for, and the marker that says shakecli wrote the folder
+    assert {p.name for p in folder.iterdir()} == {"results.json", "tables", ".shakecli-output"}
     csvs = {p.stem for p in (folder / "tables").glob("*.csv")}
     assert {"parameters", "derived", "frequency", "step", "sine", "reference", "criteria", "envelope"} <= csvs
     assert leftovers(out) == []
@@ -241,7 +242,7 @@ def test_pdf_failure_leaves_no_half_report(tmp_path, monkeypatch):
     r = run(case, "--out", out, "--format", "json", "--quiet")
     assert r.exit_code == 0
     before = (out / "atomic" / "results.json").read_bytes()
-    assert sorted(p.name for p in (out / "atomic").iterdir()) == ["results.json"]
+    assert sorted(p.name for p in (out / "atomic").iterdir()) == [".shakecli-output", "results.json"]
 
     calls = []
 
@@ -253,16 +254,16 @@ def test_pdf_failure_leaves_no_half_report(tmp_path, monkeypatch):
     monkeypatch.setattr(render, "write_pdf", broken_pdf)
     r = run(case, "--out", out, "--format", "html,pdf,json,csv")
     assert calls, "the PDF writer was not called"
-    assert r.exit_code == 3
+    assert r.exit_code == 4  # an unexpected exception is an internal error (3 is a diverged simulation)
     assert "WeasyPrint exploded" in r.stderr and "Traceback" not in r.stderr
-    assert sorted(p.name for p in (out / "atomic").iterdir()) == ["results.json"]
+    assert sorted(p.name for p in (out / "atomic").iterdir()) == [".shakecli-output", "results.json"]
     assert (out / "atomic" / "results.json").read_bytes() == before
     assert leftovers(out) == []
 
     # and without an earlier run there is no folder at all
     out2 = tmp_path / "out2"
     r = run(case, "--out", out2, "--format", "html,pdf")
-    assert r.exit_code == 3
+    assert r.exit_code == 4
     assert not (out2 / "atomic").exists()
     assert leftovers(out2) == []
 

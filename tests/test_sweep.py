@@ -55,6 +55,8 @@ def small_case_text(criteria: bool = True) -> str:
     i, j = src.index("[[tests.sine]]"), src.index("[table]")
     src = (src[:i] + '[[tests.sine]]\nname = "s5"\namplitude = "2 mm"\nfrequency = "5 Hz"\ncycles = 2\n'
            'settle_cycles = 1\n\n' + src[j:])
+    # the paper's THD figures compare with the sine tests sin_t / sin_2pi_t, which this case does not run
+    src = "".join(line for line in src.splitlines(keepends=True) if not line.startswith("thd_sin_"))
     if not criteria:
         i, j = src.index("[criteria]"), src.index("[reference]")
         src = src[:i] + src[j:]
@@ -248,20 +250,25 @@ def test_exit_code_rules():
 
 def test_journal_ignores_a_torn_line_and_refuses_another_plan(tmp_path):
     header = {"plan_hash": "abc", "case_sha256": "s", "varies": ["x"], "zip": False, "shakecli_version": "v"}
-    j = Journal(tmp_path / "journal.jsonl", header, resume=False)
+    j = Journal(tmp_path / "journal.jsonl")
+    j.create(header)
     j.append({"key": "k0", "row": {"point": 0, "status": "ok", "v": 0.1}})
     j.append({"key": "k1", "row": {"point": 1, "status": "ok", "v": float("nan")}})
     j.close()
     with open(tmp_path / "journal.jsonl", "ab") as fh:
         fh.write(b'{"type":"point","key":"k2","row":{"poi')  # killed mid-write
-    j = Journal(tmp_path / "journal.jsonl", header, resume=True)
-    assert sorted(j.rows) == [0, 1] and j.rows[1]["row"]["v"] is None
-    j.append({"key": "k2", "row": {"point": 2, "status": "ok"}})
+    before = (tmp_path / "journal.jsonl").read_bytes()
+    j = Journal(tmp_path / "journal.jsonl")
+    j.load(header)
+    assert (tmp_path / "journal.jsonl").read_bytes() == before  # loading changes nothing
+    recs = {r["row"]["point"]: r for r in j.records()}
+    assert sorted(j.done) == [0, 1] == sorted(recs) and recs[1]["row"]["v"] is None
+    j.append({"key": "k2", "row": {"point": 2, "status": "ok"}})  # drops the torn line first
     j.close()
     lines = (tmp_path / "journal.jsonl").read_text().splitlines()
     assert len(lines) == 4 and all(json.loads(line) for line in lines)
     with pytest.raises(OptionError, match="--resume: .* belongs to a different sweep .*case file changed"):
-        Journal(tmp_path / "journal.jsonl", {**header, "plan_hash": "other", "case_sha256": "t"}, resume=True)
+        Journal(tmp_path / "journal.jsonl").load({**header, "plan_hash": "other", "case_sha256": "t"})
 
 
 # ----------------------------------------------------------------------------------------------

@@ -16,6 +16,7 @@ import io
 import math
 import multiprocessing
 import os
+import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
@@ -771,11 +772,51 @@ def plot_workers() -> int:
     return max(1, min(4, os.cpu_count() or 1))
 
 
+PR_SET_PDEATHSIG = 1  #: linux/prctl.h
+#: seconds between a worker's checks that its parent is alive (where prctl is not available)
+PARENT_POLL_S = 0.5
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Pool initializer: a plot worker (~250 MB) must not outlive the ``shakecli run`` that forked
+    it (killed by SIGKILL, out of memory): on Linux the kernel sends it SIGKILL when the parent
+    dies (``prctl(PR_SET_PDEATHSIG)``); elsewhere a daemon thread exits the worker once its
+    parent is gone. Either way a parent that died before this ran is noticed here.
+
+    PR_SET_PDEATHSIG fires when the *thread* that forked the worker ends: with the ``fork``
+    context, ProcessPoolExecutor forks every worker at the first ``submit`` in the calling
+    (main) thread, which lives as long as the pool."""
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            import signal
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent_pid:  # the parent died between the fork and the prctl
+        os._exit(1)
+    if not armed:
+        import threading
+        import time
+
+        def watch():
+            while True:
+                time.sleep(PARENT_POLL_S)
+                if os.getppid() != parent_pid:
+                    os._exit(1)
+
+        threading.Thread(target=watch, name="shakecli-parent-watch", daemon=True).start()
+
+
 def all_plots_parallel(res, workers: int | None = None, while_waiting=None) -> dict[str, list[Plot]]:
     """:func:`all_plots`, drawn by ``workers`` forked processes (the figures are independent;
     the results are inherited by the fork, only the finished SVG strings come back). The bytes
     are the same as drawing here. ``while_waiting``: a callable run in this process meanwhile
-    (e.g. importing WeasyPrint). Falls back to drawing here where ``fork`` is not available."""
+    (e.g. importing WeasyPrint). Falls back to drawing here where ``fork`` is not available.
+    The workers die with this process (:func:`_die_with_parent`)."""
     workers = plot_workers() if workers is None else workers
     jobs = plot_jobs(res)
     if workers < 2 or len(jobs) < 2 or "fork" not in multiprocessing.get_all_start_methods():
@@ -790,7 +831,8 @@ def all_plots_parallel(res, workers: int | None = None, while_waiting=None) -> d
         # concurrent.futures rather than multiprocessing.Pool: a worker that dies (killed, out of
         # memory) raises BrokenProcessPool here instead of leaving the parent waiting forever
         ctx = multiprocessing.get_context("fork")
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx,
+                                 initializer=_die_with_parent, initargs=(os.getpid(),)) as pool:
             futures = [pool.submit(_draw_job, jobs[k]) for k in order]
             if while_waiting is not None:
                 while_waiting()

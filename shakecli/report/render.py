@@ -524,6 +524,56 @@ def build_content(res, plots: dict) -> Content:
 
 
 # ----------------------------------------------------------------------------------------------
+# free text: bounded
+# ----------------------------------------------------------------------------------------------
+#: the longest free text the report shows in one place (a description, a note, a warning, a text
+#: parameter) [characters]; the case file and results.json keep the whole text
+MAX_TEXT = 2000
+#: the longest case name (the title and the running header of every PDF page) [characters]
+MAX_NAME = 200
+
+
+def clip_text(text, limit: int = MAX_TEXT) -> str:
+    """``text`` shortened to ``limit`` characters, with an ellipsis and a note saying so: a case
+    with a megabyte description must not make a report of a thousand pages (or a 77 s PDF)."""
+    s = "" if text is None else str(text)
+    if len(s) <= limit:
+        return s
+    return (s[:limit].rstrip() + f"… [shortened for the report: {len(s):,} characters in all; the full text is in "
+            "the case file and results.json]")
+
+
+def clip_content(c: Content) -> Content:
+    """Bound every free text of the report's content (:func:`clip_text`), in place."""
+    c.title = clip_text(c.title, MAX_NAME + 40)
+    c.case_name = clip_text(c.case_name, MAX_NAME)
+    c.description = clip_text(c.description)
+    c.reference = clip_text(c.reference)
+
+    def kv(b):
+        b.rows = [(label, clip_text(value, MAX_NAME if label == "Case" else MAX_TEXT), cls)
+                  for label, value, cls in b.rows]
+
+    kv(c.cover)
+    for sec in c.sections:
+        for b in sec.blocks:
+            if isinstance(b, Table):
+                for r in b.rows:
+                    if r.group is not None:
+                        r.group = clip_text(r.group)
+                    for cell in r.cells:
+                        cell.text = clip_text(cell.text)
+                        cell.sub = clip_text(cell.sub)
+            elif isinstance(b, Para):
+                b.text = clip_text(b.text)
+            elif isinstance(b, Items):
+                b.items = [(clip_text(text), cls) for text, cls in b.items]
+            elif isinstance(b, KeyValues):
+                kv(b)
+    return c
+
+
+# ----------------------------------------------------------------------------------------------
 # rendering
 # ----------------------------------------------------------------------------------------------
 _ENV = None
@@ -539,7 +589,7 @@ def environment() -> jinja2.Environment:
 
 def html_report(res, plots: dict) -> str:
     """The report as one self-contained HTML document (CSS inline, figures as data URIs)."""
-    content = build_content(res, plots)
+    content = clip_content(build_content(res, plots))
     return environment().get_template("report.html.j2").render(c=content)
 
 
@@ -570,11 +620,36 @@ def _warm_weasyprint() -> None:
     weasyprint.HTML(string="<p style='font-family: DejaVu Sans'>shakecli <b>1</b> <code>2</code></p>").render()
 
 
+#: ``SOURCE_DATE_EPOCH`` while a PDF is written, unless the environment sets one: the subset
+#: fonts WeasyPrint embeds (fontTools) carry a 'head' table modification time, the current time
+#: otherwise, which made every report.pdf differ; there is no other date or random identifier in
+#: the file (WeasyPrint writes no /CreationDate without a dcterms.created meta, and its /ID is a
+#: hash of the content), so the same HTML gives the same bytes
+PDF_SOURCE_DATE_EPOCH = "946684800"  # 2000-01-01T00:00:00Z
+
+
+class _source_date_epoch:
+    """Set ``SOURCE_DATE_EPOCH`` for the duration of a PDF write (a user's own value is kept)."""
+
+    def __enter__(self):
+        self.before = os.environ.get("SOURCE_DATE_EPOCH")
+        if self.before is None:
+            os.environ["SOURCE_DATE_EPOCH"] = PDF_SOURCE_DATE_EPOCH
+        return self
+
+    def __exit__(self, *exc):
+        if self.before is None:
+            os.environ.pop("SOURCE_DATE_EPOCH", None)
+        return False
+
+
 def write_pdf(html_text: str, path: Path) -> None:
-    """HTML -> PDF through WeasyPrint (the print rules of ``report.css`` apply)."""
+    """HTML -> PDF through WeasyPrint (the print rules of ``report.css`` apply); deterministic
+    bytes for the same HTML (:data:`PDF_SOURCE_DATE_EPOCH`)."""
     import weasyprint
 
-    weasyprint.HTML(string=html_text, base_url=str(TEMPLATES)).write_pdf(str(path))
+    with _source_date_epoch():
+        weasyprint.HTML(string=html_text, base_url=str(TEMPLATES)).write_pdf(str(path))
 
 
 def render_report(res, folder, html: bool = True, pdf: bool = True) -> dict:
@@ -629,7 +704,7 @@ def render_index(results, out) -> Path:
         except ValueError:
             rel = folder.name
         has_html = (folder / "report.html").exists()
-        rows.append(dict(name=res.case_name, file=str(path), stem=Path(path).stem,
+        rows.append(dict(name=clip_text(res.case_name, MAX_NAME), file=str(path), stem=Path(path).stem,
                          href=f"{rel}/report.html" if has_html else None,
                          pdf=f"{rel}/report.pdf" if (folder / "report.pdf").exists() else None,
                          verdict="PASS" if (res.passed and not sim) else "FAIL",

@@ -1,0 +1,290 @@
+"""Output folders of ``shakecli run`` and ``shakecli valve``: nothing lost, nothing half-written.
+
+A command writes ``OUT/<stem>/`` into a hidden temporary folder beside it
+(``OUT/.<stem>.partial-<pid>-<random>``, ``.<stem>.valve-partial-<pid>-<random>``) and renames it
+into place when complete (:func:`publish`). Every folder it publishes carries a marker file,
+:data:`MARKER` (``.shakecli-output``, a short JSON: ``tool``, ``version``, ``kind``), and a
+command replaces only a folder that carries its own kind's marker (the normal rerun):
+
+- a folder without a marker (a user's folder that happens to have the case's stem), a marked
+  folder to which the user added files (``notes.txt``, ``mydata/``: :func:`foreign_entries`),
+  a plain file, a symbolic link, or a folder of the other command is refused with
+  :class:`~shakecli.errors.OutputError` (exit 2) unless ``--force`` is given;
+- a folder written by a shakecli before markers existed is recognised by its content (only the
+  files that command writes, and its JSON document names a ``shakecli_version``).
+
+:func:`check_target` and :func:`prepare_dir` run before anything is simulated, so a refusal
+costs nothing. :func:`remove_stale` removes the hidden temporary folders a killed run left
+(shakecli's own names only, and only when the process id in the name is not alive).
+"""
+from __future__ import annotations
+
+import errno
+import json
+import os
+import re
+import secrets
+import shutil
+import tempfile
+from pathlib import Path
+
+from shakecli.errors import OutputError
+
+#: the marker file in every folder shakecli publishes
+MARKER = ".shakecli-output"
+
+#: the kinds of folder, and what a marker-less folder of that kind written by an older shakecli
+#: holds: the top-level names, its JSON document, and which sub-folders hold which file types
+_LEGACY = {
+    "run": ({"results.json", "report.html", "report.pdf", "tables"}, "results.json", {"tables": ".csv"}),
+    "valve": ({"valve.json", "tables", "curves", "figures"}, "valve.json",
+              {"tables": ".csv", "curves": ".csv", "figures": ".svg"}),
+}
+
+#: shakecli's own temporary names in OUT: ``.<stem>.partial-<pid>-<random>``,
+#: ``.<stem>.valve-partial-<pid>-<random>`` and ``.<stem>.old-<pid>[-<random>]``
+STALE_NAME = re.compile(r"^\.(?P<stem>.+)\.(?P<what>partial|valve-partial|old)-(?P<pid>\d+)(?:-[A-Za-z0-9_]+)?$")
+
+
+def os_reason(exc: OSError) -> str:
+    """The OS's words for an error (``No space left on device``), with the errno name."""
+    why = exc.strerror or str(exc) or exc.__class__.__name__
+    name = errno.errorcode.get(exc.errno or 0)
+    return f"{why} ({name})" if name else why
+
+
+def marker_text(kind: str) -> str:
+    from shakecli import __version__
+
+    return json.dumps({"tool": "shakecli", "version": __version__, "kind": kind}) + "\n"
+
+
+def write_marker(folder: Path, kind: str) -> None:
+    (Path(folder) / MARKER).write_text(marker_text(kind))
+
+
+def read_marker(folder: Path) -> dict | None:
+    """The marker of ``folder`` as a dict, or None (no marker, not shakecli's, unreadable)."""
+    try:
+        doc = json.loads((Path(folder) / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(doc, dict) or doc.get("tool") != "shakecli":
+        return None
+    return doc
+
+
+def foreign_entries(folder: Path, kind: str) -> list[str]:
+    """What in ``folder`` a ``kind`` command did not write (relative names, sorted): a user's
+    ``notes.txt`` or ``mydata/`` in a report folder, a file of an unexpected type in
+    ``tables/``, a symbolic link."""
+    allowed, _, subdirs = _LEGACY[kind]
+    folder = Path(folder)
+    out = []
+    try:
+        entries = sorted(folder.iterdir())
+    except OSError as exc:
+        return [f"(cannot list: {os_reason(exc)})"]
+    for p in entries:
+        if p.name == MARKER and p.is_file() and not p.is_symlink():
+            continue
+        if p.name not in allowed or p.is_symlink():
+            out.append(p.name + ("/" if p.is_dir() else ""))
+        elif p.name in subdirs:
+            if not p.is_dir():
+                out.append(p.name)
+                continue
+            try:
+                kids = sorted(p.iterdir())
+            except OSError:
+                kids = []
+                out.append(p.name + "/")
+            out += [f"{p.name}/{k.name}" for k in kids
+                    if k.is_symlink() or not k.is_file() or k.suffix != subdirs[p.name]]
+        elif not p.is_file():
+            out.append(p.name + "/")
+    return out
+
+
+def _legacy_kind(folder: Path) -> str | None:
+    """The kind of a folder written by a shakecli before markers, recognised by its content:
+    only the names that command writes, and its JSON document names a ``shakecli_version``."""
+    for kind, (_, doc_name, _) in _LEGACY.items():
+        if not (folder / doc_name).is_file() or foreign_entries(folder, kind):
+            continue
+        try:
+            doc = json.loads((folder / doc_name).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            continue
+        if isinstance(doc, dict) and "shakecli_version" in doc:
+            return kind
+    return None
+
+
+def owner(path: Path) -> str | None:
+    """``"run"`` / ``"valve"`` when ``path`` is a folder shakecli of that kind published (its
+    marker, or the content of an older shakecli's folder); None otherwise (also for a file)."""
+    p = Path(path)
+    if p.is_symlink() or not p.is_dir():
+        return None
+    m = read_marker(p)
+    if m is not None:
+        return str(m.get("kind") or "")
+    return _legacy_kind(p)
+
+
+def check_target(final: Path, kind: str, force: bool, option: str = "--out") -> None:
+    """Bad input unless ``final`` may be replaced by a ``kind`` folder: it does not exist, or it
+    is a folder of that kind shakecli published and holds nothing else, or ``force``."""
+    final = Path(final)
+    if force or not (final.exists() or final.is_symlink()):
+        return
+    if final.is_symlink():
+        what = "is a symbolic link"
+    elif not final.is_dir():
+        what = "is a file"
+    else:
+        k = owner(final)
+        if k == kind:
+            extra = foreign_entries(final, kind)
+            if not extra:
+                return
+            shown = ", ".join(extra[:3]) + (f" and {len(extra) - 3} more" if len(extra) > 3 else "")
+            what = f"holds files shakecli did not write ({shown})"
+        elif k:
+            what = f"holds the output of `shakecli {k}`, not of `shakecli {kind}`"
+        else:
+            what = f"is a folder shakecli did not create (no {MARKER} marker)"
+    raise OutputError(f"{option}: {final} {what}; refusing to replace it (move it away, choose another --out, "
+                      f"or give --force)")
+
+
+def _rollback(created) -> None:
+    for d in reversed(created):
+        try:
+            d.rmdir()
+        except OSError:
+            pass
+
+
+def prepare_dir(path: Path, option: str = "--out") -> list[Path]:
+    """Create the folder ``path`` (and its missing parents) and prove it writable by creating
+    and removing a file in it; returns the folders created (for :func:`undo_dirs`). Raises
+    :class:`OutputError` naming the path and the OS reason, having created nothing."""
+    p = Path(path)
+    missing = []
+    q = p
+    while not (q.exists() or q.is_symlink()):
+        missing.append(q)
+        if q.parent == q:
+            break
+        q = q.parent
+    if (q.exists() or q.is_symlink()) and not q.is_dir():
+        raise OutputError(f"{option}: {q} exists and is not a folder" + ("" if q == p else f" (in {p})"))
+    created: list[Path] = []
+    for d in reversed(missing):
+        try:
+            d.mkdir()
+        except FileExistsError:
+            if not d.is_dir():
+                _rollback(created)
+                raise OutputError(f"{option}: {d} exists and is not a folder") from None
+        except OSError as exc:
+            _rollback(created)
+            raise OutputError(f"{option}: cannot create {d}: {os_reason(exc)}") from None
+        else:
+            created.append(d)
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".shakecli-probe-", dir=p)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        _rollback(created)
+        raise OutputError(f"{option}: cannot write in {p}: {os_reason(exc)}") from None
+    return created
+
+
+def undo_dirs(created) -> None:
+    """Remove the (still empty) folders :func:`prepare_dir` created."""
+    _rollback(list(created))
+
+
+def check_file_target(path: Path, option: str) -> list[Path]:
+    """An output file (``--junit``): not a folder, its folder creatable and writable."""
+    p = Path(path)
+    if p.is_dir():
+        raise OutputError(f"{option}: {p} is a folder")
+    if p.name in ("", ".", ".."):
+        raise OutputError(f"{option}: {p} is not a file name")
+    return prepare_dir(p.parent if str(p.parent) else Path("."), option)
+
+
+def pid_alive(pid: int) -> bool:
+    if pid <= 0:
+        return True  # not a process id we can reason about: keep it
+    try:
+        os.kill(pid, 0)
+    except (ProcessLookupError, OverflowError):
+        return False  # no such process (an OverflowError: a number no process id can be)
+    except OSError:
+        return True  # e.g. PermissionError: it exists, owned by someone else
+    return True
+
+
+def remove_path(p: Path) -> None:
+    """Remove a folder (never following a symbolic link) or a file."""
+    p = Path(p)
+    if p.is_symlink() or not p.is_dir():
+        p.unlink(missing_ok=True)
+    else:
+        shutil.rmtree(p, ignore_errors=True)
+
+
+def remove_stale(out_dir: Path) -> list[Path]:
+    """Remove the hidden temporary folders of killed shakecli runs in ``out_dir``: names that
+    match :data:`STALE_NAME` whose process id is not alive (another run's, still writing, is
+    kept). Returns what was removed."""
+    out_dir = Path(out_dir)
+    removed = []
+    try:
+        entries = list(out_dir.iterdir())
+    except OSError:
+        return removed
+    for p in entries:
+        m = STALE_NAME.match(p.name)
+        if not m:
+            continue
+        pid = int(m.group("pid"))
+        if pid == os.getpid() or pid_alive(pid):
+            continue
+        remove_path(p)
+        removed.append(p)
+    return removed
+
+
+def new_partial(out_dir: Path, stem: str, what: str = "partial") -> Path:
+    """A new hidden temporary folder ``out_dir/.<stem>.<what>-<pid>-<random>``."""
+    tmp = Path(tempfile.mkdtemp(prefix=f".{stem}.{what}-{os.getpid()}-", dir=out_dir))
+    m = os.umask(0)
+    os.umask(m)
+    os.chmod(tmp, 0o777 & ~m)
+    return tmp
+
+
+def publish(tmp: Path, final: Path, kind: str, force: bool = False, option: str = "--out") -> None:
+    """Put the complete folder ``tmp`` (which has its marker) in place of ``final`` (renames
+    only): an existing ``final`` is checked again (:func:`check_target`), moved aside, and
+    restored if the rename fails, then removed."""
+    tmp, final = Path(tmp), Path(final)
+    if final.exists() or final.is_symlink():
+        check_target(final, kind, force, option)
+        old = final.parent / f".{final.name}.old-{os.getpid()}-{secrets.token_hex(4)}"
+        final.rename(old)
+        try:
+            tmp.rename(final)
+        except BaseException:
+            old.rename(final)
+            raise
+        remove_path(old)
+    else:
+        tmp.rename(final)
