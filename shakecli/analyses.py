@@ -1,4 +1,4 @@
-"""The analyses of ``shakecli run`` (MODEL.md §7): frequency, step and sine, each for extend and
+"""The analyses of ``shakecli run`` (docs/metrics.md): frequency, step and sine, each for extend and
 retract and for the notch off / fixed / adaptive, plus the vibration sensitivity (Figure 6).
 
 Time-domain runs use :class:`shakecli.engine.Engine` (the nonlinear plant); frequency figures
@@ -443,7 +443,7 @@ def _check_run(r: SimResult, what: str, warnings: list) -> bool:
 
 
 def step_analysis(case, engine: Engine, warnings: list, adaptive_f0: float | None = None):
-    """Step runs (MODEL.md §7.2): +amplitude extending, −amplitude retracting, each notch mode.
+    """Step runs (docs/metrics.md): +amplitude extending, −amplitude retracting, each notch mode.
 
     ``adaptive_f0``: the adaptive notch starts where the sine runs left it (a controller in
     service keeps its adapted frequency from test to test); default the case's initial one.
@@ -466,7 +466,7 @@ def step_analysis(case, engine: Engine, warnings: list, adaptive_f0: float | Non
             ok = _check_run(r, f"step.{dname}.{m}", warnings)
             if ok:
                 # MATLAB stepinfo(y, t, yfinal, yinit) with the command as yfinal: the figures refer
-                # to the command, so a response that settles off it shows that (issue 10)
+                # to the command, so a response that settles off it shows that
                 cmd = sign * st.amplitude
                 sm = metrics.step_metrics(r.t, r.y, y_initial=0.0, y_final=cmd, reference=cmd, step_time=PREROLL_S)
                 if not math.isfinite(sm.settling_time_s):
@@ -489,7 +489,7 @@ def step_analysis(case, engine: Engine, warnings: list, adaptive_f0: float | Non
 
 
 def sine_analysis(case, engine: Engine, warnings: list):
-    """Sine runs (MODEL.md §7.3): each ``[[tests.sine]]`` command, each notch mode; THD of the
+    """Sine runs (docs/metrics.md): each ``[[tests.sine]]`` command, each notch mode; THD of the
     table displacement (harmonics up to 500 Hz; ``thd5_percent``, ``thd_matlab_percent`` in
     results.json: harmonics 2–6, MATLAB ``thd`` parity), IEC 60068-2-6
     distortion on displacement and acceleration, amplitude ratio and phase lag (coherent,
@@ -524,7 +524,7 @@ def sine_analysis(case, engine: Engine, warnings: list):
 
 
 def converged_notch(case, sine_conv) -> float:
-    """The adaptive notch frequency for the frequency analyses and the step runs (MODEL.md §7.1:
+    """The adaptive notch frequency for the frequency analyses and the step runs (docs/metrics.md:
     "use the frequency the adaptation converged to in the time-domain runs"): the mean, over the
     adaptive sine runs, of each run's notch frequency averaged over its analysed cycles (the
     sine runs are the long ones and move in both directions). Without sine tests: the case's
@@ -572,7 +572,7 @@ def analyse_case(case, progress=None):
 
 
 def envelope_analysis(case, plant: Plant, warnings: list) -> dict:
-    """The table envelope (MODEL.md §7.5, :mod:`shakecli.envelope`): every step and sine
+    """The table envelope (docs/metrics.md, :mod:`shakecli.envelope`): every step and sine
     command checked; violations are warned (the runs still happen, and are reported)."""
     from shakecli import envelope
 
@@ -584,7 +584,7 @@ def envelope_analysis(case, plant: Plant, warnings: list) -> dict:
 
 
 def valve_analysis(case, warnings: list):
-    """The virtual servo-valve bench (MODEL.md §7.4, :mod:`shakecli.valve_bench`) on the items of
+    """The virtual servo-valve bench (docs/metrics.md, :mod:`shakecli.valve_bench`) on the items of
     ``[tests.valve]``; its warnings are prefixed ``valve``."""
     from shakecli import valve_bench
 

@@ -342,7 +342,7 @@ def load_case(path, text: str | None = None) -> Case:
     doc = parse_toml(text, fname)
     try:
         return resolve(doc, fname, hashlib.sha256(data).hexdigest(), base_dir=Path(fname).parent)
-    except RecursionError:  # a deeply nested table the parser still took (issue 11)
+    except RecursionError:  # a deeply nested table the parser still took
         raise CaseError([(fname, "-", TOO_DEEP)]) from None
 
 
@@ -465,7 +465,7 @@ _NOTCH_OPTION_KEYS = {
 
 
 def _check_notch(case: Case, fname: str) -> list[tuple[str, str, str]]:
-    """The notch the runs build, built here (issue 11: at 100 Hz a 20 dB / 4 Hz notch is
+    """The notch the runs build, built here (at 100 Hz a 20 dB / 4 Hz notch is
     infeasible, and run said so after simulating, naming --rejection): the adaptive and the
     fixed tracker exactly as the engine configures them (:func:`shakecli.engine.notch_config`),
     and the fixed design at both ends of the clamp range, where the frequency analyses may put
@@ -649,7 +649,7 @@ def _read_provenance(doc, fname, problems):
 
 
 def _derive(v, source, fname, problems):
-    """Fill derived values (MODEL.md §2.4, §3) where the case leaves them out."""
+    """Fill derived values (docs/model.md) where the case leaves them out."""
     if v["valve.spool.area_gradient"] is None:
         q_n = v["valve.catalog.rated_flow"]
         if q_n is None:
@@ -693,7 +693,7 @@ def _derive(v, source, fname, problems):
         source["vibration.spring_tube_family"] = "derived"
 
 
-#: bench items each valve model can run (MODEL.md §7.4; paper-reduced: none, see below)
+#: bench items each valve model can run (docs/metrics.md; paper-reduced: none, see below)
 VALVE_MODEL_ITEMS = {
     "two-stage": schema.VALVE_ITEMS,
     "catalog": tuple(i for i in schema.VALVE_ITEMS if i != "zero_drift"),
@@ -749,7 +749,7 @@ def _derive_valve_tests(v, source, present, criteria, fname, problems):
 
 def _check_criteria_tests(criteria, sines, fname, problems):
     """A criterion on the sine tests needs a ``[[tests.sine]]`` test: without one it would be
-    evaluated on nothing and the case would pass (issue 11). The step and frequency analyses
+    evaluated on nothing and the case would pass. The step and frequency analyses
     always run; the valve criteria are checked by :func:`_derive_valve_tests`."""
     for c in criteria:
         if schema.CRITERION_TEST[c] == "sine" and not sines:
@@ -758,7 +758,7 @@ def _check_criteria_tests(criteria, sines, fname, problems):
 
 
 def _cross_check(v, sines, envs, fname, problems, base_dir, valve_present=True):
-    """Combinations that are individually plausible but together infeasible (and, issue 11,
+    """Combinations that are individually plausible but together infeasible (and, 
     every value the runs would refuse or choke on only after simulating: what validate accepts,
     run accepts). ``valve_present``: the case has a ``[tests.valve]`` table (its pressures are
     checked only then)."""
@@ -796,7 +796,7 @@ def _cross_check(v, sines, envs, fname, problems, base_dir, valve_present=True):
         problems.append((fname, "load.stiction_friction", "must not be below load.coulomb_friction"))
     if v["valve.spool.static_friction"] < v["valve.spool.coulomb_friction"]:
         problems.append((fname, "valve.spool.static_friction", "must not be below valve.spool.coulomb_friction"))
-    if v["valve.catalog.threshold"] > v["valve.catalog.hysteresis"]:  # issue 10
+    if v["valve.catalog.threshold"] > v["valve.catalog.hysteresis"]:  # 
         problems.append((fname, "valve.catalog.threshold",
                          f"{v['valve.catalog.threshold'] * 100:.4g} % must not exceed valve.catalog.hysteresis "
                          f"({v['valve.catalog.hysteresis'] * 100:.4g} %): a dead band of the threshold's width already "
@@ -878,7 +878,7 @@ def _check_plant_against_sample_rate(v, fname, problems):
     """The discrete controller must resolve the plant's fastest mode, the hydraulic one: above
     ``schema.PLANT_NYQUIST_FRACTION`` x f_s it is not controlled (a mode above Nyquist aliases),
     the sub-stepping that keeps the integration stable grows without bound and the frequency
-    analyses find no resonance (issue 11: "load.mass = 0.01 kg" ran for minutes)."""
+    analyses find no resonance ("load.mass = 0.01 kg" ran for minutes)."""
     fs = v["controller.sample_rate"]
     f_h, k_h, m = _hydraulic_frequency_hz(v)
     lim = schema.PLANT_NYQUIST_FRACTION * fs
@@ -904,7 +904,7 @@ def _step_samples(v) -> int:
 def _check_sample_budget(v, sines, fname, problems):
     """The time-domain runs of a case together, against ``schema.MAX_CASE_SAMPLES``: each sine
     test's record and the step record in each direction (each run three times, once per notch
-    mode; the traces are all kept for the report). Names the largest contributor (issue 11:
+    mode; the traces are all kept for the report). Names the largest contributor (
     10000 + 10000 cycles of sin(t) asked for 6.3e8 samples and ran out of memory)."""
     fs = v["controller.sample_rate"]
     parts = [("tests.step.duration", 2 * _step_samples(v), f"the step, {v['tests.step.duration']:.6g} s in each direction")]

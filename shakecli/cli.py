@@ -1,5 +1,5 @@
 """The command line (typer). It parses arguments and dispatches to library functions; domain
-errors become exit codes (INTERFACE.md section 1; one mapping, shakecli.cli_common.exit_code_of):
+errors become exit codes (the README's exit codes; one mapping, shakecli.cli_common.exit_code_of):
 0 pass, 1 criterion failed, 2 bad input (also an output path), 3 simulation failed/unstable,
 4 internal error (a bug; the traceback only with --debug).
 """

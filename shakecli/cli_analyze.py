@@ -1,10 +1,10 @@
 """`shakecli analyze DATA.csv --kind sine|step`: the engine's metrics on measured data.
 
-A thin edge over :mod:`shakecli.metrics` (INTERFACE.md section 1): it reads the log with
+A thin edge over :mod:`shakecli.metrics` (the README's exit codes): it reads the log with
 :func:`shakecli.metrics.read_measured_columns`, calls :func:`shakecli.metrics.step_metrics` or
 :func:`shakecli.metrics.sine_metrics`, and prints
 
-- with ``--json``: the ``step`` or ``sine`` keys of ``results.json`` (INTERFACE.md section 3) to
+- with ``--json``: the ``step`` or ``sine`` keys of ``results.json`` (docs/metrics.md) to
   stdout and nothing else;
 - otherwise: a small table to stderr.
 

@@ -62,7 +62,7 @@ def register(app: typer.Typer) -> None:
     @app.command("keys")
     @guarded
     def keys(markdown: bool = typer.Option(False, "--markdown", help="Print the Markdown reference (docs/case-file.md).")):
-        """List every case-file key with its meaning, dimension, default and MODEL.md symbol."""
+        """List every case-file key with its meaning, dimension, default and docs/model.md symbol."""
         from shakecli.docs import case_file_reference
 
         if markdown:

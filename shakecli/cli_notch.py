@@ -1,4 +1,4 @@
-"""`shakecli notch design` and `shakecli notch track` (INTERFACE.md section 1).
+"""`shakecli notch design` and `shakecli notch track` (the README's exit codes).
 
 Thin edge over :mod:`shakecli.notch`: options are parsed here, the work is done by
 :func:`shakecli.notch.design_from_bandwidth`, :func:`shakecli.notch.design_from_rejection` and

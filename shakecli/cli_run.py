@@ -1,4 +1,4 @@
-"""`shakecli run`: the qualification run of one or more cases (INTERFACE.md §1).
+"""`shakecli run`: the qualification run of one or more cases (the README).
 
 Exit codes: 0 every criterion passed (or none was set), 1 a criterion failed, 2 bad input
 (every case file and option is checked before anything is simulated, so nothing is written),

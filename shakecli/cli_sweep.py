@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from shakecli.cli_common import err_console, guarded
+from shakecli.cli_common import err_console, guarded, term
 
 _VARY_HELP = ("KEY=START:STOP:N[:log] or KEY=a,b,c; repeatable. KEY: a dotted case key "
               "(operating.supply_pressure), tests.sine[NAME].KEY, or an alias (supply, load, return, mass, kp, ki, "
@@ -87,7 +87,7 @@ def register(app: typer.Typer) -> None:
         show_bar = not quiet and sys.stderr.isatty()
 
         def warn(msg: str) -> None:
-            err_console.print(f"shakecli: warning: {msg}", markup=False)
+            err_console.print(term(f"shakecli: warning: {msg}"), markup=False)
 
         try:
             with _Progress(show_bar) as progress:
@@ -97,31 +97,33 @@ def register(app: typer.Typer) -> None:
         except KeyboardInterrupt:
             journal = out_dir / "journal.jsonl"
             if journal.exists():
-                typer.echo(f"shakecli: interrupted; the finished points are in {journal}: "
-                           "rerun with --resume to complete the sweep", err=True)
+                typer.echo(term(f"shakecli: interrupted; the finished points are in {journal}: "
+                                "rerun with --resume to complete the sweep"), err=True)
             else:
                 typer.echo("shakecli: interrupted before any point finished; nothing was written", err=True)
             raise typer.Exit(130) from None
         info = df.attrs["sweep"]
         if not quiet:
-            err_console.print(f"shakecli: sweep of {case}: {summary(info)}; {info['computed']} run, "
-                              f"{info['reused']} from the journal; {info['wall_s']:.1f} s"
-                              f"{(' on ' + info['backend']) if info['backend'] else ''} -> {out_dir}", markup=False)
+            err_console.print(term(f"shakecli: sweep of {case}: {summary(info)}; {info['computed']} run, "
+                                   f"{info['reused']} from the journal; {info['wall_s']:.1f} s"
+                                   f"{(' on ' + info['backend']) if info['backend'] else ''} -> {out_dir}"),
+                              markup=False)
             shown = 0
             for _, r in df[df["status"] != "ok"].iterrows():
                 if shown == 10:
                     break
-                err_console.print(f"  point {int(r['point'])}: {r['status']}: {r['error']}", markup=False)
+                err_console.print(term(f"  point {int(r['point'])}: {r['status']}: {r['error']}"), markup=False)
                 shown += 1
             for _, r in df[(df["status"] == "ok") & ~df["passed"].fillna(False).astype(bool)].iterrows():
                 if shown == 10:
                     break
-                err_console.print(f"  point {int(r['point'])}: failed criteria: {r['criteria_failed']}", markup=False)
+                err_console.print(term(f"  point {int(r['point'])}: failed criteria: {r['criteria_failed']}"),
+                                  markup=False)
                 shown += 1
             v = info["verdicts"]
             rest = v["failed criteria"] + v["diverged"] + v["failed to run"] + v["skipped"] - shown
             if rest > 0:
-                err_console.print(f"  ... {rest} more in {out_dir / 'sweep.html'}", markup=False)
+                err_console.print(term(f"  ... {rest} more in {out_dir / 'sweep.html'}"), markup=False)
         raise typer.Exit(info["exit_code"])
 
 

@@ -22,7 +22,7 @@ _RULES = {
     "loop_notch_depth_min": ("frequency", "loop_notch_depth_db", 1.0, "min", "dB"),
     "overshoot_max": ("step", "overshoot_percent", 100.0, "max", "%"),
     "settling_max": ("step", "settling_time_s", 1.0, "max", "s"),
-    # issue 10: |command − measured final value| of the step ("maxabs" compares |value|)
+    # |command − measured final value| of the step ("maxabs" compares |value|)
     "steady_state_error_max": ("step", "steady_state_error", 1.0, "maxabs", "m"),
     "bandwidth_min": ("frequency", "bandwidth_3db_hz", 1.0, "min", "Hz"),
     "gain_margin_min": ("frequency", "gain_margin_db", 1.0, "min", "dB"),

@@ -46,7 +46,7 @@ def case_file_reference() -> str:
         "validator uses; do not edit by hand. Values are numbers in SI or strings with units",
         '("21 MPa", "10 um", "40 mA", "60 L/min", "0.5 g", "40 dB", "3 %"). A value outside its',
         "plausible range is an error (it catches a wrong unit, such as \"21 mPa\" for \"21 MPa\").",
-        "Symbols are those of `MODEL.md`.",
+        "Symbols are those of `docs/model.md`.",
         "",
     ]
     section = None

@@ -1,4 +1,4 @@
-"""The closed-loop simulation engine (MODEL.md §5): digital controller at ``f_s``, one-sample
+"""The closed-loop simulation engine (docs/model.md): digital controller at ``f_s``, one-sample
 computation delay, zero-order hold, amplifier with current limit, the notch between controller
 and amplifier (off / fixed / adaptive), seeded sensor noise, and the nonlinear plant
 integrated between samples by :func:`shakecli.kernels.run_loop`.

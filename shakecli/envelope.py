@@ -1,4 +1,4 @@
-"""The shaking-table envelope (MODEL.md §7.5, the paper's Table 2): which sine commands the table
+"""The shaking-table envelope (docs/metrics.md, the paper's Table 2): which sine commands the table
 can perform, from its ``[table]`` limits and the valve's flow at the operating valve drop.
 
 A sine ``y = X sin(ωt)`` (``ω = 2πf``) needs
@@ -97,7 +97,7 @@ def steady_velocity(plant: Plant, x_o: float) -> tuple[float, float]:
     """Steady table velocity [m/s] with the spool held at ``x_o`` [m] (sign = direction), and the
     flow into chamber 1 [m³/s].
 
-    Solves MODEL.md §3 with ``p_1' = p_2' = y'' = 0`` at ``y = 0``:
+    Solves docs/model.md with ``p_1' = p_2' = y'' = 0`` at ``y = 0``:
     ``q_1 = A_1 v + C_ip (p_1 − p_2) + C_ep p_1``, ``q_2 = A_2 v + C_ip (p_1 − p_2) − C_ep p_2``,
     ``A_1 p_1 − A_2 p_2 = F_ext + B_p v + F_c sign(v)`` (Levenberg–Marquardt on scaled unknowns
     from the leakage-free pressures of :func:`shakecli.model.cylinder.steady_pressures`).

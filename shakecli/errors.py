@@ -1,4 +1,4 @@
-"""Domain errors. The CLI maps each to an exit code (INTERFACE.md section 1).
+"""Domain errors. The CLI maps each to an exit code (the README's exit codes).
 
 - :class:`ShakeInputError` and subclasses -> exit 2 (bad input, nothing simulated)
 - :class:`SimulationError` -> exit 3 (a simulation failed or went unstable)

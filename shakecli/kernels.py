@@ -14,7 +14,7 @@ With the coil current held (ZOH) over the controller sample and the body acceler
 a sub-step, the scheme is 4th order in the hydraulics and exact in the valve; with ``κ ≠ 0`` the
 valve's body acceleration lags by one sub-step (1st order in that coupling).
 
-Spool dry friction (issue 6) makes the valve block nonlinear. The propagator keeps the linear
+Spool dry friction makes the valve block nonlinear. The propagator keeps the linear
 block exact and carries two more input columns, an affine constant (column 2: e.g. the
 nozzle-mismatch force) and the friction force ``F`` (column 3, entering as ``−F/m_v``). Over a
 sub-step ``F`` is held at its value at the end of the step, ``F = F_fric(v_end)``, so the end

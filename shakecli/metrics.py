@@ -1,6 +1,6 @@
 """Signal metrics of the tests: step response, sine distortion, frequency-response figures.
 
-This module implements the figures of MODEL.md section 7.1-7.3 as plain functions of arrays:
+This module implements the figures of docs/metrics.md-7.3 as plain functions of arrays:
 
 - step response: :func:`step_metrics` (MATLAB ``stepinfo`` semantics with explicit initial and
   final values, linear interpolation between samples) -> :class:`StepMetrics`;
@@ -18,7 +18,7 @@ names: ``_hz``, ``_db``, ``_percent``, ``_deg``, ``_s``). Bad data raise
 :class:`shakecli.errors.DataError` with a one-line reason.
 
 The ``to_dict()`` of each result gives exactly the key names of ``results.json``
-(INTERFACE.md section 3); values that cannot be computed are ``None`` there (``nan`` in the
+(docs/metrics.md); values that cannot be computed are ``None`` there (``nan`` in the
 dataclass).
 """
 from __future__ import annotations
@@ -56,13 +56,13 @@ __all__ = [
     "read_measured_columns",
 ]
 
-#: ``results.json`` keys of one step result (INTERFACE.md section 3, ``step``).
-#: ``final_value`` (added with issue 10) is the *measured* final value, the mean of the tail of the
+#: ``results.json`` keys of one step result (docs/metrics.md, ``step``).
+#: ``final_value`` is the *measured* final value, the mean of the tail of the
 #: record; the figures refer to the commanded final value (see :func:`step_metrics`).
 STEP_KEYS = ("rise_time_s", "overshoot_percent", "settling_time_s", "peak_time_s", "steady_state_error",
              "final_value")
-#: ``results.json`` keys of one sine result (INTERFACE.md section 3, ``sine``); ``thd_matlab_percent``
-#: (added with issue 10) is :attr:`SineMetrics.thd5_percent`, harmonics 2..6 as MATLAB ``thd``.
+#: ``results.json`` keys of one sine result (docs/metrics.md, ``sine``); ``thd_matlab_percent``
+#: is :attr:`SineMetrics.thd5_percent`, harmonics 2..6 as MATLAB ``thd``.
 SINE_KEYS = (
     "thd_percent",
     "distortion_percent",
@@ -72,7 +72,7 @@ SINE_KEYS = (
     "notch_frequency_hz",
     "thd_matlab_percent",
 )
-#: ``results.json`` keys that :class:`Margins` feeds (INTERFACE.md section 3, ``frequency``).
+#: ``results.json`` keys that :class:`Margins` feeds (docs/metrics.md, ``frequency``).
 MARGIN_KEYS = ("gain_margin_db", "phase_margin_deg")
 
 #: Number of harmonic components *including the fundamental* that MATLAB's ``thd(x, fs)`` uses
@@ -165,7 +165,7 @@ class StepMetrics(_Frame):
     measured_final_value: float = math.nan
 
     def to_dict(self) -> dict:
-        """The ``step`` keys of ``results.json`` (INTERFACE.md section 3); ``nan`` -> ``None``.
+        """The ``step`` keys of ``results.json`` (docs/metrics.md); ``nan`` -> ``None``.
 
         ``final_value`` there is the *measured* final value (:attr:`measured_final_value`), shown
         beside the figures that refer to the commanded one.
@@ -457,7 +457,7 @@ class SineMetrics(_Frame):
     harmonic_amplitudes: tuple = ()
 
     def to_dict(self, *, distortion_accel_percent=None, notch_frequency_hz=None) -> dict:
-        """The ``sine`` keys of ``results.json`` (INTERFACE.md section 3); ``nan`` -> ``None``.
+        """The ``sine`` keys of ``results.json`` (docs/metrics.md); ``nan`` -> ``None``.
 
         ``distortion_accel_percent`` and ``notch_frequency_hz`` are not properties of one
         signal; the caller passes them (``None`` when not computed). ``thd_matlab_percent`` is
@@ -751,7 +751,7 @@ def sine_metrics(
     ``A_k = |c_k|``:
 
     - ``thd_percent = 100 sqrt(sum_{k=2..H} A_k^2) / A_1`` with ``H`` set by
-      ``max_harmonic_hz`` (MODEL.md section 7.3; Simulink "FFT Analysis" with a maximum
+      ``max_harmonic_hz`` (docs/metrics.md; Simulink "FFT Analysis" with a maximum
       frequency);
     - ``thd5_percent``: the same with ``k = 2..6`` (MATLAB ``thd`` default of six components
       including the fundamental, "the fundamental frequency and the first five harmonics");
@@ -1206,7 +1206,7 @@ def attenuation_db(H0, H1):
 
     Notes
     -----
-    MODEL.md section 7.1, "attenuation at the resonance frequency" (the paper's "peak gain
+    docs/metrics.md, "attenuation at the resonance frequency" (the paper's "peak gain
     reduction"); evaluate both at the resonance of ``H0`` (e.g. with :func:`interp_response`).
     """
     r = 20.0 * np.log10(np.abs(np.asarray(H0, dtype=complex)) / np.abs(np.asarray(H1, dtype=complex)))
@@ -1228,7 +1228,7 @@ def peak_reduction_db(H0, H1):
 
     Notes
     -----
-    MODEL.md section 7.1 ("the new peak may be elsewhere"). The maxima are the largest
+    docs/metrics.md ("the new peak may be elsewhere"). The maxima are the largest
     samples, so the grid must resolve the peaks.
     """
     return float(np.max(_db(np.asarray(H0, dtype=complex))) - np.max(_db(np.asarray(H1, dtype=complex))))

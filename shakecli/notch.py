@@ -1,6 +1,6 @@
 """Second-order lattice notch filter: design, frequency response and adaptive tracking.
 
-MODEL.md section 6 (paper section 4, Figures 7 and 8). The notch is
+docs/model.md (paper section 4, Figures 7 and 8). The notch is
 
 .. math::
 
@@ -18,12 +18,12 @@ realised as Regalia's lattice of two planar rotations (``shakecli.notch_kernels`
 
 Frequencies are in Hz at this interface and in rad/sample inside the kernels.
 
-Adaptive algorithms (MODEL.md section 6.1; ``w`` the centre [rad/sample], ``mu`` the step size)
+Adaptive algorithms (docs/model.md; ``w`` the centre [rad/sample], ``mu`` the step size)
 --------------------------------------------------------------------------------------------
 ``"regalia"`` (default)
     Power-normalised Regalia lattice gradient. With the adaptation lattice's state ``x1`` and
     notch output ``y``: ``P <- lam P + (1 - lam) x1^2``, ``w <- w - mu sqrt(t) y x1/(eps + P)``.
-    MODEL.md writes the step as ``mu~``; here ``mu~ = mu sqrt(t)`` with ``t = tan(B/2)``: near
+    docs/model.md writes the step as ``mu~``; here ``mu~ = mu sqrt(t)`` with ``t = tan(B/2)``: near
     the optimum ``dy/dw ~ ((1 + alpha)/c2) x1`` and ``c2/(1 + alpha) = sqrt(t)``, so ``mu`` is
     the per-sample convergence rate (time constant ``1/mu`` samples) for any width.
 ``"least-squares"``
@@ -105,7 +105,7 @@ class NotchOptionError(OptionError):
 
 
 class InfeasibleNotchError(NotchOptionError):
-    """A (uncertainty, rejection) request with ``t S >= 1`` (MODEL.md section 6).
+    """A (uncertainty, rejection) request with ``t S >= 1`` (docs/model.md).
 
     Attributes ``max_rejection_db`` (for the given uncertainty) and ``max_uncertainty_hz``
     (for the given rejection) are the suprema of the feasible values.
@@ -157,7 +157,7 @@ class NotchDesign:
 
     Notes
     -----
-    With ``R = (1+alpha)(cos w - beta)`` and ``X = (1-alpha) sin w`` (MODEL.md section 6)
+    With ``R = (1+alpha)(cos w - beta)`` and ``X = (1-alpha) sin w`` (docs/model.md)
 
     .. math::
 
@@ -270,7 +270,7 @@ class NotchDesign:
     def phase_lag_deg(self, f_hz) -> np.ndarray:
         """Phase lag ``phi = atan[(1-alpha) sin w / ((1+alpha)(cos w - beta))]`` [deg].
 
-        MODEL.md section 6; equals ``-phase_deg`` everywhere except at f0, where it is
+        docs/model.md; equals ``-phase_deg`` everywhere except at f0, where it is
         undefined (NaN).
         """
         r, x = self._rx(f_hz)
@@ -347,7 +347,7 @@ def design_from_bandwidth(fs: float, f0: float, bandwidth_hz: float) -> NotchDes
     Notes
     -----
     ``t = tan(pi B / fs)``, ``alpha = (1 - t)/(1 + t)``, ``beta = cos(2 pi f0/fs)``
-    (MODEL.md section 6). These are the coefficients of ``scipy.signal.iirnotch(f0, f0/B, fs)``.
+    (docs/model.md). These are the coefficients of ``scipy.signal.iirnotch(f0, f0/B, fs)``.
     """
     fs, f0 = _check_fs_f0(fs, f0)
     bw = _finite("--bandwidth", bandwidth_hz)
@@ -421,7 +421,7 @@ def design_from_rejection(fs: float, f0: float, uncertainty_hz: float, rejection
 
     Notes
     -----
-    MODEL.md section 6, paper (41) re-derived: ``|H|^2 <= 10^(-J/10)`` is
+    docs/model.md, paper (41) re-derived: ``|H|^2 <= 10^(-J/10)`` is
     ``|cos w - beta| / sin w <= t_a / S`` with ``t_a = (1 - alpha)/(1 + alpha)``, a band of
     width ``2 atan(t_a/S)`` for any ``beta``. Requiring width ``dw = 2 pi df / fs`` gives
 

@@ -5,7 +5,7 @@ call :func:`notch_step` from inside its own ``@njit`` loop. The layouts of the p
 state arrays are fixed by the integer constants below and are built by
 :func:`shakecli.notch.tracker_arrays`; nothing else should write into them.
 
-Conventions (MODEL.md section 6)
+Conventions (docs/model.md)
 --------------------------------
 All frequencies inside the kernels are angular, in rad/sample (``w = 2 pi f / fs``).
 Section ``k`` is the second-order lattice of Regalia (1991) with two planar rotations:
@@ -23,7 +23,7 @@ One sample, with states ``x_1 = g_0(n-1)`` and ``x_2 = g_1(n-1)``::
 
 ``t_2 / u`` is the all-pass ``A(z) = (alpha - beta(1+alpha) z^-1 + z^-2) /
 (1 - beta(1+alpha) z^-1 + alpha z^-2)`` and ``y / u = (1 + A(z)) / 2`` is the notch H(z) of
-MODEL.md section 6. ``f_0 / u = c_1 c_2 / D(z)`` is the all-pole "resonator" signal that the
+docs/model.md ``f_0 / u = c_1 c_2 / D(z)`` is the all-pole "resonator" signal that the
 least-squares update uses. ``(s_1, c_1)`` are computed from ``w_0`` (never from ``beta``), so
 the rotation stays exact when ``f_0 << fs``; while adapting they are advanced by a small
 rotation and re-normalised, and recomputed exactly from ``w_0`` every ``RESYNC`` samples.
@@ -297,7 +297,7 @@ def notch_step(params, state, u, v):
     Algorithms (``w`` the centre in rad/sample, ``mu`` the step size):
 
     * Regalia: ``P <- lam P + (1 - lam) x1^2``; ``w <- w - mu sqrt(t) y x1 / (eps + P)``
-      (MODEL.md section 6.1 with ``mu~ = mu sqrt(t)``, ``t = tan(B/2)``, so that ``mu`` is the
+      (docs/model.md with ``mu~ = mu sqrt(t)``, ``t = tan(B/2)``, so that ``mu`` is the
       per-sample convergence rate near the optimum whatever the width).
     * Least squares (Cho & Lee): on the resonator ``s = f0/(c1 c2)``,
       ``C <- lam_LS C + s(n-1)(s(n) + s(n-2))``, ``D <- lam_LS D + 2 s(n-1)^2``,

@@ -1,6 +1,6 @@
 """Results as data: frozen dataclasses -> pandas DataFrames -> ``results.json``.
 
-``CaseResults.to_json()`` gives exactly the keys of INTERFACE.md §3; every report table is a
+``CaseResults.to_json()`` gives exactly the keys of the README; every report table is a
 DataFrame from :meth:`CaseResults.tables`. The report layer reads these objects and never runs a
 simulation.
 """
@@ -18,7 +18,7 @@ MODES = ("off", "fixed", "adaptive")
 FREQ_KEYS = ("resonance_hz", "peak_db", "bandwidth_3db_hz", "bandwidth_90deg_hz", "gain_margin_db",
              "phase_margin_deg", "attenuation_at_resonance_db", "peak_reduction_db", "notch_frequency_hz",
              "loop_notch_depth_db", "plant_resonance_hz")
-# issue 10: step ``final_value`` (the measured final value beside the figures, which refer to the
+# step ``final_value`` (the measured final value beside the figures, which refer to the
 # command) and sine ``thd_matlab_percent`` (harmonics 2..6, MATLAB thd parity)
 STEP_KEYS = ("rise_time_s", "overshoot_percent", "settling_time_s", "peak_time_s", "steady_state_error",
              "final_value")
@@ -27,7 +27,7 @@ SINE_KEYS = ("thd_percent", "distortion_percent", "distortion_accel_percent", "a
 VALVE_KEYS = ("rated_flow", "flow_gain", "linearity_percent", "hysteresis_percent", "symmetry_percent",
               "null_bias_percent", "null_leakage", "pressure_gain", "threshold_percent", "bandwidth_3db_hz",
               "bandwidth_90deg_hz", "step_time_s",
-              # added with the valve bench (issue 6)
+              # added with the valve bench
               "step_overshoot_percent", "null_shift_percent", "rated_current")
 
 
@@ -43,7 +43,7 @@ def _num(x):
 
 @dataclass(frozen=True)
 class FrequencyFigures:
-    """Frequency-response figures of one direction and notch mode (MODEL.md §7.1)."""
+    """Frequency-response figures of one direction and notch mode (docs/metrics.md)."""
 
     resonance_hz: float | None
     peak_db: float | None
@@ -66,7 +66,7 @@ class FrequencyFigures:
 
 @dataclass(frozen=True)
 class StepFigures:
-    """Step figures of one direction and notch mode (MODEL.md §7.2): MATLAB ``stepinfo`` with the
+    """Step figures of one direction and notch mode (docs/metrics.md): MATLAB ``stepinfo`` with the
     initial value 0 and the *commanded* final value ``amplitude``; times from the step.
     ``steady_state_error`` = command − ``final_value``, the measured final value (mean of the
     last 5 % of the record) [m]."""
@@ -192,7 +192,7 @@ class EnvelopeViolation:
 
 @dataclass(frozen=True)
 class EnvelopePoint:
-    """A test command's operating point against the table envelope (MODEL.md §7.5, SI):
+    """A test command's operating point against the table envelope (docs/metrics.md, SI):
     frequency [Hz] (0 for a step), displacement amplitude [m], peak velocity [m/s], peak
     acceleration [m/s²], peak force [N] (dynamic, plus the weight on a vertical table), whether it lies inside, and its utilisation
     (the largest demand / limit ratio; ≤ 1 inside)."""
@@ -294,7 +294,7 @@ class CaseResults:
         return all(c.passed for c in self.criteria)
 
     def to_json(self) -> dict:
-        """The ``results.json`` document (INTERFACE.md §3)."""
+        """The ``results.json`` document (the README)."""
         return {
             "shakecli_version": self.shakecli_version,
             "schema": self.schema,

@@ -38,7 +38,7 @@ def run_case(case: Case, progress=None) -> CaseResults:
         derived=a["derived"], parameters=parameter_rows(case), frequency=a["frequency"], step=a["step"],
         sine=a["sine"], bode=a["bode"], sensitivity=a["sensitivity"], traces=a["traces"], warnings=warnings,
         timings=a["timings"],
-        # valve bench and table envelope (issue 6)
+        # valve bench and table envelope
         valve=None if a["valve"] is None else a["valve"].figures,
         valve_curves=[] if a["valve"] is None else a["valve"].curves,
         envelope=a["envelope"]["violations"], envelope_points=a["envelope"]["points"],

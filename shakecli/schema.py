@@ -4,7 +4,7 @@
 Each key is a :class:`Key`: dotted path, dimension (a name from
 :data:`shakecli.units.DIMENSIONS`, or ``"str"``, ``"int"``, ``"bool"``, ``"enum"``), default
 (``REQUIRED`` if the key must be given; ``None`` if it is optional with no default, e.g. derived
-when absent), the MODEL.md symbol, a one-line meaning, a plausible range (values outside are an
+when absent), the docs/model.md symbol, a one-line meaning, a plausible range (values outside are an
 error: this is what catches "21 mPa" typed for "21 MPa") and a physical constraint.
 """
 from __future__ import annotations
@@ -15,7 +15,7 @@ REQUIRED = object()  #: marker: the key has no default and must be given
 
 #: Largest number of controller samples of a case's time-domain runs together: the record of
 #: each sine test plus the step record in each direction (each is run once per notch mode). A
-#: case that needs more is refused (issue 11: 10000 + 10000 cycles of sin(t) asked for 6.3e8
+#: case that needs more is refused (10000 + 10000 cycles of sin(t) asked for 6.3e8
 #: samples and the run was killed for lack of memory).
 def sine_record_samples(settle_cycles: float, cycles: float, frequency: float, fs: float) -> int:
     """Samples of one run of a sine test: ``settle_cycles + cycles`` periods of ``frequency``
@@ -66,7 +66,7 @@ class Key:
 
 K = Key
 
-#: Items of the virtual servo-valve bench (MODEL.md §7.4; :mod:`shakecli.valve_bench`)
+#: Items of the virtual servo-valve bench (docs/metrics.md; :mod:`shakecli.valve_bench`)
 VALVE_ITEMS = ("flow", "leakage", "pressure_gain", "threshold", "frequency", "step", "zero_drift")
 
 #: Keys of the top-level and the single tables.
@@ -250,7 +250,7 @@ KEYS: tuple[Key, ...] = (
       "before each step) at most 2e7 samples of the sample rate (about 320 bytes each in memory).",
       1e-3, 100.0, "positive"),
     K("tests.valve.items", "enum_list", None, "",
-      "Valve bench items to run (MODEL.md §7.4, the paper's Table 1).", choices=VALVE_ITEMS,
+      "Valve bench items to run (docs/metrics.md, the paper's Table 1).", choices=VALVE_ITEMS,
       note="if absent: every item the valve model can run when a [tests.valve] table is given (two-stage: all; "
            "catalog: all but zero_drift), none otherwise; shakecli valve runs them all"),
     K("tests.valve.supply_pressure", "pressure", None, "p_s,b", "Bench supply pressure (no load; the valve drop of the "
@@ -353,7 +353,7 @@ CRITERIA: dict[str, tuple[str, str]] = {
 #: The test each criterion is evaluated on: "sine" (every [[tests.sine]] test), "step" and
 #: "frequency" (always run: [tests.step] and [tests.frequency] have defaults), or the valve-bench
 #: item (run only with a [tests.valve] table that lists it). A criterion whose test the case does
-#: not run is bad input (issue 11), not a pass over nothing. shakecli.criteria evaluates them.
+#: not run is bad input, not a pass over nothing. shakecli.criteria evaluates them.
 CRITERION_TEST: dict[str, str] = {
     "thd_max": "sine", "distortion_max": "sine", "distortion_accel_max": "sine",
     "attenuation_min": "frequency", "loop_notch_depth_min": "frequency", "bandwidth_min": "frequency",

@@ -844,11 +844,11 @@ def linear_quantities(case: Case) -> dict[str, float | None]:
 
     Per direction (``extend``, ``retract``), read off the complex-step Jacobian ``A`` of
     :class:`shakecli.model.plant.Plant` — the model and the linearisation the analyses use — at
-    its operating point (``Plant.operating_point``), through the chamber equations of MODEL.md
+    its operating point (``Plant.operating_point``), through the chamber equations of docs/model.md
     §3, ``(V_1/β_e) p_1' = q_1 − A_1 y' − C_ip (p_1 − p_2) − C_ep p_1`` (and chamber 2):
 
     - ``kq1 = (V_1/β_e) ∂p_1'/∂x_v = ∂q_1/∂x_v`` and ``kq2 = −(V_2/β_e) ∂p_2'/∂x_v = ∂q_2/∂x_v``:
-      flow gains of the two metering edges [m²/s]. MODEL.md §2.4/§3: ``K_q = C_d W sqrt(2 Δp/ρ)``
+      flow gains of the two metering edges [m²/s]. docs/model.md/§3: ``K_q = C_d W sqrt(2 Δp/ρ)``
       and in steady extension without leakage ``Δp_1 = (p_s − p_L)/(1 + n³)``, so
       ``K_q ∝ sqrt(p_s − p_L)``.
     - ``kc1 = −(V_1/β_e) ∂p_1'/∂p_1 − C_ip − C_ep = −∂q_1/∂p_1``: flow-pressure coefficient of
@@ -1517,7 +1517,7 @@ def _kind(t: Target) -> str:
 
 
 def exit_code(df: pd.DataFrame) -> int:
-    """INTERFACE.md exit code of a finished sweep: 3 if a point failed or went unstable, else 1
+    """the README exit code of a finished sweep: 3 if a point failed or went unstable, else 1
     if a point that ran failed a criterion, else 0. Skipped points do not count."""
     st = df["status"].astype(str)
     if st.isin(["failed", "unstable"]).any():

@@ -1,4 +1,4 @@
-"""The virtual servo-valve test bench: the paper's Table 1 (MODEL.md §7.4) run on the case's valve
+"""The virtual servo-valve test bench: the paper's Table 1 (docs/metrics.md) run on the case's valve
 in the manner of ISO 10770-1 and SAE ARP490.
 
 The valve is taken off the table and put on a still bench (no body acceleration, ``κ = 0``) at the

@@ -1,4 +1,4 @@
-"""Environmental body acceleration ``a_env(t)`` of the servo valve (MODEL.md §4).
+"""Environmental body acceleration ``a_env(t)`` of the servo valve (docs/model.md).
 
 The valve body sees ``a_b = κ y'' + a_env``: the plant adds ``κ y''`` itself (mounting
 coupling), this module builds ``a_env`` from the case's ``[[vibration.environment]]`` entries,

@@ -1,4 +1,4 @@
-"""Main-stage orifice flows, the asymmetric cylinder, the table, friction (MODEL.md §2.4, §3),
+"""Main-stage orifice flows, the asymmetric cylinder, the table, friction (docs/model.md),
 and the paper's closed forms (P 23–30).
 
 Kernels accept complex arguments (branches on ``.real`` only) for complex-step linearisation.
@@ -57,7 +57,7 @@ def main_stage_flows(x_v, p_1, p_2, p_s, p_t, C_d, W, x_vmax, rho, dp_lam, K_c):
 
     Notes
     -----
-    MODEL.md §2.4: ``x ≥ 0``: ``q_1 = C_d W x sqrt(2 (p_s − p_1)/ρ)``,
+    docs/model.md: ``x ≥ 0``: ``q_1 = C_d W x sqrt(2 (p_s − p_1)/ρ)``,
     ``q_2 = C_d W x sqrt(2 (p_2 − p_t)/ρ)``; ``x < 0``: ``q_1 = C_d W x sqrt(2 (p_1 − p_t)/ρ)``,
     ``q_2 = C_d W x sqrt(2 (p_s − p_2)/ρ)``. Null leakage: each chamber is connected to supply
     and return through a laminar conductance ``K_c``, so ``q_1 += K_c[(p_s − p_1) − (p_1 − p_t)]``
@@ -95,7 +95,7 @@ def friction_force(v, B_p, F_c, F_s, v_s, v_eps):
 
 @njit
 def chamber_pressure_rates(q_1, q_2, y, v, p_1, p_2, A_1, A_2, V_10, V_20, beta_e, C_ip, C_ep, V_min):
-    """Pressure build-up in the two chambers (MODEL.md §3) [Pa/s].
+    """Pressure build-up in the two chambers (docs/model.md) [Pa/s].
 
     ``(V_1/β_e) p_1' = q_1 − A_1 y' − C_ip (p_1 − p_2) − C_ep p_1``, ``V_1 = V_10 + A_1 y``
     ``(V_2/β_e) p_2' = −q_2 + A_2 y' + C_ip (p_1 − p_2) − C_ep p_2``, ``V_2 = V_20 − A_2 y``
@@ -116,7 +116,7 @@ def chamber_pressure_rates(q_1, q_2, y, v, p_1, p_2, A_1, A_2, V_10, V_20, beta_
 
 @njit
 def table_acceleration(p_1, p_2, y, v, A_1, A_2, m_t, K, F_fric, F_ext):
-    """Table force balance (MODEL.md §3): ``m_t y'' = A_1 p_1 − A_2 p_2 − K y − F_fric − F_ext`` [m/s²]."""
+    """Table force balance (docs/model.md): ``m_t y'' = A_1 p_1 − A_2 p_2 − K y − F_fric − F_ext`` [m/s²]."""
     return (A_1 * p_1 - A_2 * p_2 - K * y - F_fric - F_ext) / m_t
 
 

@@ -1,5 +1,5 @@
-"""The ``derived`` block of results.json (INTERFACE.md §3): the paper's closed forms evaluated
-on the case (MODEL.md §3), and the hydraulic mode of the linearised plant in each direction."""
+"""The ``derived`` block of results.json (the README): the paper's closed forms evaluated
+on the case (docs/model.md), and the hydraulic mode of the linearised plant in each direction."""
 from __future__ import annotations
 
 from shakecli.model import cylinder as cyl

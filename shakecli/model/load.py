@@ -1,4 +1,4 @@
-"""The table's moving mass and static load (MODEL.md §3): the one place every user of the load
+"""The table's moving mass and static load (docs/model.md): the one place every user of the load
 (the plant's parameter vector, the envelope, the derived quantities, the validator) takes them.
 
 The dynamics move ``m = m_t + m_payload`` (``load.mass``: table, piston and rod;

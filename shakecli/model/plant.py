@@ -19,7 +19,7 @@ idx   symbol    meaning
 ====  ========  =====================================================
 
 Inputs: coil current ``i`` [A] and the environmental body acceleration ``a_env`` [m/s²]. The
-valve body sees ``a_b = κ y'' + a_env`` (MODEL.md §4); its spool-axis and armature-normal
+valve body sees ``a_b = κ y'' + a_env`` (docs/model.md); its spool-axis and armature-normal
 projections are ``c_s a_b`` and ``c_a a_b``. The external load is ``F_ext = A_1 p_L`` resisting
 extension; with ``operating.load_sense = "opposing"`` the retract analyses use
 ``F_ext = −A_2 p_L`` instead (:meth:`Plant.for_direction`).
@@ -64,9 +64,9 @@ PARAM_NAMES = (
     "A_1", "A_2", "C_ip", "C_ep", "V_10", "V_20", "V_min",
     "m_t", "B_p", "K", "F_c", "F_s", "v_s", "v_eps", "F_ext",
     "kappa", "c_s", "c_a",
-    # appended (issue 6): spool-sleeve friction, nozzle-area mismatch, torque-motor hysteresis
+    # appended: spool-sleeve friction, nozzle-area mismatch, torque-motor hysteresis
     "F_cv", "F_sv", "v_sv", "v_epsv", "dA_N", "hyst_w", "hyst_rev",
-    "hyst_thr",  # issue 10: threshold (dead band) of the catalog valve's hysteresis [A]
+    "hyst_thr",  # threshold (dead band) of the catalog valve's hysteresis [A]
     # load sense: 0 a static force F_ext resisting extension; 1 a load opposing each direction's
     # motion (F_ext = A_1 p_L extending, -F_ret = -A_2 p_L retracting; Plant.for_direction)
     "load_sense", "F_ret",
@@ -230,7 +230,7 @@ def plant_params(case, supply_pressure=None, load_pressure=None, spring_tube_sti
         kappa=case.vibration.coupling, c_s=case.vibration.spool_cosine, c_a=case.vibration.armature_cosine,
         F_cv=sp.coulomb_friction, F_sv=sp.static_friction, v_sv=sp.friction_velocity,
         v_epsv=sp.friction_smoothing_velocity, dA_N=pl.nozzle_area_mismatch,
-        # hysteresis by valve model (issue 10): the catalog valve's own keys, else the torque motor's
+        # hysteresis by valve model: the catalog valve's own keys, else the torque motor's
         **(dict(hyst_w=cat.hysteresis * v.rated_current, hyst_rev=vlv.CATALOG_HYSTERESIS_REVERSIBLE,
                 hyst_thr=cat.threshold * v.rated_current) if v.model == "catalog" else
            dict(hyst_w=tm.hysteresis * v.rated_current, hyst_rev=tm.hysteresis_reversible, hyst_thr=0.0)),
@@ -319,7 +319,7 @@ class Plant:
         return out
 
     def spool_static_gain(self) -> float:
-        """Static x_v/i of the valve model [m/A] (two-stage: the MODEL.md §2.3 limit formula)."""
+        """Static x_v/i of the valve model [m/A] (two-stage: the docs/model.md limit formula)."""
         m = int(self.p[P_MODEL])
         if m == 1:
             return self.param("k_i")
@@ -357,7 +357,7 @@ class Plant:
 
         The table moves at ``y' = direction · velocity`` through ``y = 0``. Default speed: the
         smallest of 1, 2, 5, 10, 20, 50 % of the no-load full-stroke velocity ``q(x_v,max)/A_1`` at
-        which the spool opening has the sign of ``direction`` (MODEL.md §1: extend means
+        which the spool opening has the sign of ``direction`` (docs/model.md: extend means
         ``x_v > 0``) — slow motion near null, where the flow gain is largest and the
         flow-pressure coefficient smallest, the paper's worst case (§3); with an aiding load and
         null leakage the very slowest motions need a spool opening of the other sign. The

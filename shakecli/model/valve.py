@@ -1,5 +1,5 @@
 """Force-feedback two-stage servo valve: torque motor, nozzle-flapper pilot, spool, feedback rod
-(MODEL.md §2), plus the datasheet ``catalog`` valve and the paper's reduced model.
+(docs/model.md), plus the datasheet ``catalog`` valve and the paper's reduced model.
 
 Every function is a scalar kernel (numba-compiled unless ``SHAKECLI_NO_JIT=1``) written so that it
 also accepts complex arguments: branches look at ``.real`` only, so the plant can be linearised by
@@ -79,7 +79,7 @@ def steady_flow_stiffness(W, dp):
 
 @njit
 def static_spool_gain(K_t, K_f, r, b, A_N, A_v):
-    """Steady spool gain x_v/i of the two-stage valve [m/A] (MODEL.md §2.3).
+    """Steady spool gain x_v/i of the two-stage valve [m/A] (docs/model.md).
 
     ``x_v / i = K_t / (K_f [(r + b) + r A_N / A_v])`` — the limit ``V_0 = 0``, ``K_f0 = 0``,
     ``K_q0/K_c0 → ∞``; within a fraction of a percent of ``K_t / ((r + b) K_f)``.
@@ -335,7 +335,7 @@ def paper_reduced_derivatives(theta, omega, x_v, v_v, i, a_par, a_perp,
 
 @njit
 def catalog_derivatives(x_v, v_v, i, a_par, omega_v, zeta_v, k_i, S_a):
-    """Datasheet valve: second-order spool lag (MODEL.md §2.3, "catalog").
+    """Datasheet valve: second-order spool lag (docs/model.md, "catalog").
 
     ``x_v'' = ω_v² (k_i i + S_a a_∥ − x_v) − 2 ζ_v ω_v x_v'`` with ``k_i = x_v,max / I_n`` [m/A]
     (rated flow at rated current) and ``S_a`` the spool acceleration sensitivity [m/(m/s²)].

@@ -56,7 +56,7 @@ RC = {
 WIDTH_IN = 6.7
 #: time-trace vertices: buckets of the min/max envelope (two vertices per bucket)
 TRACE_BUCKETS = 1500
-#: spectrum upper limit [Hz]: the THD analysis bandwidth (MODEL.md §7.3)
+#: spectrum upper limit [Hz]: the THD analysis bandwidth (docs/metrics.md)
 SPECTRUM_MAX_HZ = 500.0
 
 MODE_LABEL = {"off": "without notch", "fixed": "fixed notch", "adaptive": "adaptive notch"}
@@ -288,7 +288,7 @@ def slug(text: str) -> str:
 # ----------------------------------------------------------------------------------------------
 def bode_path(res, direction: str) -> str:
     """The BodeCurve path the frequency table of ``direction`` names: the closed loop, or the
-    loop transfer L when the linearised closed loop without notch is unstable (MODEL.md §7.1)."""
+    loop transfer L when the linearised closed loop without notch is unstable (docs/metrics.md)."""
     off = (res.frequency.get(direction) or {}).get("off")
     return "loop" if (off is not None and not off.stable) else "closed loop"
 
