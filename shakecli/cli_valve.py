@@ -5,7 +5,6 @@ characteristic; an --out that cannot be written or holds something shakecli did 
 valve simulation diverged, 4 internal error."""
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 from typing import Optional
 
@@ -87,19 +86,11 @@ def write_bench_outputs(case, res, criteria, out_dir: Path, stem: str, force: bo
     wrote (or ``force``). An OS error while writing is an OutputError naming the path."""
     import pandas as pd
 
-    from shakecli.errors import OutputError
-    from shakecli.outdir import new_partial, os_reason, write_marker
+    from shakecli.outdir import staged
     from shakecli.results import VALVE_KEYS, _num
-    from shakecli.run import publish_folder
     from shakecli.valve_bench import with_limits
 
-    out_dir = Path(out_dir)
-    final = out_dir / stem
-    tmp = None
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        tmp = new_partial(out_dir, stem, "valve-partial")
-        write_marker(tmp, "valve")
+    with staged(out_dir, stem, "valve", force, what="valve-partial") as tmp:
         (tmp / "valve.json").write_text(dumps(bench_document(case, res, criteria)) + "\n")
         (tmp / "tables").mkdir()
         pd.DataFrame([{"quantity": k, "value": _num(res.figures.get(k))} for k in VALVE_KEYS]).to_csv(
@@ -112,18 +103,7 @@ def write_bench_outputs(case, res, criteria, out_dir: Path, stem: str, force: bo
                 tmp / "curves" / f"{_safe(c.item)}--{_safe(c.name)}.csv", index=False, float_format="%.10g")
         (tmp / "figures").mkdir()
         _figures(res, tmp / "figures")
-        publish_folder(tmp, final, "valve", force)
-    except OSError as exc:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
-        where = f" ({exc.filename})" if exc.filename else ""
-        raise OutputError(f"--out: cannot write {final}{where}: {os_reason(exc)}; "
-                          f"{'the previous output is unchanged' if final.exists() else 'nothing was written'}") from None
-    except BaseException:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return final
+    return Path(out_dir) / stem
 
 
 def register(app: typer.Typer) -> None:

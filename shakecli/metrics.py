@@ -97,7 +97,7 @@ def _jf(x):
 
 
 class _Frame:
-    """``to_frame()`` for the result dataclasses (STYLE.md: results are data)."""
+    """``to_frame()`` for the result dataclasses (results are data: every table comes from them)."""
 
     def to_frame(self):
         """One-row :class:`pandas.DataFrame` of every field (``nan``/``inf`` -> ``None``)."""

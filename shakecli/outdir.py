@@ -19,6 +19,7 @@ costs nothing. :func:`remove_stale` removes the hidden temporary folders a kille
 """
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
@@ -269,6 +270,37 @@ def new_partial(out_dir: Path, stem: str, what: str = "partial") -> Path:
     os.umask(m)
     os.chmod(tmp, 0o777 & ~m)
     return tmp
+
+
+@contextlib.contextmanager
+def staged(out_dir: Path, stem: str, kind: str, force: bool = False, what: str = "partial",
+           previous: str = "the previous output"):
+    """Write a folder ``out_dir/stem`` atomically: yields a new hidden temporary folder (with
+    the marker of ``kind``) to fill, and :func:`publish` es it when the block ends. On any
+    failure the temporary folder is removed and a previous ``out_dir/stem`` stays as it was; an
+    OS error (a full disk, a read-only file system) becomes an
+    :class:`~shakecli.errors.OutputError` naming the path and the reason."""
+    from shakecli.errors import OutputError
+
+    out_dir = Path(out_dir)
+    final = out_dir / stem
+    tmp = None
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        tmp = new_partial(out_dir, stem, what)
+        write_marker(tmp, kind)
+        yield tmp
+        publish(tmp, final, kind, force)
+    except OSError as exc:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        where = f" ({exc.filename})" if exc.filename else ""
+        raise OutputError(f"--out: cannot write {final}{where}: {os_reason(exc)}; "
+                          f"{previous + ' is unchanged' if final.exists() else 'nothing was written'}") from None
+    except BaseException:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        raise
 
 
 def publish(tmp: Path, final: Path, kind: str, force: bool = False, option: str = "--out") -> None:

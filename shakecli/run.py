@@ -7,7 +7,6 @@ folder beside it, which is renamed into place only when complete.
 """
 from __future__ import annotations
 
-import shutil
 import time
 from pathlib import Path
 
@@ -64,16 +63,6 @@ def simulation_failed(res: CaseResults) -> list[str]:
     return [w for w in res.warnings if "the simulation" in w and not w.startswith(ALLOWED)]
 
 
-def publish_folder(tmp: Path, final: Path, kind: str = "run", force: bool = False) -> None:
-    """Put the complete folder ``tmp`` in place of ``final`` (renames only): an existing
-    ``final`` is checked (only a folder shakecli published for ``kind`` is replaced, unless
-    ``force``), moved aside first and restored if the rename fails, then removed
-    (:func:`shakecli.outdir.publish`)."""
-    from shakecli.outdir import publish
-
-    publish(tmp, final, kind, force)
-
-
 def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS, *, force: bool = False) -> Path:
     """Write the case's folder ``out_dir/stem`` atomically; returns its path.
 
@@ -88,17 +77,10 @@ def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS, *
     The wall time of each step is added to ``res.timings`` (``write_json``, ``write_csv``,
     ``report_plots``, ``report_html``, ``report_pdf``; not part of results.json).
     """
-    from shakecli.errors import OutputError
-    from shakecli.outdir import new_partial, os_reason, write_marker
+    from shakecli.outdir import staged
 
-    out_dir = Path(out_dir)
-    final = out_dir / stem
-    tmp = None
     timings = {}
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        tmp = new_partial(out_dir, stem)
-        write_marker(tmp, "run")
+    with staged(out_dir, stem, "run", force, previous="the previous report") as tmp:
         if "json" in formats:
             t0 = time.perf_counter()
             (tmp / "results.json").write_text(dumps(res.to_json()) + "\n")
@@ -113,17 +95,7 @@ def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS, *
             from shakecli.report.render import render_report
 
             timings.update(render_report(res, tmp, html="html" in formats, pdf="pdf" in formats))
-        publish_folder(tmp, final, "run", force)
-    except OSError as exc:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
-        where = f" ({exc.filename})" if exc.filename else ""
-        raise OutputError(f"--out: cannot write {final}{where}: {os_reason(exc)}; "
-                          f"{'the previous report is unchanged' if final.exists() else 'nothing was written'}") from None
-    except BaseException:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    final = Path(out_dir) / stem
     if isinstance(res.timings, dict):
         res.timings.update(timings)
     return final
