@@ -161,7 +161,7 @@ print(json.dumps({"import": t1 - t0, "compile_or_cache_load": t2 - t1, "run_case
     print("   analyses: " + ", ".join(f"{k} {v:.2f} s" for k, v in d["analyses"].items()))
 
 
-def bench_exact_figures(repeat: int = 5):
+def bench_exact_figures(repeat: int = 15):
     from shakecli import analyses, metrics
     from shakecli.case import load_case
     from shakecli.model.plant import Plant
@@ -193,8 +193,11 @@ def bench_exact_figures(repeat: int = 5):
             ts.append(time.perf_counter() - t0)
         return min(ts)
 
-    t_full = best(lambda: analyses.frequency_analysis(case, plant, conv, []))
-    t_grid = best(grid_only)
+    # interleaved, the best of each: a loaded machine slows both alike
+    t_full = t_grid = float("inf")
+    for _ in range(3):
+        t_full = min(t_full, best(lambda: analyses.frequency_analysis(case, plant, conv, [])))
+        t_grid = min(t_grid, best(grid_only))
     extra = max(t_full - t_grid, 0.0)
     print(f"4. frequency analysis of the paper case: {t_full * 1e3:.0f} ms with exact figures, "
           f"{t_grid * 1e3:.0f} ms with the grid read-off; exact figures cost {extra * 1e3:.0f} ms = "

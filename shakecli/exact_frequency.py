@@ -5,9 +5,10 @@ complex responses out). The grid only brackets: every reported frequency and gai
 the function itself at a frequency refined by a bracketed search. The searches are vectorised
 zooms: the bracket is sampled at :data:`ZOOM_POINTS` points, narrowed to the two neighbours of
 the best sample (a maximum) or of the first sign change (a crossing), and sampled again,
-:data:`ZOOM_ROUNDS` times; each round shrinks the bracket 8-fold, so a bracket of one grid step
-(about 1 % of f on a 600-point grid over 2.3 decades) ends below 1e-7 of f, and a crossing is
-then interpolated linearly inside it.
+until every bracket is narrower than :data:`XTOL_REL` of its frequency (at most
+:data:`ZOOM_ROUNDS` rounds); each round shrinks a bracket 16-fold, so a bracket of one grid step
+(about 1 % of f on a 600-point grid over 2.3 decades) takes five rounds, and a crossing is then
+interpolated linearly inside it.
 
 Every search is written as a generator that *asks* for the frequencies it needs (it yields
 ``(key, f)`` and is sent the complex response of path ``key`` at ``f``) and returns its figure.
@@ -33,8 +34,10 @@ Response = Callable[[np.ndarray], np.ndarray]
 Search = Generator[tuple[str, np.ndarray], np.ndarray, object]
 
 #: samples per zoom round and number of rounds (the bracket shrinks (ZOOM_POINTS − 1)/2 per round)
-ZOOM_POINTS = 17
-ZOOM_ROUNDS = 6
+ZOOM_POINTS = 33
+ZOOM_ROUNDS = 8
+#: a zoom stops when every bracket is narrower than this, relative to its frequency
+XTOL_REL = 1e-8
 
 
 # ---------------------------------------------------------------------------------------------
@@ -43,9 +46,9 @@ ZOOM_ROUNDS = 6
 def drive(evaluate: Callable[[object, np.ndarray], dict], searches: Sequence[tuple[object, Search]]) -> list:
     """Run ``searches`` (pairs of a model handle and a search generator) in lockstep.
 
-    At each step every pending search's request is collected; the frequencies asked of one
-    model are concatenated and ``evaluate(model, f)`` is called once for them (it returns a dict
-    path key → complex responses at ``f``). Returns the searches' results in order.
+    At each step every pending search's request is collected; the distinct frequencies asked of
+    one model are evaluated with one call ``evaluate(model, f)`` (it returns a dict path key →
+    complex responses at ``f``). Returns the searches' results in order.
     """
     results: list = [None] * len(searches)
     pending: dict[int, tuple[str, np.ndarray]] = {}
@@ -63,9 +66,11 @@ def drive(evaluate: Callable[[object, np.ndarray], dict], searches: Sequence[tup
             model = searches[ks[0]][0]
             fs = [np.atleast_1d(np.asarray(pending[k][1], float)) for k in ks]
             sizes = np.cumsum([0] + [x.size for x in fs])
-            out = evaluate(model, np.concatenate(fs))
+            # the searches of one model often ask for the same grid: evaluate each frequency once
+            uniq, inv = np.unique(np.concatenate(fs), return_inverse=True)
+            out = evaluate(model, uniq)
             for j, k in enumerate(ks):
-                answers[k] = np.asarray(out[pending[k][0]])[sizes[j]:sizes[j + 1]]
+                answers[k] = np.asarray(out[pending[k][0]])[inv[sizes[j]:sizes[j + 1]]]
         for k, h in answers.items():
             try:
                 pending[k] = searches[k][1].send(h)
@@ -89,7 +94,7 @@ def _zoom_max_many(key: str, brackets: list[tuple[float, float]]):
     ab = [(math.log(lo), math.log(hi)) for lo, hi in brackets]
     best = [(lo, -1.0) for lo, _ in brackets]
     for _ in range(ZOOM_ROUNDS):
-        if not ab:
+        if not ab or max(b - a for a, b in ab) < XTOL_REL:
             break
         gs = [np.exp(np.linspace(a, b, ZOOM_POINTS)) for a, b in ab]
         m = np.abs((yield key, np.concatenate(gs)))
@@ -109,7 +114,7 @@ def _zoom_cross_many(key: str, metric: Callable[[np.ndarray, int], np.ndarray], 
     ab = list(brackets)
     ends = [None] * len(ab)
     for _ in range(ZOOM_ROUNDS):
-        if not ab:
+        if not ab or max((b - a) / b for a, b in ab) < XTOL_REL:
             break
         gs = [np.linspace(a, b, ZOOM_POINTS) for a, b in ab]
         H = yield key, np.concatenate(gs)
