@@ -6,8 +6,14 @@ Public API (imported lazily, so ``import shakecli`` stays cheap):
   (:mod:`shakecli.case`);
 - :func:`run_case` — every analysis of a case -> :class:`shakecli.results.CaseResults`
   (:mod:`shakecli.run`);
+- :func:`write_outputs` — CaseResults -> ``OUT/<stem>/`` (results.json, tables, report), atomically;
 - :func:`run_sweep` — batch sweeps over any case key (:mod:`shakecli.sweep`);
-- :func:`render_report` — CaseResults -> report.html / report.pdf (:mod:`shakecli.report.render`).
+- :func:`render_report` — CaseResults -> report.html / report.pdf (:mod:`shakecli.report.render`);
+- the types :class:`Case` (with :meth:`Case.with_values`), :class:`CaseResults` and the figure
+  dataclasses (``FrequencyFigures``, ``StepFigures``, ``SineFigures``, ``CriterionResult``,
+  ``ReferenceRow``); ``CaseResults.tables()`` gives every table as a pandas DataFrame.
+
+See docs/api.md.
 """
 from importlib.metadata import PackageNotFoundError, version as _version
 
@@ -19,8 +25,16 @@ except PackageNotFoundError:  # pragma: no cover - running from a bare checkout
 _API = {
     "load_case": ("shakecli.case", "load_case"),
     "run_case": ("shakecli.run", "run_case"),
+    "write_outputs": ("shakecli.run", "write_outputs"),
     "run_sweep": ("shakecli.sweep", "run_sweep"),
     "render_report": ("shakecli.report.render", "render_report"),
+    "Case": ("shakecli.case", "Case"),
+    "CaseResults": ("shakecli.results", "CaseResults"),
+    "FrequencyFigures": ("shakecli.results", "FrequencyFigures"),
+    "StepFigures": ("shakecli.results", "StepFigures"),
+    "SineFigures": ("shakecli.results", "SineFigures"),
+    "CriterionResult": ("shakecli.results", "CriterionResult"),
+    "ReferenceRow": ("shakecli.results", "ReferenceRow"),
 }
 
 __all__ = ["__version__", *_API]
@@ -33,3 +47,7 @@ def __getattr__(name):
         mod, attr = _API[name]
         return getattr(importlib.import_module(mod), attr)
     raise AttributeError(f"module 'shakecli' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(__all__)

@@ -12,6 +12,7 @@ calibrated) is in ``case.provenance``.
 """
 from __future__ import annotations
 
+import copy
 import difflib
 import hashlib
 import math
@@ -97,6 +98,29 @@ class Case:
     notes: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
     file: str = "<memory>"
     sha256: str = ""
+    #: the parsed TOML document the case was resolved from (for :meth:`with_values`)
+    source: MappingProxyType = field(default_factory=lambda: MappingProxyType({}), repr=False, compare=False)
+
+    def with_values(self, values: dict) -> "Case":
+        """A new case with the given keys set and everything re-resolved, so derived values
+        follow (a default derived from the supply pressure, a bench pressure, a check against
+        the new value). ``values``: dotted key → value as in a case file (``"28 MPa"``, ``0.5``).
+        Raises :class:`~shakecli.errors.CaseError` (exit 2) naming the key, as the file would.
+
+        >>> case.with_values({"operating.supply_pressure": "28 MPa"})  # doctest: +SKIP
+        """
+        doc = copy.deepcopy(dict(self.source))
+        for key, value in values.items():
+            node = doc
+            *parts, last = str(key).split(".")
+            for part in parts:
+                nxt = node.setdefault(part, {})
+                if not isinstance(nxt, dict):
+                    raise CaseError([(self.file, key, f"{part} is not a table in this case")])
+                node = nxt
+            node[last] = value
+        base = Path(self.file).parent if self.file not in ("", "<memory>") else None
+        return resolve(doc, self.file, "", base_dir=base)
 
     @property
     def name(self) -> str:
@@ -448,6 +472,7 @@ def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path
         notes=MappingProxyType(notes),
         file=fname,
         sha256=sha256,
+        source=MappingProxyType(copy.deepcopy(doc)),
     )
     late = _check_notch(case, fname) + _check_static_load(case, fname)
     if late:
