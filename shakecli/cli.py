@@ -14,10 +14,15 @@ from shakecli.cli_common import DEBUG
 
 app = typer.Typer(
     name="shakecli",
-    help="Batch analysis and qualification reports for electro-hydraulic shaking tables.",
+    help="Batch analysis and qualification reports for electro-hydraulic shaking tables.\n\n"
+         "Exit codes: 0 every acceptance criterion passed (or none was set); 1 a criterion failed; "
+         "2 bad input (file, syntax, unit, value, option or output path; nothing was simulated); "
+         "3 a simulation failed or went unstable in a way the case did not allow; "
+         "4 an internal error of shakecli (the traceback with --debug).",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help texts are plain text: "[sweep.vary]", "[dB]" are shown, not read as markup
 )
 
 

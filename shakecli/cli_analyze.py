@@ -21,7 +21,7 @@ import typer
 from rich.table import Table
 
 from shakecli import metrics
-from shakecli.cli_common import err_console, guarded, print_json
+from shakecli.cli_common import data_console, err_console, guarded, print_json
 from shakecli.errors import DataError, OptionError, UnitError
 
 KINDS = ("sine", "step")
@@ -178,7 +178,7 @@ def analyze(
         if json_out:
             print_json(res.to_dict())
             return
-        err_console.print(
+        data_console().print(
             _table(
                 f"step: {data} (column '{names[1]}', {fs:.6g} Hz)",
                 [
@@ -262,7 +262,7 @@ def analyze(
     if json_out:
         print_json(out)
         return
-    err_console.print(
+    data_console().print(
         _table(
             f"sine: {data} (column '{names[1]}', {fs:.6g} Hz)",
             [

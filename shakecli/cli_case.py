@@ -8,7 +8,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from shakecli.cli_common import err_console, guarded, load_case_file, print_json, term
+from shakecli.cli_common import data_console, guarded, load_case_file, print_json, term
 
 
 def register(app: typer.Typer) -> None:
@@ -22,7 +22,7 @@ def register(app: typer.Typer) -> None:
         for c in cases:
             try:
                 load_case_file(c)
-                err_console.print(f"{term(c)}: ok", markup=False)
+                data_console().print(f"{term(c)}: ok", markup=False)
             except CaseError as exc:
                 problems.extend(exc.problems)
         if problems:
@@ -51,13 +51,13 @@ def register(app: typer.Typer) -> None:
             v = r["value"]
             vs = f"{v:.6g}" if isinstance(v, float) else str(v)
             t.add_row(r["key"], escape(term(vs)), r["unit"], r["source"], r["symbol"])
-        err_console.print(t)
+        data_console().print(t)
         d = Table(title="derived")
         d.add_column("quantity")
         d.add_column("value")
         for k, v in derived.items():
             d.add_row(k, f"{v:.6g}")
-        err_console.print(d)
+        data_console().print(d)
 
     @app.command("keys")
     @guarded
@@ -78,4 +78,4 @@ def register(app: typer.Typer) -> None:
             unit = si_unit(k.dim) if k.dim in DIMENSIONS else k.dim
             dflt = "required" if k.default is REQUIRED else ("(derived)" if k.default is None else str(k.default))
             t.add_row(k.path, unit, dflt, k.symbol, k.meaning)
-        err_console.print(t)
+        data_console().print(t)

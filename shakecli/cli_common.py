@@ -16,8 +16,19 @@ from rich.console import Console
 
 from shakecli.errors import ShakeError, ShakeInputError
 
-#: Human output goes to stderr; ``--json`` output goes to stdout and nothing else does.
+#: Progress, warnings and log lines go to stderr; what a command was asked for (its tables,
+#: its ``--json`` document, validate's verdicts) goes to stdout (:func:`data_console`).
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)
+
+
+def data_console() -> Console:
+    """The console for a command's data on stdout. On a terminal it is rich's; when stdout is
+    not a terminal (a pipe, a file) tables are printed in full: no width cut, no colour, no
+    markup codes. Made per call, so it follows a redirected ``sys.stdout``."""
+    if sys.stdout.isatty():
+        return Console(file=sys.stdout, highlight=False)
+    return Console(file=sys.stdout, width=100_000, color_system=None, force_terminal=False, highlight=False,
+                   soft_wrap=True, emoji=False)
 
 DEBUG = {"on": False}
 

@@ -14,15 +14,19 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from shakecli.cli_common import err_console, guarded, print_json
+from shakecli.cli_common import data_console, err_console, guarded, print_json
 from shakecli.errors import DataError
 
-notch_app = typer.Typer(no_args_is_help=True, add_completion=False,
+notch_app = typer.Typer(no_args_is_help=True, add_completion=False, rich_markup_mode=None,
                         help="Design notch filters and track a notch frequency on data.")
 
 
 def _design(fs, f0, bandwidth, uncertainty, rejection, centre):
-    from shakecli.notch import NotchOptionError, design_from_bandwidth, design_from_rejection
+    from shakecli.notch import (
+        NotchOptionError,
+        design_from_bandwidth,
+        design_from_rejection,
+    )
 
     if bandwidth is not None and (uncertainty is not None or rejection is not None):
         raise NotchOptionError("--bandwidth", "give either --bandwidth or --uncertainty with --rejection, not both")
@@ -120,14 +124,14 @@ def design(
         r1, r2 = out["rejection_band_hz"]
         t.add_row(f"|H| <= -{jsr:g} dB band [Hz]", f"{r1:.6g} .. {r2:.6g}" + (" (centred)" if centre else ""))
     t.add_row("group delay at DC [ms]", f"{1e3 * d.group_delay_dc_s:.6g}")
-    err_console.print(t)
+    data_console().print(t)
     r = Table(title="response")
     for col in ("frequency [Hz]", "gain [dB]", "phase [deg]", "phase lag [deg]"):
         r.add_column(escape(col), justify="right")
     for row in out["response"]:
         r.add_row(_fmt(row["frequency_hz"]), _fmt(row["gain_db"], ".4f"), _fmt(row["phase_deg"], ".4f"),
                   _fmt(row["phase_lag_deg"], ".4f"))
-    err_console.print(r)
+    data_console().print(r)
 
 
 # ------------------------------------------------------------------------------------------

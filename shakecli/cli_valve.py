@@ -11,7 +11,15 @@ from typing import Optional
 import typer
 from rich.markup import escape
 
-from shakecli.cli_common import dumps, err_console, guarded, load_case_file, print_json, term
+from shakecli.cli_common import (
+    data_console,
+    dumps,
+    err_console,
+    guarded,
+    load_case_file,
+    print_json,
+    term,
+)
 
 #: which y-quantity each item's figure shows on a log-frequency axis
 _LOG_X = {"frequency"}
@@ -147,7 +155,7 @@ def register(app: typer.Typer) -> None:
                 t.add_column(col)
             for r in with_limits(res.table, crit):
                 t.add_row(r.characteristic, r.test_item, r.curve, r.parameters, r.limits)
-            err_console.print(t)
+            data_console().print(t)
             for w in res.warnings:
                 err_console.print(f"warning: {term(w)}", markup=False)
         raise typer.Exit(0 if all(x.passed for x in crit) else 1)

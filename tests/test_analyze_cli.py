@@ -97,11 +97,10 @@ def test_sine_quantity_acceleration(sine_csv):
     assert out["distortion_accel_percent"] == pytest.approx(100 * math.hypot(0.1, 0.05), abs=0.01)
 
 
-def test_sine_human_output_goes_to_stderr(sine_csv):
+def test_sine_table_goes_to_stdout(sine_csv):
     res = _run("analyze", sine_csv, "--kind", "sine", "--fundamental", "2")
     assert res.exit_code == 0
-    assert res.stdout == ""
-    assert "THD" in res.stderr and "MATLAB thd" in res.stderr
+    assert "THD" in res.stdout and "MATLAB thd" in res.stdout
 
 
 def test_step_json_matches_library(step_csv):
@@ -166,8 +165,8 @@ def test_step_settling_off_the_command_shows_in_the_figures(tmp_path):
     assert out["final_value"] == pytest.approx(0.89e-3, rel=1e-12)
     assert out["steady_state_error"] == pytest.approx(0.11e-3, rel=1e-9)
     res = _run("analyze", p, "--kind", "step", "--initial", "0", "--final", "1e-3")
-    assert res.exit_code == 0 and res.stdout == ""
-    assert "final value (measured" in res.stderr and "(command)" in res.stderr and "0.00089" in res.stderr
+    assert res.exit_code == 0
+    assert "final value (measured" in res.stdout and "(command)" in res.stdout and "0.00089" in res.stdout
 
 
 def _bad_rows(tmp_path, mutate, name="bad.csv"):

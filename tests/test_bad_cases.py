@@ -173,7 +173,8 @@ def test_millipascal_typed_for_megapascal_is_caught_as_implausible():
 
 def test_validate_on_many_files_lists_every_file_in_a_real_process():
     """One subprocess over the whole corpus: exit 2, every file's expected line present, no
-    traceback, nothing on stdout; the valid shipped case in the same call is reported ok."""
+    traceback; the valid shipped cases in the same call are reported ok on stdout (the verdicts
+    are what validate was asked for), the errors on stderr."""
     root = Path(__file__).resolve().parent.parent
     good = root / "cases" / "catalog-symmetric.toml"
     vertical = root / "cases" / "vertical-catalog.toml"  # a valid vertical table beside the too heavy ones
@@ -181,10 +182,8 @@ def test_validate_on_many_files_lists_every_file_in_a_real_process():
     proc = subprocess.run([sys.executable, "-m", "shakecli", "validate", str(good), str(vertical), *paths],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr[-2000:]
-    assert proc.stdout == ""
     assert "Traceback" not in proc.stderr
-    assert f"{good}: ok" in proc.stderr
-    assert f"{vertical}: ok" in proc.stderr
+    assert proc.stdout.splitlines() == [f"{good}: ok", f"{vertical}: ok"]
     for n in FILES:
         spec = EXPECTED[n]
         prefix = f"shakecli: error: {BAD / n}: {spec['key']}: "

@@ -37,14 +37,15 @@ def test_both_shipped_cases_exist():
 def test_validate_accepts_the_shipped_cases(path):
     result = runner.invoke(app, ["validate", str(path)])
     assert result.exit_code == 0, result.stderr
-    assert result.stdout == ""
-    assert result.stderr.strip() == f"{path}: ok"
+    # the per-file verdicts are what validate was asked for: stdout (README, output rules)
+    assert result.stderr == ""
+    assert result.stdout.strip() == f"{path}: ok"
 
 
 def test_validate_accepts_several_files_at_once():
     result = runner.invoke(app, ["validate", *map(str, SHIPPED)])
     assert result.exit_code == 0
-    assert result.stderr.count(": ok") == len(SHIPPED)
+    assert result.stdout.count(": ok") == len(SHIPPED)
 
 
 @pytest.fixture(scope="module")
@@ -120,24 +121,26 @@ def test_show_json_catalog_case_numbers(shown):
     assert params["valve.catalog.rated_flow"]["value"] == pytest.approx(63e-3 / 60)
 
 
-def test_show_table_goes_to_stderr():
+def test_show_table_goes_to_stdout_in_full():
     path = ROOT / "cases" / "catalog-symmetric.toml"
     result = runner.invoke(app, ["show", str(path)])
     assert result.exit_code == 0, result.stderr
-    assert result.stdout == ""
-    # rich wraps long cells at the 80 columns of a non-terminal: look for short cells
+    assert result.stderr == ""
+    # not a terminal: printed in full, no width cut, so whole keys and meanings are on one line
     for text in ("catalog-symmetric: resolved parameters (SI)", "source", "symbol", "typical", "inferred",
-                 "derived", "default", "p_s", "beta_e", "76.3055", "2.1e+07"):
-        assert text in result.stderr, text
+                 "derived", "default", "p_s", "beta_e", "76.3055", "2.1e+07", "operating.supply_pressure"):
+        assert text in result.stdout, text
+    assert "\x1b[" not in result.stdout  # no colour codes
 
 
 def test_keys_lists_every_key():
     result = runner.invoke(app, ["keys"])
     assert result.exit_code == 0
-    assert result.stdout == ""
-    assert "case-file keys" in result.stderr
-    for text in ("required", "(derived)", "p_s", "beta_e", "K_c0", "x_v,max"):
-        assert text in result.stderr, text
+    assert result.stderr == ""
+    assert "case-file keys" in result.stdout
+    for text in ("required", "(derived)", "p_s", "beta_e", "K_c0", "x_v,max", "operating.supply_pressure",
+                 "valve.torque_motor.armature_inertia"):
+        assert text in result.stdout, text
 
 
 def test_an_almost_empty_case_lists_every_missing_required_key(tmp_path):

@@ -58,12 +58,12 @@ def test_design_from_rejection_json():
     assert 0.5 * (c1 + c2) == pytest.approx(60.0, rel=1e-9)
 
 
-def test_design_text_goes_to_stderr():
+def test_design_tables_go_to_stdout():
     res = _run(["notch", "design", "--fs", "5000", "--f0", "60", "--bandwidth", "10"])
     assert res.exit_code == 0
-    assert res.stdout == ""
-    assert "0.987511929907" in res.stderr and "0.997158900261" in res.stderr
-    assert "[dB]" in res.stderr  # units survive the rich markup
+    assert res.stderr == ""
+    assert "0.987511929907" in res.stdout and "0.997158900261" in res.stdout
+    assert "[dB]" in res.stdout  # units survive the rich markup
 
 
 @pytest.mark.parametrize("args, option", [

@@ -626,4 +626,4 @@ def test_a_right_to_left_override_in_the_name_is_not_echoed_raw(tmp_path):
             assert "case.name" in r.stderr, r.stderr
         else:
             assert r.exit_code in (0, 1), r.stderr
-            assert "bad\\u202eeman" in r.stderr
+            assert "bad\\u202eeman" in r.stderr + r.stdout  # show's table is on stdout
