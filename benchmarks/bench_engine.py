@@ -10,7 +10,7 @@
    is the loosest that reaches the engine's error or 1e-6, whichever is larger.
 2. Simulated seconds per wall second of the full closed loop with the adaptive notch.
 3. ``shakecli run cases/paper-14mpa.toml --format json`` in a cold process: wall time and split.
-4. The exact frequency figures (bracketed searches on the model, ``shakecli.exact_frequency``)
+4. The exact frequency figures (bracketed searches on the model, ``shakecli.analysis.exact_frequency``)
    against the grid read-off they replaced (``shakecli.metrics`` resonance / bandwidth / margins
    interpolated on the 600-point plot grid), on the paper case: the extra wall time of the
    exact figures as a share of the whole frequency analysis (goal < 10 %).
@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def quiet_case():
-    from shakecli.case import resolve
+    from shakecli.case.case import resolve
 
     doc = tomllib.loads((ROOT / "cases" / "paper-14mpa.toml").read_text())
     doc["sensors"] = {"displacement_noise": 0.0, "acceleration_noise": 0.0, "seed": 1}
@@ -76,7 +76,7 @@ def peer_run(eng, ref, rtol):
 
 
 def bench_vs_python_control():
-    from shakecli.engine import Engine
+    from shakecli.sim.engine import Engine
 
     eng = Engine(quiet_case())
     fs = eng.fs
@@ -113,7 +113,7 @@ def bench_vs_python_control():
 
 
 def bench_real_time():
-    from shakecli.engine import Engine
+    from shakecli.sim.engine import Engine
 
     eng = Engine(quiet_case())
     T = 10.0
@@ -132,10 +132,10 @@ def bench_cold_run():
     code = r"""
 import time, json
 t0 = time.perf_counter()
-import shakecli.cli, shakecli.analyses, shakecli.engine, shakecli.kernels, shakecli.notch
+import shakecli.cli, shakecli.analysis.analyses, shakecli.sim.engine, shakecli.sim.kernels, shakecli.notch.design
 t1 = time.perf_counter()
-from shakecli.case import load_case
-from shakecli.engine import Engine
+from shakecli.case.case import load_case
+from shakecli.sim.engine import Engine
 c = load_case('cases/paper-14mpa.toml')
 e = Engine(c); import numpy as np; e.simulate(np.zeros(10), notch='adaptive')
 t2 = time.perf_counter()
@@ -162,8 +162,9 @@ print(json.dumps({"import": t1 - t0, "compile_or_cache_load": t2 - t1, "run_case
 
 
 def bench_exact_figures(repeat: int = 5):
-    from shakecli import analyses, metrics
-    from shakecli.case import load_case
+    from shakecli import metrics
+    from shakecli.analysis import analyses
+    from shakecli.case.case import load_case
     from shakecli.model.plant import Plant
     from shakecli.results import MODES
 

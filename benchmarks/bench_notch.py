@@ -7,7 +7,7 @@ Run::
     /work/venv/bin/python benchmarks/bench_notch.py --tracking  # also the tracking figures
 
 For each algorithm (and the fixed notch through the same kernel) it times
-:func:`shakecli.notch.track` (a compiled loop over ``notch_step``) on a 47 Hz tone in white
+:func:`shakecli.notch.design.track` (a compiled loop over ``notch_step``) on a 47 Hz tone in white
 noise, best of ``--repeat`` runs, and prints ns/sample and the ratio to
 ``scipy.signal.lfilter`` running the fixed notch (b, a) over the same record in the same
 process. The fallback (``SHAKECLI_NO_JIT=1``) runs in a subprocess on a shorter record;
@@ -49,7 +49,7 @@ def measure(seconds: float, repeat: int) -> dict:
     import scipy.signal as ss
 
     from shakecli import _jit
-    from shakecli.notch import ALGORITHMS, TrackerConfig, design_from_bandwidth, track, tracker_arrays
+    from shakecli.notch.design import ALGORITHMS, TrackerConfig, design_from_bandwidth, track, tracker_arrays
 
     x = _record(seconds)
     n = x.size
@@ -78,7 +78,7 @@ def tracking_figures() -> list:
     """The tracking figures of tests/test_notch.py (same seeded signals), for each algorithm."""
     import math
 
-    from shakecli.notch import ALGORITHMS, TrackerConfig, track
+    from shakecli.notch.design import ALGORITHMS, TrackerConfig, track
 
     def noisy(clean, snr_db, seed, power=0.5):
         return clean + math.sqrt(power / 10 ** (snr_db / 10)) * np.random.default_rng(seed).standard_normal(clean.size)

@@ -1,7 +1,7 @@
 """Benchmark of ``shakecli sweep`` (a script, not a timed test).
 
 A supply x load sweep of the paper case (default 10 x 10: ``supply=14MPa:28MPa:10``,
-``load=0:0.8*supply:10``), run through :func:`shakecli.sweep.run_sweep` on a local process pool
+``load=0:0.8*supply:10``), run through :func:`shakecli.sweep.sweep.run_sweep` on a local process pool
 (the CLI's path; report and tables written as usual):
 
 - **parallel speed-up**: wall time with 1 and 2 workers, ``T_1 / T_2`` (goal >= 1.8 on 2 cores),
@@ -87,7 +87,7 @@ def _children_cpu():
 
 def sweep(case, varies, jobs, out):
     import shakecli.run  # noqa: F401  (imports are not part of the sweep, as for the in-process baseline)
-    from shakecli.sweep import run_sweep
+    from shakecli.sweep.sweep import run_sweep
 
     c_parent, c_kids = time.process_time(), _children_cpu()
     with PeakRSS() as mem:
@@ -113,7 +113,7 @@ def in_process(case, df, keys, sample):
     the sweep's workers)."""
     import tomllib
 
-    from shakecli.case import resolve
+    from shakecli.case.case import resolve
     from shakecli.run import run_case
 
     raw = tomllib.loads(Path(case).read_text())
@@ -162,7 +162,7 @@ def main():
         print(f"{args.small}x{args.small}, 2 workers: wall {small['wall_s']:.1f} s, peak RSS {small['peak_total_mb']:.0f} MB "
               f"(parent {small['peak_parent_mb']:.0f} MB, largest worker {small['peak_worker_mb']:.0f} MB)", flush=True)
         base_default = in_process(args.case, res[1]["df"], keys, args.sample)
-        from shakecli.sweep import single_thread_blas
+        from shakecli.sweep.sweep import single_thread_blas
 
         single_thread_blas()
         base = in_process(args.case, res[1]["df"], keys, args.sample)

@@ -24,7 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from shakecli.case import resolve  # noqa: E402
+from shakecli.case.case import resolve  # noqa: E402
 from shakecli.errors import ShakeError  # noqa: E402
 from shakecli.run import run_case  # noqa: E402
 

@@ -3,10 +3,10 @@
 Public API (imported lazily, so ``import shakecli`` stays cheap):
 
 - :func:`load_case` — TOML case file -> validated frozen dataclasses of SI floats
-  (:mod:`shakecli.case`);
+  (:mod:`shakecli.case.case`);
 - :func:`run_case` — every analysis of a case -> :class:`shakecli.results.CaseResults`
   (:mod:`shakecli.run`);
-- :func:`run_sweep` — batch sweeps over any case key (:mod:`shakecli.sweep`);
+- :func:`run_sweep` — batch sweeps over any case key (:mod:`shakecli.sweep.sweep`);
 - :func:`render_report` — CaseResults -> report.html / report.pdf (:mod:`shakecli.report.render`).
 """
 from importlib.metadata import PackageNotFoundError, version as _version
@@ -17,9 +17,9 @@ except PackageNotFoundError:  # pragma: no cover - running from a bare checkout
     __version__ = "0.0.0+unknown"
 
 _API = {
-    "load_case": ("shakecli.case", "load_case"),
+    "load_case": ("shakecli.case.case", "load_case"),
     "run_case": ("shakecli.run", "run_case"),
-    "run_sweep": ("shakecli.sweep", "run_sweep"),
+    "run_sweep": ("shakecli.sweep.sweep", "run_sweep"),
     "render_report": ("shakecli.report.render", "render_report"),
 }
 

@@ -19,7 +19,7 @@ import os
 from pathlib import Path
 
 #: the modules whose functions are compiled (any change to them invalidates the whole cache)
-KERNEL_SOURCES = ("_jit.py", "kernels.py", "notch_kernels.py", "model/valve.py", "model/cylinder.py",
+KERNEL_SOURCES = ("_jit.py", "sim/kernels.py", "notch/kernels.py", "model/valve.py", "model/cylinder.py",
                   "model/plant.py")
 
 

@@ -271,7 +271,7 @@ class CaseResults:
     description: str = ""
     reference_text: str = ""
     derived: dict = field(default_factory=dict)
-    parameters: list = field(default_factory=list)  #: rows of shakecli.case.parameter_rows
+    parameters: list = field(default_factory=list)  #: rows of shakecli.case.case.parameter_rows
     frequency: dict = field(default_factory=dict)  #: direction -> mode -> FrequencyFigures
     step: dict = field(default_factory=dict)  #: direction -> mode -> StepFigures
     sine: dict = field(default_factory=dict)  #: test name -> mode -> SineFigures

@@ -11,10 +11,10 @@ import time
 from pathlib import Path
 
 from shakecli import __version__
-from shakecli.analyses import analyse_case
-from shakecli.case import Case, parameter_rows
-from shakecli.cli_common import dumps
-from shakecli.criteria import evaluate_criteria, reference_table
+from shakecli.analysis.analyses import analyse_case
+from shakecli.case.case import Case, parameter_rows
+from shakecli.cli.common import dumps
+from shakecli.analysis.criteria import evaluate_criteria, reference_table
 from shakecli.results import CaseResults
 
 FORMATS = ("html", "pdf", "json", "csv")
@@ -49,7 +49,7 @@ def run_case(case: Case, progress=None) -> CaseResults:
     timings = dict(a["timings"], total=time.perf_counter() - t0)
     extra = {}
     if a["valve"] is not None:
-        from shakecli.valve_bench import with_limits
+        from shakecli.analysis.valve_bench import with_limits
 
         extra["valve_table"] = with_limits(a["valve"].table, criteria)
     return CaseResults(**{**base.__dict__, "criteria": criteria, "reference": reference, "timings": timings, **extra})

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from shakecli.case import resolve
+from shakecli.case.case import resolve
 from shakecli.cli import app
 
 BAD = Path(__file__).resolve().parent / "data" / "bad_cases"

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shakecli import schema
-from shakecli.case import load_case, parameter_rows, resolve
+from shakecli.case import schema
+from shakecli.case.case import load_case, parameter_rows, resolve
 from shakecli.errors import CaseError
 from shakecli.model.derived import derived_quantities
 
@@ -594,7 +594,7 @@ def test_reference_ranges_and_the_sine_tests_they_name():
 
 
 def test_a_criterion_needs_the_test_it_is_evaluated_on():
-    from shakecli import criteria as cr
+    from shakecli.analysis import criteria as cr
 
     # one definition of which test each criterion reads (schema) and the rules that read it
     assert set(schema.CRITERION_TEST) == set(schema.CRITERIA)
@@ -625,8 +625,8 @@ def test_a_criterion_needs_the_test_it_is_evaluated_on():
 
 
 def test_step_preroll_is_the_analyses_one():
-    from shakecli import analyses
-    from shakecli.case import STEP_PREROLL_S
+    from shakecli.analysis import analyses
+    from shakecli.case.case import STEP_PREROLL_S
 
     assert STEP_PREROLL_S == analyses.PREROLL_S
 
@@ -638,7 +638,7 @@ def test_every_sine_record_holds_its_analysis_window(fs):
     rounding the record to the nearest sample used to leave sin(t), 1 + 1 cycles at 1 or 4 kHz,
     a fraction of a sample short of one cycle."""
     from shakecli import metrics
-    from shakecli.schema import sine_record_samples
+    from shakecli.case.schema import sine_record_samples
 
     for f in (1 / (2 * math.pi), 1.0, 0.3, 7.7, 1 / 3):
         for cycles in (1, 2, 3):
@@ -655,7 +655,7 @@ def test_sin_t_at_1_and_4_khz_is_accepted():
 
 
 def test_the_hydraulic_mode_against_the_sample_rate(paper, paper_derived):
-    from shakecli.case import _hydraulic_frequency_hz
+    from shakecli.case.case import _hydraulic_frequency_hz
 
     f_h, k_h, m = _hydraulic_frequency_hz(paper.values())
     assert k_h == pytest.approx(paper_derived["kh_model_extend"], rel=1e-9)  # mid stroke: the operating point
@@ -689,7 +689,7 @@ def test_stroke_sample_budget_and_frequency_range():
 
 
 def test_the_notch_is_checked_as_the_runs_build_it():
-    from shakecli.notch import max_rejection_db
+    from shakecli.notch.design import max_rejection_db
 
     jmax = max_rejection_db(5000.0, 4.0)
     assert resolve(with_changes(paper_doc(), **{"notch.rejection": f"{jmax - 0.01} dB"})).notch.rejection < jmax

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from shakecli import schema
+from shakecli.case import schema
 from shakecli.cli import app
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from shakecli.analyses import linear_loop, loop_responses, notch_design
-from shakecli.case import resolve
-from shakecli.engine import Engine
+from shakecli.analysis.analyses import linear_loop, loop_responses, notch_design
+from shakecli.case.case import resolve
+from shakecli.sim.engine import Engine
 from shakecli.model.plant import S_Y
 
 from conftest import CASES
@@ -193,7 +193,7 @@ import json, sys, numpy as np
 sys.path.insert(0, sys.argv[1])
 from test_engine import quiet_case, static_load_case
 from shakecli import _jit
-from shakecli.engine import Engine
+from shakecli.sim.engine import Engine
 assert _jit.BACKEND == sys.argv[2], _jit.BACKEND
 case = quiet_case()
 eng = Engine(case)

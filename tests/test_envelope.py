@@ -3,7 +3,7 @@
 References (tests/data/README.md, "Valve bench and envelope"): the paper's Table 2 limits; the
 sine kinematics ``V = ωX``, ``A = ω²X``, ``F = m A`` (hand values below); the steady velocity of
 a symmetric cylinder with the turbulent orifice law, solved in closed form for the check of
-:func:`shakecli.envelope.steady_velocity`.
+:func:`shakecli.analysis.envelope.steady_velocity`.
 """
 from __future__ import annotations
 
@@ -14,9 +14,9 @@ import tomllib
 import numpy as np
 import pytest
 
-from shakecli import envelope as E
-from shakecli.case import resolve
-from shakecli.criteria import evaluate_criteria
+from shakecli.analysis import envelope as E
+from shakecli.case.case import resolve
+from shakecli.analysis.criteria import evaluate_criteria
 from shakecli.model.plant import Plant
 from shakecli.run import run_case
 
@@ -32,7 +32,7 @@ def _doc(name="paper-14mpa.toml", **over):
             d = d.setdefault(s, {})
         d[last] = val
     if "tests.sine" in over:  # a [reference] row of a sine test the case no longer runs is refused (issue 11)
-        from shakecli.schema import REFERENCE
+        from shakecli.case.schema import REFERENCE
 
         names = {t["name"] for t in over["tests.sine"]}
         for sec in ("reference", "reference_notes"):

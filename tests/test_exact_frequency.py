@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 from scipy.signal import freqz
 
-from shakecli import analyses
-from shakecli import exact_frequency as xf
-from shakecli.case import resolve
-from shakecli.criteria import evaluate_criteria
+from shakecli.analysis import analyses
+from shakecli.analysis import exact_frequency as xf
+from shakecli.case.case import resolve
+from shakecli.analysis.criteria import evaluate_criteria
 from shakecli.model.plant import OUTPUT_NAMES, Plant
-from shakecli.notch import design_from_rejection
+from shakecli.notch.design import design_from_rejection
 
 from conftest import CASES
 

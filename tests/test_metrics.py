@@ -562,7 +562,7 @@ def test_sine_record_always_holds_its_cycles(fs):
     """sin(t), 1 settling + 1 analysed cycle: the record length of schema.sine_record_samples
     (rounded up, plus one sample) leaves one whole cycle after the settling at any sample rate
     (rounding to the nearest sample left 6283 samples of a 6283.19-sample cycle at 1 kHz)."""
-    from shakecli.schema import sine_record_samples
+    from shakecli.case.schema import sine_record_samples
 
     f = 1 / (2 * np.pi)
     n = sine_record_samples(1, 1, f, fs)

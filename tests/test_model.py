@@ -16,7 +16,7 @@ import control
 import numpy as np
 import pytest
 
-from shakecli.case import load_case, resolve
+from shakecli.case.case import load_case, resolve
 from shakecli.model import cylinder as cyl
 from shakecli.model import valve as vlv
 from shakecli.model.derived import derived_quantities
@@ -690,7 +690,7 @@ def test_catalog_valve_takes_its_own_hysteresis_keys_not_the_torque_motor_ones()
 def _symmetric(sense: str):
     import tomllib
 
-    from shakecli.case import resolve
+    from shakecli.case.case import resolve
 
     doc = tomllib.loads((ROOT / "cases" / "catalog-symmetric.toml").read_text())
     doc["operating"]["load_sense"] = sense

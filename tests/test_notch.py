@@ -14,9 +14,9 @@ import scipy.signal as ss
 from scipy.optimize import brentq
 
 from shakecli import _jit
-from shakecli import notch_kernels as K
+from shakecli.notch import kernels as K
 from shakecli.errors import OptionError
-from shakecli.notch import (
+from shakecli.notch.design import (
     ALGORITHMS,
     InfeasibleNotchError,
     NotchDesign,
@@ -414,7 +414,9 @@ def test_notch_step_allocates_nothing_and_needs_no_refcounting():
     params, state = tracker_arrays(TrackerConfig(fs=FS, f_init=50.0))
     assert fresh(params, state.copy(), 0.1, 0.1) == notch_step(params, state.copy(), 0.1, 0.1)
     llvm = fresh.inspect_llvm(fresh.signatures[0])
-    start = [m.start() for m in re.finditer(r'^define [^@]*@"?_ZN8shakecli13notch_kernels10notch_step', llvm, re.M)]
+    # numba's mangled name of the kernel: _ZN + <len><part> for each part of its module path
+    mangled = "".join(f"{len(p)}{p}" for p in notch_step.__module__.split("."))
+    start = [m.start() for m in re.finditer(rf'^define [^@]*@"?_ZN{mangled}10notch_step', llvm, re.M)]
     assert start
     body = llvm[start[0]:]
     body = body[: body.index("\n}\n")]

@@ -29,7 +29,7 @@ from typer.testing import CliRunner
 
 from shakecli import outdir
 from shakecli.cli import app
-from shakecli.cli_common import DEBUG, term
+from shakecli.cli.common import DEBUG, term
 
 from test_run_cli import ROOT, leftovers, small_case_text
 
@@ -455,20 +455,20 @@ def test_internal_error_is_exit_4_one_line_traceback_only_with_debug(tmp_path, m
 
 @pytest.mark.parametrize("argv", [["validate", "CASE"], ["show", "CASE"], ["keys"]])
 def test_internal_error_mapping_is_shared_by_the_case_commands(tmp_path, monkeypatch, argv):
-    import shakecli.schema
+    import shakecli.case.schema
 
     def boom(*a, **k):
         raise KeyError("bug")
 
-    monkeypatch.setattr("shakecli.cli_case.load_case_file", boom)
-    monkeypatch.setattr(shakecli.schema, "KEYS", None)  # `keys` iterates it: a TypeError
+    monkeypatch.setattr("shakecli.cli.case.load_case_file", boom)
+    monkeypatch.setattr(shakecli.case.schema, "KEYS", None)  # `keys` iterates it: a TypeError
     case = _case(tmp_path)
     r = invoke(*[case if a == "CASE" else a for a in argv])
     assert_one_line_error(r, 4, "internal error")
 
 
 def test_oserror_at_the_edge_is_exit_2_naming_the_path():
-    from shakecli.cli_common import exit_code_of
+    from shakecli.cli.common import exit_code_of
 
     code, lines = exit_code_of(PermissionError(errno.EACCES, "Permission denied", "/x/y.csv"))
     assert code == 2 and lines == ["/x/y.csv: Permission denied (EACCES)"]
@@ -595,7 +595,7 @@ def test_free_text_in_the_report_is_bounded(tmp_path):
 
 
 def _tiny_results(tmp_path):
-    from shakecli.case import load_case
+    from shakecli.case.case import load_case
     from shakecli.run import run_case
 
     return run_case(load_case(_case(tmp_path)))

@@ -13,9 +13,9 @@ import math
 
 import pytest
 
-from shakecli import analyses
-from shakecli.case import load_case
-from shakecli.cli_common import dumps
+from shakecli.analysis import analyses
+from shakecli.case.case import load_case
+from shakecli.cli.common import dumps
 from shakecli.model.plant import Plant
 from shakecli.run import run_case
 

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from shakecli.case import load_case
+from shakecli.case.case import load_case
 from shakecli.cli import app
 from shakecli.report import plots as P
 from shakecli.report import render
@@ -238,15 +238,15 @@ def test_html_is_byte_identical_across_runs(case_file, report, tmp_path):
 
 
 def test_report_reads_results_and_never_simulates(res, tmp_path, monkeypatch):
-    import shakecli.analyses
-    import shakecli.engine
+    import shakecli.analysis.analyses
+    import shakecli.sim.engine
 
     def boom(*a, **k):
         raise AssertionError("the report ran a simulation")
 
-    monkeypatch.setattr(shakecli.engine.Engine, "simulate", boom)
+    monkeypatch.setattr(shakecli.sim.engine.Engine, "simulate", boom)
     for name in ("analyse_case", "frequency_analysis", "step_analysis", "sine_analysis", "linear_loop"):
-        monkeypatch.setattr(shakecli.analyses, name, boom)
+        monkeypatch.setattr(shakecli.analysis.analyses, name, boom)
     t = render.render_report(res, tmp_path, html=True, pdf=False)
     assert (tmp_path / "report.html").is_file() and not (tmp_path / "report.pdf").exists()
     assert set(t) == {"report_plots", "report_html"}

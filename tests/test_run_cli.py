@@ -271,7 +271,7 @@ def test_pdf_failure_leaves_no_half_report(tmp_path, monkeypatch):
 def test_progress_display_only_on_a_terminal(tmp_path, monkeypatch):
     """Under CliRunner stderr is not a terminal: the verdict line but no per-analysis progress;
     with a terminal, one line per analysis with its time."""
-    import shakecli.cli_run as cli_run
+    import shakecli.cli.run as cli_run
 
     case = write_case(tmp_path, "prog")
     r = run(case, "--out", tmp_path / "o1", "--format", "json")
@@ -442,8 +442,8 @@ def test_step_peak_time_from_run_equals_analyze_on_the_same_trace(tmp_path):
     final value."""
     import numpy as np
 
-    from shakecli.analyses import PREROLL_S
-    from shakecli.case import load_case
+    from shakecli.analysis.analyses import PREROLL_S
+    from shakecli.case.case import load_case
     from shakecli.run import run_case
 
     path = write_case(tmp_path, "peak")

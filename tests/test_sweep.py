@@ -1,4 +1,4 @@
-"""`shakecli sweep` and :mod:`shakecli.sweep`: parsing, grids, execution on a process pool and on
+"""`shakecli sweep` and :mod:`shakecli.sweep.sweep`: parsing, grids, execution on a process pool and on
 Dask (in-process cluster and a real scheduler with two worker processes), the journal and
 --resume after SIGKILL, failed / unstable / skipped points, the report, and the physics trend of
 the valve flow gain and the hydraulic mode over the operating point (MODEL.md §2.4, §3).
@@ -29,13 +29,13 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from shakecli.case import load_case, resolve
+from shakecli.case.case import load_case, resolve
 from shakecli.cli import app
 from shakecli.errors import OptionError
 from shakecli.results import flatten
-from shakecli.sweep import (Journal, exit_code, grid_points, linear_quantities, parse_vary, plan_sweep, run_point,
+from shakecli.sweep.sweep import (Journal, exit_code, grid_points, linear_quantities, parse_vary, plan_sweep, run_point,
                             run_sweep)
-from shakecli.sweep_report import render_sweep_report
+from shakecli.report.sweep import render_sweep_report
 
 ROOT = Path(__file__).resolve().parent.parent
 runner = CliRunner()
@@ -316,7 +316,7 @@ def test_a_worker_that_dies_fails_only_its_point(monkeypatch):
     import concurrent.futures as cf
     import multiprocessing as mp
 
-    import shakecli.sweep as sw
+    import shakecli.sweep.sweep as sw
 
     # fork, so that the workers see the patched run_point
     monkeypatch.setattr(sw, "run_point", _crash_on_two)

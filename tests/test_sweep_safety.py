@@ -35,11 +35,11 @@ import pytest
 from test_sweep import _point_lines, _read, small_case_text
 from typer.testing import CliRunner
 
-import shakecli.sweep as sw
+import shakecli.sweep.sweep as sw
 from shakecli.cli import app
 from shakecli.errors import OptionError
-from shakecli.sweep import MARKER, parse_vary, plan_sweep, run_sweep, verdict_counts
-from shakecli.sweep_report import render_sweep_report
+from shakecli.sweep.sweep import MARKER, parse_vary, plan_sweep, run_sweep, verdict_counts
+from shakecli.report.sweep import render_sweep_report
 
 runner = CliRunner()
 LOAD3 = ["load=0:0.8*supply:3"]  #: 3 points at 21 MPa: THD about 17 %, 29 %, 44 %
@@ -300,7 +300,7 @@ def test_sigkill_of_a_forkserver_pool_leaves_no_worker(wd, tmp_path):
     script = tmp_path / "threaded.py"
     script.write_text(textwrap.dedent(f"""
         import sys, threading, time
-        from shakecli.sweep import run_sweep
+        from shakecli.sweep.sweep import run_sweep
         if __name__ == "__main__":
             threading.Thread(target=time.sleep, args=(600,), daemon=True).start()  # forces forkserver
             run_sweep({str(wd / 'small.toml')!r}, {GRID6!r}, jobs=2, out=sys.argv[1], report=False)

@@ -10,7 +10,7 @@ import math
 import pytest
 
 from shakecli.errors import ShakeInputError, UnitError
-from shakecli.units import DIMENSIONS, si_unit, to_si
+from shakecli.case.units import DIMENSIONS, si_unit, to_si
 
 G0 = 9.80665  # standard gravity [m/s²], exact by definition
 

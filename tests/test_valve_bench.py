@@ -25,10 +25,10 @@ import pytest
 from scipy.integrate import solve_ivp
 from typer.testing import CliRunner
 
-from shakecli import valve_bench as vb
-from shakecli.case import resolve
+from shakecli.analysis import valve_bench as vb
+from shakecli.case.case import resolve
 from shakecli.cli import app
-from shakecli.engine import Engine
+from shakecli.sim.engine import Engine
 from shakecli.errors import CaseError
 from shakecli.model import plant as pl
 from shakecli.model import valve as vlv

@@ -191,7 +191,7 @@ def plant_outputs(p, x, i, a_env, dx, out):
 
 # ---------------------------------------------------------------------------------------------
 def plant_params(case, supply_pressure=None, load_pressure=None, spring_tube_stiffness=None) -> np.ndarray:
-    """Pack a :class:`shakecli.case.Case` into the plant's parameter vector (SI floats).
+    """Pack a :class:`shakecli.case.case.Case` into the plant's parameter vector (SI floats).
 
     The flow forces ``B_f0`` (P 6) and ``K_f0`` (P 7) are evaluated at the case's operating
     valve drop ``p_s − p_L``, as in the paper; overrides serve sweeps and the Figure 6 family.

@@ -8,7 +8,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from shakecli.cli_common import err_console, guarded, load_case_file, print_json, term
+from shakecli.cli.common import err_console, guarded, load_case_file, print_json, term
 
 
 def register(app: typer.Typer) -> None:
@@ -34,7 +34,7 @@ def register(app: typer.Typer) -> None:
              as_json: bool = typer.Option(False, "--json", help="Print JSON on stdout.")):
         """Print the resolved SI parameters (given / inferred / typical / calibrated / default /
         derived) and the derived quantities."""
-        from shakecli.case import parameter_rows
+        from shakecli.case.case import parameter_rows
         from shakecli.model.derived import derived_quantities
 
         c = load_case_file(case)
@@ -63,13 +63,13 @@ def register(app: typer.Typer) -> None:
     @guarded
     def keys(markdown: bool = typer.Option(False, "--markdown", help="Print the Markdown reference (docs/case-file.md).")):
         """List every case-file key with its meaning, dimension, default and docs/model.md symbol."""
-        from shakecli.docs import case_file_reference
+        from shakecli.case.reference import case_file_reference
 
         if markdown:
             typer.echo(case_file_reference(), nl=False)
             return
-        from shakecli.schema import KEYS, REQUIRED
-        from shakecli.units import DIMENSIONS, si_unit
+        from shakecli.case.schema import KEYS, REQUIRED
+        from shakecli.case.units import DIMENSIONS, si_unit
 
         t = Table(title="case-file keys")
         for col in ("key", "unit", "default", "symbol", "meaning"):

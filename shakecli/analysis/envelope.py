@@ -49,7 +49,7 @@ from shakecli.results import EnvelopeCurve, EnvelopePoint, EnvelopeViolation
 
 @dataclass(frozen=True)
 class TableLimits:
-    """The limits of :mod:`shakecli.envelope` for one case (SI)."""
+    """The limits of :mod:`shakecli.analysis.envelope` for one case (SI)."""
 
     frequency_max: float  #: [Hz]
     amplitude_max: float  #: min(table.amplitude_max, stroke/2) [m]

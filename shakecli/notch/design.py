@@ -8,7 +8,7 @@ docs/model.md (paper section 4, Figures 7 and 8). The notch is
            \\frac{1 - 2\\beta z^{-1} + z^{-2}}{1 - \\beta(1+\\alpha) z^{-1} + \\alpha z^{-2}},
     \\qquad \\beta = \\cos\\omega_0,\\quad \\omega_0 = 2\\pi f_0/f_s,
 
-realised as Regalia's lattice of two planar rotations (``shakecli.notch_kernels``).
+realised as Regalia's lattice of two planar rotations (``shakecli.notch.kernels``).
 
 * :class:`NotchDesign`, :func:`design_from_bandwidth`, :func:`design_from_rejection`: the fixed
   notch, its response, widths, phase lag and group delay.
@@ -66,9 +66,9 @@ from typing import Optional, Tuple
 
 import numpy as np
 
-from shakecli import notch_kernels as _k
+from shakecli.notch import kernels as _k
 from shakecli.errors import OptionError
-from shakecli.notch_kernels import notch_frequency_hz, notch_step  # noqa: F401  (public API)
+from shakecli.notch.kernels import notch_frequency_hz, notch_step  # noqa: F401  (public API)
 
 __all__ = [
     "ALGORITHMS",
@@ -732,7 +732,7 @@ def tracker_arrays(cfg: TrackerConfig) -> Tuple[np.ndarray, np.ndarray]:
     Returns
     -------
     params : ndarray of float64, 1-D
-        Read-only parameters (layout in :mod:`shakecli.notch_kernels`).
+        Read-only parameters (layout in :mod:`shakecli.notch.kernels`).
     state : ndarray of float64, 1-D
         Initial state (zero filter states, centres at their initial values).
     """

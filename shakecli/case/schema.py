@@ -2,7 +2,7 @@
 `shakecli show` and `docs/case-file.md` alike.
 
 Each key is a :class:`Key`: dotted path, dimension (a name from
-:data:`shakecli.units.DIMENSIONS`, or ``"str"``, ``"int"``, ``"bool"``, ``"enum"``), default
+:data:`shakecli.case.units.DIMENSIONS`, or ``"str"``, ``"int"``, ``"bool"``, ``"enum"``), default
 (``REQUIRED`` if the key must be given; ``None`` if it is optional with no default, e.g. derived
 when absent), the docs/model.md symbol, a one-line meaning, a plausible range (values outside are an
 error: this is what catches "21 mPa" typed for "21 MPa") and a physical constraint.
@@ -66,7 +66,7 @@ class Key:
 
 K = Key
 
-#: Items of the virtual servo-valve bench (docs/metrics.md; :mod:`shakecli.valve_bench`)
+#: Items of the virtual servo-valve bench (docs/metrics.md; :mod:`shakecli.analysis.valve_bench`)
 VALVE_ITEMS = ("flow", "leakage", "pressure_gain", "threshold", "frequency", "step", "zero_drift")
 
 #: Keys of the top-level and the single tables.
@@ -353,7 +353,7 @@ CRITERIA: dict[str, tuple[str, str]] = {
 #: The test each criterion is evaluated on: "sine" (every [[tests.sine]] test), "step" and
 #: "frequency" (always run: [tests.step] and [tests.frequency] have defaults), or the valve-bench
 #: item (run only with a [tests.valve] table that lists it). A criterion whose test the case does
-#: not run is bad input, not a pass over nothing. shakecli.criteria evaluates them.
+#: not run is bad input, not a pass over nothing. shakecli.analysis.criteria evaluates them.
 CRITERION_TEST: dict[str, str] = {
     "thd_max": "sine", "distortion_max": "sine", "distortion_accel_max": "sine",
     "attenuation_min": "frequency", "loop_notch_depth_min": "frequency", "bandwidth_min": "frequency",

@@ -1,9 +1,9 @@
 """Generated documentation: the case-file reference (``docs/case-file.md``, ``shakecli keys``)
-is built from :mod:`shakecli.schema`, the same definitions the validator uses."""
+is built from :mod:`shakecli.case.schema`, the same definitions the validator uses."""
 from __future__ import annotations
 
-from shakecli.schema import CRITERIA, ENV_KEYS, KEYS, REFERENCE, REQUIRED, SINE_KEYS
-from shakecli.units import DIMENSIONS, si_unit
+from shakecli.case.schema import CRITERIA, ENV_KEYS, KEYS, REFERENCE, REQUIRED, SINE_KEYS
+from shakecli.case.units import DIMENSIONS, si_unit
 
 
 def _unit(dim: str) -> str:

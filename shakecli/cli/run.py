@@ -28,7 +28,7 @@ from typing import List, Optional
 import typer
 from rich.markup import escape
 
-from shakecli.cli_common import err_console, guarded, load_case_file, term
+from shakecli.cli.common import err_console, guarded, load_case_file, term
 from shakecli.errors import CaseError, OptionError
 
 
@@ -74,7 +74,7 @@ def _check_index(out: Path, force: bool) -> None:
 class _Display:
     """The stderr progress display: a rich spinner and bar per case plus one line per finished
     analysis with its wall time. The analyses are counted as run_case reports them (their number
-    and order belong to shakecli.analyses)."""
+    and order belong to shakecli.analysis.analyses)."""
 
     def __init__(self, enabled: bool):
         self.enabled = enabled
@@ -219,7 +219,7 @@ def register(app: typer.Typer) -> None:
             if not quiet:
                 err_console.print(f"shakecli: index of {len(results)} cases -> {term(index)}", markup=False)
         if junit is not None:
-            from shakecli.junit import write_junit
+            from shakecli.report.junit import write_junit
 
             write_junit([(p, r) for p, r, _ in results], junit)
         timings_file = os.environ.get("SHAKECLI_TIMINGS")

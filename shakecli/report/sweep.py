@@ -1,6 +1,6 @@
 """The sweep report ``OUT/sweep.html``: one self-contained page from a sweep table.
 
-It reads the table (:func:`shakecli.sweep.run_sweep`'s DataFrame) and never runs a simulation.
+It reads the table (:func:`shakecli.sweep.sweep.run_sweep`'s DataFrame) and never runs a simulation.
 Plots use matplotlib's object API (no pyplot state) and are inlined as SVG data URIs
 (deterministic: fixed ``svg.hashsalt``, no date); the page is rendered by jinja2 with autoescape
 on, and nothing in it is marked safe: every value, error text and key name is escaped.
@@ -118,8 +118,8 @@ _EXIT_TEXT = {0: "every point ran and passed its criteria", 1: "a criterion fail
 # units and labels
 # ----------------------------------------------------------------------------------------------
 def _key_unit(path: str) -> str:
-    from shakecli.schema import ENV_KEYS, SINE_KEYS, key_index
-    from shakecli.units import DIMENSIONS, si_unit
+    from shakecli.case.schema import ENV_KEYS, SINE_KEYS, key_index
+    from shakecli.case.units import DIMENSIONS, si_unit
 
     k = key_index().get(path)
     if k is None and "]." in path:
@@ -374,7 +374,7 @@ def render_sweep_report(df: pd.DataFrame, out_dir, *, keys, info: dict | None = 
     ----------
     df : the sweep table (one row per point, sorted by ``point``)
     keys : the swept keys in order (the first two are the heat-map axes)
-    info : :class:`shakecli.sweep.SweepInfo` as a dict (counts, backend, times, exit code)
+    info : :class:`shakecli.sweep.sweep.SweepInfo` as a dict (counts, backend, times, exit code)
     case_name : the base case's name; varies : the ``KEY=SPEC`` texts; zip : paired sweep
     """
     import jinja2
@@ -460,14 +460,14 @@ def render_sweep_report(df: pd.DataFrame, out_dir, *, keys, info: dict | None = 
              "criteria": "" if pd.isna(r["criteria_failed"]) else str(r["criteria_failed"]),
              "metrics": [_fmt(r[c]) for c in metric_cols]}
             for _, r in df.head(MAX_TABLE_ROWS).iterrows()]
-    from shakecli.sweep import criteria_counts, verdict_counts
+    from shakecli.sweep.sweep import criteria_counts, verdict_counts
 
     counts = list(verdict_counts(df).items())
     criteria = list(criteria_counts(df).items())
     if "exit_code" in info:
         code = int(info["exit_code"])
     else:
-        from shakecli.sweep import exit_code
+        from shakecli.sweep.sweep import exit_code
 
         code = exit_code(df)
     summary = (f"{len(df)} points: " + ", ".join(f"{n} {v}" for v, n in counts)

@@ -21,7 +21,7 @@ import typer
 from rich.table import Table
 
 from shakecli import metrics
-from shakecli.cli_common import err_console, guarded, print_json
+from shakecli.cli.common import err_console, guarded, print_json
 from shakecli.errors import DataError, OptionError, UnitError
 
 KINDS = ("sine", "step")
@@ -38,7 +38,7 @@ def _number(option: str, text: Optional[str], dimension: Optional[str] = None) -
     except ValueError:
         if dimension is None:
             raise OptionError(f"{option}: not a number: {text!r}") from None
-        from shakecli.units import to_si
+        from shakecli.case.units import to_si
 
         try:
             value = to_si(text, dimension)

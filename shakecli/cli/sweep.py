@@ -1,5 +1,5 @@
 """`shakecli sweep`: batch sweeps of a case over any of its keys (the typer edge of
-:mod:`shakecli.sweep`)."""
+:mod:`shakecli.sweep.sweep`)."""
 from __future__ import annotations
 
 import sys
@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from shakecli.cli_common import err_console, guarded, term
+from shakecli.cli.common import err_console, guarded, term
 
 _VARY_HELP = ("KEY=START:STOP:N[:log] or KEY=a,b,c; repeatable. KEY: a dotted case key "
               "(operating.supply_pressure), tests.sine[NAME].KEY, or an alias (supply, load, return, mass, kp, ki, "
@@ -81,7 +81,7 @@ def register(app: typer.Typer) -> None:
         a file --force. A plan of more than 10,000 points needs --yes. Exit 0 every point ran and
         passed, 1 a criterion failed, 2 bad input (nothing run or written), 3 a point failed or
         diverged."""
-        from shakecli.sweep import run_sweep
+        from shakecli.sweep.sweep import run_sweep
 
         out_dir = out if out is not None else Path("shakecli-reports") / f"{case.stem}-sweep"
         show_bar = not quiet and sys.stderr.isatty()

@@ -3,7 +3,7 @@
 Everything here works on plain float64 arrays so that the closed-loop simulation engine can
 call :func:`notch_step` from inside its own ``@njit`` loop. The layouts of the parameter and
 state arrays are fixed by the integer constants below and are built by
-:func:`shakecli.notch.tracker_arrays`; nothing else should write into them.
+:func:`shakecli.notch.design.tracker_arrays`; nothing else should write into them.
 
 Conventions (docs/model.md)
 --------------------------------
@@ -263,9 +263,9 @@ def notch_step(params, state, u, v):
     Parameters
     ----------
     params : ndarray
-        Parameter array from :func:`shakecli.notch.tracker_arrays` (read only).
+        Parameter array from :func:`shakecli.notch.design.tracker_arrays` (read only).
     state : ndarray
-        State array from :func:`shakecli.notch.tracker_arrays` (updated in place).
+        State array from :func:`shakecli.notch.design.tracker_arrays` (updated in place).
     u : float
         Notch input sample (the signal to be filtered).
     v : float
@@ -302,7 +302,7 @@ def notch_step(params, state, u, v):
     * Least squares (Cho & Lee): on the resonator ``s = f0/(c1 c2)``,
       ``C <- lam_LS C + s(n-1)(s(n) + s(n-2))``, ``D <- lam_LS D + 2 s(n-1)^2``,
       ``beta = C/D = -k0`` with ``lam_LS = 1 - mu``; ``w = acos(beta)``.
-    * Joint process: see :mod:`shakecli.notch` (``ALGORITHMS``).
+    * Joint process: see :mod:`shakecli.notch.design` (``ALGORITHMS``).
 
     No allocation, no Python objects: callable from another ``@njit`` function.
     """

@@ -1,6 +1,6 @@
 """The compiled closed-loop simulation loop (numba; pure Python under ``SHAKECLI_NO_JIT=1``).
 
-Integration scheme (documented in :mod:`shakecli.engine`): the servo valve (2.1)–(2.3) is
+Integration scheme (documented in :mod:`shakecli.sim.engine`): the servo valve (2.1)–(2.3) is
 *linear* in its own states for given coil current and body acceleration (the flow forces are
 evaluated at the operating valve drop), and it is the stiff part of the plant (poles near
 1e5 rad/s). So each sub-step of length ``h`` advances
@@ -36,7 +36,7 @@ from shakecli._jit import njit
 from shakecli.model.plant import (N_STATES, P_A, P_F_CV, P_F_SV, P_HYST_REV, P_HYST_THR, P_HYST_W, P_KAPPA, P_MODEL,
                                   P_V_EPSV, P_V_SV, S_P1, S_P2, S_THETA, S_V, S_VV, S_XV, S_Y, hydraulic_rhs)
 from shakecli.model.valve import spool_friction, spool_friction_slope, threshold_hysteretic_current
-from shakecli.notch import notch_frequency_hz, notch_step
+from shakecli.notch.design import notch_frequency_hz, notch_step
 
 STATUS_OK = 0
 STATUS_NONFINITE = 1
@@ -195,7 +195,7 @@ def run_loop(p, c, vidx, Phi_h, Gam_h, Phi_2, Gam_2, Phi_f, Gam_f, Phi_f2, Gam_f
     ref : reference table displacement per sample [m] (open loop: coil current command [A])
     a_env : environmental body acceleration per sample [m/s²]
     noise_y, noise_a : sensor noise per sample [m], [m/s²]
-    notch_p, notch_s : notch parameter and state vectors (:mod:`shakecli.notch`)
+    notch_p, notch_s : notch parameter and state vectors (:mod:`shakecli.notch.design`)
     rec : output array (n × N_REC); ubuf : delay line (length ≥ delay + 1)
     u_bias : null-bias trim added after the notch [A] (holds the static load at the start)
 

@@ -1,5 +1,5 @@
 """`shakecli valve`: the virtual servo-valve characteristic tests (the paper's Table 1; ISO 10770-1
-items), :mod:`shakecli.valve_bench` at the edge. Exit 0 every valve criterion passes (or none is
+items), :mod:`shakecli.analysis.valve_bench` at the edge. Exit 0 every valve criterion passes (or none is
 set), 1 one failed, 2 bad input (the key named; e.g. a ``paper-reduced`` valve, which has no flow
 characteristic; an --out that cannot be written or holds something shakecli did not write), 3 a
 valve simulation diverged, 4 internal error."""
@@ -11,7 +11,7 @@ from typing import Optional
 import typer
 from rich.markup import escape
 
-from shakecli.cli_common import dumps, err_console, guarded, load_case_file, print_json, term
+from shakecli.cli.common import dumps, err_console, guarded, load_case_file, print_json, term
 
 #: which y-quantity each item's figure shows on a log-frequency axis
 _LOG_X = {"frequency"}
@@ -22,7 +22,7 @@ def bench_document(case, res, criteria) -> dict:
     the Table 1 rows (with the criteria limits), criteria, warnings."""
     from shakecli import __version__
     from shakecli.results import VALVE_KEYS, _num
-    from shakecli.valve_bench import with_limits
+    from shakecli.analysis.valve_bench import with_limits
 
     extra = {}
     for k, v in res.extra.items():
@@ -88,7 +88,7 @@ def write_bench_outputs(case, res, criteria, out_dir: Path, stem: str, force: bo
 
     from shakecli.outdir import staged
     from shakecli.results import VALVE_KEYS, _num
-    from shakecli.valve_bench import with_limits
+    from shakecli.analysis.valve_bench import with_limits
 
     with staged(out_dir, stem, "valve", force, what="valve-partial") as tmp:
         (tmp / "valve.json").write_text(dumps(bench_document(case, res, criteria)) + "\n")
@@ -123,8 +123,8 @@ def register(app: typer.Typer) -> None:
         written or holds something shakecli did not write; checked before anything is simulated),
         3 a simulation failed, 4 internal error."""
         from shakecli import outdir
-        from shakecli.criteria import valve_criteria
-        from shakecli.valve_bench import check_bench_case, run_bench, with_limits
+        from shakecli.analysis.criteria import valve_criteria
+        from shakecli.analysis.valve_bench import check_bench_case, run_bench, with_limits
 
         c = load_case_file(case)
         check_bench_case(c)

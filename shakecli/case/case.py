@@ -1,7 +1,7 @@
 """TOML case file -> validated, frozen dataclasses of SI floats.
 
-The schema lives in :mod:`shakecli.schema`; this module reads a file, converts every value
-once through the pint registry (:func:`shakecli.units.to_si`), checks it, fills defaults and
+The schema lives in :mod:`shakecli.case.schema`; this module reads a file, converts every value
+once through the pint registry (:func:`shakecli.case.units.to_si`), checks it, fills defaults and
 derived values, and returns a :class:`Case`. Every problem is collected, so one run of
 ``shakecli validate`` lists them all, each as ``file: dotted.key: reason``.
 
@@ -21,10 +21,10 @@ from dataclasses import dataclass, field, make_dataclass
 from pathlib import Path
 from types import MappingProxyType
 
-from shakecli import schema
+from shakecli.case import schema
 from shakecli.errors import CaseError, UnitError
-from shakecli.schema import CRITERIA, ENV_KEYS, KEYS, REFERENCE, REQUIRED, SINE_KEYS, Key
-from shakecli.units import si_unit, to_si
+from shakecli.case.schema import CRITERIA, ENV_KEYS, KEYS, REFERENCE, REQUIRED, SINE_KEYS, Key
+from shakecli.case.units import si_unit, to_si
 
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 
@@ -369,7 +369,7 @@ def parse_toml(text: str, fname: str) -> dict:
 def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path | None = None) -> Case:
     """Validate a parsed TOML document and build the :class:`Case` (see :func:`load_case`)."""
     problems: list[tuple[str, str, str]] = []
-    # [sweep] (zip, [sweep.vary]) is read and checked by shakecli.sweep, not by the case loader
+    # [sweep] (zip, [sweep.vary]) is read and checked by shakecli.sweep.sweep, not by the case loader
     extra = {"tests.sine", "vibration.environment", "criteria", "reference", "reference_notes", "provenance", "sweep"}
     tree = {**_ROOT_TREE}
     tree.setdefault("tests", {})
@@ -455,7 +455,7 @@ def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path
     return case
 
 
-#: CLI option names of shakecli.notch's messages -> the case keys they come from
+#: CLI option names of shakecli.notch.design's messages -> the case keys they come from
 _NOTCH_OPTION_KEYS = {
     "--fs": "controller.sample_rate", "--f-min": "notch.frequency_min", "--f-max": "notch.frequency_max",
     "--uncertainty": "notch.uncertainty", "--rejection": "notch.rejection", "--algorithm": "notch.algorithm",
@@ -467,12 +467,12 @@ _NOTCH_OPTION_KEYS = {
 def _check_notch(case: Case, fname: str) -> list[tuple[str, str, str]]:
     """The notch the runs build, built here (at 100 Hz a 20 dB / 4 Hz notch is
     infeasible, and run said so after simulating, naming --rejection): the adaptive and the
-    fixed tracker exactly as the engine configures them (:func:`shakecli.engine.notch_config`),
+    fixed tracker exactly as the engine configures them (:func:`shakecli.sim.engine.notch_config`),
     and the fixed design at both ends of the clamp range, where the frequency analyses may put
-    the adapted notch. The messages of :mod:`shakecli.notch` name CLI options; here they name
+    the adapted notch. The messages of :mod:`shakecli.notch.design` name CLI options; here they name
     the case keys. Returns the problems (each key once)."""
-    from shakecli.engine import notch_config
-    from shakecli.notch import InfeasibleNotchError, NotchOptionError, design_from_rejection
+    from shakecli.sim.engine import notch_config
+    from shakecli.notch.design import InfeasibleNotchError, NotchOptionError, design_from_rejection
 
     n, fs = case.notch, case.controller.sample_rate
     out: dict[str, str] = {}
@@ -702,7 +702,7 @@ VALVE_MODEL_ITEMS = {
 
 
 def _derive_valve_tests(v, source, present, criteria, fname, problems):
-    """``[tests.valve]`` (the virtual servo-valve bench, :mod:`shakecli.valve_bench`).
+    """``[tests.valve]`` (the virtual servo-valve bench, :mod:`shakecli.analysis.valve_bench`).
 
     What "a valve test on a case without a valve" means in this schema: every case has a valve,
     but ``paper-reduced`` is the paper's vibration-sensitivity model of the spool (P 9, P 11),
@@ -858,7 +858,7 @@ def _cross_check(v, sines, envs, fname, problems, base_dir, valve_present=True):
                 problems.append((fname, f"{p}.file", f"not a regular file: {e['file']} (a CSV file is needed)"))
 
 
-#: time at rest before each step run [s]; equal to shakecli.analyses.PREROLL_S (tests/test_case.py)
+#: time at rest before each step run [s]; equal to shakecli.analysis.analyses.PREROLL_S (tests/test_case.py)
 STEP_PREROLL_S = 0.05
 
 
@@ -892,12 +892,12 @@ def _check_plant_against_sample_rate(v, fname, problems):
 
 
 def _sine_samples(s, fs) -> int:
-    """Samples of one run of a sine test (shakecli.analyses.sine_analysis)."""
+    """Samples of one run of a sine test (shakecli.analysis.analyses.sine_analysis)."""
     return schema.sine_record_samples(s["settle_cycles"], s["cycles"], s["frequency"], fs)
 
 
 def _step_samples(v) -> int:
-    """Samples of one step run (shakecli.analyses.step_analysis)."""
+    """Samples of one step run (shakecli.analysis.analyses.step_analysis)."""
     return int(round((STEP_PREROLL_S + v["tests.step.duration"]) * v["controller.sample_rate"]))
 
 
@@ -923,7 +923,7 @@ def _check_sample_budget(v, sines, fname, problems):
 
 
 def _check_step(v, fname, problems):
-    """The step runs (shakecli.analyses.step_analysis): ``STEP_PREROLL_S + duration`` at the
+    """The step runs (shakecli.analysis.analyses.step_analysis): ``STEP_PREROLL_S + duration`` at the
     controller rate, from mid stroke to ``amplitude`` either way."""
     fs, st_a, st_d = v["controller.sample_rate"], v["tests.step.amplitude"], v["tests.step.duration"]
     half = v["cylinder.stroke"] / 2.0
@@ -956,5 +956,5 @@ def parameter_rows(case: Case) -> list[dict]:
 
 
 def schema_dims():
-    from shakecli.units import DIMENSIONS
+    from shakecli.case.units import DIMENSIONS
     return DIMENSIONS

@@ -8,7 +8,7 @@ vector is :func:`shakecli.model.plant.plant_params` at ``(p_s,b, p_L = 0)``, so 
 history held over the samples of the bench rate ``f_b`` (``tests.valve.sample_rate``; the slow
 triangle and threshold tests at ``min(f_b, 10 kHz)``, :func:`slow_bench`), through the
 torque-motor hysteresis, and advances the valve with the engine's own valve step
-(:func:`shakecli.kernels.valve_open_loop`: exact matrix exponential of the linear valve block,
+(:func:`shakecli.sim.kernels.valve_open_loop`: exact matrix exponential of the linear valve block,
 the spool's dry friction solved implicitly at the end of each step). Why not ``solve_ivp``: a
 50 s triangle is 5e5 samples; Radau on the stiff regularised friction needs seconds per few
 hundred samples, the kernel 0.7 µs per sample. Against Radau on ``plant_rhs`` the kernel's spool
@@ -57,14 +57,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import brentq
 
-from shakecli import kernels as K
-from shakecli.engine import check_friction_step, valve_propagator
+from shakecli.sim import kernels as K
+from shakecli.sim.engine import check_friction_step, valve_propagator
 from shakecli.errors import CaseError, SimulationError
 from shakecli.model import cylinder as cyl
 from shakecli.model import plant as pl
 from shakecli.model.plant import Plant, plant_params
 from shakecli.results import ValveCurve, ValveTableRow
-from shakecli.schema import VALVE_ITEMS
+from shakecli.case.schema import VALVE_ITEMS
 
 #: The paper's Table 1, per bench item: (characteristic, test item, characteristic curve, parameters)
 TABLE1 = {
@@ -98,14 +98,14 @@ FR_CYCLES = 2
 def bench_items(case) -> tuple[str, ...]:
     """The items to run: ``tests.valve.items``, or every item the valve model can run when the
     case has no ``[tests.valve]`` table (what ``shakecli valve`` does)."""
-    from shakecli.case import VALVE_MODEL_ITEMS
+    from shakecli.case.case import VALVE_MODEL_ITEMS
 
     return tuple(case.tests.valve.items) or tuple(VALVE_MODEL_ITEMS.get(case.valve.model, ()))
 
 
 def check_bench_case(case) -> None:
     """Bad input for the bench (exit 2, nothing simulated): a valve model without a flow
-    characteristic (``paper-reduced``, see :func:`shakecli.case._derive_valve_tests`)."""
+    characteristic (``paper-reduced``, see :func:`shakecli.case.case._derive_valve_tests`)."""
     if case.valve.model == "paper-reduced":
         raise CaseError([(case.file, "valve.model",
                           "'paper-reduced' is the paper's vibration-sensitivity model of the spool, not a servo valve "
@@ -783,7 +783,7 @@ def run_bench(case, items=None) -> ValveBenchResult:
 
 def with_limits(table, criteria) -> list:
     """Table rows with the limits of the evaluated valve criteria filled in."""
-    from shakecli.criteria import VALVE_ITEM_OF
+    from shakecli.analysis.criteria import VALVE_ITEM_OF
 
     out = []
     for r in table:

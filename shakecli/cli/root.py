@@ -1,5 +1,5 @@
 """The command line (typer). It parses arguments and dispatches to library functions; domain
-errors become exit codes (the README's exit codes; one mapping, shakecli.cli_common.exit_code_of):
+errors become exit codes (the README's exit codes; one mapping, shakecli.cli.common.exit_code_of):
 0 pass, 1 criterion failed, 2 bad input (also an output path), 3 simulation failed/unstable,
 4 internal error (a bug; the traceback only with --debug).
 """
@@ -10,7 +10,7 @@ from typing import Optional
 import typer
 
 from shakecli import __version__
-from shakecli.cli_common import DEBUG
+from shakecli.cli.common import DEBUG
 
 app = typer.Typer(
     name="shakecli",
@@ -36,27 +36,27 @@ def _root(
     DEBUG["on"] = debug
 
 
-from shakecli import cli_case  # noqa: E402  (registers validate, show, keys)
+from shakecli.cli import case as cli_case  # noqa: E402  (registers validate, show, keys)
 
 cli_case.register(app)
 
-from shakecli import cli_run  # noqa: E402
+from shakecli.cli import run as cli_run  # noqa: E402
 
 cli_run.register(app)
 
-from shakecli.cli_notch import notch_app  # noqa: E402
+from shakecli.cli.notch import notch_app  # noqa: E402
 
 app.add_typer(notch_app, name="notch", help="Design notch filters and track a notch frequency on data.")
 
-from shakecli import cli_analyze  # noqa: E402
+from shakecli.cli import analyze as cli_analyze  # noqa: E402
 
 cli_analyze.register(app)
 
-from shakecli import cli_sweep  # noqa: E402
+from shakecli.cli import sweep as cli_sweep  # noqa: E402
 
 cli_sweep.register(app)
 
-from shakecli import cli_valve  # noqa: E402
+from shakecli.cli import valve as cli_valve  # noqa: E402
 
 cli_valve.register(app)
 

@@ -1,7 +1,7 @@
 """JUnit XML of a ``shakecli run`` for CI systems (GitLab, Jenkins, GitHub test reporters).
 
 One ``<testsuite>`` per case, one ``<testcase>`` per criterion and direction / sine test (the
-names of :mod:`shakecli.criteria`, e.g. ``thd_max[sin_t.adaptive]``), with a ``<failure>``
+names of :mod:`shakecli.analysis.criteria`, e.g. ``thd_max[sin_t.adaptive]``), with a ``<failure>``
 when it failed; plus one ``simulation`` test case per case that has an ``<error>`` when a
 time-domain run failed or diverged (exit code 3). The root ``<testsuites>`` carries the totals.
 """
@@ -25,7 +25,7 @@ def _fmt(v) -> str:
 
 
 def _sense(name: str) -> str:
-    from shakecli.criteria import _RULES, _VALVE_RULES
+    from shakecli.analysis.criteria import _RULES, _VALVE_RULES
 
     base = name.split("[", 1)[0]
     rule = _RULES.get(base) or _VALVE_RULES.get(base)

@@ -1,7 +1,7 @@
 """The analyses of ``shakecli run`` (docs/metrics.md): frequency, step and sine, each for extend and
 retract and for the notch off / fixed / adaptive, plus the vibration sensitivity (Figure 6).
 
-Time-domain runs use :class:`shakecli.engine.Engine` (the nonlinear plant); frequency figures
+Time-domain runs use :class:`shakecli.sim.engine.Engine` (the nonlinear plant); frequency figures
 use the linearisation of the *same* plant at the direction's operating point, discretised with
 a zero-order hold at the controller rate and closed with exactly the controller, delay, notch
 and amplifier that the engine runs (:func:`linear_loop`).
@@ -16,12 +16,14 @@ from functools import cached_property
 import control
 import numpy as np
 
-from shakecli import metrics, vibration
-from shakecli.engine import Engine, SimResult, notch_config
+from shakecli import metrics
+
+from shakecli.sim import vibration
+from shakecli.sim.engine import Engine, SimResult, notch_config
 from shakecli.model.derived import derived_quantities
 from shakecli.model.plant import OUTPUT_NAMES, Plant
-from shakecli.notch import design_from_rejection
-from shakecli.schema import sine_record_samples
+from shakecli.notch.design import design_from_rejection
+from shakecli.case.schema import sine_record_samples
 from shakecli.results import (MODES, BodeCurve, FrequencyFigures, SensitivityCurve, SineFigures, StepFigures, Trace)
 
 DIR_SIGN = {"extend": 1, "retract": -1}
@@ -150,7 +152,7 @@ def linear_loop(case, plant_ss: control.StateSpace, notch=None) -> LinearLoop:
     """Close the loop around the ZOH discretisation of ``plant_ss`` (continuous, inputs i, a_b).
 
     The augmented state is (plant, integrator, last y, last r, notch (2), delay line); the
-    update is written once, exactly as :func:`shakecli.kernels.run_loop` computes a sample, and
+    update is written once, exactly as :func:`shakecli.sim.kernels.run_loop` computes a sample, and
     its matrices are read off by applying it to unit vectors (it is linear).
     """
     ct = case.controller
@@ -260,7 +262,7 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
     """Figures of docs/metrics.md (frequency response) for each direction and notch mode.
 
     Every figure is computed on the linearised discrete loop at exact frequencies
-    (:mod:`shakecli.exact_frequency`, all searches of all loops driven together); the grid of
+    (:mod:`shakecli.analysis.exact_frequency`, all searches of all loops driven together); the grid of
     ``[tests.frequency]`` brackets the searches and draws the plots:
 
     - ``resonance_hz`` / ``peak_db``: from the poles, the local maximum of ``|T|`` (reference →
@@ -287,7 +289,7 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
 
     Returns (figures: dir -> mode -> FrequencyFigures, curves: list of BodeCurve).
     """
-    from shakecli import exact_frequency as xf
+    from shakecli.analysis import exact_frequency as xf
 
     f = frequency_grid(case)
     loops, resp, f_notch = {}, {}, {}
@@ -572,9 +574,9 @@ def analyse_case(case, progress=None):
 
 
 def envelope_analysis(case, plant: Plant, warnings: list) -> dict:
-    """The table envelope (docs/metrics.md, :mod:`shakecli.envelope`): every step and sine
+    """The table envelope (docs/metrics.md, :mod:`shakecli.analysis.envelope`): every step and sine
     command checked; violations are warned (the runs still happen, and are reported)."""
-    from shakecli import envelope
+    from shakecli.analysis import envelope
 
     lim, points, violations, warn = envelope.check_case(case, plant)
     warnings.extend(warn)
@@ -584,9 +586,9 @@ def envelope_analysis(case, plant: Plant, warnings: list) -> dict:
 
 
 def valve_analysis(case, warnings: list):
-    """The virtual servo-valve bench (docs/metrics.md, :mod:`shakecli.valve_bench`) on the items of
+    """The virtual servo-valve bench (docs/metrics.md, :mod:`shakecli.analysis.valve_bench`) on the items of
     ``[tests.valve]``; its warnings are prefixed ``valve``."""
-    from shakecli import valve_bench
+    from shakecli.analysis import valve_bench
 
     res = valve_bench.run_bench(case)
     warnings.extend(res.warnings)

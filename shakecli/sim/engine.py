@@ -1,7 +1,7 @@
 """The closed-loop simulation engine (docs/model.md): digital controller at ``f_s``, one-sample
 computation delay, zero-order hold, amplifier with current limit, the notch between controller
 and amplifier (off / fixed / adaptive), seeded sensor noise, and the nonlinear plant
-integrated between samples by :func:`shakecli.kernels.run_loop`.
+integrated between samples by :func:`shakecli.sim.kernels.run_loop`.
 
 Integrator (why it is accurate and fast): the stiff part of the plant is the servo valve
 (armature and spool poles near 1e5 rad/s), and for a given coil current and body acceleration
@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from shakecli import kernels as K
+from shakecli.sim import kernels as K
 from shakecli.errors import SimulationError
 from shakecli.model import plant as pl
 from shakecli.model.plant import Plant
@@ -30,7 +30,7 @@ NOTCH_MODES = ("off", "fixed", "adaptive")
 FINE_STEPS = 4  #: sub-steps of the fine step near zero table velocity
 FINE_BAND = 5.0  #: fine stepping while |y'| < FINE_BAND × friction smoothing velocity
 #: with spool dry friction every sub-step is split in this many (the friction is first order in
-#: the step: the force is held at its end-of-step value; see shakecli.kernels)
+#: the step: the force is held at its end-of-step value; see shakecli.sim.kernels)
 SPOOL_FRICTION_FINE = 4
 ADAPT_CODES = {"notch-input": K.ADAPT_NOTCH_INPUT, "acceleration-error": K.ADAPT_ACCEL_ERROR,
                "valve-current": K.ADAPT_VALVE_CURRENT}
@@ -201,8 +201,8 @@ def _cut(r: SimResult, k: int) -> SimResult:
 
 
 def notch_config(case, mode: str, f0: float | None = None):
-    """The :class:`shakecli.notch.TrackerConfig` of the case's ``[notch]`` for ``mode``."""
-    from shakecli.notch import TrackerConfig
+    """The :class:`shakecli.notch.design.TrackerConfig` of the case's ``[notch]`` for ``mode``."""
+    from shakecli.notch.design import TrackerConfig
 
     n = case.notch
     if f0 is None:
@@ -272,7 +272,7 @@ class Engine:
         seed : sensor-noise seed (default the case's ``sensors.seed``)
         f0 : notch initial/fixed frequency [Hz] (default the case's)
         """
-        from shakecli.notch import tracker_arrays
+        from shakecli.notch.design import tracker_arrays
 
         if notch not in NOTCH_MODES:
             raise ValueError(f"notch must be one of {NOTCH_MODES}")

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 from shakecli.results import CriterionResult, ReferenceRow
-from shakecli.schema import REFERENCE
+from shakecli.case.schema import REFERENCE
 
 #: criterion -> (results section, metric key, scale from case value to metric unit, sense, unit)
 _RULES = {

@@ -1,8 +1,8 @@
 """`shakecli notch design` and `shakecli notch track` (the README's exit codes).
 
-Thin edge over :mod:`shakecli.notch`: options are parsed here, the work is done by
-:func:`shakecli.notch.design_from_bandwidth`, :func:`shakecli.notch.design_from_rejection` and
-:func:`shakecli.notch.track`. Human output goes to stderr, ``--json`` to stdout.
+Thin edge over :mod:`shakecli.notch.design`: options are parsed here, the work is done by
+:func:`shakecli.notch.design.design_from_bandwidth`, :func:`shakecli.notch.design.design_from_rejection` and
+:func:`shakecli.notch.design.track`. Human output goes to stderr, ``--json`` to stdout.
 """
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from shakecli.cli_common import err_console, guarded, print_json
+from shakecli.cli.common import err_console, guarded, print_json
 from shakecli.errors import DataError
 
 notch_app = typer.Typer(no_args_is_help=True, add_completion=False,
@@ -22,7 +22,7 @@ notch_app = typer.Typer(no_args_is_help=True, add_completion=False,
 
 
 def _design(fs, f0, bandwidth, uncertainty, rejection, centre):
-    from shakecli.notch import NotchOptionError, design_from_bandwidth, design_from_rejection
+    from shakecli.notch.design import NotchOptionError, design_from_bandwidth, design_from_rejection
 
     if bandwidth is not None and (uncertainty is not None or rejection is not None):
         raise NotchOptionError("--bandwidth", "give either --bandwidth or --uncertainty with --rejection, not both")
@@ -67,7 +67,7 @@ def design(
     as_json: bool = typer.Option(False, "--json", help="Print JSON on stdout."),
 ):
     """Print alpha, beta, the biquad coefficients, the -3 dB width and the response at --at."""
-    from shakecli.notch import NotchOptionError
+    from shakecli.notch.design import NotchOptionError
 
     d, jsr = _design(fs, f0, bandwidth, uncertainty, rejection, centre)
     if at:
@@ -193,7 +193,7 @@ def track_cmd(
     """Run an adaptive notch over a recorded signal and write its frequency estimate."""
     import numpy as np
 
-    from shakecli.notch import TrackerConfig, track
+    from shakecli.notch.design import TrackerConfig, track
 
     t, u, v, fs = read_signal_csv(data, time_column, signal_column, adapt_column)
     cfg = TrackerConfig(fs=fs, f_init=f_init, f_min=f_min, f_max=f_max, algorithm=algorithm,

@@ -65,12 +65,12 @@ raised; the message is in ``error``), ``skipped`` (the point failed validation; 
 Execution
 ---------
 One ``concurrent.futures`` code path (:func:`_drive`): a local process pool
-(``ProcessPoolExecutor``, forkserver start method with :mod:`shakecli.sweep` preloaded) by
+(``ProcessPoolExecutor``, forkserver start method with :mod:`shakecli.sweep.sweep` preloaded) by
 default, or ``distributed.Client.get_executor(pure=False)`` for a Dask cluster (``scheduler``:
 an address such as ``tcp://10.0.0.5:8786``, a ``Client`` or a ``LocalCluster``) or a local Dask
 cluster of ``dask_local`` worker processes. Workers receive plain data — the case's TOML
 document (its values already converted to SI numbers) and the point's overrides — never pint
-quantities or the resolved :class:`~shakecli.case.Case` (its generated dataclasses do not pickle).
+quantities or the resolved :class:`~shakecli.case.case.Case` (its generated dataclasses do not pickle).
 The seeds are part of that document (``sensors.seed``, ``vibration.environment[i].seed``), so
 seeded noise belongs to the point, not to the worker or the order of execution. Workers return
 one row of plain floats and strings; the bulky parts of ``CaseResults`` (``traces``, ``bode``,
@@ -138,10 +138,10 @@ import numpy as np
 import pandas as pd
 
 from shakecli import __version__
-from shakecli.case import Case, resolve
+from shakecli.case.case import Case, resolve
 from shakecli.errors import CaseError, OptionError, UnitError
-from shakecli.schema import ENV_KEYS, SINE_KEYS, Key, key_index
-from shakecli.units import si_unit, to_si
+from shakecli.case.schema import ENV_KEYS, SINE_KEYS, Key, key_index
+from shakecli.case.units import si_unit, to_si
 
 try:  # an output path that cannot or must not be written: exit 2
     from shakecli.errors import OutputError
@@ -200,7 +200,7 @@ class Target:
 
     ``path`` is the column name in the sweep table (``operating.supply_pressure``,
     ``tests.sine[sin_t].amplitude``); ``doc_path`` the path into the TOML document;
-    ``key`` the schema :class:`~shakecli.schema.Key` (dimension, plausible range).
+    ``key`` the schema :class:`~shakecli.case.schema.Key` (dimension, plausible range).
     """
 
     path: str
@@ -520,7 +520,7 @@ def sweep_table(doc: dict, fname: str) -> tuple[list[Vary], bool]:
     if not isinstance(vary, dict):
         raise OptionError(f"{fname}: sweep.vary: expected a table of \"dotted.key\" = \"START:STOP:N\" | [values]")
 
-    from shakecli.case import flat_items
+    from shakecli.case.case import flat_items
 
     out = [parse_spec(k, v, doc, f"{fname}: sweep.vary.{k}") for k, v in flat_items(vary)]
     return out, zipped
@@ -808,7 +808,7 @@ def plan_sweep(case_path, varies=None, zip: bool = False) -> Plan:
         raise CaseError([(fname, "-", "file not found")]) from None
     except OSError as exc:
         raise CaseError([(fname, "-", f"cannot read: {exc.strerror}")]) from None
-    from shakecli.case import load_case
+    from shakecli.case.case import load_case
 
     base = load_case(case_path)  # the base case must be valid; it gives every value not swept
     doc = tomllib.loads(data.decode("utf-8").removeprefix("\ufeff"))  # load_case took it: it parses
@@ -1081,7 +1081,7 @@ def _pool_context():
     if threading.active_count() == 1 and "fork" in mp.get_all_start_methods():
         return mp.get_context("fork")
     ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["shakecli.sweep", "shakecli.run"])
+    ctx.set_forkserver_preload(["shakecli.sweep.sweep", "shakecli.run"])
     return ctx
 
 
@@ -2048,7 +2048,7 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
         if outdir is not None:
             write_tables(df, outdir.path)
             if report:
-                from shakecli.sweep_report import render_sweep_report
+                from shakecli.report.sweep import render_sweep_report
 
                 render_sweep_report(df, outdir.path, keys=keys, info=dataclasses.asdict(info),
                                     case_name=plan.base.name, varies=[v.describe() for v in plan.varies], zip=plan.zip)

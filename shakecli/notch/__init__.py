@@ -1,0 +1,1 @@
+"""Notch filters: design and tracking (design.py) and their compiled kernels (kernels.py)."""
