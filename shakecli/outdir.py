@@ -263,12 +263,42 @@ def remove_stale(out_dir: Path) -> list[Path]:
     return removed
 
 
+def _umask() -> int:
+    """The process's umask (read by setting it and putting it back)."""
+    m = os.umask(0)
+    os.umask(m)
+    return m
+
+
+def _atomic_write(path, data) -> Path:
+    """Write the file ``path`` atomically and return it: ``data`` (bytes, or a callable that
+    writes the temporary path it is given) goes to ``.<name>.partial-<pid>`` beside ``path`` (the
+    stale-file pattern the sweep cleans up), which gets a new file's permissions (0o666 & ~umask)
+    and is renamed onto ``path``. On any failure the temporary file is removed."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
+    try:
+        if callable(data):
+            data(tmp)
+        else:
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
+    return path
+
+
 def new_partial(out_dir: Path, stem: str, what: str = "partial") -> Path:
     """A new hidden temporary folder ``out_dir/.<stem>.<what>-<pid>-<random>``."""
     tmp = Path(tempfile.mkdtemp(prefix=f".{stem}.{what}-{os.getpid()}-", dir=out_dir))
-    m = os.umask(0)
-    os.umask(m)
-    os.chmod(tmp, 0o777 & ~m)
+    os.chmod(tmp, 0o777 & ~_umask())
     return tmp
 
 

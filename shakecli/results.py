@@ -6,6 +6,7 @@ simulation.
 """
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import asdict, dataclass, field, fields
 
@@ -31,7 +32,11 @@ VALVE_KEYS = ("rated_flow", "flow_gain", "linearity_percent", "hysteresis_percen
               "step_overshoot_percent", "null_shift_percent", "rated_current")
 
 
-def _num(x):
+# --------------------------------------------------------------------------------------------
+# JSON: the one NaN -> null conversion of every file shakecli writes
+# --------------------------------------------------------------------------------------------
+def _jf(x):
+    """JSON-friendly float: ``nan``/``inf`` and what is not a number -> ``None``, numpy scalar -> float."""
     if x is None:
         return None
     try:
@@ -39,6 +44,30 @@ def _num(x):
     except (TypeError, ValueError):
         return None
     return x if math.isfinite(x) else None
+
+
+def _clean(obj):
+    """Make an object JSON-safe: NaN/inf -> None, numpy scalars -> Python, tuples -> lists, keys -> str."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if hasattr(obj, "item") and not isinstance(obj, (str, bytes)):
+        try:
+            obj = obj.item()
+        except (ValueError, AttributeError):
+            pass
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def dumps(obj, *, compact: bool = False) -> str:
+    """Deterministic JSON of :func:`_clean` ``(obj)`` (keys in the order given, NaN -> null):
+    indented, or ``compact`` on one line (the sweep journal)."""
+    if compact:
+        return json.dumps(_clean(obj), allow_nan=False, separators=(",", ":"))
+    return json.dumps(_clean(obj), indent=2, allow_nan=False)
 
 
 @dataclass(frozen=True)
@@ -61,7 +90,7 @@ class FrequencyFigures:
     plant_resonance_hz: float | None = None  #: hydraulic resonance of the plant path (current -> velocity peak)
 
     def to_dict(self):
-        return {k: _num(getattr(self, k)) for k in FREQ_KEYS}
+        return {k: _jf(getattr(self, k)) for k in FREQ_KEYS}
 
 
 @dataclass(frozen=True)
@@ -81,7 +110,7 @@ class StepFigures:
     amplitude: float | None = None  #: the command (the final value the figures refer to) [m]
 
     def to_dict(self):
-        return {k: _num(getattr(self, k)) for k in STEP_KEYS}
+        return {k: _jf(getattr(self, k)) for k in STEP_KEYS}
 
 
 @dataclass(frozen=True)
@@ -104,7 +133,7 @@ class SineFigures:
         return self.thd5_percent
 
     def to_dict(self):
-        return {k: _num(getattr(self, k)) for k in SINE_KEYS}
+        return {k: _jf(getattr(self, k)) for k in SINE_KEYS}
 
 
 @dataclass(frozen=True)
@@ -159,7 +188,7 @@ class CriterionResult:
     reason: str = ""  #: why the value is null ("not computable: ...") or empty
 
     def to_dict(self):
-        d = {"name": self.name, "value": _num(self.value), "limit": _num(self.limit), "passed": bool(self.passed)}
+        d = {"name": self.name, "value": _jf(self.value), "limit": _jf(self.limit), "passed": bool(self.passed)}
         if self.reason:
             d["reason"] = self.reason
         return d
@@ -176,7 +205,7 @@ class ReferenceRow:
     def to_dict(self):
         paper = list(self.paper) if isinstance(self.paper, tuple) and len(self.paper) > 1 else (
             self.paper[0] if isinstance(self.paper, tuple) else self.paper)
-        return {"quantity": self.quantity, "paper": paper, "shakecli": _num(self.shakecli), "difference": _num(self.difference)}
+        return {"quantity": self.quantity, "paper": paper, "shakecli": _jf(self.shakecli), "difference": _jf(self.difference)}
 
 
 @dataclass(frozen=True)
@@ -187,7 +216,7 @@ class EnvelopeViolation:
     limit: float
 
     def to_dict(self):
-        return {"test": self.test, "quantity": self.quantity, "value": _num(self.value), "limit": _num(self.limit)}
+        return {"test": self.test, "quantity": self.quantity, "value": _jf(self.value), "limit": _jf(self.limit)}
 
 
 @dataclass(frozen=True)
@@ -207,9 +236,9 @@ class EnvelopePoint:
     utilisation: float = float("nan")
 
     def to_dict(self):
-        return {"test": self.test, "frequency_hz": _num(self.frequency_hz), "amplitude": _num(self.amplitude),
-                "velocity": _num(self.velocity), "acceleration": _num(self.acceleration), "force": _num(self.force),
-                "inside": bool(self.inside), "utilisation": _num(self.utilisation)}
+        return {"test": self.test, "frequency_hz": _jf(self.frequency_hz), "amplitude": _jf(self.amplitude),
+                "velocity": _jf(self.velocity), "acceleration": _jf(self.acceleration), "force": _jf(self.force),
+                "inside": bool(self.inside), "utilisation": _jf(self.utilisation)}
 
 
 @dataclass(frozen=True)
@@ -301,11 +330,11 @@ class CaseResults:
             "case": {"name": self.case_name, "file": self.case_file, "sha256": self.sha256},
             "passed": self.passed,
             "warnings": list(self.warnings),
-            "derived": {k: _num(v) for k, v in self.derived.items()},
+            "derived": {k: _jf(v) for k, v in self.derived.items()},
             "frequency": {d: {m: f.to_dict() for m, f in modes.items()} for d, modes in self.frequency.items()},
             "step": {d: {m: s.to_dict() for m, s in modes.items()} for d, modes in self.step.items()},
             "sine": {n: {m: s.to_dict() for m, s in modes.items()} for n, modes in self.sine.items()},
-            "valve": None if self.valve is None else {k: _num(self.valve.get(k)) for k in VALVE_KEYS},
+            "valve": None if self.valve is None else {k: _jf(self.valve.get(k)) for k in VALVE_KEYS},
             "envelope": {"violations": [v.to_dict() for v in self.envelope],
                          "points": [pt.to_dict() for pt in self.envelope_points]},
             "criteria": [c.to_dict() for c in self.criteria],
@@ -331,7 +360,7 @@ class CaseResults:
         out["criteria"] = pd.DataFrame([c.to_dict() for c in self.criteria])
         out["envelope"] = pd.DataFrame([v.to_dict() for v in self.envelope], columns=["test", "quantity", "value", "limit"])
         if self.valve is not None:
-            out["valve"] = pd.DataFrame([{"quantity": k, "value": _num(self.valve.get(k))} for k in VALVE_KEYS])
+            out["valve"] = pd.DataFrame([{"quantity": k, "value": _jf(self.valve.get(k))} for k in VALVE_KEYS])
         if self.valve_table:
             out["valve_table"] = pd.DataFrame([r.to_dict() for r in self.valve_table])
         return out
@@ -349,3 +378,54 @@ def flatten(doc: dict, prefix: str = "") -> dict:
             if not isinstance(v, bool):
                 out[key] = v
     return out
+
+
+# --------------------------------------------------------------------------------------------
+# runs and sweeps: what failed, and the exit code
+# --------------------------------------------------------------------------------------------
+ALLOWED = "(allowed by tests.allow_divergence) "
+
+
+def simulation_failed(res: CaseResults) -> list[str]:
+    """Warnings that say a time-domain run diverged and the case did not allow it (exit code 3)."""
+    return [w for w in res.warnings if "the simulation" in w and not w.startswith(ALLOWED)]
+
+
+def exit_code(df: pd.DataFrame) -> int:
+    """the README exit code of a finished sweep: 3 if a point failed or went unstable, else 1
+    if a point that ran failed a criterion, else 0. Skipped points do not count."""
+    st = df["status"].astype(str)
+    if st.isin(["failed", "unstable"]).any():
+        return 3
+    ok = df[st == "ok"]
+    if len(ok) and not ok["passed"].fillna(False).astype(bool).all():
+        return 1
+    return 0
+
+
+#: the verdict of a point, in the order the summary and the report give them
+VERDICTS = ("passed", "failed criteria", "diverged", "failed to run", "skipped")
+
+
+def verdict_counts(df: pd.DataFrame) -> dict[str, int]:
+    """Points per verdict (:data:`VERDICTS`): ``passed`` (ran, every criterion met), ``failed
+    criteria`` (ran, a criterion failed), ``diverged`` (status ``unstable``: a time-domain run
+    diverged or left the stroke), ``failed to run`` (status ``failed``), ``skipped``."""
+    st = df["status"].astype(str)
+    ok = (st == "ok").to_numpy()
+    passed = df["passed"].fillna(False).astype(bool).to_numpy()
+    return {"passed": int((ok & passed).sum()), "failed criteria": int((ok & ~passed).sum()),
+            "diverged": int((st == "unstable").sum()), "failed to run": int((st == "failed").sum()),
+            "skipped": int((st == "skipped").sum())}
+
+
+def criteria_counts(df: pd.DataFrame) -> dict[str, int]:
+    """Points that ran (``ok``) and failed each criterion (``thd_max[s5.adaptive]``: count),
+    most frequent first."""
+    out: dict[str, int] = {}
+    sel = df[(df["status"].astype(str) == "ok")]["criteria_failed"].dropna()
+    for text in sel:
+        for name in str(text).split(", "):
+            if name:
+                out[name] = out.get(name, 0) + 1
+    return dict(sorted(out.items(), key=lambda kv: (-kv[1], kv[0])))

@@ -13,9 +13,8 @@ from pathlib import Path
 from shakecli import __version__
 from shakecli.analysis.analyses import analyse_case
 from shakecli.case.case import Case, parameter_rows
-from shakecli.cli.common import dumps
 from shakecli.analysis.criteria import evaluate_criteria, reference_table
-from shakecli.results import CaseResults
+from shakecli.results import ALLOWED, CaseResults, dumps, simulation_failed  # noqa: F401  (simulation_failed: its old home)
 
 FORMATS = ("html", "pdf", "json", "csv")
 
@@ -53,14 +52,6 @@ def run_case(case: Case, progress=None) -> CaseResults:
 
         extra["valve_table"] = with_limits(a["valve"].table, criteria)
     return CaseResults(**{**base.__dict__, "criteria": criteria, "reference": reference, "timings": timings, **extra})
-
-
-ALLOWED = "(allowed by tests.allow_divergence) "
-
-
-def simulation_failed(res: CaseResults) -> list[str]:
-    """Warnings that say a time-domain run diverged and the case did not allow it (exit code 3)."""
-    return [w for w in res.warnings if "the simulation" in w and not w.startswith(ALLOWED)]
 
 
 def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS, *, force: bool = False) -> Path:

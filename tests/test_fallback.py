@@ -23,5 +23,6 @@ def test_kernel_tests_pass_on_python_fallback():
         env=env, capture_output=True, text=True, timeout=1200,
     )
     tail = (proc.stdout + proc.stderr)[-4000:]
-    # exit code 5 = no tests collected: acceptable only while no kernel tests exist
-    assert proc.returncode in (0, 5), tail
+    # exit code 5 = no tests collected: the kernel marker lost its tests, which is a failure too
+    assert proc.returncode == 0, tail
+    assert " passed" in tail and " 0 passed" not in tail, tail

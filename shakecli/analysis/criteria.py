@@ -10,40 +10,10 @@ from __future__ import annotations
 import math
 
 from shakecli.results import CriterionResult, ReferenceRow
+from shakecli.case.schema import CRITERION_RULES as _RULES
 from shakecli.case.schema import REFERENCE
+from shakecli.case.schema import VALVE_CRITERION_RULES as _VALVE_RULES
 
-#: criterion -> (results section, metric key, scale from case value to metric unit, sense, unit)
-_RULES = {
-    "thd_max": ("sine", "thd_percent", 100.0, "max", "%"),
-    "distortion_max": ("sine", "distortion_percent", 100.0, "max", "%"),
-    "distortion_accel_max": ("sine", "distortion_accel_percent", 100.0, "max", "%"),
-    "attenuation_min": ("frequency", "attenuation_at_resonance_db", 1.0, "min", "dB"),
-    # the notch's own depth on the loop transfer L at the plant resonance (a filter property)
-    "loop_notch_depth_min": ("frequency", "loop_notch_depth_db", 1.0, "min", "dB"),
-    "overshoot_max": ("step", "overshoot_percent", 100.0, "max", "%"),
-    "settling_max": ("step", "settling_time_s", 1.0, "max", "s"),
-    # |command − measured final value| of the step ("maxabs" compares |value|)
-    "steady_state_error_max": ("step", "steady_state_error", 1.0, "maxabs", "m"),
-    "bandwidth_min": ("frequency", "bandwidth_3db_hz", 1.0, "min", "Hz"),
-    "gain_margin_min": ("frequency", "gain_margin_db", 1.0, "min", "dB"),
-    "phase_margin_min": ("frequency", "phase_margin_deg", 1.0, "min", "deg"),
-}
-
-
-#: valve-bench criterion -> (results.json valve key, scale, sense, unit, bench item); evaluated
-#: once, named ``<criterion>[valve]``; "maxabs" compares |value|
-_VALVE_RULES = {
-    "valve_hysteresis_max": ("hysteresis_percent", 100.0, "max", "%", "flow"),
-    "valve_threshold_max": ("threshold_percent", 100.0, "max", "%", "threshold"),
-    "valve_linearity_max": ("linearity_percent", 100.0, "max", "%", "flow"),
-    "valve_symmetry_max": ("symmetry_percent", 100.0, "max", "%", "flow"),
-    "valve_null_bias_max": ("null_bias_percent", 100.0, "maxabs", "%", "flow"),
-    "valve_null_shift_max": ("null_shift_percent", 100.0, "max", "%", "zero_drift"),
-    "valve_rated_flow_min": ("rated_flow", 1.0, "min", "m³/s", "flow"),
-    "valve_bandwidth_min": ("bandwidth_3db_hz", 1.0, "min", "Hz", "frequency"),
-    "valve_phase_bandwidth_min": ("bandwidth_90deg_hz", 1.0, "min", "Hz", "frequency"),
-    "valve_step_time_max": ("step_time_s", 1.0, "max", "s", "step"),
-}
 #: the bench item each valve criterion belongs to (for the Table 1 rows)
 VALVE_ITEM_OF = {name: rule[4] for name, rule in _VALVE_RULES.items()}
 

@@ -177,7 +177,3 @@ def to_si(value, dimension: str) -> float:
         elif rad != 0:
             raise UnitError(f"{value!r} has an angle to the power {rad}, expected {dimension} ({si_unit(dimension)})")
     return float(mag)
-
-
-def is_finite(x: float) -> bool:
-    return math.isfinite(x)

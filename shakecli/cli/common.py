@@ -4,8 +4,6 @@
 from __future__ import annotations
 
 import functools
-import json
-import math
 import re
 import sys
 import traceback
@@ -15,6 +13,7 @@ import typer
 from rich.console import Console
 
 from shakecli.errors import ShakeError, ShakeInputError
+from shakecli.results import dumps
 
 #: Human output goes to stderr; ``--json`` output goes to stdout and nothing else does.
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -110,27 +109,6 @@ def load_case_file(path):
         raise CaseError([(str(p), "-", f"the file name's stem {stem!r} has the form of shakecli's temporary "
                                        "folders; rename the file")])
     return load_case(p)
-
-
-def _clean(obj):
-    """Make an object JSON-safe: NaN/inf -> None, numpy scalars -> Python."""
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if hasattr(obj, "item") and not isinstance(obj, (str, bytes)):
-        try:
-            obj = obj.item()
-        except (ValueError, AttributeError):
-            pass
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
-def dumps(obj) -> str:
-    """Deterministic JSON (sorted keys kept as given, NaN -> null)."""
-    return json.dumps(_clean(obj), indent=2, allow_nan=False)
 
 
 def print_json(obj) -> None:

@@ -21,21 +21,21 @@ def bench_document(case, res, criteria) -> dict:
     """The ``shakecli valve --json`` document: the results.json ``valve`` keys, further figures,
     the Table 1 rows (with the criteria limits), criteria, warnings."""
     from shakecli import __version__
-    from shakecli.results import VALVE_KEYS, _num
+    from shakecli.results import VALVE_KEYS, _jf
     from shakecli.analysis.valve_bench import with_limits
 
     extra = {}
     for k, v in res.extra.items():
         if isinstance(v, list):
-            extra[k] = [{kk: _num(vv) for kk, vv in d.items()} for d in v]
+            extra[k] = [{kk: _jf(vv) for kk, vv in d.items()} for d in v]
         else:
-            extra[k] = _num(v)
+            extra[k] = _jf(v)
     return {
         "shakecli_version": __version__,
         "case": {"name": case.name, "file": str(case.file), "sha256": case.sha256},
         "passed": all(c.passed for c in criteria),
         "items": list(res.items),
-        "valve": {k: _num(res.figures.get(k)) for k in VALVE_KEYS},
+        "valve": {k: _jf(res.figures.get(k)) for k in VALVE_KEYS},
         "details": extra,
         "table": [r.to_dict() for r in with_limits(res.table, criteria)],
         "criteria": [c.to_dict() for c in criteria],
@@ -87,13 +87,13 @@ def write_bench_outputs(case, res, criteria, out_dir: Path, stem: str, force: bo
     import pandas as pd
 
     from shakecli.outdir import staged
-    from shakecli.results import VALVE_KEYS, _num
+    from shakecli.results import VALVE_KEYS, _jf
     from shakecli.analysis.valve_bench import with_limits
 
     with staged(out_dir, stem, "valve", force, what="valve-partial") as tmp:
         (tmp / "valve.json").write_text(dumps(bench_document(case, res, criteria)) + "\n")
         (tmp / "tables").mkdir()
-        pd.DataFrame([{"quantity": k, "value": _num(res.figures.get(k))} for k in VALVE_KEYS]).to_csv(
+        pd.DataFrame([{"quantity": k, "value": _jf(res.figures.get(k))} for k in VALVE_KEYS]).to_csv(
             tmp / "tables" / "valve.csv", index=False, float_format="%.10g")
         pd.DataFrame([r.to_dict() for r in with_limits(res.table, criteria)]).to_csv(
             tmp / "tables" / "valve_table.csv", index=False)

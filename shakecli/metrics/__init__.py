@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from shakecli.errors import DataError
+from shakecli.results import _jf
 
 __all__ = [
     "STEP_KEYS",
@@ -86,14 +87,6 @@ MAX_ABS_VALUE = 1e150
 
 #: Fewest samples :func:`read_measured_columns` accepts.
 MIN_SAMPLES = 16
-
-
-def _jf(x):
-    """JSON-friendly float: ``nan``/``inf`` -> ``None``, numpy scalar -> float."""
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None
 
 
 class _Frame:

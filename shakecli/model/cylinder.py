@@ -148,11 +148,6 @@ def kh_general(beta_e, A_1, A_2, V_1, V_2):
     return beta_e * (A_1 ** 2 / V_1 + A_2 ** 2 / V_2)
 
 
-def hydraulic_frequency(K_h, m_t):
-    """``ω_h = sqrt(K_h / m_t)`` [rad/s]."""
-    return math.sqrt(K_h / m_t)
-
-
 def hydraulic_damping(K_ce, A, beta_e, m_t, V_e, B_p):
     """``ζ_h ≈ (K_ce/A) sqrt(β_e m_t / V_e) + (B_p / 4A) sqrt(V_e / (β_e m_t))`` (Merritt eq. 6-47)."""
     return (K_ce / A) * math.sqrt(beta_e * m_t / V_e) + (B_p / (4 * A)) * math.sqrt(V_e / (beta_e * m_t))

@@ -7,12 +7,12 @@ time-domain run failed or diverged (exit code 3). The root ``<testsuites>`` carr
 """
 from __future__ import annotations
 
-import os
-import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from shakecli.run import simulation_failed
+from shakecli.outdir import _atomic_write
+from shakecli.case.schema import CRITERION_RULES, VALVE_CRITERION_RULES
+from shakecli.results import simulation_failed
 
 
 def _fmt(v) -> str:
@@ -25,10 +25,8 @@ def _fmt(v) -> str:
 
 
 def _sense(name: str) -> str:
-    from shakecli.analysis.criteria import _RULES, _VALVE_RULES
-
     base = name.split("[", 1)[0]
-    rule = _RULES.get(base) or _VALVE_RULES.get(base)
+    rule = CRITERION_RULES.get(base) or VALVE_CRITERION_RULES.get(base)
     if rule is not None and "maxabs" in rule:  # compared on |value| (e.g. steady_state_error_max)
         return "|value| <="
     return "<=" if base.endswith("_max") else (">=" if base.endswith("_min") else "vs")
@@ -91,15 +89,4 @@ def write_junit(pairs, path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tree = junit_tree(pairs)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            tree.write(fh, encoding="utf-8", xml_declaration=True)
-        m = os.umask(0)
-        os.umask(m)
-        os.chmod(tmp, 0o666 & ~m)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return _atomic_write(path, lambda tmp: tree.write(tmp, encoding="utf-8", xml_declaration=True))

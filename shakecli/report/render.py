@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import jinja2
 
+from shakecli.outdir import _atomic_write
 from shakecli.results import DIRECTIONS, MODES
 
 TEMPLATES = Path(__file__).with_name("templates")
@@ -591,25 +591,6 @@ def html_report(res, plots: dict) -> str:
     """The report as one self-contained HTML document (CSS inline, figures as data URIs)."""
     content = clip_content(build_content(res, plots))
     return environment().get_template("report.html.j2").render(c=content)
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _umask() -> int:
-    m = os.umask(0)
-    os.umask(m)
-    return m
 
 
 def _warm_weasyprint() -> None:

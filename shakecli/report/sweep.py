@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from shakecli.results import criteria_counts, exit_code, verdict_counts
+
 STATUS_CODES = {"passed": 0, "criterion failed": 1, "unstable": 2, "failed": 3, "skipped": 4}
 #: the legend's words for :data:`STATUS_CODES` (the verdicts of the summary)
 STATUS_LABELS = ("passed", "failed criteria", "diverged (unstable)", "failed to run", "skipped")
@@ -460,15 +462,11 @@ def render_sweep_report(df: pd.DataFrame, out_dir, *, keys, info: dict | None = 
              "criteria": "" if pd.isna(r["criteria_failed"]) else str(r["criteria_failed"]),
              "metrics": [_fmt(r[c]) for c in metric_cols]}
             for _, r in df.head(MAX_TABLE_ROWS).iterrows()]
-    from shakecli.sweep.sweep import criteria_counts, verdict_counts
-
     counts = list(verdict_counts(df).items())
     criteria = list(criteria_counts(df).items())
     if "exit_code" in info:
         code = int(info["exit_code"])
     else:
-        from shakecli.sweep.sweep import exit_code
-
         code = exit_code(df)
     summary = (f"{len(df)} points: " + ", ".join(f"{n} {v}" for v, n in counts)
                + (f"; {info['computed']} run by the last invocation, {info.get('reused', 0)} from the journal"

@@ -142,6 +142,8 @@ from shakecli.case.case import Case, resolve
 from shakecli.errors import CaseError, OptionError, UnitError
 from shakecli.case.schema import ENV_KEYS, SINE_KEYS, Key, key_index
 from shakecli.case.units import si_unit, to_si
+from shakecli.outdir import _atomic_write
+from shakecli.results import VERDICTS, dumps, criteria_counts, exit_code, verdict_counts  # noqa: F401  (part of this module's interface)
 
 try:  # an output path that cannot or must not be written: exit 2
     from shakecli.errors import OutputError
@@ -1245,20 +1247,8 @@ def _machinery_failure(task, exc, text=None) -> dict:
 # ============================================================================================
 # journal and table
 # ============================================================================================
-def _clean(obj):
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
 def _dumps(obj) -> str:
-    return json.dumps(_clean(obj), allow_nan=False, separators=(",", ":"))
+    return dumps(obj, compact=True)
 
 
 def _row_digest(row: dict) -> str:
@@ -1516,71 +1506,15 @@ def _kind(t: Target) -> str:
     return "float" if t.numeric else "string"
 
 
-def exit_code(df: pd.DataFrame) -> int:
-    """the README exit code of a finished sweep: 3 if a point failed or went unstable, else 1
-    if a point that ran failed a criterion, else 0. Skipped points do not count."""
-    st = df["status"].astype(str)
-    if st.isin(["failed", "unstable"]).any():
-        return 3
-    ok = df[st == "ok"]
-    if len(ok) and not ok["passed"].fillna(False).astype(bool).all():
-        return 1
-    return 0
-
-
-#: the verdict of a point, in the order the summary and the report give them
-VERDICTS = ("passed", "failed criteria", "diverged", "failed to run", "skipped")
-
-
-def verdict_counts(df: pd.DataFrame) -> dict[str, int]:
-    """Points per verdict (:data:`VERDICTS`): ``passed`` (ran, every criterion met), ``failed
-    criteria`` (ran, a criterion failed), ``diverged`` (status ``unstable``: a time-domain run
-    diverged or left the stroke), ``failed to run`` (status ``failed``), ``skipped``."""
-    st = df["status"].astype(str)
-    ok = (st == "ok").to_numpy()
-    passed = df["passed"].fillna(False).astype(bool).to_numpy()
-    return {"passed": int((ok & passed).sum()), "failed criteria": int((ok & ~passed).sum()),
-            "diverged": int((st == "unstable").sum()), "failed to run": int((st == "failed").sum()),
-            "skipped": int((st == "skipped").sum())}
-
-
-def criteria_counts(df: pd.DataFrame) -> dict[str, int]:
-    """Points that ran (``ok``) and failed each criterion (``thd_max[s5.adaptive]``: count),
-    most frequent first."""
-    out: dict[str, int] = {}
-    sel = df[(df["status"].astype(str) == "ok")]["criteria_failed"].dropna()
-    for text in sel:
-        for name in str(text).split(", "):
-            if name:
-                out[name] = out.get(name, 0) + 1
-    return dict(sorted(out.items(), key=lambda kv: (-kv[1], kv[0])))
-
-
 def _save_npz(path: Path, arrays: dict) -> None:
     with open(path, "wb") as fh:
         np.savez_compressed(fh, **arrays)
-
-
-def _atomic_write(path: Path, write):
-    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        raise
 
 
 def write_tables(df: pd.DataFrame, out: Path) -> None:
     """``results.parquet`` and ``results.csv`` in ``out``, each atomically."""
     _atomic_write(out / "results.parquet", lambda p: df.to_parquet(p, index=False))
     _atomic_write(out / "results.csv", lambda p: df.to_csv(p, index=False))
-
-
-def read_table(path) -> pd.DataFrame:
-    """Read a sweep's ``results.parquet``."""
-    return pd.read_parquet(path)
 
 
 # ============================================================================================
