@@ -1,0 +1,111 @@
+"""What the metrics modules share: the ``results.json`` key lists, the reader's limits, the
+``to_frame()`` mixin and small helpers (record checks, parabolic peak, phase wrapping)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from shakecli.errors import DataError
+
+#: ``results.json`` keys of one step result (docs/metrics.md, ``step``).
+#: ``final_value`` is the *measured* final value, the mean of the tail of the
+#: record; the figures refer to the commanded final value (see :func:`step_metrics`).
+STEP_KEYS = ("rise_time_s", "overshoot_percent", "settling_time_s", "peak_time_s", "steady_state_error",
+             "final_value")
+
+
+#: ``results.json`` keys of one sine result (docs/metrics.md, ``sine``); ``thd_matlab_percent``
+#: is :attr:`SineMetrics.thd5_percent`, harmonics 2..6 as MATLAB ``thd``.
+SINE_KEYS = (
+    "thd_percent",
+    "distortion_percent",
+    "distortion_accel_percent",
+    "amplitude_ratio",
+    "phase_lag_deg",
+    "notch_frequency_hz",
+    "thd_matlab_percent",
+)
+
+
+#: ``results.json`` keys that :class:`Margins` feeds (docs/metrics.md, ``frequency``).
+MARGIN_KEYS = ("gain_margin_db", "phase_margin_deg")
+
+
+#: Number of harmonic components *including the fundamental* that MATLAB's ``thd(x, fs)`` uses
+#: by default ("the fundamental frequency and the first five harmonics", i.e. orders 2..6 in
+#: the numerator). :attr:`SineMetrics.thd5_percent` uses the same orders.
+MATLAB_THD_NHARM = 6
+
+
+#: Largest magnitude :func:`read_measured_columns` accepts in a cell: beyond it the squares and
+#: sums of squares of the metrics (power, RMS, THD) overflow to inf and every figure is NaN.
+MAX_ABS_VALUE = 1e150
+
+
+#: Fewest samples :func:`read_measured_columns` accepts.
+MIN_SAMPLES = 16
+
+
+
+class _Frame:
+    """``to_frame()`` for the result dataclasses (results are data: every table comes from them)."""
+
+    def to_frame(self):
+        """One-row :class:`pandas.DataFrame` of every field (``nan``/``inf`` -> ``None``)."""
+        import pandas as pd
+
+        return pd.DataFrame([self.as_dict()])
+
+
+
+def _as_record(t, y, name="y"):
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if t.ndim != 1 or y.ndim != 1 or t.shape != y.shape:
+        raise DataError(f"time and {name} must be 1-D arrays of the same length (got {t.shape} and {y.shape})")
+    if t.size < 3:
+        raise DataError(f"too few samples ({t.size}); need at least 3")
+    if not np.all(np.isfinite(t)):
+        i = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise DataError(f"time is not finite at sample {i}")
+    if not np.all(np.isfinite(y)):
+        i = int(np.flatnonzero(~np.isfinite(y))[0])
+        raise DataError(f"{name} is not finite at sample {i} (t = {t[i]:.6g} s)")
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        i = int(np.flatnonzero(dt <= 0)[0]) + 1
+        raise DataError(f"time is not strictly increasing at sample {i} (t = {t[i]:.6g} s)")
+    return t, y
+
+
+
+def _parabolic_peak(x, v, i):
+    """Vertex of the parabola through samples ``i-1, i, i+1`` of ``v(x)`` (a maximum at ``i``).
+
+    Returns ``(x_peak, v_peak)``; the sample itself at the ends or when the parabola is not
+    concave.
+    """
+    if i <= 0 or i >= len(v) - 1:
+        return float(x[i]), float(v[i])
+    xs = np.asarray(x[i - 1 : i + 2], dtype=float)
+    vs = np.asarray(v[i - 1 : i + 2], dtype=float)
+    x0 = xs[1]
+    a, b, c = np.polyfit(xs - x0, vs, 2)
+    if not a < 0:
+        return float(x[i]), float(v[i])
+    xp = -b / (2 * a)
+    if not (xs[0] - x0 <= xp <= xs[2] - x0):
+        return float(x[i]), float(v[i])
+    return float(x0 + xp), float(c - b * b / (4 * a))
+
+
+
+def _wrap_deg(x):
+    """Wrap an angle to (-180, 180]. [deg]"""
+    r = math.fmod(x, 360.0)
+    if r <= -180.0:
+        r += 360.0
+    elif r > 180.0:
+        r -= 360.0
+    return r

@@ -1,0 +1,203 @@
+"""The measured-file reader of ``analyze`` and ``notch track``: :func:`read_measured_columns`,
+:func:`read_measured_csv`."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from shakecli.errors import DataError
+from shakecli.metrics.common import MAX_ABS_VALUE, MIN_SAMPLES
+
+
+def _sniff_sep(path: Path) -> str:
+    with path.open("r", encoding="utf-8-sig", errors="replace") as fh:
+        for line in fh:
+            s = line.strip()
+            if not s or s.startswith("#"):
+                continue
+            for sep in (",", ";", "\t"):
+                if sep in s:
+                    return sep
+            return r"\s+"
+    return ","
+
+
+
+def _is_number(text) -> bool:
+    try:
+        float(str(text).strip())
+        return True
+    except ValueError:
+        return False
+
+
+
+def _pick(names, col, default_index, what, path):
+    """Index of a column given by name, 0-based index, or default."""
+    if col is None:
+        if default_index >= len(names):
+            raise DataError(f"{path}: has {len(names)} column(s); the {what} column (column {default_index}) is missing")
+        return default_index
+    if isinstance(col, (int, np.integer)) and not isinstance(col, bool):
+        i = int(col)
+    else:
+        key = str(col).strip()
+        if key in names:
+            return names.index(key)
+        if not key.lstrip("-").isdigit():
+            raise DataError(f"{path}: no {what} column '{key}' (columns: {', '.join(names)})")
+        i = int(key)
+    if not 0 <= i < len(names):
+        raise DataError(f"{path}: no {what} column {i} (0-based; the file has {len(names)} columns)")
+    return i
+
+
+
+def read_measured_columns(path, columns=(), *, time_col=None, signal_col=None, min_samples=MIN_SAMPLES,
+                          jitter_tol=0.01):
+    """Read a measured log: a uniformly sampled time column and one or more signal columns.
+
+    Parameters
+    ----------
+    path : str or Path
+        CSV file (``,``, ``;``, tab or whitespace separated; ``#`` starts a comment; an optional
+        header row of column names).
+    columns : sequence of (str or int or None), optional
+        Further columns to read (names or 0-based indices), e.g. a reference column.
+    time_col : str or int, optional
+        Time column (name or 0-based index). Default: the first column. Times in seconds. [s]
+    signal_col : str or int, optional
+        Signal column. Default: the second column.
+    min_samples : int, optional
+        Fewest samples accepted. [1]
+    jitter_tol : float, optional
+        Largest accepted deviation of one time step from the median step, as a fraction. [1]
+
+    Returns
+    -------
+    t : ndarray
+        Time. [s]
+    signals : list of ndarray
+        The signal column, then ``columns`` in order. [file unit]
+    fs : float
+        Sample rate, ``(N - 1) / (t_N - t_1)``. [Hz]
+    names : list of str
+        Names of the time column, the signal column and ``columns`` (the 0-based index as text
+        when the file has no header).
+
+    Raises
+    ------
+    DataError
+        One line naming the file and the column or data row (1-based, after the header):
+        missing file or column, text or empty cells, NaN or inf, an absurd magnitude (above
+        :data:`MAX_ABS_VALUE`), too few samples, time not increasing, a gap (a step over 1.5
+        times the median step) or a non-uniform step.
+    """
+    import pandas as pd
+
+    p = Path(path)
+    if not p.is_file():
+        raise DataError(f"{p}: no such file")
+    sep = _sniff_sep(p)
+    try:
+        df = pd.read_csv(p, sep=sep, header=None, dtype=str, comment="#", skip_blank_lines=True,
+                         skipinitialspace=True, engine="c" if sep != r"\s+" else "python",
+                         encoding="utf-8-sig", keep_default_na=False)
+    except pd.errors.EmptyDataError:
+        raise DataError(f"{p}: the file is empty") from None
+    except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as exc:
+        msg = " ".join(str(exc).split())
+        raise DataError(f"{p}: cannot read as CSV: {msg}") from None
+    if df.shape[0] == 0:
+        raise DataError(f"{p}: the file is empty")
+    first = [str(v).strip() for v in df.iloc[0].tolist()]
+    has_header = not all(_is_number(v) for v in first if v != "")
+    if has_header:
+        names = [v if v else str(i) for i, v in enumerate(first)]
+        df = df.iloc[1:].reset_index(drop=True)
+    else:
+        names = [str(i) for i in range(df.shape[1])]
+
+    it = _pick(names, time_col, 0, "time", p)
+    iy = _pick(names, signal_col, 1, "signal", p)
+    extra = [_pick(names, c, -1, "reference", p) for c in columns]
+    n = df.shape[0]
+    if n < min_samples:
+        raise DataError(f"{p}: only {n} data rows; need at least {min_samples}")
+
+    def numeric(i):
+        raw = df.iloc[:, i]
+        vals = pd.to_numeric(raw.str.strip(), errors="coerce").to_numpy(dtype=float)
+        bad = ~np.isfinite(vals)
+        if np.any(bad):
+            r = int(np.flatnonzero(bad)[0])
+            txt = str(raw.iloc[r]).strip()
+            what = "empty cell" if txt == "" else f"not a finite number ({txt!r})"
+            raise DataError(f"{p}: column '{names[i]}', data row {r + 1}: {what}")
+        huge = np.abs(vals) > MAX_ABS_VALUE
+        if np.any(huge):
+            r = int(np.flatnonzero(huge)[0])
+            raise DataError(f"{p}: column '{names[i]}', data row {r + 1}: {str(raw.iloc[r]).strip()!r} is out of range "
+                            f"(|value| > {MAX_ABS_VALUE:g}; its square would overflow)")
+        return vals
+
+    t = numeric(it)
+    tname = names[it]
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        r = int(np.flatnonzero(dt <= 0)[0]) + 1
+        raise DataError(
+            f"{p}: column '{tname}', data row {r + 1}: time is not increasing ({t[r]:.9g} s after {t[r - 1]:.9g} s)"
+        )
+    dt_med = float(np.median(dt))
+    gap = dt > 1.5 * dt_med
+    if np.any(gap):
+        r = int(np.flatnonzero(gap)[0]) + 1
+        raise DataError(
+            f"{p}: column '{tname}', data row {r + 1}: gap in time ({dt[r - 1]:.6g} s step, the usual step is {dt_med:.6g} s)"
+        )
+    jit = np.abs(dt - dt_med) > jitter_tol * dt_med
+    if np.any(jit):
+        r = int(np.flatnonzero(jit)[0]) + 1
+        raise DataError(
+            f"{p}: column '{tname}', data row {r + 1}: time is not uniformly sampled "
+            f"({dt[r - 1]:.6g} s step vs median {dt_med:.6g} s)"
+        )
+    dt_mean = (t[-1] - t[0]) / (n - 1)
+    drift = np.abs(t - (t[0] + dt_mean * np.arange(n)))
+    if np.max(drift) > 0.5 * dt_mean:
+        r = int(np.argmax(drift))
+        raise DataError(
+            f"{p}: column '{tname}', data row {r + 1}: time drifts from a uniform grid by {drift[r]:.6g} s "
+            f"(more than half a step)"
+        )
+    signals = [numeric(iy)] + [numeric(i) for i in extra]
+    return t, signals, 1.0 / dt_mean, [tname, names[iy]] + [names[i] for i in extra]
+
+
+
+def read_measured_csv(path, time_col=None, signal_col=None):
+    """Read a measured log's time column and signal column.
+
+    Parameters
+    ----------
+    path : str or Path
+        CSV file (see :func:`read_measured_columns`).
+    time_col : str or int, optional
+        Time column (name or 0-based index); default the first. [s]
+    signal_col : str or int, optional
+        Signal column (name or 0-based index); default the second.
+
+    Returns
+    -------
+    (t, y, fs)
+        Time [s], signal [file unit] and sample rate [Hz].
+
+    Raises
+    ------
+    DataError
+        See :func:`read_measured_columns`.
+    """
+    t, (y,), fs, _ = read_measured_columns(path, (), time_col=time_col, signal_col=signal_col)
+    return t, y, fs
