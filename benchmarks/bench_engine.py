@@ -109,7 +109,8 @@ def bench_vs_python_control():
     t_peer = time.perf_counter() - t0
     print("1. 2 s closed-loop step at 5 kHz (10000 samples)")
     print(f"   accuracy vs Radau rtol 1e-10 (first 0.1 s): engine {err_eng:.2e}, python-control (rtol {rtol:g}) {err_p:.2e}")
-    print(f"   engine {t_eng * 1e3:.1f} ms, python-control input_output_response {t_peer:.2f} s, ratio {t_peer / t_eng:.0f}x (goal >= 100x)")
+    print(f"   engine {t_eng * 1e3:.1f} ms, python-control input_output_response {t_peer:.2f} s, "
+          f"ratio {t_peer / t_eng:.0f}x (goal >= 100x)")
 
 
 def bench_real_time():
@@ -125,7 +126,8 @@ def bench_real_time():
         t0 = time.perf_counter()
         eng.simulate(ref, notch=mode)
         dt = time.perf_counter() - t0
-        print(f"2. {T:.0f} s closed loop, notch {mode:8s}: {dt * 1e3:.0f} ms -> {T / dt:.0f}x real time (goal >= 200x with adaptive)")
+        print(f"2. {T:.0f} s closed loop, notch {mode:8s}: {dt * 1e3:.0f} ms -> {T / dt:.0f}x real time "
+              "(goal >= 200x with adaptive)")
 
 
 def bench_cold_run():

@@ -112,7 +112,8 @@ def tracking_figures() -> list:
         row["chirp 15 Hz/s: mean lag [Hz]"] = float(np.mean(ft[m] - f[m]))
         row["chirp 15 Hz/s: max lag [Hz]"] = float(np.max(ft[m] - f[m]))
         n = int(3.0 * FS); t = np.arange(n) / FS  # noqa: E702
-        x = 10 * np.sin(2 * np.pi * t) + 0.1 * np.sin(2 * np.pi * 45 * t + 0.3) + 1e-3 * np.random.default_rng(5).standard_normal(n)
+        x = (10 * np.sin(2 * np.pi * t) + 0.1 * np.sin(2 * np.pi * 45 * t + 0.3)
+             + 1e-3 * np.random.default_rng(5).standard_normal(n))
         f = track(TrackerConfig(fs=FS, f_init=55.0, algorithm=alg), x).f0_hz[:, 0]
         row["1 Hz + 45 Hz: min f0 [Hz]"] = float(f.min())
         row["1 Hz + 45 Hz: t(+-0.5 %) [s]"] = settle(t, f, 45.0, 0.225)

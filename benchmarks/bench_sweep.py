@@ -174,9 +174,6 @@ def main():
     worker_cpu = statistics.mean(res[1]["worker_point_cpu_s"][i] for i in base)
     worker_extra = statistics.mean(a - b for a, b in zip(res[1]["worker_point_s"], res[1]["worker_run_case_s"]))
     speedup = res[1]["wall_s"] / res[2]["wall_s"]
-    # CPU per point of the whole sweep (parent + workers), scaled to the sampled points' cost
-    sweep_cpu_per_point = {j: res[j]["cpu_s"] / n_pts for j in (1, 2)}
-    mean_point_cpu = {j: statistics.mean(res[j]["worker_point_cpu_s"]) for j in (1, 2)}
     out = {
         "grid": f"{n}x{n}", "points": n_pts, "repeat": args.repeat,
         "wall_1_worker_s": res[1]["wall_s"], "wall_2_workers_s": res[2]["wall_s"], "speedup_2_workers": speedup,
@@ -205,7 +202,8 @@ def main():
           f"(parent serial, points split): {out['speedup_bound_idle_2_cores']:.2f} x")
     print(f"in-process run_case with OpenBLAS's default threads: "
           f"{out['in_process_run_case_default_blas_threads_wall_s']:.3f} s wall per point")
-    print(f"in-process run_case, one BLAS thread: {wall_single:.3f} s wall, {cpu_single:.3f} s CPU per point (mean of {len(base)} points); "
+    print(f"in-process run_case, one BLAS thread: {wall_single:.3f} s wall, {cpu_single:.3f} s CPU per point "
+          f"(mean of {len(base)} points); "
           f"the same points in the sweep's worker: {worker_wall:.3f} s wall, {worker_cpu:.3f} s CPU")
     print(f"per-point overhead (goal <= 10 %): CPU {out['overhead_cpu_percent'][1]:.1f} % (1 worker), "
           f"{out['overhead_cpu_percent'][2]:.1f} % (2 workers); wall, 1 worker: {out['overhead_wall_1_worker_percent']:.1f} %; "

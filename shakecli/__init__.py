@@ -9,7 +9,8 @@ Public API (imported lazily, so ``import shakecli`` stays cheap):
 - :func:`run_sweep` — batch sweeps over any case key (:mod:`shakecli.sweep.sweep`);
 - :func:`render_report` — CaseResults -> report.html / report.pdf (:mod:`shakecli.report.render`).
 """
-from importlib.metadata import PackageNotFoundError, version as _version
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
 
 try:
     __version__ = _version("shakecli")

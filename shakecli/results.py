@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -223,8 +223,8 @@ class EnvelopeViolation:
 class EnvelopePoint:
     """A test command's operating point against the table envelope (docs/metrics.md, SI):
     frequency [Hz] (0 for a step), displacement amplitude [m], peak velocity [m/s], peak
-    acceleration [m/s²], peak force [N] (dynamic, plus the weight on a vertical table), whether it lies inside, and its utilisation
-    (the largest demand / limit ratio; ≤ 1 inside)."""
+    acceleration [m/s²], peak force [N] (dynamic, plus the weight on a vertical table), whether it
+    lies inside, and its utilisation (the largest demand / limit ratio; ≤ 1 inside)."""
 
     test: str
     frequency_hz: float

@@ -12,8 +12,8 @@ from pathlib import Path
 
 from shakecli import __version__
 from shakecli.analysis.analyses import analyse_case
-from shakecli.case.case import Case, parameter_rows
 from shakecli.analysis.criteria import evaluate_criteria, reference_table
+from shakecli.case.case import Case, parameter_rows
 from shakecli.results import ALLOWED, CaseResults, dumps, simulation_failed  # noqa: F401  (simulation_failed: its old home)
 
 FORMATS = ("html", "pdf", "json", "csv")

@@ -9,9 +9,9 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from shakecli.cli import app
 from shakecli.case.reference import case_file_reference
 from shakecli.case.schema import CRITERIA, ENV_KEYS, KEYS, REFERENCE, REQUIRED, SINE_KEYS
+from shakecli.cli import app
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "case-file.md"
 

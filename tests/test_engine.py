@@ -22,8 +22,8 @@ from scipy.integrate import solve_ivp
 
 from shakecli.analysis.analyses import linear_loop, loop_responses, notch_design
 from shakecli.case.case import resolve
-from shakecli.sim.engine import Engine
 from shakecli.model.plant import S_Y
+from shakecli.sim.engine import Engine
 
 from conftest import CASES
 
@@ -59,7 +59,8 @@ def radau_reference(engine: Engine, ref, open_loop=False):
         buf = [u] + buf[:-1]
         i = buf[d] * (1.0 if open_loop else ct.amplifier_gain)
         i = min(max(i, -ct.current_limit), ct.current_limit)
-        sol = solve_ivp(lambda t, z: engine.plant.rhs(z, i), (0.0, engine.Ts), x, method="Radau", rtol=1e-9, atol=atol)
+        # the lambda runs inside this iteration (solve_ivp), with this iteration's i
+        sol = solve_ivp(lambda t, z: engine.plant.rhs(z, i), (0.0, engine.Ts), x, method="Radau", rtol=1e-9, atol=atol)  # noqa: B023
         x = sol.y[:, -1]
         ys.append(x[S_Y])
     return np.array(ys)

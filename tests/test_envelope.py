@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from shakecli.analysis import envelope as E
-from shakecli.case.case import resolve
 from shakecli.analysis.criteria import evaluate_criteria
+from shakecli.case.case import resolve
 from shakecli.model.plant import Plant
 from shakecli.run import run_case
 

@@ -19,8 +19,8 @@ from scipy.signal import freqz
 
 from shakecli.analysis import analyses
 from shakecli.analysis import exact_frequency as xf
-from shakecli.case.case import resolve
 from shakecli.analysis.criteria import evaluate_criteria
+from shakecli.case.case import resolve
 from shakecli.model.plant import OUTPUT_NAMES, Plant
 from shakecli.notch.design import design_from_rejection
 

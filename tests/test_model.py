@@ -27,12 +27,12 @@ from shakecli.model.plant import (
     P_DP_LAM,
     P_K_C,
     P_K_F0,
-    PARAM_NAMES,
     P_P_S,
     P_P_T,
     P_RHO,
     P_W,
     P_X_VMAX,
+    PARAM_NAMES,
     S_OMEGA,
     S_P1,
     S_P2,
@@ -125,7 +125,8 @@ def test_static_spool_gain_in_the_quasi_static_limit():
     # within a fraction of a percent of the simple formula, and not equal to it: the nozzle
     # term r A_N/A_v / (r + b) = 0.29 % is really there
     assert abs(exact / simple - 1) < 5e-3
-    assert exact / simple - 1 == pytest.approx(-(r * pil.nozzle_area / sp.end_area) / (r + b + r * pil.nozzle_area / sp.end_area), rel=1e-12)
+    assert exact / simple - 1 == pytest.approx(-(r * pil.nozzle_area / sp.end_area)
+                                               / (r + b + r * pil.nozzle_area / sp.end_area), rel=1e-12)
     assert abs(exact / simple - 1) > 2e-3
 
 

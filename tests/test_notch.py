@@ -14,8 +14,8 @@ import scipy.signal as ss
 from scipy.optimize import brentq
 
 from shakecli import _jit
-from shakecli.notch import kernels as K
 from shakecli.errors import OptionError
+from shakecli.notch import kernels as K
 from shakecli.notch.design import (
     ALGORITHMS,
     InfeasibleNotchError,

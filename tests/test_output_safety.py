@@ -25,13 +25,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_run_cli import ROOT, leftovers, small_case_text
 from typer.testing import CliRunner
 
 from shakecli import outdir
 from shakecli.cli import app
 from shakecli.cli.common import DEBUG, term
-
-from test_run_cli import ROOT, leftovers, small_case_text
 
 runner = CliRunner()
 

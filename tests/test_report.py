@@ -16,6 +16,7 @@ import xml.etree.ElementTree as ET
 import html5lib
 import numpy as np
 import pytest
+from test_run_cli import PAPER, small_case_text
 from typer.testing import CliRunner
 
 from shakecli.case.case import load_case
@@ -24,8 +25,6 @@ from shakecli.report import plots as P
 from shakecli.report import render
 from shakecli.results import CaseResults, EnvelopeViolation, Trace
 from shakecli.run import run_case, write_outputs
-
-from test_run_cli import PAPER, small_case_text
 
 runner = CliRunner()
 
@@ -360,7 +359,8 @@ def test_a_200k_sample_trace_gives_a_small_svg(res):
     y = ref + 2e-4 * np.sin(2 * np.pi * 43 * t) + 1e-6 * rng.standard_normal(n)
     fig = res.sine["sin_half_hz"]["off"]
     big = dataclasses.replace(
-        res, traces=[Trace("sine", "long", m, t, ref, y, np.zeros(n), np.zeros(n), np.full(n, 43.0)) for m in ("off", "fixed", "adaptive")],
+        res, traces=[Trace("sine", "long", m, t, ref, y, np.zeros(n), np.zeros(n), np.full(n, 43.0))
+                     for m in ("off", "fixed", "adaptive")],
         sine={"long": {m: dataclasses.replace(fig, fundamental_hz=1.0) for m in ("off", "fixed", "adaptive")}})
     p = P.sine_figure(big, "long")
     assert p.svg_bytes < 1_000_000  # 3 modes x (trace, error, spectrum) of 200 k samples each

@@ -32,10 +32,9 @@ from typer.testing import CliRunner
 from shakecli.case.case import load_case, resolve
 from shakecli.cli import app
 from shakecli.errors import OptionError
-from shakecli.results import flatten
-from shakecli.sweep.sweep import (Journal, exit_code, grid_points, linear_quantities, parse_vary, plan_sweep, run_point,
-                            run_sweep)
 from shakecli.report.sweep import render_sweep_report
+from shakecli.results import flatten
+from shakecli.sweep.sweep import Journal, exit_code, linear_quantities, parse_vary, plan_sweep, run_point, run_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 runner = CliRunner()

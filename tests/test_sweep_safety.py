@@ -38,8 +38,8 @@ from typer.testing import CliRunner
 import shakecli.sweep.sweep as sw
 from shakecli.cli import app
 from shakecli.errors import OptionError
-from shakecli.sweep.sweep import MARKER, parse_vary, plan_sweep, run_sweep, verdict_counts
 from shakecli.report.sweep import render_sweep_report
+from shakecli.sweep.sweep import MARKER, parse_vary, plan_sweep, run_sweep, verdict_counts
 
 runner = CliRunner()
 LOAD3 = ["load=0:0.8*supply:3"]  #: 3 points at 21 MPa: THD about 17 %, 29 %, 44 %

@@ -9,8 +9,8 @@ import math
 
 import pytest
 
-from shakecli.errors import ShakeInputError, UnitError
 from shakecli.case.units import DIMENSIONS, si_unit, to_si
+from shakecli.errors import ShakeInputError, UnitError
 
 G0 = 9.80665  # standard gravity [m/s²], exact by definition
 

@@ -28,11 +28,11 @@ from typer.testing import CliRunner
 from shakecli.analysis import valve_bench as vb
 from shakecli.case.case import resolve
 from shakecli.cli import app
-from shakecli.sim.engine import Engine
 from shakecli.errors import CaseError
 from shakecli.model import plant as pl
 from shakecli.model import valve as vlv
 from shakecli.model.plant import OUTPUT_NAMES, Plant
+from shakecli.sim.engine import Engine
 
 from conftest import CASES
 
@@ -231,9 +231,11 @@ def test_null_shift_from_nozzle_mismatch_follows_the_flapper_torque():
     res = vb.run_bench(case, items=("zero_drift",))
     tm = case.valve.torque_motor
     ps = np.array(case.tests.valve.supply_pressures)
-    pred = 100 * tm.nozzle_arm * 1e-9 * (ps - case.tests.valve.supply_pressure) / (2 * tm.torque_constant) / case.valve.rated_current
+    pred = (100 * tm.nozzle_arm * 1e-9 * (ps - case.tests.valve.supply_pressure) / (2 * tm.torque_constant)
+            / case.valve.rated_current)
     shift = [c for c in res.curves if c.item == "zero_drift" and c.name == "null shift"][0]
-    print("\nnull shift " + ", ".join(f"{p / 1e6:.3g} MPa: {s:+.4f} % (formula {q:+.4f} %)" for p, s, q in zip(ps, shift.y, pred)))
+    print("\nnull shift " + ", ".join(f"{p / 1e6:.3g} MPa: {s:+.4f} % (formula {q:+.4f} %)"
+                                      for p, s, q in zip(ps, shift.y, pred)))
     np.testing.assert_allclose(shift.y, pred, rtol=0.02, atol=1e-4)
     assert res.figures["null_shift_percent"] == pytest.approx(np.max(np.abs(pred)), rel=0.02)
     none = vb.run_bench(case_with(**IDEAL), items=("zero_drift",)).figures["null_shift_percent"]
@@ -309,7 +311,7 @@ def test_bench_valve_step_with_stick_slip_matches_radau():
     case = case_with(**{**TYPICAL, "valve.spool.friction_smoothing_velocity": "1e-7 m/s",
                         "valve.torque_motor.hysteresis": 0.0, "tests.valve.sample_rate": "50 kHz"})
     b = vb.ValveBench(case)
-    I = case.valve.rated_current
+    I = case.valve.rated_current  # noqa: E741  (the rated current, as the formulas write it)
     cur = np.concatenate([np.linspace(0, 0.02 * I, 1000), np.linspace(0.02 * I, 0.012 * I, 1000)])
     _, x_v, _, _ = b.run(cur)
     x = b.static_state(cur[0])
@@ -369,7 +371,8 @@ def test_closed_loop_with_spool_friction_matches_radau():
         buf = [ct.kp * (ref[k] - x[pl.S_Y]) + bias] + buf[:-1]
         i = min(max(buf[ct.computation_delay] * ct.amplifier_gain, -ct.current_limit), ct.current_limit)
         i_coil, play = vlv.hysteretic_current(i, play, eng.plant.param("hyst_w"), eng.plant.param("hyst_rev"))
-        sol = solve_ivp(lambda t, z: eng.plant.rhs(z, i_coil), (0.0, eng.Ts), x, method="Radau", rtol=1e-9, atol=atol)
+        # the lambda runs inside this iteration (solve_ivp), with this iteration's i_coil
+        sol = solve_ivp(lambda t, z: eng.plant.rhs(z, i_coil), (0.0, eng.Ts), x, method="Radau", rtol=1e-9, atol=atol)  # noqa: B023
         x = sol.y[:, -1]
         ys.append(x[pl.S_Y])
         xs.append(x[pl.S_XV])
@@ -419,7 +422,8 @@ def _toml(doc) -> str:
         return repr(v)
 
     def table(prefix, d):
-        scal = {k: v for k, v in d.items() if not isinstance(v, dict) and not (isinstance(v, list) and v and isinstance(v[0], dict))}
+        scal = {k: v for k, v in d.items()
+                if not isinstance(v, dict) and not (isinstance(v, list) and v and isinstance(v[0], dict))}
         if prefix and (scal or not any(isinstance(v, dict) for v in d.values())):
             lines.append(f"[{prefix}]")
         for k, v in scal.items():

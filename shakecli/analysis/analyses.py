@@ -17,14 +17,13 @@ import control
 import numpy as np
 
 from shakecli import metrics
-
-from shakecli.sim import vibration
-from shakecli.sim.engine import Engine, SimResult, notch_config
+from shakecli.case.schema import sine_record_samples
 from shakecli.model.derived import derived_quantities
 from shakecli.model.plant import OUTPUT_NAMES, Plant
 from shakecli.notch.design import design_from_rejection
-from shakecli.case.schema import sine_record_samples
-from shakecli.results import (MODES, BodeCurve, FrequencyFigures, SensitivityCurve, SineFigures, StepFigures, Trace)
+from shakecli.results import MODES, BodeCurve, FrequencyFigures, SensitivityCurve, SineFigures, StepFigures, Trace
+from shakecli.sim import vibration
+from shakecli.sim.engine import Engine, SimResult
 
 DIR_SIGN = {"extend": 1, "retract": -1}
 PREROLL_S = 0.05  #: time at rest before a step [s]

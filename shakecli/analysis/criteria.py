@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import math
 
-from shakecli.results import CriterionResult, ReferenceRow
 from shakecli.case.schema import CRITERION_RULES as _RULES
 from shakecli.case.schema import REFERENCE
 from shakecli.case.schema import VALVE_CRITERION_RULES as _VALVE_RULES
+from shakecli.results import CriterionResult, ReferenceRow
 
 #: the bench item each valve criterion belongs to (for the Table 1 rows)
 VALVE_ITEM_OF = {name: rule[4] for name, rule in _VALVE_RULES.items()}

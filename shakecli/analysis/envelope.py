@@ -181,8 +181,8 @@ def check_command(lim: TableLimits, name: str, frequency: float, amplitude: floa
                    ("hydraulic force [N]", dynamic_force(lim, frequency, amplitude), lim.hydraulic_force)]
     elif lim.weight > 0:  # a step on a vertical table: the cylinder holds the weight
         checks += [("force [N]", F, lim.force_max)]
-    viol = [EnvelopeViolation(name, q, float(v), float(l)) for q, v, l in checks if v > l * (1 + 1e-12)]
-    util = max(v / l if l > 0 else math.inf for _, v, l in checks)
+    viol = [EnvelopeViolation(name, q, float(v), float(lim_v)) for q, v, lim_v in checks if v > lim_v * (1 + 1e-12)]
+    util = max(v / lim_v if lim_v > 0 else math.inf for _, v, lim_v in checks)
     return EnvelopePoint(name, float(frequency), amplitude, V, A, F, not viol, float(util)), viol
 
 
@@ -208,9 +208,10 @@ def check_case(case, plant: Plant | None = None):
         pt, v = check_command(lim, name, f, X)
         points.append(pt)
         viol += v
+        ran = "ran anyway, table.envelope = enforce fails it" if case.table.envelope == "enforce" else "ran anyway"
         for e in v:
             warnings.append(f"envelope: {name} is outside the table envelope: {e.quantity} {e.value:.4g} > limit "
-                            f"{e.limit:.4g} ({'ran anyway, table.envelope = enforce fails it' if case.table.envelope == 'enforce' else 'ran anyway'})")
+                            f"{e.limit:.4g} ({ran})")
     return lim, points, viol, warnings
 
 

@@ -57,24 +57,26 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import brentq
 
-from shakecli.sim import kernels as K
-from shakecli.sim.engine import check_friction_step, valve_propagator
+from shakecli.case.schema import VALVE_ITEMS
 from shakecli.errors import CaseError, SimulationError
 from shakecli.model import cylinder as cyl
 from shakecli.model import plant as pl
 from shakecli.model.plant import Plant, plant_params
 from shakecli.results import ValveCurve, ValveTableRow
-from shakecli.case.schema import VALVE_ITEMS
+from shakecli.sim import kernels as K
+from shakecli.sim.engine import check_friction_step, valve_propagator
 
 #: The paper's Table 1, per bench item: (characteristic, test item, characteristic curve, parameters)
 TABLE1 = {
-    "flow": ("Static characteristic", "No-load flow test", "No-load flow characteristic curve (flow against current, ports joined)",
+    "flow": ("Static characteristic", "No-load flow test",
+             "No-load flow characteristic curve (flow against current, ports joined)",
              "Rated flow, flow gain, linearity, hysteresis, symmetry, null bias"),
     "leakage": ("Static characteristic", "Internal leakage test", "Internal leakage characteristic curve (ports blocked)",
                 "Internal leakage"),
     "threshold": ("Static characteristic", "Resolution test", "Resolution characteristic curve (output at a current reversal)",
                   "Threshold (resolution)"),
-    "pressure_gain": ("Static characteristic", "Pressure gain test", "Pressure characteristic curve (load pressure against current, ports blocked)",
+    "pressure_gain": ("Static characteristic", "Pressure gain test",
+                      "Pressure characteristic curve (load pressure against current, ports blocked)",
                       "Pressure gain"),
     "frequency": ("Dynamic characteristic", "Frequency characteristic test", "Frequency response (amplitude ratio and phase)",
                   "Bandwidth (-3 dB, -90 deg)"),
@@ -443,7 +445,6 @@ def _flow_item(bench: ValveBench, case, o: _Out, loop):
 
 
 def _leakage_item(bench: ValveBench, o: _Out, loop):
-    I_n = bench.I_n
     vals = []
     for name, (i, x) in (("descending", loop["down"]), ("ascending", loop["up"])):
         leak = bench.port("leakage", x)
@@ -572,8 +573,8 @@ def sine_response(bench: ValveBench, amplitude, f_hz, m_win, center, kind):
         tw, yw, iw = t_k[n_settle:], y[n_settle:], cur[1:][n_settle:]
         e = np.exp(-1j * w * tw)
         Y = 2.0 / m * np.sum(yw * e)
-        I = 2.0 / (m * h) * np.sum(iw * e) * (np.exp(1j * w * h) - 1.0) / (1j * w)
-        H[k] = Y / I
+        I_w = 2.0 / (m * h) * np.sum(iw * e) * (np.exp(1j * w * h) - 1.0) / (1j * w)
+        H[k] = Y / I_w
     return H
 
 
@@ -648,7 +649,8 @@ def _frequency_item(bench: ValveBench, case, o: _Out, center):
     a0, b3, b90 = per_amp[0]
     o.figures["bandwidth_3db_hz"] = b3
     o.figures["bandwidth_90deg_hz"] = b90
-    o.extra["frequency_by_amplitude"] = [{"amplitude": a, "bandwidth_3db_hz": x3, "bandwidth_90deg_hz": x9} for a, x3, x9 in per_amp]
+    o.extra["frequency_by_amplitude"] = [{"amplitude": a, "bandwidth_3db_hz": x3, "bandwidth_90deg_hz": x9}
+                                         for a, x3, x9 in per_amp]
     txt = "; ".join(f"+-{100 * a:g} %: -3 dB {_fmt(x3, 1, '.4g')} Hz, -90 deg {_fmt(x9, 1, '.4g')} Hz" for a, x3, x9 in per_amp)
     o.rows.append(("frequency", f"{txt} ({kind}/current, relative to {f[0]:.3g} Hz); linearised valve: -3 dB "
                                 f"{_fmt(lin3, 1, '.4g')} Hz, -90 deg {_fmt(lin90, 1, '.4g')} Hz"))

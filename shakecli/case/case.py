@@ -20,11 +20,12 @@ import tomllib
 from dataclasses import dataclass, field, make_dataclass
 from pathlib import Path
 from types import MappingProxyType
+from typing import Any
 
 from shakecli.case import schema
-from shakecli.errors import CaseError, UnitError
-from shakecli.case.schema import CRITERIA, ENV_KEYS, KEYS, REFERENCE, REQUIRED, SINE_KEYS, Key
+from shakecli.case.schema import CRITERIA, ENV_KEYS, KEYS, REFERENCE, SINE_KEYS, Key
 from shakecli.case.units import si_unit, to_si
+from shakecli.errors import CaseError, UnitError
 
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 
@@ -74,18 +75,18 @@ class Case:
     """A validated case: SI floats, by attribute, plus provenance and file identity."""
 
     schema: int
-    case: object
-    operating: object
-    fluid: object
-    valve: object
-    cylinder: object
-    load: object
-    controller: object
-    sensors: object
-    notch: object
-    vibration: object
-    tests: object
-    table: object
+    case: Any
+    operating: Any
+    fluid: Any
+    valve: Any
+    cylinder: Any
+    load: Any
+    controller: Any
+    sensors: Any
+    notch: Any
+    vibration: Any
+    tests: Any
+    table: Any
     sine_tests: tuple = ()
     environment: tuple = ()
     criteria: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
@@ -135,7 +136,8 @@ def _check_value(k: Key, raw, problems, fname, path=None):
         return raw
     if k.dim == "enum":
         if raw not in k.choices:
-            problems.append((fname, path, f"must be one of {', '.join(repr(c) for c in k.choices)}; got {raw!r}{_suggest(str(raw), k.choices)}"))
+            problems.append((fname, path, f"must be one of {', '.join(repr(c) for c in k.choices)}; "
+                                          f"got {raw!r}{_suggest(str(raw), k.choices)}"))
             return None
         return raw
     if k.dim == "bool":
@@ -286,7 +288,8 @@ def _key_at_line(text: str, line: int) -> str:
     lines = text.splitlines()
     if not 1 <= line <= len(lines):
         return "-"
-    section, counts = "", {}
+    section = ""
+    counts: dict[str, int] = {}
 
     def name(raw):
         return ".".join(part.strip().strip('"') for part in re.split(r'\.(?=(?:[^"]*"[^"]*")*[^"]*$)', raw))
@@ -336,7 +339,8 @@ def load_case(path, text: str | None = None) -> Case:
         except UnicodeDecodeError as exc:
             line = data.count(b"\n", 0, exc.start) + 1
             key = _key_at_line(data.decode("utf-8", errors="replace"), line)
-            raise CaseError([(fname, key, f"not UTF-8 text (byte 0x{data[exc.start]:02x} at line {line}); save the file as UTF-8")]) from None
+            raise CaseError([(fname, key, f"not UTF-8 text (byte 0x{data[exc.start]:02x} at line {line}); "
+                                          "save the file as UTF-8")]) from None
     else:
         data = text.encode()
     doc = parse_toml(text, fname)
@@ -471,8 +475,8 @@ def _check_notch(case: Case, fname: str) -> list[tuple[str, str, str]]:
     and the fixed design at both ends of the clamp range, where the frequency analyses may put
     the adapted notch. The messages of :mod:`shakecli.notch.design` name CLI options; here they name
     the case keys. Returns the problems (each key once)."""
-    from shakecli.sim.engine import notch_config
     from shakecli.notch.design import InfeasibleNotchError, NotchOptionError, design_from_rejection
+    from shakecli.sim.engine import notch_config
 
     n, fs = case.notch, case.controller.sample_rate
     out: dict[str, str] = {}
@@ -571,7 +575,8 @@ def _read_reference(doc, fname, problems):
             problems.append((fname, path, f"unknown reference figure{_suggest(name, REFERENCE)}"))
             continue
         vals = val if isinstance(val, list) else [val]
-        if not (1 <= len(vals) <= 2) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in vals):
+        if not (1 <= len(vals) <= 2) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                                                 for v in vals):
             problems.append((fname, path, "expected a finite number or a [low, high] range"))
             continue
         if len(vals) == 2 and vals[0] > vals[1]:
@@ -641,7 +646,8 @@ def _read_provenance(doc, fname, problems):
     for path, note in flat_items(raw):
         if path not in known:
             problems.append((fname, f"provenance.{path}", f"names no case key{_suggest(path, known)}"))
-        elif not isinstance(note, str) or not note.split(":", 1)[0].strip().lower() in ("paper", "inferred", "typical", "calibrated", "given"):
+        elif not isinstance(note, str) or note.split(":", 1)[0].strip().lower() not in ("paper", "inferred", "typical",
+                                                                                         "calibrated", "given"):
             problems.append((fname, f"provenance.{path}", "note must start with paper:, inferred:, typical: or calibrated:"))
         else:
             out[path] = note
@@ -764,18 +770,23 @@ def _cross_check(v, sines, envs, fname, problems, base_dir, valve_present=True):
     checked only then)."""
     ps, pt, pl = v["operating.supply_pressure"], v["operating.return_pressure"], v["operating.load_pressure"]
     if pt >= ps:
-        problems.append((fname, "operating.return_pressure", f"return pressure {pt:.4g} Pa must be below the supply pressure {ps:.4g} Pa"))
+        problems.append((fname, "operating.return_pressure",
+                         f"return pressure {pt:.4g} Pa must be below the supply pressure {ps:.4g} Pa"))
     elif pl >= ps - pt:  # (with pt >= ps the load checks below would only repeat it)
         problems.append((fname, "operating.load_pressure",
-                         f"load pressure {pl/1e6:.4g} MPa must be below supply minus return ({(ps-pt)/1e6:.4g} MPa): the table could not extend"))
+                         f"load pressure {pl/1e6:.4g} MPa must be below supply minus return ({(ps-pt)/1e6:.4g} MPa): "
+                         "the table could not extend"))
     n = v["cylinder.area_ratio"]
     if pt < ps and v["table.orientation"] != "vertical" and pl <= -(ps - pt) * n:  # vertical: _check_static_load, weight included
         problems.append((fname, "operating.load_pressure",
-                         f"load pressure {pl/1e6:.4g} MPa pulls harder than the annulus can hold (n (p_s - p_t) = {n*(ps-pt)/1e6:.4g} MPa)"))
+                         f"load pressure {pl/1e6:.4g} MPa pulls harder than the annulus can hold "
+                         f"(n (p_s - p_t) = {n*(ps-pt)/1e6:.4g} MPa)"))
     half = v["cylinder.stroke"] / 2.0
-    for c, area in (("cylinder.chamber_volume_1", v["cylinder.piston_area"]), ("cylinder.chamber_volume_2", n * v["cylinder.piston_area"])):
+    for c, area in (("cylinder.chamber_volume_1", v["cylinder.piston_area"]),
+                    ("cylinder.chamber_volume_2", n * v["cylinder.piston_area"])):
         if v[c] <= area * half:
-            problems.append((fname, c, f"{v[c]:.4g} m³ is not more than the swept volume of half the stroke ({area*half:.4g} m³): "
+            problems.append((fname, c, f"{v[c]:.4g} m³ is not more than the swept volume of half the stroke "
+                                       f"({area*half:.4g} m³): "
                                        "the chamber would vanish at the end of stroke"))
     fs = v["controller.sample_rate"]
     if v["notch.frequency_min"] >= v["notch.frequency_max"]:
@@ -885,7 +896,8 @@ def _check_plant_against_sample_rate(v, fname, problems):
     if f_h > lim:
         problems.append((fname, "controller.sample_rate",
                          f"{fs:.6g} Hz is too slow for the plant: its hydraulic natural frequency sqrt((K_h + K)/m)/(2 pi) = "
-                         f"{f_h:.4g} Hz (K_h = beta_e (A_1^2/V_10 + A_2^2/V_20) = {k_h:.4g} N/m, K = load.stiffness, m = load.mass + "
+                         f"{f_h:.4g} Hz (K_h = beta_e (A_1^2/V_10 + A_2^2/V_20) = {k_h:.4g} N/m, K = load.stiffness, "
+                         "m = load.mass + "
                          f"load.payload_mass = {m:.4g} kg) is above f_s/{1 / schema.PLANT_NYQUIST_FRACTION:g} = {lim:.4g} Hz; "
                          f"raise controller.sample_rate to at least {f_h / schema.PLANT_NYQUIST_FRACTION:.4g} Hz "
                          "or check load.mass"))
@@ -946,7 +958,8 @@ def parameter_rows(case: Case) -> list[dict]:
     for k in KEYS:
         val = case.get(k.path)
         dims = schema_dims()
-        unit = si_unit(k.dim) if k.dim in dims else (si_unit(k.dim[:-5]) if k.dim.endswith("_list") and k.dim[:-5] in dims else "")
+        unit = si_unit(k.dim) if k.dim in dims else (si_unit(k.dim[:-5]) if k.dim.endswith("_list") and k.dim[:-5] in dims
+                                                     else "")
         rows.append({
             "key": k.path, "value": list(val) if isinstance(val, tuple) else val, "unit": unit,
             "source": case.provenance.get(k.path, "default"), "symbol": k.symbol, "meaning": k.meaning,

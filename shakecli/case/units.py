@@ -20,14 +20,15 @@ from __future__ import annotations
 
 import math
 import re
-from functools import lru_cache
+from functools import cache
+from typing import Any
 
 import pint
 
 from shakecli.errors import UnitError
 
 #: The single registry of the package.
-ureg = pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
+ureg: pint.UnitRegistry = pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
 ureg.define("standard_gravity_g = 9.80665 m/s^2")
 
 #: Dimensions used in the case schema: name -> (pint dimensionality string, SI unit label)
@@ -80,7 +81,7 @@ def si_unit(dimension: str) -> str:
     return DIMENSIONS[dimension][1]
 
 
-@lru_cache(maxsize=None)
+@cache
 def _dimensionality(dimension: str):
     dim_str = DIMENSIONS[dimension][0]
     if not dim_str:
@@ -150,7 +151,7 @@ def to_si(value, dimension: str) -> float:
     if re.search(r"(?<![A-Za-z_])\d", rest):  # a digit that is not part of a unit name
         raise UnitError(f"cannot read {value!r}: more than one number (write one number and one unit)")
     try:
-        q = ureg.Quantity(_prep(text, dimension))
+        q: Any = ureg.Quantity(_prep(text, dimension))
     except Exception as exc:  # pint raises several types (UndefinedUnitError, DimensionalityError...)
         raise UnitError(f"cannot read {value!r} as a quantity ({exc.__class__.__name__}: {exc})") from None
     if not isinstance(q, ureg.Quantity):

@@ -256,9 +256,11 @@ def analyze(
         f"thd_matlab_percent harmonics 2..6 (MATLAB thd)"
     )
     if qty == "displacement":
-        _note(f"distortion_accel_percent: the acceleration's IEC distortion from the displacement (f^4 weighting up to {f_max:.6g} Hz)")
+        _note(f"distortion_accel_percent: the acceleration's IEC distortion from the displacement "
+              f"(f^4 weighting up to {f_max:.6g} Hz)")
     elif qty == "acceleration":
-        _note("--quantity acceleration: thd and distortion_accel_percent are of the acceleration; distortion_percent (displacement) is null")
+        _note("--quantity acceleration: thd and distortion_accel_percent are of the acceleration; "
+              "distortion_percent (displacement) is null")
     if json_out:
         print_json(out)
         return

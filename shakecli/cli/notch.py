@@ -236,9 +236,10 @@ def track_cmd(
             np.savetxt(out, table, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
         except OSError as exc:
             raise DataError(f"{out}: cannot write: {exc}") from None
+    last = ", ".join(f"{m:.4f} +- {s:.4f}" for m, s in zip(summary["f0_mean_last_s_hz"], summary["f0_std_last_s_hz"]))
     err_console.print(
         f"{data}: {algorithm}, {n} samples at {fs:g} Hz; f0 {', '.join(f'{a:g}' for a in cfg.initial_frequencies)} Hz"
-        f" -> {', '.join(f'{a:.4f}' for a in final)} Hz (last second {', '.join(f'{m:.4f} +- {s:.4f}' for m, s in zip(summary['f0_mean_last_s_hz'], summary['f0_std_last_s_hz']))} Hz);"
+        f" -> {', '.join(f'{a:.4f}' for a in final)} Hz (last second {last} Hz);"
         f" settled (within 0.5 % of final) after {', '.join('never' if s is None else f'{s:.3f} s' for s in settle)};"
         f" resets {res.resets}" + (f"; wrote {out}" if out is not None else ""))
     if as_json:

@@ -29,7 +29,8 @@ def _version_cb(value: bool):
 
 @app.callback()
 def _root(
-    version: Optional[bool] = typer.Option(None, "--version", callback=_version_cb, is_eager=True, help="Print the version and exit."),
+    version: Optional[bool] = typer.Option(None, "--version", callback=_version_cb, is_eager=True,
+                                           help="Print the version and exit."),
     debug: bool = typer.Option(False, "--debug", help="Print tracebacks for errors."),
 ):
     """shakecli: electro-hydraulic shaking table and servo valve analysis."""

@@ -21,8 +21,8 @@ def bench_document(case, res, criteria) -> dict:
     """The ``shakecli valve --json`` document: the results.json ``valve`` keys, further figures,
     the Table 1 rows (with the criteria limits), criteria, warnings."""
     from shakecli import __version__
-    from shakecli.results import VALVE_KEYS, _jf
     from shakecli.analysis.valve_bench import with_limits
+    from shakecli.results import VALVE_KEYS, _jf
 
     extra = {}
     for k, v in res.extra.items():
@@ -63,7 +63,7 @@ def _figures(res, folder: Path) -> None:
         for c in curves:
             panels.setdefault((c.y_label if item != "frequency" else c.y_unit), []).append(c)
         fig = Figure(figsize=(6.4, 2.6 * len(panels)))
-        for k, (ylab, cs) in enumerate(panels.items()):
+        for k, cs in enumerate(panels.values()):
             ax = fig.add_subplot(len(panels), 1, k + 1)
             for c in cs:
                 ax.plot(c.x, c.y, label=c.name, lw=1.0)
@@ -86,9 +86,9 @@ def write_bench_outputs(case, res, criteria, out_dir: Path, stem: str, force: bo
     wrote (or ``force``). An OS error while writing is an OutputError naming the path."""
     import pandas as pd
 
+    from shakecli.analysis.valve_bench import with_limits
     from shakecli.outdir import staged
     from shakecli.results import VALVE_KEYS, _jf
-    from shakecli.analysis.valve_bench import with_limits
 
     with staged(out_dir, stem, "valve", force, what="valve-partial") as tmp:
         (tmp / "valve.json").write_text(dumps(bench_document(case, res, criteria)) + "\n")

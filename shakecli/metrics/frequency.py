@@ -80,7 +80,8 @@ def resonance(f_hz, H, *, min_prominence_db=0.01):
     cubic spline through up to 7 samples around the largest one: for a second-order resonance
     ``1/|H|^2 = (1 - u)^2 + 4 zeta^2 u`` with ``u = (f/f_n)^2`` is a parabola, which the
     spline reproduces, so the refinement is exact there on any grid and close for a response
-    dominated by one mode (1e-5 relative at 33 points per decade in the tests). For a second-order system ``1 / (1 + 2 zeta s/w_n + (s/w_n)^2)`` this
+    dominated by one mode (1e-5 relative at 33 points per decade in the tests). For a second-order
+    system ``1 / (1 + 2 zeta s/w_n + (s/w_n)^2)`` this
     gives ``f_r = f_n sqrt(1 - 2 zeta^2)`` and ``|H|max = 1 / (2 zeta sqrt(1 - zeta^2))`` for
     ``zeta < 1/sqrt 2`` (e.g. Ogata, *Modern Control Engineering*, resonant peak and frequency).
     """
@@ -366,8 +367,8 @@ def margins(f_hz, L) -> Margins:
         pm, wgc = math.inf, math.nan
 
     dist = np.abs(1.0 + h)
-    i = int(np.argmin(dist))
-    lfs, neg = _parabolic_peak(lf, -dist, i)
+    i_min = int(np.argmin(dist))
+    lfs, neg = _parabolic_peak(lf, -dist, i_min)
     return Margins(
         gain_margin_db=gm,
         phase_margin_deg=pm,

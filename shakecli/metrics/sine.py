@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
@@ -97,7 +98,7 @@ class SineMetrics(_Frame):
 
     def as_dict(self) -> dict:
         """Every field (``nan`` -> ``None``; ``harmonic_amplitudes`` as a list)."""
-        out = {}
+        out: dict[str, Any] = {}
         for k, v in asdict(self).items():
             if isinstance(v, (bool, str)):
                 out[k] = v
@@ -564,8 +565,8 @@ def acceleration_distortion(
         p[-1] /= 2.0
     sel = (f > 0) & (f <= max_frequency_hz)
     resid = float(np.sum((f[sel] / f1) ** 4 * p[sel]))
-    k = np.arange(2, k_max + 1)
-    harm = float(np.sum(k**4 * np.abs(c[2:]) ** 2 / 2.0))
+    orders = np.arange(2, k_max + 1)
+    harm = float(np.sum(orders**4 * np.abs(c[2:]) ** 2 / 2.0))
     return 100.0 * math.sqrt((harm + resid) / (a1**2 / 2.0))
 
 

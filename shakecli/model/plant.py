@@ -213,7 +213,8 @@ def plant_params(case, supply_pressure=None, load_pressure=None, spring_tube_sti
         K_q0=pl.flow_gain, K_c0=pl.flow_pressure_coefficient, A_N=pl.nozzle_area, x_f0=pl.null_gap,
         C_df=pl.discharge_coefficient, V_0=pl.end_chamber_volume,
         m_v=sp.mass, A_v=sp.end_area, B_v=sp.viscous_damping, K_f=sp.feedback_rod_stiffness,
-        B_f0=vlv.transient_flow_damping(sp.damping_length_stable, sp.damping_length_unstable, sp.discharge_coefficient, W, case.fluid.density, dp),
+        B_f0=vlv.transient_flow_damping(sp.damping_length_stable, sp.damping_length_unstable, sp.discharge_coefficient, W,
+                                        case.fluid.density, dp),
         K_f0=vlv.steady_flow_stiffness(W, dp),
         W=W, C_d=sp.discharge_coefficient, K_c=sp.null_flow_pressure_coefficient, x_vmax=v.max_spool_stroke,
         dp_lam=v.laminar_pressure_drop,
@@ -296,7 +297,7 @@ class Plant:
         return int(self.p[P_MODEL]) != 1 and bool(np.any(self.p[list(FRICTION_PARAMS)] > 0.0))
 
     @classmethod
-    def from_case(cls, case, **overrides) -> "Plant":
+    def from_case(cls, case, **overrides) -> Plant:
         return cls(plant_params(case, **overrides))
 
     def param(self, name: str) -> float:
@@ -341,7 +342,7 @@ class Plant:
             return -float(p[P_F_RET])
         return float(p[P_F_EXT])
 
-    def for_direction(self, direction: int) -> "Plant":
+    def for_direction(self, direction: int) -> Plant:
         """The plant whose static load is :meth:`load_force_of` ``direction`` (itself when that
         is the load it already carries)."""
         F = self.load_force_of(direction)
@@ -366,7 +367,6 @@ class Plant:
         leakage-free pressures of :func:`shakecli.model.cylinder.steady_pressures`). The static
         load ``F_ext`` of this parameter vector acts (see :meth:`for_direction`).
         """
-        from scipy.optimize import least_squares
 
         p = self.p
         d = 1 if direction >= 0 else -1

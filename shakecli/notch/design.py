@@ -62,12 +62,11 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
-from typing import Optional, Tuple
 
 import numpy as np
 
-from shakecli.notch import kernels as _k
 from shakecli.errors import OptionError
+from shakecli.notch import kernels as _k
 from shakecli.notch.kernels import notch_frequency_hz, notch_step  # noqa: F401  (public API)
 
 __all__ = [
@@ -127,7 +126,7 @@ def _finite(key: str, value) -> float:
     return x
 
 
-def _check_fs_f0(fs, f0) -> Tuple[float, float]:
+def _check_fs_f0(fs, f0) -> tuple[float, float]:
     fs = _finite("--fs", fs)
     if fs <= 0.0:
         raise NotchOptionError("--fs", f"must be positive, got {fs:g} Hz")
@@ -217,7 +216,7 @@ class NotchDesign:
         return np.array([1.0, -self.beta * (1.0 + self.alpha), self.alpha])
 
     @property
-    def rotations(self) -> Tuple[float, float, float, float]:
+    def rotations(self) -> tuple[float, float, float, float]:
         """Lattice rotations ``(s1, c1, s2, c2) = (-cos w0, sin w0, alpha, sqrt(1-alpha^2))``.
 
         ``c2`` is evaluated as ``2 sqrt(t)/(1 + t)``, which is exact for alpha near 1.
@@ -278,7 +277,7 @@ class NotchDesign:
             out = np.degrees(np.arctan(x / r))
         return np.where(r == 0.0, np.nan, out)
 
-    def rejection_band_hz(self, rejection_db: float) -> Tuple[float, float]:
+    def rejection_band_hz(self, rejection_db: float) -> tuple[float, float]:
         """Edges ``(f1, f2)`` [Hz] of the band where ``|H| <= 10^(-rejection_db/20)``.
 
         Parameters
@@ -299,7 +298,7 @@ class NotchDesign:
         return (wc - h) * k, (wc + h) * k
 
     # -- time domain ------------------------------------------------------------------------
-    def filter(self, x, state: Optional[np.ndarray] = None) -> np.ndarray:
+    def filter(self, x, state: np.ndarray | None = None) -> np.ndarray:
         """Filter a whole record through the lattice (compiled loop).
 
         Parameters
@@ -561,20 +560,20 @@ class TrackerConfig:
     f_max: float = 200.0
     algorithm: str = "regalia"
     adaptive: bool = True
-    alpha: Optional[float] = None
-    bandwidth_hz: Optional[float] = None
-    uncertainty_hz: Optional[float] = None
-    rejection_db: Optional[float] = None
+    alpha: float | None = None
+    bandwidth_hz: float | None = None
+    uncertainty_hz: float | None = None
+    rejection_db: float | None = None
     step_size: float = 2e-3
     forgetting: float = 0.995
     warmup_s: float = 0.1
-    freeze_ratio: Optional[float] = None
+    freeze_ratio: float | None = None
     steady_ratio: float = 2.0
     steady_s: float = 0.4
     slew_hz_per_s: float = 100.0
     bandpass: bool = True
     sections: int = 1
-    f_init_sections: Tuple[float, ...] = field(default_factory=tuple)
+    f_init_sections: tuple[float, ...] = field(default_factory=tuple)
     separation: float = 2.0
     reset_to_initial: bool = False
     ladder_step: float = 0.01
@@ -654,7 +653,7 @@ class TrackerConfig:
 
     # ------------------------------------------------------------------------------------
     @property
-    def initial_frequencies(self) -> Tuple[float, ...]:
+    def initial_frequencies(self) -> tuple[float, ...]:
         """Initial centres of all sections [Hz]."""
         if self.sections == 1:
             return (float(self.f_init),)
@@ -722,7 +721,7 @@ def _bandpass_sos(fs: float, f_lo: float, f_hi: float) -> np.ndarray:
     return sos
 
 
-def tracker_arrays(cfg: TrackerConfig) -> Tuple[np.ndarray, np.ndarray]:
+def tracker_arrays(cfg: TrackerConfig) -> tuple[np.ndarray, np.ndarray]:
     """Build the ``(params, state)`` arrays of :func:`notch_step` for a configuration.
 
     Parameters

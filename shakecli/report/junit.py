@@ -10,8 +10,8 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from shakecli.outdir import _atomic_write
 from shakecli.case.schema import CRITERION_RULES, VALVE_CRITERION_RULES
+from shakecli.outdir import _atomic_write
 from shakecli.results import simulation_failed
 
 

@@ -298,7 +298,7 @@ def sine_table(res, df) -> Table:
 
 def reference_table(res, df) -> Table:
     rows = []
-    for ref, r in zip(res.reference, df.to_dict("records")):
+    for ref, _r in zip(res.reference, df.to_dict("records")):
         paper = ref.paper
         if isinstance(paper, tuple) and len(paper) > 1:
             ptxt = f"{fmt(paper[0])} – {fmt(paper[1])}"

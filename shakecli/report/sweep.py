@@ -243,7 +243,8 @@ def _metrics(df: pd.DataFrame) -> list[tuple[str, str, str]]:
     for d in ("extend", "retract"):
         out.append((f"frequency.{d}.off.resonance_hz", f"Resonance frequency, {d}, no notch", "Hz"))
     for d in ("extend", "retract"):
-        out.append((f"frequency.{d}.adaptive.attenuation_at_resonance_db", f"Attenuation at the resonance, {d}, adaptive notch", "dB"))
+        out.append((f"frequency.{d}.adaptive.attenuation_at_resonance_db", f"Attenuation at the resonance, {d}, adaptive notch",
+                    "dB"))
     sines = sorted({c.split(".")[1] for c in df.columns if c.startswith("sine.") and c.endswith(".thd_percent")},
                    key=lambda n: next(i for i, c in enumerate(df.columns) if c.startswith(f"sine.{n}.")))
     for s in sines:

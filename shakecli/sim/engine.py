@@ -21,10 +21,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from shakecli.sim import kernels as K
 from shakecli.errors import SimulationError
 from shakecli.model import plant as pl
 from shakecli.model.plant import Plant
+from shakecli.sim import kernels as K
 
 NOTCH_MODES = ("off", "fixed", "adaptive")
 FINE_STEPS = 4  #: sub-steps of the fine step near zero table velocity

@@ -7,7 +7,8 @@ evaluated at the operating valve drop), and it is the stiff part of the plant (p
 
 - the valve states exactly, ``z(t+τ) = Φ(τ) z(t) + Γ_i(τ) i + Γ_a(τ) a_b`` for τ = h/2 and h
   (matrix exponentials of the valve block of the plant Jacobian, computed once per run), and
-- the hydraulic and table states (p_1, p_2, y, y') with classical RK4 on :func:`shakecli.model.plant.hydraulic_rhs` (the cylinder and table part of ``plant_rhs``),
+- the hydraulic and table states (p_1, p_2, y, y') with classical RK4 on
+  :func:`shakecli.model.plant.hydraulic_rhs` (the cylinder and table part of ``plant_rhs``),
   fed with the exact spool trajectory at the stage times.
 
 With the coil current held (ZOH) over the controller sample and the body acceleration held over
@@ -33,8 +34,27 @@ import math
 import numpy as np
 
 from shakecli._jit import njit
-from shakecli.model.plant import (N_STATES, P_A, P_F_CV, P_F_SV, P_HYST_REV, P_HYST_THR, P_HYST_W, P_KAPPA, P_MODEL,
-                                  P_V_EPSV, P_V_SV, S_P1, S_P2, S_THETA, S_V, S_VV, S_XV, S_Y, hydraulic_rhs)
+from shakecli.model.plant import (
+    N_STATES,
+    P_A,
+    P_F_CV,
+    P_F_SV,
+    P_HYST_REV,
+    P_HYST_THR,
+    P_HYST_W,
+    P_KAPPA,
+    P_MODEL,
+    P_V_EPSV,
+    P_V_SV,
+    S_P1,
+    S_P2,
+    S_THETA,
+    S_V,
+    S_VV,
+    S_XV,
+    S_Y,
+    hydraulic_rhs,
+)
 from shakecli.model.valve import spool_friction, spool_friction_slope, threshold_hysteretic_current
 from shakecli.notch.design import notch_frequency_hz, notch_step
 

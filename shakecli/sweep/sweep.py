@@ -139,11 +139,11 @@ import pandas as pd
 
 from shakecli import __version__
 from shakecli.case.case import Case, resolve
-from shakecli.errors import CaseError, OptionError, UnitError
 from shakecli.case.schema import ENV_KEYS, SINE_KEYS, Key, key_index
 from shakecli.case.units import si_unit, to_si
+from shakecli.errors import CaseError, OptionError, UnitError
 from shakecli.outdir import _atomic_write
-from shakecli.results import VERDICTS, dumps, criteria_counts, exit_code, verdict_counts  # noqa: F401  (part of this module's interface)
+from shakecli.results import VERDICTS, criteria_counts, dumps, exit_code, verdict_counts  # noqa: F401  (part of this module's interface)
 
 try:  # an output path that cannot or must not be written: exit 2
     from shakecli.errors import OutputError
@@ -752,7 +752,7 @@ def _si_document(doc: dict, case: Case) -> dict:
     out = copy.deepcopy(doc)
     out.pop("sweep", None)
     idx = key_index()
-    for path, k in idx.items():
+    for path in idx:
         parts = path.split(".")
         node = out
         for p in parts[:-1]:
