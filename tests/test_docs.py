@@ -1,4 +1,4 @@
-"""docs/case-file.md is generated from shakecli/schema.py and must stay current.
+"""docs/case-file.md is generated from shakecli/case/schema.py and must stay current.
 
 If this fails, regenerate it: ``shakecli keys --markdown > docs/case-file.md``.
 """
