@@ -114,24 +114,19 @@ failed: ``criteria_failed`` names them), ``diverged`` (``unstable``), ``failed t
 (``failed``) or ``skipped`` (:func:`verdict_counts`); the summary and the report count them
 separately, and the report's pass/fail map labels each point with the criteria it failed.
 """
+
 from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
-import copy
 import dataclasses
-import difflib
-import hashlib
 import itertools
 import json
-import math
 import os
 import re
 import socket
 import time
-import tomllib
 from dataclasses import dataclass, field
-from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -139,33 +134,59 @@ import pandas as pd
 
 from shakecli import __version__
 from shakecli.case.case import Case, resolve
-from shakecli.case.schema import ENV_KEYS, SINE_KEYS, Key, key_index
-from shakecli.case.units import si_unit, to_si
-from shakecli.errors import CaseError, OptionError, UnitError
+from shakecli.errors import CaseError, OptionError, OutputError
 from shakecli.outdir import _atomic_write
-from shakecli.results import VERDICTS, criteria_counts, dumps, exit_code, verdict_counts  # noqa: F401  (part of this module's interface)
+from shakecli.results import VERDICTS, criteria_counts, dumps, exit_code, verdict_counts
+from shakecli.sweep.journal import (
+    _HEAD,
+    _JSON_TYPES,
+    _STATUS_COLS,
+    _TAIL,
+    STATUSES,
+    Journal,
+    _kind,
+    _record_problem,
+    _row_digest,
+    _save_npz,
+    table,
+    write_tables,
+)
+from shakecli.sweep.plan import (
+    _ITEM,
+    _NUMBER,
+    _NUMERIC_DIMS_EXCLUDED,
+    _REL,
+    ALIASES,
+    INT_TOLERANCE,
+    JOURNAL_FORMAT,
+    Expr,
+    Plan,
+    Point,
+    Target,
+    Vary,
+    _absolute,
+    _canon,
+    _check_zip,
+    _dumps,
+    _known_names,
+    _order,
+    _parse_value,
+    _PointSkip,
+    _problems_text,
+    _si_document,
+    _suggest,
+    apply_overrides,
+    base_value,
+    grid_points,
+    parse_spec,
+    parse_vary,
+    plan_sweep,
+    resolve_target,
+    sweep_table,
+    zip_,
+)
 
-try:  # an output path that cannot or must not be written: exit 2
-    from shakecli.errors import OutputError
-except ImportError:  # pragma: no cover - an errors module without it
-    OutputError = OptionError
-
-#: Short names accepted for the most-swept keys.
-ALIASES: dict[str, str] = {
-    "supply": "operating.supply_pressure",
-    "load": "operating.load_pressure",
-    "return": "operating.return_pressure",
-    "mass": "load.mass",
-    "kp": "controller.kp",
-    "ki": "controller.ki",
-    "bulk_modulus": "fluid.bulk_modulus",
-    "coupling": "vibration.coupling",
-    "seed": "sensors.seed",
-}
-
-STATUSES = ("ok", "failed", "unstable", "skipped")
 JOURNAL = "journal.jsonl"
-JOURNAL_FORMAT = 2  #: 2: every point line carries ``sha``, the checksum of its row
 #: the marker file of a folder shakecli created (the same name as ``run`` / ``valve`` output)
 MARKER = ".shakecli-output"
 #: the files a sweep writes in OUT (``--force`` removes these, and only these, of an old sweep)
@@ -174,8 +195,6 @@ OUT_FILES = ("journal.jsonl", "journal.jsonl.prev", "results.parquet", "results.
 MAX_POINTS = 10_000
 #: the per-point time the refusal's estimate uses: the paper case on one core (README)
 SECONDS_PER_POINT = 5.0
-#: a value of an integer key within this (relative) distance of a whole number is that number
-INT_TOLERANCE = 1e-9
 #: how long to wait for a Dask scheduler to answer, and for its first worker [s]
 SCHEDULER_TIMEOUT_S = 15.0
 WORKER_WAIT_S = 60.0
@@ -186,661 +205,8 @@ _PROTOCOLS = ("tcp", "tls", "ws", "wss", "ucx")
 #: temporary names of a sweep's own files: ``.results.csv.partial-<pid>`` (and the
 #: ``.results.csv.tmp-<pid>`` of older versions)
 _PARTIAL = re.compile(r"^\.(?P<name>.+)\.(?:partial|tmp)-(?P<pid>\d+)$")
-_NUMERIC_DIMS_EXCLUDED = ("str", "enum", "bool", "int")
-_ITEM = re.compile(r"^(tests\.sine|vibration\.environment)\[([^\]]+)\]\.([A-Za-z_]+)$")
-_REL = re.compile(r"^\s*(?:([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*\*\s*)?([A-Za-z_][\w.\[\]-]*)"
-                  r"(?:\s*\*\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?))?\s*$")
-_NUMBER = re.compile(r"^\s*[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?\s*$")
 
 
-# ============================================================================================
-# what a swept key names
-# ============================================================================================
-@dataclass(frozen=True)
-class Target:
-    """A case key a sweep varies.
-
-    ``path`` is the column name in the sweep table (``operating.supply_pressure``,
-    ``tests.sine[sin_t].amplitude``); ``doc_path`` the path into the TOML document;
-    ``key`` the schema :class:`~shakecli.case.schema.Key` (dimension, plausible range).
-    """
-
-    path: str
-    key: Key
-    doc_path: tuple
-
-    @property
-    def dim(self) -> str:
-        return self.key.dim
-
-    @property
-    def numeric(self) -> bool:
-        return self.dim not in _NUMERIC_DIMS_EXCLUDED and not self.dim.endswith("_list")
-
-    @property
-    def unit(self) -> str:
-        if self.numeric:
-            return si_unit(self.dim)
-        return ""
-
-
-def _known_names(doc: dict) -> list[str]:
-    names = list(ALIASES) + [k.path for k in key_index().values()]
-    for i, s in enumerate((doc.get("tests") or {}).get("sine") or []):
-        for k in SINE_KEYS:
-            names.append(f"tests.sine[{i}].{k.name}")
-            if isinstance(s, dict) and isinstance(s.get("name"), str):
-                names.append(f"tests.sine[{s['name']}].{k.name}")
-    for i, _ in enumerate((doc.get("vibration") or {}).get("environment") or []):
-        names += [f"vibration.environment[{i}].{k.name}" for k in ENV_KEYS]
-    return names
-
-
-def resolve_target(name: str, doc: dict, where: str) -> Target:
-    """The :class:`Target` a key name (dotted key, item key or alias) denotes in ``doc``.
-
-    Raises :class:`OptionError` naming ``where`` (e.g. ``--vary supply=...``) for an unknown key.
-    """
-    name = name.strip()
-    path = ALIASES.get(name, name)
-    idx = key_index()
-    if path in idx:
-        k = idx[path]
-        if k.path == "schema" or k.dim.endswith("_list"):
-            raise OptionError(f"{where}: {path} cannot be swept")
-        return Target(path, k, tuple(path.split(".")))
-    m = _ITEM.match(path)
-    if m:
-        section, sel, field_name = m.groups()
-        keys = SINE_KEYS if section == "tests.sine" else ENV_KEYS
-        by_name = {k.name: k for k in keys}
-        top, sub = section.split(".")
-        items = (doc.get(top) or {}).get(sub) or []
-        if field_name not in by_name:
-            raise OptionError(f"{where}: unknown key {path}{_suggest(field_name, by_name)}")
-        if sel.isdigit():
-            i = int(sel)
-        else:
-            found = [j for j, it in enumerate(items) if isinstance(it, dict) and it.get("name") == sel]
-            if not found:
-                raise OptionError(f"{where}: unknown key {path}: the case has no [[{section}]] named {sel!r}")
-            i = found[0]
-        if not 0 <= i < len(items):
-            raise OptionError(f"{where}: unknown key {path}: the case has {len(items)} [[{section}]] tables")
-        k = by_name[field_name]
-        if field_name == "name" or k.dim in ("str",):
-            raise OptionError(f"{where}: {path} cannot be swept")
-        return Target(path, k, (top, sub, i, field_name))
-    raise OptionError(f"{where}: unknown key {name}{_suggest(name, _known_names(doc))}")
-
-
-def _suggest(name, options) -> str:
-    m = difflib.get_close_matches(name, list(options), n=1, cutoff=0.6)
-    return f" (did you mean '{m[0]}'?)" if m else ""
-
-
-# ============================================================================================
-# values and --vary specs
-# ============================================================================================
-@dataclass(frozen=True)
-class Expr:
-    """One value of a spec: an absolute value (``ref`` None; SI float, int, str or bool) or
-    ``factor × (the point's value of ref)``."""
-
-    value: object
-    ref: Target | None = None
-    text: str = ""
-
-    def evaluate(self, env: dict):
-        if self.ref is None:
-            return self.value
-        return self.value * env[self.ref.path]
-
-
-@dataclass(frozen=True)
-class Vary:
-    """One swept key: ``kind`` ``"range"`` (start, stop, n, log) or ``"list"`` (items)."""
-
-    target: Target
-    kind: str
-    items: tuple = ()
-    start: Expr | None = None
-    stop: Expr | None = None
-    n: int = 0
-    log: bool = False
-    where: str = ""  #: the option or case-file location, for messages
-    text: str = ""  #: the spec as given
-
-    @property
-    def n_values(self) -> int:
-        return self.n if self.kind == "range" else len(self.items)
-
-    @property
-    def refs(self) -> set[str]:
-        exprs = (self.start, self.stop) if self.kind == "range" else self.items
-        return {e.ref.path for e in exprs if e is not None and e.ref is not None}
-
-    def value(self, k: int, env: dict):
-        """The k-th value at a point whose other values are ``env`` (path -> value)."""
-        if self.kind == "list":
-            v = self.items[k].evaluate(env)
-        else:
-            a, b = self.start.evaluate(env), self.stop.evaluate(env)
-            if self.n == 1:
-                v = a
-            elif k == self.n - 1:
-                v = b
-            elif (self.target.dim == "int" and not self.log and isinstance(a, int) and isinstance(b, int)
-                  and (b - a) % (self.n - 1) == 0):
-                v = a + (b - a) // (self.n - 1) * k  # exact: no float rounding (13.000000000000002)
-            elif self.log:
-                if not (a > 0 and b > 0) and not (a < 0 and b < 0):
-                    raise _PointSkip(f"{self.target.path}: log spacing needs start and stop of one sign "
-                                     f"(got {a:.6g} and {b:.6g})")
-                v = a * (b / a) ** (k / (self.n - 1))
-            else:
-                v = a + (b - a) * (k / (self.n - 1))
-        if self.target.dim == "int":
-            if isinstance(v, float):
-                r = round(v) if math.isfinite(v) else None
-                if r is None or abs(v - r) > INT_TOLERANCE * max(1.0, abs(v)):
-                    raise _PointSkip(f"{self.target.path}: {v:.6g} is not an integer")
-                v = int(r)
-        elif self.target.numeric:
-            v = float(v)
-        return v
-
-    def describe(self) -> str:
-        return f"{self.target.path}={self.text}"
-
-
-class _PointSkip(Exception):
-    """A point whose value cannot be formed (e.g. a relative integer that is not whole)."""
-
-
-def _parse_value(item, target: Target, doc: dict, where: str) -> Expr:
-    """One value of a spec (string from the command line, or a TOML scalar)."""
-    dim = target.dim
-    text = item if isinstance(item, str) else repr(item)
-    bad = f"{where}: {target.path}: "
-    if dim == "bool":
-        if isinstance(item, bool):
-            return Expr(item, None, text)
-        s = str(item).strip().lower()
-        if s in ("true", "false"):
-            return Expr(s == "true", None, text)
-        raise OptionError(bad + f"expected true or false, got {text!r}")
-    if dim in ("enum", "str"):
-        s = str(item).strip()
-        if dim == "enum" and s not in target.key.choices:
-            raise OptionError(bad + f"must be one of {', '.join(repr(c) for c in target.key.choices)}; "
-                                    f"got {s!r}{_suggest(s, target.key.choices)}")
-        return Expr(s, None, text)
-    if isinstance(item, bool):
-        raise OptionError(bad + f"expected a number, got {text!r}")
-    if isinstance(item, (int, float)):
-        return _absolute(item, target, bad, text)
-    s = str(item).strip()
-    if not s:
-        raise OptionError(bad + "empty value")
-    m = _REL.match(s)
-    if m and not _NUMBER.match(s):
-        name = m.group(2)
-        if name in ALIASES or name in key_index() or _ITEM.match(name):
-            if dim == "int":
-                raise OptionError(bad + f"{s!r}: an integer key takes absolute values only")
-            ref = resolve_target(name, doc, where)
-            if not ref.numeric:
-                raise OptionError(bad + f"{s!r}: {ref.path} is not a number")
-            if ref.dim != dim and not {ref.dim, dim} <= {"dimensionless", "fraction"}:
-                raise OptionError(bad + f"{s!r}: {ref.path} is a {ref.dim} ({ref.unit}), "
-                                        f"{target.path} a {dim} ({target.unit})")
-            if ref.path == target.path:
-                raise OptionError(bad + f"{s!r} refers to the key itself")
-            if m.group(1) and m.group(3):
-                raise OptionError(bad + f"cannot read {s!r}: write FACTOR*KEY")
-            factor = float(m.group(1) or m.group(3) or 1.0)
-            return Expr(factor, ref, s)
-    if _NUMBER.match(s):
-        return _absolute(float(s) if dim != "int" or not s.lstrip("+-").isdigit() else int(s), target, bad, s)
-    if dim == "int":
-        raise OptionError(bad + f"expected an integer, got {s!r}")
-    try:
-        v = to_si(s, dim)
-    except UnitError as exc:
-        raise OptionError(bad + str(exc)) from None
-    return _absolute(v, target, bad, s)
-
-
-def _absolute(v, target: Target, bad: str, text: str) -> Expr:
-    k = target.key
-    if k.dim == "int":
-        if isinstance(v, float):
-            if not v.is_integer():
-                raise OptionError(bad + f"expected an integer, got {text!r}")
-            v = int(v)
-        if (k.lo is not None and v < k.lo) or (k.hi is not None and v > k.hi):
-            raise OptionError(bad + f"{v} is outside the allowed range [{k.lo}, {k.hi}]")
-        return Expr(v, None, text)
-    v = float(v)
-    unit = si_unit(k.dim)
-    if not math.isfinite(v):
-        raise OptionError(bad + f"must be finite, got {text!r}")
-    if k.check == "positive" and v <= 0:
-        raise OptionError(bad + f"must be positive, got {text!r}")
-    if k.check == "nonneg" and v < 0:
-        raise OptionError(bad + f"must not be negative, got {text!r}")
-    if k.check == "fraction01" and not (0 < v <= 1):
-        raise OptionError(bad + f"must be in (0, 1], got {text!r}")
-    if (k.lo is not None and v < k.lo) or (k.hi is not None and v > k.hi):
-        raise OptionError(bad + f"{text!r} = {v:.4g} {unit} is outside the plausible range "
-                                f"[{k.lo:.4g}, {k.hi:.4g}] {unit}; check the unit")
-    return Expr(v, None, text)
-
-
-def parse_vary(text: str, doc: dict | None = None, where: str | None = None) -> Vary:
-    """Parse one ``KEY=START:STOP:N[:log]`` or ``KEY=a,b,c`` option.
-
-    ``doc`` is the case document (it names the ``[[tests.sine]]`` items); ``where`` names the
-    option in messages (default ``--vary TEXT``). Raises :class:`OptionError` (exit code 2).
-    """
-    doc = doc or {}
-    where = where or f"--vary {text}"
-    key, sep, spec = text.partition("=")
-    if not sep or not key.strip():
-        raise OptionError(f"{where}: expected KEY=START:STOP:N or KEY=a,b,c")
-    return parse_spec(key.strip(), spec.strip(), doc, where)
-
-
-def parse_spec(key: str, spec, doc: dict, where: str) -> Vary:
-    """A :class:`Vary` from a key and a spec: a string (``START:STOP:N[:log]`` or ``a,b,c``) or a
-    list of values (a ``[sweep.vary]`` array)."""
-    target = resolve_target(key, doc, where)
-    if isinstance(spec, list):
-        if not spec:
-            raise OptionError(f"{where}: {target.path}: empty list")
-        items = tuple(_parse_value(v, target, doc, where) for v in spec)
-        return Vary(target, "list", items=items, where=where, text=",".join(e.text for e in items))
-    if not isinstance(spec, str) and not isinstance(spec, bool) and isinstance(spec, (int, float)):
-        items = (_parse_value(spec, target, doc, where),)
-        return Vary(target, "list", items=items, where=where, text=items[0].text)
-    if not isinstance(spec, str):
-        raise OptionError(f"{where}: {target.path}: expected \"START:STOP:N\", \"a,b,c\" or an array")
-    if not spec:
-        raise OptionError(f"{where}: {target.path}: no values after '='")
-    if ":" in spec:
-        parts = [p.strip() for p in spec.split(":")]
-        if len(parts) not in (3, 4):
-            raise OptionError(f"{where}: {target.path}: expected START:STOP:N or START:STOP:N:log, got {spec!r}")
-        if not target.numeric and target.dim != "int":
-            raise OptionError(f"{where}: {target.path} is a {target.dim}; give a list of values (a,b,c)")
-        spacing = parts[3].lower() if len(parts) == 4 else "lin"
-        if spacing not in ("lin", "log"):
-            raise OptionError(f"{where}: {target.path}: the fourth field must be 'lin' or 'log', got {parts[3]!r}")
-        try:
-            n = int(parts[2])
-        except ValueError:
-            raise OptionError(f"{where}: {target.path}: N must be a whole number, got {parts[2]!r}") from None
-        if n < 1:
-            raise OptionError(f"{where}: {target.path}: N must be at least 1, got {n}")
-        start = _parse_value(parts[0], target, doc, where)
-        stop = _parse_value(parts[1], target, doc, where)
-        vary = Vary(target, "range", start=start, stop=stop, n=n, log=spacing == "log", where=where, text=spec)
-        if start.ref is None and stop.ref is None:
-            # absolute ranges are checked now (bad input, not skipped points), without walking a
-            # long range value by value: a linear range of floats cannot fail
-            a, b = start.value, stop.value
-            if target.dim == "int" and not vary.log and n > 1 and (b - a) % (n - 1):
-                raise OptionError(f"{where}: {target.path}: the step ({b} - {a})/({n} - 1) = {(b - a) / (n - 1):.6g} "
-                                  f"is not an integer, and an integer key takes whole values; choose N so that "
-                                  f"N - 1 divides {b - a} (N = {abs(b - a) + 1} gives a step of 1)")
-            if vary.log:  # the signs of the bounds; an integer key: every value whole
-                for k in range(1, n - 1) if target.dim == "int" else range(1, min(2, n - 1)):
-                    try:
-                        vary.value(k, {})
-                    except _PointSkip as exc:
-                        raise OptionError(f"{where}: {exc}") from None
-        return vary
-    items = tuple(_parse_value(v, target, doc, where) for v in spec.split(","))
-    return Vary(target, "list", items=items, where=where, text=spec)
-
-
-def sweep_table(doc: dict, fname: str) -> tuple[list[Vary], bool]:
-    """The ``[sweep]`` table of a case document: (varies, zip). Empty if there is none."""
-    raw = doc.get("sweep")
-    if raw is None:
-        return [], False
-    if not isinstance(raw, dict):
-        raise OptionError(f"{fname}: sweep: expected a table")
-    for k in raw:
-        if k not in ("vary", "zip"):
-            raise OptionError(f"{fname}: sweep.{k}: unknown key{_suggest(k, ('vary', 'zip'))}")
-    zipped = raw.get("zip", False)
-    if not isinstance(zipped, bool):
-        raise OptionError(f"{fname}: sweep.zip: expected true or false")
-    vary = raw.get("vary", {})
-    if not isinstance(vary, dict):
-        raise OptionError(f"{fname}: sweep.vary: expected a table of \"dotted.key\" = \"START:STOP:N\" | [values]")
-
-    from shakecli.case.case import flat_items
-
-    out = [parse_spec(k, v, doc, f"{fname}: sweep.vary.{k}") for k, v in flat_items(vary)]
-    return out, zipped
-
-
-# ============================================================================================
-# the plan: points of the grid
-# ============================================================================================
-@dataclass(frozen=True)
-class Point:
-    """One point: ``index`` in the table, ``values`` (swept path -> value, in vary order),
-    ``grid`` (index of each vary's value), ``skip`` (the reason it cannot run, or None)."""
-
-    index: int
-    values: dict
-    grid: tuple
-    skip: str | None = None
-
-    @property
-    def key(self) -> str:
-        """Identity of the point (its index and exact values), to match journal rows on resume."""
-        return hashlib.sha256(_dumps([self.index, list(self.values.items())]).encode()).hexdigest()[:16]
-
-
-def _canon(e: Expr | None):
-    """A spec value independent of its spelling (``14MPa`` / ``14 MPa`` / ``1.4e7``,
-    ``0.8*supply`` / ``supply*0.8``)."""
-    if e is None:
-        return None
-    return ["abs", e.value] if e.ref is None else ["rel", e.value, e.ref.path]
-
-
-@dataclass(frozen=True)
-class Plan:
-    """A parsed sweep: the base case and the swept keys. Its points are generated on demand
-    (:meth:`iter_values`, :meth:`values_at`, :meth:`point`), never all at once: a plan of a
-    million points costs no more memory than one of nine. :attr:`points` materialises them (for
-    small plans and tests)."""
-
-    case_path: str
-    sha256: str
-    doc: dict  #: the case document with values in SI, without [sweep] (what workers receive)
-    base: Case
-    varies: tuple
-    zip: bool
-    base_dir: str
-
-    @property
-    def keys(self) -> list[str]:
-        return [v.target.path for v in self.varies]
-
-    @cached_property
-    def counts(self) -> list[int]:
-        return [v.n_values for v in self.varies]
-
-    @property
-    def shape(self) -> list[int]:
-        """Values per key (grid), or ``[n]`` (zip)."""
-        return [self.counts[0]] if self.zip else list(self.counts)
-
-    @cached_property
-    def n_points(self) -> int:
-        return self.counts[0] if self.zip else math.prod(self.counts)
-
-    @cached_property
-    def plan_hash(self) -> str:
-        """Identity of the plan for ``--resume``: the case file, and each swept key's values as
-        numbers (not their spelling: ``14MPa`` or ``14 MPa``, aliases, ``0.8*supply`` or
-        ``supply*0.8``), the order of the keys and grid or zip. Computed from the specs, not by
-        walking the points."""
-        varies = [{"key": v.target.path, "kind": v.kind, "n": v.n_values, "log": v.log,
-                   "start": _canon(v.start), "stop": _canon(v.stop), "items": [_canon(e) for e in v.items]}
-                  for v in self.varies]
-        body = {"version": __version__, "format": JOURNAL_FORMAT, "case_sha256": self.sha256, "zip": self.zip,
-                "varies": varies}
-        return hashlib.sha256(_dumps(body).encode()).hexdigest()
-
-    @cached_property
-    def _eval(self):
-        """(evaluation order, values of the referenced keys that are not swept)."""
-        order = _order(self.varies)
-        swept = {v.target.path for v in self.varies}
-        targets = {}
-        for v in self.varies:
-            for e in ((v.start, v.stop) if v.kind == "range" else v.items):
-                if e is not None and e.ref is not None:
-                    targets[e.ref.path] = e.ref
-        base_env = {path: base_value(self.base, t) for path, t in targets.items() if path not in swept}
-        return order, base_env
-
-    def combo(self, index: int) -> tuple:
-        """The index of each key's value at point ``index`` (first key slowest)."""
-        if not 0 <= index < self.n_points:
-            raise IndexError(f"point {index} is not in the plan ({self.n_points} points)")
-        if self.zip:
-            return (index,) * len(self.varies)
-        out = []
-        for c in reversed(self.counts):
-            index, r = divmod(index, c)
-            out.append(r)
-        return tuple(reversed(out))
-
-    def _values(self, combo) -> tuple[dict, str | None]:
-        order, base_env = self._eval
-        env = dict(base_env)
-        vals, skip = {}, None
-        for i in order:
-            path = self.varies[i].target.path
-            try:
-                vals[path] = env[path] = self.varies[i].value(combo[i], env)
-            except _PointSkip as exc:
-                skip = str(exc)
-                vals[path] = None
-                env[path] = float("nan")
-        return {v.target.path: vals[v.target.path] for v in self.varies}, skip
-
-    def values_at(self, index: int) -> tuple[tuple, dict, str | None]:
-        """``(combo, values, skip)`` of point ``index``, without validating the point's case
-        (``skip`` is set only when a value cannot be formed)."""
-        combo = self.combo(index)
-        return (combo, *self._values(combo))
-
-    def iter_values(self):
-        """``(index, combo, values, skip)`` of every point in order, lazily (see
-        :meth:`values_at`)."""
-        for index, combo in enumerate(self._combos()):
-            yield (index, combo, *self._values(combo))
-
-    def _combos(self):
-        """Every combo in point order (an odometer: ``itertools.product`` would first make a
-        tuple of each key's indices, a million of them for ``kp=3:5:1000000``)."""
-        m = len(self.varies)
-        if self.zip:
-            yield from ((k,) * m for k in range(self.counts[0]))
-            return
-        idx = [0] * m
-        for _ in range(self.n_points):
-            yield tuple(idx)
-            for j in range(m - 1, -1, -1):
-                idx[j] += 1
-                if idx[j] < self.counts[j]:
-                    break
-                idx[j] = 0
-
-    def validate(self, values: dict) -> str | None:
-        """Why the case with these swept values fails validation, or None."""
-        overrides = [(v.target.doc_path, values[v.target.path]) for v in self.varies]
-        try:
-            resolve(apply_overrides(self.doc, overrides), self.case_path, self.sha256, base_dir=Path(self.base_dir))
-        except CaseError as exc:
-            return _problems_text(exc)
-        return None
-
-    def point(self, index: int) -> Point:
-        """Point ``index``, validated (``skip`` is the reason it cannot run)."""
-        combo, values, skip = self.values_at(index)
-        return Point(index, values, combo, skip if skip is not None else self.validate(values))
-
-    def iter_points(self):
-        """Every point in order, validated, lazily."""
-        for index, combo, values, skip in self.iter_values():
-            yield Point(index, values, combo, skip if skip is not None else self.validate(values))
-
-    @cached_property
-    def points(self) -> tuple:
-        """Every point, validated (materialised: for small plans)."""
-        return tuple(self.iter_points())
-
-
-def _order(varies) -> list[int]:
-    """Evaluation order: a key relative to another swept key is evaluated after it."""
-    paths = {v.target.path: i for i, v in enumerate(varies)}
-    done, order = set(), []
-    pending = list(range(len(varies)))
-    while pending:
-        progressed = False
-        for i in list(pending):
-            deps = {paths[r] for r in varies[i].refs if r in paths}
-            if deps <= done:
-                order.append(i)
-                done.add(i)
-                pending.remove(i)
-                progressed = True
-        if not progressed:
-            cyc = ", ".join(varies[i].target.path for i in pending)
-            raise OptionError(f"{varies[pending[0]].where}: circular relative values among {cyc}")
-    return order
-
-
-def base_value(case: Case, t: Target):
-    """The resolved SI value of a target in the base case."""
-    if len(t.doc_path) == 4:
-        items = case.sine_tests if t.doc_path[1] == "sine" else case.environment
-        return getattr(items[t.doc_path[2]], t.doc_path[3])
-    return case.get(t.path)
-
-
-def _check_zip(varies) -> None:
-    counts = [v.n_values for v in varies]
-    if len(set(counts)) > 1:
-        desc = ", ".join(f"{v.target.path} {c}" for v, c in zip_(varies, counts))
-        raise OptionError(f"--zip: every swept key needs the same number of values ({desc})")
-
-
-def grid_points(varies, base: Case, zip: bool = False) -> list[tuple[tuple, dict, str | None]]:
-    """Every point of the sweep as ``(grid index, values, skip reason)`` (a list: for small
-    plans; :meth:`Plan.iter_values` generates them lazily).
-
-    Full grid (first key slowest) or, with ``zip``, the k-th value of every key. Relative values
-    are evaluated per point against the point's own values (swept keys) or the base case.
-    """
-    varies = tuple(varies)
-    if not varies:
-        return [((), {}, None)]
-    if zip:
-        _check_zip(varies)
-    plan = Plan("", "", {}, base, varies, zip, "")
-    return [(combo, values, skip) for _, combo, values, skip in plan.iter_values()]
-
-
-zip_ = zip  # the builtin, under a name the ``zip`` parameters do not shadow
-
-
-def _si_document(doc: dict, case: Case) -> dict:
-    """A copy of ``doc`` whose values are the resolved SI values (same keys present), so each
-    point's validation skips the unit parsing. Resolving it gives the same Case."""
-    out = copy.deepcopy(doc)
-    out.pop("sweep", None)
-    idx = key_index()
-    for path in idx:
-        parts = path.split(".")
-        node = out
-        for p in parts[:-1]:
-            node = node.get(p) if isinstance(node, dict) else None
-            if node is None:
-                break
-        if not isinstance(node, dict) or parts[-1] not in node or isinstance(node[parts[-1]], dict):
-            continue
-        v = case.get(path)
-        node[parts[-1]] = list(v) if isinstance(v, tuple) else v
-    for top, sub, keys, items in (("tests", "sine", SINE_KEYS, case.sine_tests),
-                                  ("vibration", "environment", ENV_KEYS, case.environment)):
-        raw = (out.get(top) or {}).get(sub)
-        if isinstance(raw, list):
-            for item, resolved in zip_(raw, items):
-                for k in keys:
-                    if k.name in item:
-                        item[k.name] = getattr(resolved, k.name)
-    if isinstance(out.get("criteria"), dict):
-        for name in list(out["criteria"]):
-            if name in case.criteria:
-                out["criteria"][name] = case.criteria[name]
-    return out
-
-
-def apply_overrides(doc: dict, overrides) -> dict:
-    """A copy of ``doc`` with ``overrides`` (``[(doc_path, value), ...]``) set."""
-    out = copy.deepcopy(doc)
-    for doc_path, value in overrides:
-        node = out
-        for p in doc_path[:-1]:
-            if isinstance(p, int):
-                node = node[p]
-            else:
-                node = node.setdefault(p, {})
-        node[doc_path[-1]] = value
-    return out
-
-
-def _problems_text(exc: CaseError) -> str:
-    return "; ".join(f"{k}: {r}" for _, k, r in exc.problems)
-
-
-def plan_sweep(case_path, varies=None, zip: bool = False) -> Plan:
-    """Read the case and parse the swept keys. The points are not built here: the plan
-    generates them on demand (:class:`Plan`; each validated when it is generated, an invalid
-    point gets a skip reason). ``varies``: ``--vary`` strings or :class:`Vary` objects; empty or
-    None takes the case's ``[sweep]`` table. Raises :class:`CaseError` / :class:`OptionError`
-    (exit 2)."""
-    case_path = Path(case_path)
-    fname = str(case_path)
-    try:
-        data = case_path.read_bytes()
-    except FileNotFoundError:
-        raise CaseError([(fname, "-", "file not found")]) from None
-    except OSError as exc:
-        raise CaseError([(fname, "-", f"cannot read: {exc.strerror}")]) from None
-    from shakecli.case.case import load_case
-
-    base = load_case(case_path)  # the base case must be valid; it gives every value not swept
-    doc = tomllib.loads(data.decode("utf-8").removeprefix("\ufeff"))  # load_case took it: it parses
-    sha = hashlib.sha256(data).hexdigest()
-    parsed = []
-    for v in varies or []:
-        parsed.append(v if isinstance(v, Vary) else parse_vary(v, doc))
-    case_zip = False
-    if not parsed:
-        parsed, case_zip = sweep_table(doc, fname)
-    else:
-        sweep_table(doc, fname)  # still reject a malformed [sweep] table
-    if not parsed:
-        raise OptionError(f"--vary: nothing to sweep: give --vary KEY=START:STOP:N or a [sweep.vary] table in {fname}")
-    seen = set()
-    for v in parsed:
-        if v.target.path in seen:
-            raise OptionError(f"{v.where}: {v.target.path} is swept twice")
-        seen.add(v.target.path)
-    zipped = bool(zip or case_zip)
-    if zipped:
-        _check_zip(parsed)
-    _order(parsed)  # circular relative values are bad input now, not at the first point
-    si_doc = _si_document(doc, base)
-    return Plan(fname, sha, si_doc, base, tuple(parsed), zipped, str(case_path.parent))
-
-
-# ============================================================================================
-# the worker side
-# ============================================================================================
 def linear_quantities(case: Case) -> dict[str, float | None]:
     """Hydraulic quantities of the linearised plant at each direction's operating point.
 
@@ -1057,9 +423,6 @@ def run_point(task: dict) -> dict:
     return out
 
 
-# ============================================================================================
-# executors: one concurrent.futures code path
-# ============================================================================================
 class _Backend:
     """An executor factory plus its parallelism; ``name`` describes it for the report."""
 
@@ -1244,282 +607,6 @@ def _machinery_failure(task, exc, text=None) -> dict:
     return {"row": {"point": task["index"], **task["values"], "status": "failed", "error": msg}, "meta": {}}
 
 
-# ============================================================================================
-# journal and table
-# ============================================================================================
-def _dumps(obj) -> str:
-    return dumps(obj, compact=True)
-
-
-def _row_digest(row: dict) -> str:
-    """Checksum of a journal row (as written: :func:`_dumps`), to tell a row edited after it was
-    written."""
-    return hashlib.sha256(_dumps(row).encode()).hexdigest()[:16]
-
-
-_JSON_TYPES = {list: "an array", str: "a string", int: "a number", float: "a number", bool: "true or false",
-               type(None): "null", dict: "an object"}
-
-
-def _record_problem(rec) -> str | None:
-    """Why a parsed journal line is not a point record, or None."""
-    if not isinstance(rec, dict):
-        return f"not a point record (it is {_JSON_TYPES.get(type(rec), 'not an object')})"
-    if rec.get("type") != "point":
-        return f"not a point record (type {rec.get('type')!r})"
-    row = rec.get("row")
-    if not isinstance(row, dict):
-        return "a point record without a row"
-    i = row.get("point")
-    if not isinstance(i, int) or isinstance(i, bool) or i < 0:
-        return "a point record whose row has no point number"
-    if not isinstance(rec.get("key"), str):
-        return f"the record of point {i} has no key"
-    return None
-
-
-class Journal:
-    """The append-only ``journal.jsonl`` of a sweep (see the module docstring).
-
-    Reading is separate from writing: :meth:`load` reads and checks an existing journal (for
-    ``--resume``) and changes nothing; :meth:`create` writes a new journal's header (atomically)
-    and :meth:`append` appends a point line (the first append to a loaded journal drops a torn
-    last line). Only the byte offset of each point's accepted line is kept in memory
-    (:attr:`offsets`); :meth:`records` reads the records back from the file, in point order.
-    """
-
-    def __init__(self, path: Path):
-        self.path = Path(path)
-        self.offsets: dict[int, int] = {}  #: point -> byte offset of its accepted line
-        self.skipped: set[int] = set()  #: the done points whose accepted line is a skipped one
-        self._fd: int | None = None
-        self._end: int | None = None  #: length of the whole lines of a loaded journal (a torn tail after it)
-
-    @property
-    def done(self):
-        """The points that have an accepted line."""
-        return self.offsets.keys()
-
-    def load(self, header: dict, check=None, warn=None) -> None:
-        """Read an existing journal for ``--resume``: its header must be this plan's
-        (``header["plan_hash"]``), else :class:`OptionError` says what differs or what is wrong
-        with line 1. A point line is accepted if it is well formed, ``check(record)`` (the plan's
-        test: its point, values and key) returns None and its checksum matches its row; else the
-        point is computed again and ``warn(message)`` says why, naming the line. A line that is
-        not a point record (``[1,2,3]``, broken JSON) is skipped with a warning; a torn last line
-        (a killed sweep) is ignored silently. Reads the file; changes nothing."""
-        warn = warn or (lambda msg: None)
-        where = f"--resume: {self.path}"
-        try:
-            fh = open(self.path, "rb")  # noqa: SIM115 - closed by the with below
-        except OSError as exc:
-            raise OptionError(f"{where}: cannot read the journal: {exc.strerror or exc}") from None
-        with fh:
-            first = fh.readline()
-            if not first.strip():
-                what = "is empty" if not first else "has an empty line 1"
-                raise OptionError(f"{where} {what}: no header at line 1, so it cannot say which sweep it "
-                                  "belongs to; rerun with --force instead of --resume to start the sweep over")
-            if not first.endswith(b"\n"):
-                raise OptionError(f"{where}: line 1 (the header) is incomplete; rerun with --force instead of "
-                                  "--resume to start the sweep over")
-            try:
-                head = json.loads(first)
-            except (ValueError, UnicodeDecodeError):
-                raise OptionError(f"{where}: line 1 is not a journal header (not valid JSON): the journal is "
-                                  "damaged; rerun with --force instead of --resume to start the sweep over") from None
-            if not isinstance(head, dict) or head.get("type") != "header":
-                what = (f"its type is {head.get('type')!r}" if isinstance(head, dict)
-                        else f"it is {_JSON_TYPES.get(type(head), 'not an object')}")
-                raise OptionError(f"{where}: line 1 is not a journal header ({what}): the journal is damaged; "
-                                  "rerun with --force instead of --resume to start the sweep over")
-            if head.get("plan_hash") != header["plan_hash"]:
-                why = []
-                if head.get("case_sha256") != header.get("case_sha256"):
-                    why.append("the case file changed")
-                if head.get("keys") != header.get("keys") or head.get("n_points") != header.get("n_points"):
-                    why.append("the swept keys or the number of points differ")
-                elif head.get("case_sha256") == header.get("case_sha256"):
-                    why.append("the swept values differ")
-                if head.get("shakecli_version") != header.get("shakecli_version"):
-                    why.append("another shakecli version wrote it")
-                elif head.get("format") != header.get("format"):
-                    why.append(f"it is journal format {head.get('format')!r}, not {header.get('format')!r}")
-                raise OptionError(f"{where} belongs to a different sweep ({'; '.join(why) or 'another plan'}); "
-                                  "rerun without --resume (with --force to replace it) or choose another --out")
-            pos = len(first)
-            problems: dict[int, tuple[int, str]] = {}
-            for lineno, line in enumerate(fh, start=2):
-                offset, pos = pos, pos + len(line)
-                if not line.endswith(b"\n"):  # a torn last line from a killed sweep: dropped
-                    self._end = offset
-                    break
-                if not line.strip():
-                    continue
-                try:
-                    rec = json.loads(line)
-                except (ValueError, UnicodeDecodeError):
-                    warn(f"{self.path} line {lineno}: not valid JSON; line skipped")
-                    continue
-                bad = _record_problem(rec)
-                if bad:
-                    warn(f"{self.path} line {lineno}: {bad}; line skipped")
-                    continue
-                i = rec["row"]["point"]
-                why = check(rec) if check is not None else None
-                if why is None and rec.get("sha") != _row_digest(rec["row"]):
-                    why = ("its row was changed after it was written (the checksum does not match)" if rec.get("sha")
-                           else "its row has no checksum")
-                if why is None and rec["row"].get("status") not in STATUSES:
-                    why = f"unknown status {rec['row'].get('status')!r}"
-                if why is not None:
-                    problems[i] = (lineno, why)
-                    continue
-                self.offsets[i] = offset
-                (self.skipped.add if rec["row"]["status"] == "skipped" else self.skipped.discard)(i)
-        for i, (lineno, why) in sorted(problems.items()):
-            if i not in self.offsets:  # a point with no good line left: it runs again
-                warn(f"{self.path} line {lineno}: point {i}: {why}; the point is computed again")
-
-    def create(self, header: dict) -> None:
-        """Write a new journal: the header line (replacing any file of that name, atomically)."""
-        tmp = self.path.with_name(f".{self.path.name}.partial-{os.getpid()}")
-        try:
-            with open(tmp, "w") as fh:
-                fh.write(_dumps({"type": "header", **header}) + "\n")
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, self.path)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
-            raise
-        self.offsets.clear()
-        self.skipped.clear()
-        self._end = None
-
-    def _open(self) -> None:
-        if self._end is not None:  # drop the torn last line of a killed sweep before appending
-            with open(self.path, "r+b") as fh:
-                fh.truncate(self._end)
-            self._end = None
-        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
-
-    def append(self, record: dict) -> dict:
-        """Append one point line (``key``, ``row``, ``meta``; its checksum is added): one
-        ``write`` and ``fsync``, so a kill leaves whole lines or a torn last one. Returns the
-        record as it reads back (a JSON round trip)."""
-        if self._fd is None:
-            self._open()
-        row = record["row"]
-        data = (_dumps({"type": "point", "key": record["key"], "sha": _row_digest(row), "row": row,
-                        "meta": record.get("meta", {})}) + "\n").encode()
-        offset = os.lseek(self._fd, 0, os.SEEK_END)
-        os.write(self._fd, data)
-        os.fsync(self._fd)
-        self.offsets[row["point"]] = offset
-        (self.skipped.add if row.get("status") == "skipped" else self.skipped.discard)(row["point"])
-        return json.loads(data)
-
-    def records(self):
-        """The accepted record of every done point, in point order (read from the file)."""
-        with open(self.path, "rb") as fh:
-            for i in sorted(self.offsets):
-                fh.seek(self.offsets[i])
-                yield json.loads(fh.readline())
-
-    def close(self) -> None:
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
-
-
-_HEAD = ("point",)
-_STATUS_COLS = ("status", "error", "passed", "criteria_failed", "n_warnings", "envelope_violations", "seed")
-_TAIL = ("warnings",)
-
-
-def table(rows, keys: list[str], kinds: dict[str, str] | None = None, chunk: int = 5000) -> pd.DataFrame:
-    """The sweep table from (JSON round-tripped) rows: sorted by point; columns ``point``, the
-    swept keys, the status columns, the metrics (``linear.*``, then results.json order) and
-    ``warnings``. Metric columns are float64, ``passed`` nullable boolean, texts ``string``.
-    ``kinds`` gives each swept key's column type (``float``, ``int``, ``bool``, ``string``).
-
-    ``rows`` is a list (sorted here) or any iterable in point order (e.g. read from the journal
-    as it goes): it is converted ``chunk`` rows at a time, so a long sweep's rows are never all
-    held as Python dicts at once."""
-    kinds = kinds or {}
-    if isinstance(rows, list):
-        rows = sorted(rows, key=lambda r: r["point"])
-    fixed = list(_HEAD) + list(keys) + list(_STATUS_COLS)
-    metric_cols: list[str] = []
-    seen = set(fixed) | set(_TAIL)
-    parts = []
-    it = iter(rows)
-    while batch := list(itertools.islice(it, chunk)):
-        for r in batch:
-            for k in r:
-                if k not in seen:
-                    seen.add(k)
-                    metric_cols.append(k)
-        cols = fixed + metric_cols + list(_TAIL)
-        part = pd.DataFrame({c: [r.get(c) for r in batch] for c in cols}, columns=cols)
-        for c in metric_cols:
-            part[c] = pd.to_numeric(part[c], errors="coerce").astype("float64")
-        parts.append(part)
-        del batch
-    cols = fixed + metric_cols + list(_TAIL)
-    if not parts:
-        df = pd.DataFrame(columns=cols)
-    elif len(parts) == 1:
-        df = parts[0]
-    else:
-        df = pd.concat(parts, ignore_index=True, sort=False)[cols]
-    del parts
-    df["point"] = df["point"].astype("int64")
-    for c in metric_cols:
-        df[c] = pd.to_numeric(df[c], errors="coerce").astype("float64")
-    for c in ("n_warnings", "envelope_violations", "seed"):
-        df[c] = pd.to_numeric(df[c], errors="coerce").astype("Int64")
-    df["passed"] = df["passed"].astype("boolean")
-    for c in ("status", "error", "criteria_failed", "warnings"):
-        df[c] = df[c].astype("string")
-    for k in keys:
-        kind = kinds.get(k, "float")
-        if kind == "float":
-            df[k] = pd.to_numeric(df[k], errors="coerce").astype("float64")
-        elif kind == "int":
-            df[k] = pd.to_numeric(df[k], errors="coerce").astype("Int64")
-        elif kind == "bool":
-            df[k] = df[k].astype("boolean")
-        else:
-            df[k] = df[k].astype("string")
-    df = df.sort_values("point", kind="stable") if not df["point"].is_monotonic_increasing else df
-    return df.reset_index(drop=True).copy()  # one block per dtype (the casts above fragment it)
-
-
-def _kind(t: Target) -> str:
-    if t.dim == "int":
-        return "int"
-    if t.dim == "bool":
-        return "bool"
-    return "float" if t.numeric else "string"
-
-
-def _save_npz(path: Path, arrays: dict) -> None:
-    with open(path, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
-
-
-def write_tables(df: pd.DataFrame, out: Path) -> None:
-    """``results.parquet`` and ``results.csv`` in ``out``, each atomically."""
-    _atomic_write(out / "results.parquet", lambda p: df.to_parquet(p, index=False))
-    _atomic_write(out / "results.csv", lambda p: df.to_csv(p, index=False))
-
-
-# ============================================================================================
-# the output folder
-# ============================================================================================
 def _read_marker(folder: Path) -> dict | None:
     """The :data:`MARKER` of ``folder`` (a dict with ``tool`` shakecli), or None."""
     try:
@@ -1711,9 +798,6 @@ class OutDir:
             self._lock_fd = None
 
 
-# ============================================================================================
-# the sweep
-# ============================================================================================
 @dataclass
 class SweepInfo:
     """What :func:`run_sweep` did (``df.attrs["sweep"]``)."""
