@@ -10,7 +10,7 @@
    is the loosest that reaches the engine's error or 1e-6, whichever is larger.
 2. Simulated seconds per wall second of the full closed loop with the adaptive notch.
 3. ``shakecli run cases/paper-14mpa.toml --format json`` in a cold process: wall time and split.
-4. The exact frequency figures (bracketed searches on the model, ``shakecli.exact_frequency``)
+4. The exact frequency figures (bracketed searches on the model, ``shakecli.analysis.exact_frequency``)
    against the grid read-off they replaced (``shakecli.metrics`` resonance / bandwidth / margins
    interpolated on the 600-point plot grid), on the paper case: the extra wall time of the
    exact figures as a share of the whole frequency analysis (goal < 10 %).
@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def quiet_case():
-    from shakecli.case import resolve
+    from shakecli.case.case import resolve
 
     doc = tomllib.loads((ROOT / "cases" / "paper-14mpa.toml").read_text())
     doc["sensors"] = {"displacement_noise": 0.0, "acceleration_noise": 0.0, "seed": 1}
@@ -76,7 +76,7 @@ def peer_run(eng, ref, rtol):
 
 
 def bench_vs_python_control():
-    from shakecli.engine import Engine
+    from shakecli.sim.engine import Engine
 
     eng = Engine(quiet_case())
     fs = eng.fs
@@ -109,11 +109,12 @@ def bench_vs_python_control():
     t_peer = time.perf_counter() - t0
     print("1. 2 s closed-loop step at 5 kHz (10000 samples)")
     print(f"   accuracy vs Radau rtol 1e-10 (first 0.1 s): engine {err_eng:.2e}, python-control (rtol {rtol:g}) {err_p:.2e}")
-    print(f"   engine {t_eng * 1e3:.1f} ms, python-control input_output_response {t_peer:.2f} s, ratio {t_peer / t_eng:.0f}x (goal >= 100x)")
+    print(f"   engine {t_eng * 1e3:.1f} ms, python-control input_output_response {t_peer:.2f} s, "
+          f"ratio {t_peer / t_eng:.0f}x (goal >= 100x)")
 
 
 def bench_real_time():
-    from shakecli.engine import Engine
+    from shakecli.sim.engine import Engine
 
     eng = Engine(quiet_case())
     T = 10.0
@@ -125,17 +126,18 @@ def bench_real_time():
         t0 = time.perf_counter()
         eng.simulate(ref, notch=mode)
         dt = time.perf_counter() - t0
-        print(f"2. {T:.0f} s closed loop, notch {mode:8s}: {dt * 1e3:.0f} ms -> {T / dt:.0f}x real time (goal >= 200x with adaptive)")
+        print(f"2. {T:.0f} s closed loop, notch {mode:8s}: {dt * 1e3:.0f} ms -> {T / dt:.0f}x real time "
+              "(goal >= 200x with adaptive)")
 
 
 def bench_cold_run():
     code = r"""
 import time, json
 t0 = time.perf_counter()
-import shakecli.cli, shakecli.analyses, shakecli.engine, shakecli.kernels, shakecli.notch
+import shakecli.cli, shakecli.analysis.analyses, shakecli.sim.engine, shakecli.sim.kernels, shakecli.notch.design
 t1 = time.perf_counter()
-from shakecli.case import load_case
-from shakecli.engine import Engine
+from shakecli.case.case import load_case
+from shakecli.sim.engine import Engine
 c = load_case('cases/paper-14mpa.toml')
 e = Engine(c); import numpy as np; e.simulate(np.zeros(10), notch='adaptive')
 t2 = time.perf_counter()
@@ -162,8 +164,9 @@ print(json.dumps({"import": t1 - t0, "compile_or_cache_load": t2 - t1, "run_case
 
 
 def bench_exact_figures(repeat: int = 15):
-    from shakecli import analyses, metrics
-    from shakecli.case import load_case
+    from shakecli import metrics
+    from shakecli.analysis import analyses
+    from shakecli.case.case import load_case
     from shakecli.model.plant import Plant
     from shakecli.results import MODES
 

@@ -1,7 +1,7 @@
 """Benchmark of ``shakecli sweep`` (a script, not a timed test).
 
 A supply x load sweep of the paper case (default 10 x 10: ``supply=14MPa:28MPa:10``,
-``load=0:0.8*supply:10``), run through :func:`shakecli.sweep.run_sweep` on a local process pool
+``load=0:0.8*supply:10``), run through :func:`shakecli.sweep.sweep.run_sweep` on a local process pool
 (the CLI's path; report and tables written as usual):
 
 - **parallel speed-up**: wall time with 1 and 2 workers, ``T_1 / T_2`` (goal >= 1.8 on 2 cores),
@@ -87,7 +87,7 @@ def _children_cpu():
 
 def sweep(case, varies, jobs, out):
     import shakecli.run  # noqa: F401  (imports are not part of the sweep, as for the in-process baseline)
-    from shakecli.sweep import run_sweep
+    from shakecli.sweep.sweep import run_sweep
 
     c_parent, c_kids = time.process_time(), _children_cpu()
     with PeakRSS() as mem:
@@ -113,7 +113,7 @@ def in_process(case, df, keys, sample):
     the sweep's workers)."""
     import tomllib
 
-    from shakecli.case import resolve
+    from shakecli.case.case import resolve
     from shakecli.run import run_case
 
     raw = tomllib.loads(Path(case).read_text())
@@ -162,7 +162,7 @@ def main():
         print(f"{args.small}x{args.small}, 2 workers: wall {small['wall_s']:.1f} s, peak RSS {small['peak_total_mb']:.0f} MB "
               f"(parent {small['peak_parent_mb']:.0f} MB, largest worker {small['peak_worker_mb']:.0f} MB)", flush=True)
         base_default = in_process(args.case, res[1]["df"], keys, args.sample)
-        from shakecli.sweep import single_thread_blas
+        from shakecli.sweep.sweep import single_thread_blas
 
         single_thread_blas()
         base = in_process(args.case, res[1]["df"], keys, args.sample)
@@ -174,9 +174,6 @@ def main():
     worker_cpu = statistics.mean(res[1]["worker_point_cpu_s"][i] for i in base)
     worker_extra = statistics.mean(a - b for a, b in zip(res[1]["worker_point_s"], res[1]["worker_run_case_s"]))
     speedup = res[1]["wall_s"] / res[2]["wall_s"]
-    # CPU per point of the whole sweep (parent + workers), scaled to the sampled points' cost
-    sweep_cpu_per_point = {j: res[j]["cpu_s"] / n_pts for j in (1, 2)}
-    mean_point_cpu = {j: statistics.mean(res[j]["worker_point_cpu_s"]) for j in (1, 2)}
     out = {
         "grid": f"{n}x{n}", "points": n_pts, "repeat": args.repeat,
         "wall_1_worker_s": res[1]["wall_s"], "wall_2_workers_s": res[2]["wall_s"], "speedup_2_workers": speedup,
@@ -205,7 +202,8 @@ def main():
           f"(parent serial, points split): {out['speedup_bound_idle_2_cores']:.2f} x")
     print(f"in-process run_case with OpenBLAS's default threads: "
           f"{out['in_process_run_case_default_blas_threads_wall_s']:.3f} s wall per point")
-    print(f"in-process run_case, one BLAS thread: {wall_single:.3f} s wall, {cpu_single:.3f} s CPU per point (mean of {len(base)} points); "
+    print(f"in-process run_case, one BLAS thread: {wall_single:.3f} s wall, {cpu_single:.3f} s CPU per point "
+          f"(mean of {len(base)} points); "
           f"the same points in the sweep's worker: {worker_wall:.3f} s wall, {worker_cpu:.3f} s CPU")
     print(f"per-point overhead (goal <= 10 %): CPU {out['overhead_cpu_percent'][1]:.1f} % (1 worker), "
           f"{out['overhead_cpu_percent'][2]:.1f} % (2 workers); wall, 1 worker: {out['overhead_wall_1_worker_percent']:.1f} %; "

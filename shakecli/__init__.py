@@ -3,11 +3,11 @@
 Public API (imported lazily, so ``import shakecli`` stays cheap):
 
 - :func:`load_case` — TOML case file -> validated frozen dataclasses of SI floats
-  (:mod:`shakecli.case`);
+  (:mod:`shakecli.case.case`);
 - :func:`run_case` — every analysis of a case -> :class:`shakecli.results.CaseResults`
   (:mod:`shakecli.run`);
 - :func:`write_outputs` — CaseResults -> ``OUT/<stem>/`` (results.json, tables, report), atomically;
-- :func:`run_sweep` — batch sweeps over any case key (:mod:`shakecli.sweep`);
+- :func:`run_sweep` — batch sweeps over any case key (:mod:`shakecli.sweep.sweep`);
 - :func:`render_report` — CaseResults -> report.html / report.pdf (:mod:`shakecli.report.render`);
 - the types :class:`Case` (with :meth:`Case.with_values`), :class:`CaseResults` and the figure
   dataclasses (``FrequencyFigures``, ``StepFigures``, ``SineFigures``, ``CriterionResult``,
@@ -15,7 +15,8 @@ Public API (imported lazily, so ``import shakecli`` stays cheap):
 
 See docs/api.md.
 """
-from importlib.metadata import PackageNotFoundError, version as _version
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
 
 try:
     __version__ = _version("shakecli")
@@ -23,12 +24,12 @@ except PackageNotFoundError:  # pragma: no cover - running from a bare checkout
     __version__ = "0.0.0+unknown"
 
 _API = {
-    "load_case": ("shakecli.case", "load_case"),
+    "load_case": ("shakecli.case.case", "load_case"),
     "run_case": ("shakecli.run", "run_case"),
     "write_outputs": ("shakecli.run", "write_outputs"),
-    "run_sweep": ("shakecli.sweep", "run_sweep"),
+    "run_sweep": ("shakecli.sweep.sweep", "run_sweep"),
     "render_report": ("shakecli.report.render", "render_report"),
-    "Case": ("shakecli.case", "Case"),
+    "Case": ("shakecli.case.case", "Case"),
     "CaseResults": ("shakecli.results", "CaseResults"),
     "FrequencyFigures": ("shakecli.results", "FrequencyFigures"),
     "StepFigures": ("shakecli.results", "StepFigures"),

@@ -11,11 +11,10 @@ import time
 from pathlib import Path
 
 from shakecli import __version__
-from shakecli.analyses import analyse_case
-from shakecli.case import Case, parameter_rows
-from shakecli.cli_common import dumps
-from shakecli.criteria import evaluate_criteria, reference_table
-from shakecli.results import CaseResults
+from shakecli.analysis.analyses import analyse_case
+from shakecli.analysis.criteria import evaluate_criteria, reference_table
+from shakecli.case.case import Case, parameter_rows
+from shakecli.results import ALLOWED, CaseResults, dumps, simulation_failed  # noqa: F401  (simulation_failed: its old home)
 
 FORMATS = ("html", "pdf", "json", "csv")
 
@@ -49,18 +48,10 @@ def run_case(case: Case, progress=None) -> CaseResults:
     timings = dict(a["timings"], total=time.perf_counter() - t0)
     extra = {}
     if a["valve"] is not None:
-        from shakecli.valve_bench import with_limits
+        from shakecli.analysis.valve_bench import with_limits
 
         extra["valve_table"] = with_limits(a["valve"].table, criteria)
     return CaseResults(**{**base.__dict__, "criteria": criteria, "reference": reference, "timings": timings, **extra})
-
-
-ALLOWED = "(allowed by tests.allow_divergence) "
-
-
-def simulation_failed(res: CaseResults) -> list[str]:
-    """Warnings that say a time-domain run diverged and the case did not allow it (exit code 3)."""
-    return [w for w in res.warnings if "the simulation" in w and not w.startswith(ALLOWED)]
 
 
 def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS, *, force: bool = False) -> Path:

@@ -1,4 +1,4 @@
-"""docs/case-file.md is generated from shakecli/schema.py and must stay current.
+"""docs/case-file.md is generated from shakecli/case/schema.py and must stay current.
 
 If this fails, regenerate it: ``shakecli keys --markdown > docs/case-file.md``.
 """
@@ -9,9 +9,9 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
+from shakecli.case.reference import case_file_reference
+from shakecli.case.schema import CRITERIA, ENV_KEYS, KEYS, REFERENCE, REQUIRED, SINE_KEYS
 from shakecli.cli import app
-from shakecli.docs import case_file_reference
-from shakecli.schema import CRITERIA, ENV_KEYS, KEYS, REFERENCE, REQUIRED, SINE_KEYS
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "case-file.md"
 

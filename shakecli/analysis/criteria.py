@@ -1,0 +1,116 @@
+"""Acceptance criteria (``[criteria]``) and the paper-reproduction table (``[reference]``).
+
+Each criterion is evaluated per direction (frequency, step) or per sine test, on the adaptive
+notch — the configuration the qualification is about — and named accordingly, e.g.
+``thd_max[sin_t.adaptive]`` or ``attenuation_min[extend.adaptive]``. A value that could not be
+computed fails its criterion (it cannot be shown to pass).
+"""
+from __future__ import annotations
+
+import math
+
+from shakecli.case.schema import CRITERION_RULES as _RULES
+from shakecli.case.schema import REFERENCE
+from shakecli.case.schema import VALVE_CRITERION_RULES as _VALVE_RULES
+from shakecli.results import CriterionResult, ReferenceRow
+
+#: the bench item each valve criterion belongs to (for the Table 1 rows)
+VALVE_ITEM_OF = {name: rule[4] for name, rule in _VALVE_RULES.items()}
+
+
+def _passes(v, lim, sense):
+    if v is None or not math.isfinite(v):
+        return False
+    if sense == "maxabs":
+        return abs(v) <= lim
+    return v <= lim if sense == "max" else v >= lim
+
+
+def valve_criteria(case, valve: dict | None) -> list[CriterionResult]:
+    """The case's ``valve_*`` criteria on the bench figures (``results.json`` ``valve``); a
+    figure that was not computed (or no bench run) fails its criterion."""
+    out = []
+    for name, limit in case.criteria.items():
+        if name not in _VALVE_RULES:
+            continue
+        key, scale, sense, unit, _item = _VALVE_RULES[name]
+        v = (valve or {}).get(key)
+        lim = limit * scale
+        out.append(CriterionResult(f"{name}[valve]", v, lim, _passes(v, lim, sense), unit))
+    return out
+
+
+def envelope_criteria(case, doc: dict) -> list[CriterionResult]:
+    """With ``table.envelope = "enforce"``: one criterion per test command, ``table_envelope[<test>]``,
+    on its utilisation of the envelope (largest demand/limit ratio, limit 1)."""
+    if case.table.envelope != "enforce":
+        return []
+    pts = ((doc.get("envelope") or {}).get("points")) or []
+    return [CriterionResult(f"table_envelope[{p['test']}]", p.get("utilisation"), 1.0, bool(p.get("inside")), "")
+            for p in pts]
+
+
+def evaluate_criteria(case, doc: dict, mode: str = "adaptive") -> list[CriterionResult]:
+    """Evaluate the case's criteria on a ``results.json`` document (see module docstring), then
+    the valve-bench criteria and, if enforced, the table envelope."""
+    out = []
+    for name, limit in case.criteria.items():
+        if name in _VALVE_RULES:
+            continue
+        section, key, scale, sense, unit = _RULES[name]
+        lim = limit * scale
+        for group, modes in (doc.get(section) or {}).items():
+            v = (modes.get(mode) or {}).get(key)
+            why = "" if v is not None else f"not computable: {section}.{group}.{mode}.{key} is null (see the warnings)"
+            out.append(CriterionResult(f"{name}[{group}.{mode}]", v, lim, _passes(v, lim, sense), unit, why))
+    out += valve_criteria(case, doc.get("valve"))
+    out += envelope_criteria(case, doc)
+    return out
+
+
+def _get(doc, path):
+    node = doc
+    for p in path.split("."):
+        if not isinstance(node, dict) or p not in node:
+            return None
+        node = node[p]
+    return node
+
+
+_NOTES = {
+    "kh_retract": "the paper's formula 4 beta_e A_1^2 / V_e with V_e = 4.1e-4 m^3 and the A_1, beta_e that meet the "
+                  "extend value; the paper's 3e7 N/m does not follow from it (beta_e (A_1^2/V_1 + A_2^2/V_2) with "
+                  "V_1 = V_2 = 2.75e-4 m^3 gives about 3.0e7, the model's kh_model_retract)",
+    "kh_extend": "compared: the paper's closed form 4 beta_e A_1^2 / V_e; the model's own stiffness at the operating "
+                 "point is derived.kh_model_extend (the one its hydraulic frequency comes from)",
+    "resonance_hz_min": "hydraulic mode of the linearised plant (extend); the paper gives a 40-50 Hz band",
+    "resonance_hz_max": "hydraulic mode of the linearised plant (retract); the paper gives a 40-50 Hz band",
+}
+
+
+def reference_table(case, doc: dict) -> list[ReferenceRow]:
+    """Paper value against shakecli's for every ``[reference]`` entry. ``difference`` is
+    relative, (shakecli − paper)/paper, or for a [low, high] range the relative distance to the
+    nearer edge (0 inside)."""
+    rows = []
+    for name, paper in case.reference.items():
+        path = REFERENCE[name][0]
+        if name == "resonance_hz_max":
+            path = "derived.hydraulic_frequency_hz_retract"
+        v = _get(doc, path)
+        diff = None
+        if v is not None and math.isfinite(v):
+            if name in ("resonance_hz_min", "resonance_hz_max"):
+                diff = (v - paper[0]) / paper[0] if name.endswith("min") else (v - paper[0]) / paper[0]
+                ok = v >= paper[0] if name.endswith("min") else v <= paper[0]
+                diff = 0.0 if ok else diff
+            elif len(paper) == 1:
+                diff = (v - paper[0]) / paper[0] if paper[0] != 0 else None
+            else:
+                lo, hi = paper
+                diff = 0.0 if lo <= v <= hi else ((v - lo) / lo if v < lo else (v - hi) / hi)
+        note = _NOTES.get(name, path)
+        if name in case.reference_notes:
+            note = f"{note}. {case.reference_notes[name]}"
+        rows.append(ReferenceRow(REFERENCE[name][1], paper, v, diff, note))
+    return rows

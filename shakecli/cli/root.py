@@ -1,0 +1,71 @@
+"""The command line (typer). It parses arguments and dispatches to library functions; domain
+errors become exit codes (the README's exit codes; one mapping, shakecli.cli.common.exit_code_of):
+0 pass, 1 criterion failed, 2 bad input (also an output path), 3 simulation failed/unstable,
+4 internal error (a bug; the traceback only with --debug).
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import typer
+
+from shakecli import __version__
+from shakecli.cli.common import DEBUG
+
+app = typer.Typer(
+    name="shakecli",
+    help="Batch analysis and qualification reports for electro-hydraulic shaking tables.\n\n"
+         "Exit codes: 0 every acceptance criterion passed (or none was set); 1 a criterion failed; "
+         "2 bad input (file, syntax, unit, value, option or output path; nothing was simulated); "
+         "3 a simulation failed or went unstable in a way the case did not allow; "
+         "4 an internal error of shakecli (the traceback with --debug).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help texts are plain text: "[sweep.vary]", "[dB]" are shown, not read as markup
+)
+
+
+def _version_cb(value: bool):
+    if value:
+        typer.echo(f"shakecli {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _root(
+    version: Optional[bool] = typer.Option(None, "--version", callback=_version_cb, is_eager=True,
+                                           help="Print the version and exit."),
+    debug: bool = typer.Option(False, "--debug", help="Print tracebacks for errors."),
+):
+    """shakecli: electro-hydraulic shaking table and servo valve analysis."""
+    DEBUG["on"] = debug
+
+
+from shakecli.cli import case as cli_case  # noqa: E402  (registers validate, show, keys)
+
+cli_case.register(app)
+
+from shakecli.cli import run as cli_run  # noqa: E402
+
+cli_run.register(app)
+
+from shakecli.cli.notch import notch_app  # noqa: E402
+
+app.add_typer(notch_app, name="notch", help="Design notch filters and track a notch frequency on data.")
+
+from shakecli.cli import analyze as cli_analyze  # noqa: E402
+
+cli_analyze.register(app)
+
+from shakecli.cli import sweep as cli_sweep  # noqa: E402
+
+cli_sweep.register(app)
+
+from shakecli.cli import valve as cli_valve  # noqa: E402
+
+cli_valve.register(app)
+
+
+def main() -> None:  # console-script entry point
+    app()

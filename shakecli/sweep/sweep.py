@@ -1,0 +1,1082 @@
+"""Batch sweeps: a grid of case variants, run on local processes or a Dask cluster.
+
+A sweep takes one case file and varies any of its keys. Each *point* of the sweep is the case
+with the swept keys replaced; it is validated like a case file, run with
+:func:`shakecli.run.run_case`, and reduced to one table row: the swept values, a status, and
+every scalar metric of ``results.json`` flattened to dotted keys
+(``frequency.extend.adaptive.attenuation_at_resonance_db``, see
+:func:`shakecli.results.flatten`), plus the ``linear.*`` quantities of the linearised plant
+(:func:`linear_quantities`).
+
+Varying keys (``--vary KEY=SPEC`` or the case's ``[sweep]`` table)
+------------------------------------------------------------------
+``KEY`` is any dotted case key (``operating.supply_pressure``, ``valve.spool.mass``,
+``notch.algorithm``), an item key of an array of tables (``tests.sine[0].amplitude`` or
+``tests.sine[sin_t].amplitude``, ``vibration.environment[0].amplitude``) or an alias
+(:data:`ALIASES`: ``supply``, ``load``, ``return``, ``mass``, ``kp``, ``ki``, ``bulk_modulus``,
+``coupling``, ``seed``). ``SPEC`` is
+
+- ``START:STOP:N`` — N values from START to STOP inclusive, evenly spaced
+  (``START:STOP:N:log`` for geometric spacing);
+- ``a,b,c`` — a list (a single value is a list of one).
+
+Each value is a number in SI (``0``, ``1.4e7``), a value with a unit (``14MPa``, ``"21 MPa"``),
+or a value relative to another key *of the same point*: ``0.8*supply`` is 0.8 times the point's
+``operating.supply_pressure`` (swept or not), ``supply`` alone is 1 times it. Enumerations,
+strings and booleans take lists only (``notch.algorithm=regalia,least-squares``); integer keys
+take integer grids: ``sensors.seed=0:99:100`` is the seeds 0 … 99 (a linear range is computed in
+integers; a value within 1e-9 of a whole number is that number), and a range whose step is not
+whole (``seed=0:10:4``) is bad input naming the option.
+
+Absolute values are checked against the key's dimension and plausible range when the sweep is
+parsed: a bad unit or an implausible value is bad input (exit code 2), as in a case file. A
+point whose combination fails validation (e.g. ``load_pressure >= supply_pressure``) is
+``skipped`` with the validator's reason; the other points run.
+
+The full grid (every combination, the first key varying slowest) is the default; ``zip``
+pairs the k-th values of every key (all keys must have the same number of values).
+
+Plans stream: :func:`plan_sweep` parses the keys and counts the points without making them;
+the points are generated (and validated) one at a time as the workers take them
+(:meth:`Plan.iter_points`; :meth:`Plan.values_at` for one), so a plan of a million points costs
+no more memory than one of nine. A plan of more than :data:`MAX_POINTS` (10⁴) points is refused
+(exit 2, its size and an estimated time at :data:`SECONDS_PER_POINT`) unless ``yes``
+(``--yes``).
+
+The ``[sweep]`` table of a case file (ignored by ``run``/``validate``; read here)::
+
+    [sweep]
+    zip = false                            # optional; true pairs the values instead of a grid
+    [sweep.vary]                           # in order: the first two keys are the report's axes
+    "operating.supply_pressure" = "14 MPa:28 MPa:8"
+    "operating.load_pressure" = "0:0.8*supply:9"
+    "notch.algorithm" = ["regalia", "least-squares"]   # an array is a list of values
+
+``--vary`` options on the command line replace the case's ``[sweep.vary]`` table as a whole;
+``--zip`` switches to pairing.
+
+Statuses
+--------
+``ok`` (ran; no time-domain run diverged), ``unstable`` (ran, but a time-domain simulation
+diverged or left the stroke: :func:`shakecli.run.simulation_failed`), ``failed`` (``run_case``
+raised; the message is in ``error``), ``skipped`` (the point failed validation; the reason is in
+``error``). ``passed`` is the case's acceptance criteria on the point (``None`` unless it ran).
+
+Execution
+---------
+One ``concurrent.futures`` code path (:func:`_drive`): a local process pool
+(``ProcessPoolExecutor``, forkserver start method with :mod:`shakecli.sweep.sweep` preloaded) by
+default, or ``distributed.Client.get_executor(pure=False)`` for a Dask cluster (``scheduler``:
+an address such as ``tcp://10.0.0.5:8786``, a ``Client`` or a ``LocalCluster``) or a local Dask
+cluster of ``dask_local`` worker processes. Workers receive plain data — the case's TOML
+document (its values already converted to SI numbers) and the point's overrides — never pint
+quantities or the resolved :class:`~shakecli.case.case.Case` (its generated dataclasses do not pickle).
+The seeds are part of that document (``sensors.seed``, ``vibration.environment[i].seed``), so
+seeded noise belongs to the point, not to the worker or the order of execution. Workers return
+one row of plain floats and strings; the bulky parts of ``CaseResults`` (``traces``, ``bode``,
+``sensitivity``) are dropped in the worker unless ``keep_traces`` asks for them (they are then
+written to ``OUT/traces/point-NNNNN.npz`` by the parent and not kept in memory). Each worker
+process runs OpenBLAS with one thread (:func:`single_thread_blas`): the analyses' many small
+LAPACK calls run faster that way, and the workers do not compete for the cores. The local
+pool's workers end with the sweep (:func:`_worker_init`: ``prctl(PR_SET_PDEATHSIG, SIGKILL)``,
+and for ``forkserver`` workers a pidfd watch of the sweep process), so a killed sweep leaves no
+worker running. A ``--scheduler`` address is checked for its form (:func:`check_scheduler_address`)
+before anything starts, and the output folder is created only once the backend is up: a bad or
+unreachable scheduler is bad input that leaves nothing behind.
+
+Files (``OUT``)
+---------------
+A sweep writes only into a folder that is its own: one it creates (or an empty one), marked by
+:data:`MARKER` (``.shakecli-output``, JSON ``{"tool": "shakecli", "kind": "sweep", ...}``, the
+same file ``run`` and ``valve`` mark their folders with). Into a folder that holds an earlier
+sweep it writes only with ``resume`` (complete it) or ``force`` (replace it: the earlier
+sweep's own files, :data:`OUT_FILES` and ``traces/``, are removed, nothing else); a folder
+without the marker, one of another command, or a file is refused unless ``force``. The checks
+come before anything runs and write or delete nothing (:class:`OutDir`); a sweep holds a lock
+on its folder while it runs, and removes the ``.NAME.partial-PID`` files a killed sweep left.
+
+``journal.jsonl`` — append-only: a header line (the plan), then one line per finished point,
+each written with one ``write`` and ``fsync``-ed, so a killed sweep loses no finished point; a
+torn last line is ignored. ``resume=True`` reuses every journal row that matches its point of
+the plan (index, swept values, key) and whose checksum (``sha``, of the row as written) is
+intact, and runs only the other points: a row edited by hand is computed again, with a warning
+naming the point and the line; a line that is not a point record (``[1,2,3]``, broken JSON) is
+skipped with a warning naming the line; an empty or unreadable header (line 1) is bad input
+saying so. ``results.parquet`` and ``results.csv`` (sorted by point index) and ``sweep.html``
+are written at the end, each atomically (temporary file + rename). The final table is always
+built from the rows as they are journaled (a JSON round trip, read back from the journal a chunk
+at a time), so a resumed sweep gives the same table as an uninterrupted one.
+
+Verdicts
+--------
+A point is ``passed`` (ran, every criterion met), ``failed criteria`` (ran, a criterion
+failed: ``criteria_failed`` names them), ``diverged`` (``unstable``), ``failed to run``
+(``failed``) or ``skipped`` (:func:`verdict_counts`); the summary and the report count them
+separately, and the report's pass/fail map labels each point with the criteria it failed.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import dataclasses
+import itertools
+import json
+import os
+import re
+import socket
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from shakecli import __version__
+from shakecli.case.case import Case, resolve
+from shakecli.errors import CaseError, OptionError, OutputError
+from shakecli.outdir import _atomic_write
+from shakecli.results import VERDICTS, criteria_counts, dumps, exit_code, verdict_counts
+from shakecli.sweep.journal import (
+    _HEAD,
+    _JSON_TYPES,
+    _STATUS_COLS,
+    _TAIL,
+    STATUSES,
+    Journal,
+    _kind,
+    _record_problem,
+    _row_digest,
+    _save_npz,
+    table,
+    write_tables,
+)
+from shakecli.sweep.plan import (
+    _ITEM,
+    _NUMBER,
+    _NUMERIC_DIMS_EXCLUDED,
+    _REL,
+    ALIASES,
+    INT_TOLERANCE,
+    JOURNAL_FORMAT,
+    Expr,
+    Plan,
+    Point,
+    Target,
+    Vary,
+    _absolute,
+    _canon,
+    _check_zip,
+    _dumps,
+    _known_names,
+    _order,
+    _parse_value,
+    _PointSkip,
+    _problems_text,
+    _si_document,
+    _suggest,
+    apply_overrides,
+    base_value,
+    grid_points,
+    parse_spec,
+    parse_vary,
+    plan_sweep,
+    resolve_target,
+    sweep_table,
+    zip_,
+)
+
+JOURNAL = "journal.jsonl"
+#: the marker file of a folder shakecli created (the same name as ``run`` / ``valve`` output)
+MARKER = ".shakecli-output"
+#: the files a sweep writes in OUT (``--force`` removes these, and only these, of an old sweep)
+OUT_FILES = ("journal.jsonl", "journal.jsonl.prev", "results.parquet", "results.csv", "sweep.html")
+#: a plan with more points than this is refused unless ``yes`` (``--yes``)
+MAX_POINTS = 10_000
+#: the per-point time the refusal's estimate uses: the paper case on one core (README)
+SECONDS_PER_POINT = 5.0
+#: how long to wait for a Dask scheduler to answer, and for its first worker [s]
+SCHEDULER_TIMEOUT_S = 15.0
+WORKER_WAIT_S = 60.0
+#: a Dask scheduler address: [PROTOCOL://]HOST:PORT
+_ADDRESS = re.compile(r"^(?:(?P<proto>[A-Za-z][A-Za-z0-9+.-]*)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[^\s:/\[\]]+)"
+                      r":(?P<port>\d+)/?$")
+_PROTOCOLS = ("tcp", "tls", "ws", "wss", "ucx")
+#: temporary names of a sweep's own files: ``.results.csv.partial-<pid>`` (and the
+#: ``.results.csv.tmp-<pid>`` of older versions)
+_PARTIAL = re.compile(r"^\.(?P<name>.+)\.(?:partial|tmp)-(?P<pid>\d+)$")
+
+
+def linear_quantities(case: Case) -> dict[str, float | None]:
+    """Hydraulic quantities of the linearised plant at each direction's operating point.
+
+    Per direction (``extend``, ``retract``), read off the complex-step Jacobian ``A`` of
+    :class:`shakecli.model.plant.Plant` — the model and the linearisation the analyses use — at
+    its operating point (``Plant.operating_point``), through the chamber equations of docs/model.md
+    §3, ``(V_1/β_e) p_1' = q_1 − A_1 y' − C_ip (p_1 − p_2) − C_ep p_1`` (and chamber 2):
+
+    - ``kq1 = (V_1/β_e) ∂p_1'/∂x_v = ∂q_1/∂x_v`` and ``kq2 = −(V_2/β_e) ∂p_2'/∂x_v = ∂q_2/∂x_v``:
+      flow gains of the two metering edges [m²/s]. docs/model.md/§3: ``K_q = C_d W sqrt(2 Δp/ρ)``
+      and in steady extension without leakage ``Δp_1 = (p_s − p_L)/(1 + n³)``, so
+      ``K_q ∝ sqrt(p_s − p_L)``.
+    - ``kc1 = −(V_1/β_e) ∂p_1'/∂p_1 − C_ip − C_ep = −∂q_1/∂p_1``: flow-pressure coefficient of
+      that edge at the operating point (orifice plus null leakage) [m⁵/(N·s)].
+    - ``velocity_per_current``, ``spool_per_current``: DC gains of the linearised plant, table
+      velocity and spool displacement per coil current [m/(s·A)], [m/A] (the table position, a
+      pure integrator without a load spring, is left out).
+    - ``velocity``: the operating point's table velocity [m/s]; ``x_v``: its spool opening [m];
+      ``p1``, ``p2``: its chamber pressures [Pa].
+    """
+    from shakecli.model import plant as pm
+
+    plant = pm.Plant.from_case(case)
+    p = plant.p
+    beta = p[pm.P_BETA_E]
+    out: dict[str, float | None] = {}
+    for d, name in ((1, "extend"), (-1, "retract")):
+        op = plant.operating_point(d)
+        x = op.x
+        A, B, C, _ = plant.jacobians(x, op.i, 0.0)
+        V_1 = p[pm.P_V_10] + p[pm.P_A_1] * x[pm.S_Y]
+        V_2 = p[pm.P_V_20] - p[pm.P_A_2] * x[pm.S_Y]
+        out[f"linear.kq1_{name}"] = float(A[pm.S_P1, pm.S_XV] * V_1 / beta)
+        out[f"linear.kq2_{name}"] = float(-A[pm.S_P2, pm.S_XV] * V_2 / beta)
+        out[f"linear.kc1_{name}"] = float(-A[pm.S_P1, pm.S_P1] * V_1 / beta - p[pm.P_C_IP] - p[pm.P_C_EP])
+        # without a load spring the table position is a free integrator: leave it out of the DC gains
+        keep = [s for s in pm.active_states(p) if not (s == pm.S_Y and p[pm.P_K] == 0.0)]
+        iv, ix = pm.OUTPUT_NAMES.index("y_dot"), pm.OUTPUT_NAMES.index("x_v")
+        try:
+            xs = -np.linalg.solve(A[np.ix_(keep, keep)], B[keep, 0])
+            out[f"linear.velocity_per_current_{name}"] = float(C[iv, keep] @ xs)
+            out[f"linear.spool_per_current_{name}"] = float(C[ix, keep] @ xs)
+        except np.linalg.LinAlgError:
+            out[f"linear.velocity_per_current_{name}"] = None
+            out[f"linear.spool_per_current_{name}"] = None
+        out[f"linear.velocity_{name}"] = float(op.velocity)
+        out[f"linear.x_v_{name}"] = float(x[pm.S_XV])
+        out[f"linear.p1_{name}"] = float(x[pm.S_P1])
+        out[f"linear.p2_{name}"] = float(x[pm.S_P2])
+    return out
+
+
+def _trace_arrays(res) -> dict[str, np.ndarray]:
+    arrays = {}
+    for tr in res.traces:
+        stem = f"{tr.kind}.{tr.name}.{tr.mode}"
+        for f in ("t", "ref", "y", "acc", "i", "notch_hz"):
+            arrays[f"{stem}.{f}"] = np.asarray(getattr(tr, f))
+    for b in res.bode:
+        stem = f"bode.{b.direction}.{b.mode}.{b.path.replace(' ', '_')}"
+        arrays[f"{stem}.f_hz"] = np.asarray(b.f_hz)
+        arrays[f"{stem}.response"] = np.asarray(b.response)
+    return arrays
+
+
+_BLAS_LIMITED = [False]
+
+
+def single_thread_blas() -> bool:
+    """Limit OpenBLAS (numpy's and scipy's) to one thread in this process; True if it could.
+
+    The analyses make many small LAPACK calls (eigenvalues, matrix exponentials, solves), on
+    which OpenBLAS's threads only add synchronisation: one thread per worker process leaves the
+    cores to the other workers (paper case on 2 cores: 2 % faster per point on idle cores, about
+    30 % on cores shared with other jobs, where the extra BLAS threads compete; same numbers).
+    Called once per worker (it is a no-op afterwards); Linux only (reads ``/proc/self/maps``).
+    """
+    if _BLAS_LIMITED[0]:
+        return True
+    import ctypes
+
+    try:
+        maps = Path("/proc/self/maps").read_text()
+    except OSError:
+        return False
+    done = False
+    for path in sorted(set(re.findall(r"(/\S*openblas\S*\.so[.\d]*)", maps))):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for sym in ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+                    "openblas_set_num_threads64_", "openblas_set_num_threads"):
+            fn = getattr(lib, sym, None)
+            if fn is not None:
+                fn(1)
+                done = True
+                break
+    _BLAS_LIMITED[0] = done
+    return done
+
+
+PR_SET_PDEATHSIG = 1  #: linux/prctl.h
+
+
+def die_with_parent(parent_pid: int | None = None) -> bool:
+    """Have the kernel SIGKILL this process when its parent dies (Linux
+    ``prctl(PR_SET_PDEATHSIG, SIGKILL)``), so that a worker of a killed sweep does not run on
+    (and hold its memory) as an orphan. True if it could. If the parent is already gone
+    (``parent_pid`` given and no longer the parent: it died between the fork and this call), the
+    process exits at once."""
+    import ctypes
+    import signal
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        ok = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return False
+    if parent_pid is not None and os.getppid() != parent_pid:
+        os._exit(1)
+    return ok
+
+
+def exit_with(pid: int) -> None:
+    """Exit this process (``os._exit``) as soon as process ``pid`` ends: a daemon thread waits on
+    a pidfd of it (Linux >= 5.3; it becomes readable when the process ends, even if nobody reaps
+    it), or polls once a second where there is none. For a worker whose parent is not the sweep
+    (a ``forkserver`` worker's parent is the fork server, which stays up as long as its workers
+    hold its pipe), so :func:`die_with_parent` alone would not end it."""
+    import select
+    import threading
+
+    try:
+        fd = os.pidfd_open(pid)
+    except ProcessLookupError:
+        os._exit(1)  # already gone
+    except (AttributeError, OSError):  # pragma: no cover - no pidfd: poll
+        fd = None
+
+    def watch():
+        if fd is not None:
+            select.select([fd], [], [])
+        else:  # pragma: no cover
+            while _pid_alive(pid):
+                time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name=f"shakecli-exit-with-{pid}", daemon=True).start()
+
+
+def _worker_init(sweep_pid: int | None = None, direct: bool = True) -> None:
+    """Initializer of the local pool's worker processes: end with the sweep process
+    ``sweep_pid`` — :func:`die_with_parent` when the sweep is the parent (``fork``), else
+    :func:`exit_with` it (``forkserver``: the worker's parent is the fork server, which then
+    exits too) — and run OpenBLAS with one thread (:func:`single_thread_blas`)."""
+    if direct:
+        die_with_parent(sweep_pid)
+    else:
+        die_with_parent()
+        if sweep_pid is not None:
+            exit_with(sweep_pid)
+    single_thread_blas()
+
+
+def run_point(task: dict) -> dict:
+    """Run one point (in a worker). ``task`` is plain data: ``index``, ``values`` (path ->
+    value), ``overrides`` (``[(doc_path, value)]``), ``doc`` (the SI case document), ``fname``,
+    ``sha256``, ``base_dir``, ``keep_traces``. Returns ``{"row": {...}, "meta": {...}}`` and,
+    with ``keep_traces``, ``"arrays"``; never raises for a failure of the point itself."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    from shakecli.results import flatten
+    from shakecli.run import run_case, simulation_failed
+
+    if task.get("single_thread_blas", True) and os.getpid() != task.get("parent_pid"):
+        single_thread_blas()  # in worker processes only, not in a caller hosting threaded Dask workers
+
+    row = {"point": task["index"], **task["values"]}
+    meta = {"worker": f"{socket.gethostname()}:{os.getpid()}"}
+    out = {"row": row, "meta": meta}
+    try:
+        case = resolve(apply_overrides(task["doc"], task["overrides"]), task["fname"], task["sha256"],
+                       base_dir=Path(task["base_dir"]))
+    except CaseError as exc:
+        row.update(status="skipped", error=_problems_text(exc))
+        meta.update(elapsed_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0)
+        return out
+    row["seed"] = case.sensors.seed
+    try:
+        res = run_case(case)
+        lin = linear_quantities(case)
+    except Exception as exc:  # noqa: BLE001 - a failed point is a result, not the end of the sweep
+        row.update(status="failed", error=f"{exc.__class__.__name__}: {exc}")
+        meta.update(elapsed_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0)
+        return out
+    doc = res.to_json()
+    bad = simulation_failed(res)
+    failed_criteria = [c.name for c in res.criteria if not c.passed]
+    row.update(status="unstable" if bad else "ok", error="; ".join(bad) if bad else None, passed=bool(res.passed),
+               criteria_failed=", ".join(failed_criteria) or None, n_warnings=len(res.warnings),
+               envelope_violations=len(res.envelope))
+    row.update(lin)
+    flat = flatten(doc)
+    flat.pop("schema", None)
+    if doc.get("valve") is None:
+        flat.pop("valve", None)
+    row.update(flat)
+    row["warnings"] = " | ".join(res.warnings) or None
+    if task.get("keep_traces"):
+        out["arrays"] = _trace_arrays(res)
+    meta.update(elapsed_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0)
+    meta["timings"] = {k: float(v) for k, v in res.timings.items()}
+    del res  # traces, bode and sensitivity stay in the worker
+    return out
+
+
+class _Backend:
+    """An executor factory plus its parallelism; ``name`` describes it for the report."""
+
+    def __init__(self, make, parallelism, name, close=lambda: None, restartable=False):
+        self.make = make
+        self.parallelism = parallelism
+        self.name = name
+        self.close = close
+        self.restartable = restartable
+
+
+def _pool_context():
+    """The start method of the local pool: ``fork`` when this process runs no other thread (the
+    workers then inherit the imported modules and start at once; CPython launches every worker
+    of a fork pool before its own manager thread), else ``forkserver`` with :mod:`shakecli.run`
+    preloaded (a fork next to running threads could inherit a held lock). Either way each point
+    sees the same inputs, so the results are the same."""
+    import multiprocessing as mp
+    import threading
+
+    if threading.active_count() == 1 and "fork" in mp.get_all_start_methods():
+        return mp.get_context("fork")
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["shakecli.sweep.sweep", "shakecli.run"])
+    return ctx
+
+
+def _process_backend(jobs: int) -> _Backend:
+    def make():
+        ctx = _pool_context()
+        backend.name = f"local process pool ({jobs} worker{'s' if jobs != 1 else ''}, {ctx.get_start_method()})"
+        direct = ctx.get_start_method() == "fork"  # else the workers are the fork server's children
+        return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
+                                      initargs=(os.getpid(), direct))
+
+    backend = _Backend(make, lambda: jobs, f"local process pool ({jobs} worker{'s' if jobs != 1 else ''})",
+                       restartable=True)
+    return backend
+
+
+def check_scheduler_address(addr) -> str:
+    """A Dask scheduler address as given to ``--scheduler``, checked for its form
+    (``[PROTOCOL://]HOST:PORT``, PROTOCOL one of tcp, tls, ws, wss, ucx) before anything is
+    started or created; raises :class:`OptionError` naming the address and what is wrong."""
+    text = str(addr).strip()
+    where = f"--scheduler {addr}"
+    m = _ADDRESS.match(text)
+    if not m:
+        rest = text.split("://", 1)[-1]
+        why = "no host and port" if not rest else "no port" if ":" not in rest else "cannot read it"
+        raise OptionError(f"{where}: not a scheduler address ({why}; expected tcp://HOST:PORT, e.g. "
+                          "tcp://10.0.0.5:8786)")
+    proto = (m.group("proto") or "tcp").lower()
+    if proto not in _PROTOCOLS:
+        raise OptionError(f"{where}: unknown protocol {proto!r} (expected one of {', '.join(_PROTOCOLS)}: "
+                          "tcp://HOST:PORT)")
+    port = int(m.group("port"))
+    if not 1 <= port <= 65535:
+        raise OptionError(f"{where}: port {port} is outside 1..65535")
+    return text
+
+
+def _dask_backend(scheduler=None, dask_local: int | None = None) -> _Backend:
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError as exc:  # pragma: no cover - distributed is a dependency
+        raise OptionError(f"--scheduler: the distributed package is not installed ({exc})") from None
+    cluster = None
+    own_client = True
+    if dask_local is not None:
+        cluster = LocalCluster(n_workers=dask_local, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=40)
+        client = Client(cluster)
+        name = f"local Dask cluster ({dask_local} worker process{'es' if dask_local != 1 else ''})"
+    elif isinstance(scheduler, Client):
+        client, own_client = scheduler, False
+        name = f"Dask cluster at {client.scheduler.address}"
+    else:
+        addr = getattr(scheduler, "scheduler_address", scheduler)
+        try:
+            client = Client(addr, timeout=f"{SCHEDULER_TIMEOUT_S:g}s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            why = " ".join(str(exc).split()) or exc.__class__.__name__
+            raise OptionError(f"--scheduler {addr}: cannot connect to the Dask scheduler ({why})") from None
+        name = f"Dask cluster at {addr}"
+    try:
+        client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+    except (TimeoutError, OSError) as exc:
+        if own_client:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+        where = "--dask-local" if dask_local is not None else f"--scheduler {name.removeprefix('Dask cluster at ')}"
+        why = " ".join(str(exc).split()) or exc.__class__.__name__
+        raise OptionError(f"{where}: no Dask worker joined within {WORKER_WAIT_S:g} s ({why})") from None
+
+    def parallelism():
+        try:
+            return max(1, sum(client.nthreads().values()))
+        except Exception:  # noqa: BLE001 - a transient scheduler hiccup keeps the old window
+            return 1
+
+    def close():
+        if own_client:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+
+    return _Backend(lambda: client.get_executor(pure=False), parallelism, name, close)
+
+
+def _drive(backend: _Backend, tasks, on_result, on_start=None):
+    """Run ``tasks`` (plain dicts for :func:`run_point`) on the backend's executor and call
+    ``on_result(task, result)`` in the parent as each finishes (any order).
+
+    At most ``2 × parallelism`` tasks are in flight, so the parent holds a bounded number of
+    pending results. An exception from the execution machinery itself (a worker that died, a
+    lost Dask worker) becomes a ``failed`` row; when a local process pool breaks, the points
+    that were in flight are retried one at a time in a new pool, and a point that breaks the
+    pool on its own is ``failed`` ("worker process died"). ``on_start()`` is called once the first
+    tasks are submitted (the workers exist), e.g. to start a progress display's thread.
+
+    ``tasks`` may be any iterable, and is consumed lazily: a task is taken only when there is
+    room in flight for it (a generator of a million points is never materialised).
+    """
+    end = object()
+    it = iter(tasks)
+    nxt = next(it, end)
+    suspects: list[dict] = []
+    executor = backend.make()
+    try:
+        inflight: dict = {}
+        while nxt is not end or inflight or suspects:
+            isolate = bool(suspects)
+            limit = 1 if isolate else max(1, 2 * backend.parallelism())
+            while len(inflight) < limit and (suspects or (nxt is not end and not isolate)):
+                if suspects:
+                    task = suspects.pop()
+                else:
+                    task, nxt = nxt, next(it, end)
+                inflight[executor.submit(run_point, task)] = task
+            if on_start is not None:
+                on_start()
+                on_start = None
+            if not inflight:
+                break
+            done, _ = cf.wait(list(inflight), return_when=cf.FIRST_COMPLETED)
+            broken = []
+            for fut in done:
+                task = inflight.pop(fut)
+                try:
+                    result = fut.result()
+                except cf.process.BrokenProcessPool as exc:
+                    broken.append((task, exc))
+                    continue
+                except Exception as exc:  # noqa: BLE001 - machinery failure of one point
+                    result = _machinery_failure(task, exc)
+                on_result(task, result)
+            if broken and backend.restartable:
+                # the pool is dead: every future in flight fails the same way
+                for fut, task in list(inflight.items()):
+                    broken.append((task, None))
+                    inflight.pop(fut)
+                executor.shutdown(wait=False, cancel_futures=True)
+                executor = backend.make()
+                for task, exc in broken:
+                    if len(broken) == 1 and isolate:
+                        on_result(task, _machinery_failure(task, exc, "worker process died while running this point"))
+                    else:
+                        suspects.append(task)
+            else:
+                for task, exc in broken:
+                    on_result(task, _machinery_failure(task, exc))
+    except BaseException:
+        executor.shutdown(wait=False, cancel_futures=True)
+        raise
+    executor.shutdown(wait=True)
+
+
+def _machinery_failure(task, exc, text=None) -> dict:
+    msg = text or f"{exc.__class__.__name__}: {exc}"
+    return {"row": {"point": task["index"], **task["values"], "status": "failed", "error": msg}, "meta": {}}
+
+
+def _read_marker(folder: Path) -> dict | None:
+    """The :data:`MARKER` of ``folder`` (a dict with ``tool`` shakecli), or None."""
+    try:
+        doc = json.loads((folder / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) and doc.get("tool") == "shakecli" else None
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except (ProcessLookupError, OverflowError):
+        return False
+    except OSError:
+        return True
+    return True
+
+
+def _os_reason(exc: OSError) -> str:
+    return exc.strerror or str(exc) or exc.__class__.__name__
+
+
+class OutDir:
+    """A sweep's output folder ``OUT`` and the rules for writing into it (module docstring,
+    "Files"). The constructor only looks (and takes the folder's lock if it exists): a refusal
+    is :class:`OutputError` (exit 2) with nothing written or deleted. :meth:`prepare` creates the
+    folder, its marker and lock, removes a killed sweep's ``.partial-*`` files and (``force``
+    without ``resume``) the files of the sweep it replaces; :meth:`undo` removes what
+    :meth:`prepare` created; :meth:`close` releases the lock."""
+
+    def __init__(self, path, resume: bool = False, force: bool = False):
+        self.path = Path(path)
+        self.resume, self.force = resume, force
+        self.state = ""  #: new | file (a file --force replaces) | empty | sweep | adopt (--force)
+        self.created: list[Path] = []  #: folders :meth:`prepare` created, outermost first
+        self.wrote_marker = False
+        self._lock_fd: int | None = None
+        self._check()
+
+    def _check(self) -> None:
+        p, where = self.path, f"--out {self.path}"
+        if p.is_symlink() and not p.exists():
+            raise OutputError(f"{where}: is a broken symbolic link; choose another --out")
+        if p.exists() and not p.is_dir():
+            if not self.force:
+                raise OutputError(f"{where}: is a file, not a folder; choose another --out (or give --force to "
+                                  "replace the file by the sweep's folder)")
+            self.state = "file"
+            return
+        if not p.exists():
+            q = p.parent
+            while not q.exists() and q != q.parent:
+                q = q.parent
+            if not q.is_dir():
+                raise OutputError(f"{where}: cannot create the folder: {q} is a file, not a folder")
+            if not os.access(q, os.W_OK | os.X_OK):
+                raise OutputError(f"{where}: cannot create the folder: {q} is not writable")
+            self.state = "new"
+            return
+        if not os.access(p, os.W_OK | os.X_OK):
+            raise OutputError(f"{where}: the folder is not writable")
+        marker = _read_marker(p)
+        if marker is not None:
+            kind = str(marker.get("kind") or "?")
+            if kind != "sweep":
+                if not self.force:
+                    raise OutputError(f"{where}: holds the output of `shakecli {kind}`, not a sweep; choose another "
+                                      "--out (or give --force to write the sweep into it)")
+                self.state = "adopt"
+            else:
+                if not (self.resume or self.force):
+                    of = f" of {marker['case']}" if isinstance(marker.get("case"), str) else ""
+                    raise OutputError(f"{where}: holds an earlier sweep{of}; give --resume to complete it or --force "
+                                      "to replace it (or choose another --out)")
+                self.state = "sweep"
+        else:
+            try:
+                entries = os.listdir(p)
+            except OSError as exc:
+                raise OutputError(f"{where}: cannot list the folder: {_os_reason(exc)}") from None
+            if not entries:
+                self.state = "empty"
+            elif not self.force:
+                hint = " (with --resume to continue its journal.jsonl)" if JOURNAL in entries else ""
+                raise OutputError(f"{where}: is a folder shakecli sweep did not create (no {MARKER} marker); choose "
+                                  f"another --out, or give --force to write into it{hint}")
+            else:
+                self.state = "adopt"
+        self._lock()
+
+    def _lock(self) -> None:
+        import fcntl
+
+        fd = os.open(self.path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise OutputError(f"--out {self.path}: another shakecli sweep is running in this folder; wait for it "
+                              "to finish or choose another --out") from None
+        self._lock_fd = fd
+
+    def prepare(self, case: str, replace: bool = False) -> None:
+        """Make the folder ready for a sweep of ``case`` (see the class docstring); ``replace``:
+        remove the files of the sweep it holds (``force`` and nothing to resume)."""
+        p, where = self.path, f"--out {self.path}"
+        try:
+            if self.state == "file":
+                p.unlink()
+            if self.state in ("new", "file"):
+                missing = []
+                q = p
+                while not q.exists():
+                    missing.append(q)
+                    q = q.parent
+                for d in reversed(missing):
+                    d.mkdir()
+                    self.created.append(d)
+                self._lock()
+            if self.state != "sweep" or _read_marker(p) is None:
+                doc = {"tool": "shakecli", "kind": "sweep", "version": __version__, "case": str(case),
+                       "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+                _atomic_write(p / MARKER, lambda t: t.write_text(json.dumps(doc) + "\n", encoding="utf-8"))
+                self.wrote_marker = True
+            self.remove_partials()
+            if replace:
+                self.remove_old()
+        except OSError as exc:
+            self.undo()
+            raise OutputError(f"{where}: cannot prepare the output folder: {_os_reason(exc)}") from None
+
+    def remove_partials(self) -> list[Path]:
+        """Remove the ``.NAME.partial-PID`` files a killed sweep left (its own file names only,
+        and only when that process is gone)."""
+        removed = []
+        for d in (self.path, self.path / "traces"):
+            try:
+                names = os.listdir(d)
+            except OSError:
+                continue
+            for name in names:
+                m = _PARTIAL.match(name)
+                if not m:
+                    continue
+                own = m["name"] in OUT_FILES or m["name"] == MARKER if d == self.path else \
+                    re.fullmatch(r"point-\d+\.npz", m["name"]) is not None
+                pid = int(m["pid"])
+                if own and (pid == os.getpid() or not _pid_alive(pid)):
+                    with contextlib.suppress(FileNotFoundError):
+                        (d / name).unlink()
+                        removed.append(d / name)
+        return removed
+
+    def remove_old(self) -> None:
+        """Remove the files of the sweep ``--force`` replaces (:data:`OUT_FILES`,
+        ``traces/point-*.npz``), nothing else."""
+        for name in OUT_FILES:
+            with contextlib.suppress(FileNotFoundError):
+                (self.path / name).unlink()
+        traces = self.path / "traces"
+        if traces.is_dir() and not traces.is_symlink():
+            for f in traces.glob("point-*.npz"):
+                with contextlib.suppress(FileNotFoundError):
+                    f.unlink()
+            with contextlib.suppress(OSError):
+                traces.rmdir()
+
+    def undo(self) -> None:
+        """Remove what :meth:`prepare` (and a sweep that then ran no point) created: the journal
+        of a new folder, the marker it wrote, the folders it made."""
+        if self.created or self.state == "empty":
+            for name in (JOURNAL, MARKER):
+                with contextlib.suppress(OSError):
+                    (self.path / name).unlink()
+            with contextlib.suppress(OSError):
+                (self.path / "traces").rmdir()
+        elif self.wrote_marker:
+            with contextlib.suppress(OSError):
+                (self.path / MARKER).unlink()
+        for d in reversed(self.created):
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        self.created = []
+
+    def close(self) -> None:
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+
+@dataclass
+class SweepInfo:
+    """What :func:`run_sweep` did (``df.attrs["sweep"]``)."""
+
+    n_points: int = 0
+    computed: int = 0  #: points run by this call
+    reused: int = 0  #: points that ran, taken from the journal (resume)
+    skipped: int = 0
+    backend: str = ""
+    wall_s: float = 0.0
+    worker_s: float = 0.0  #: sum of the points' run times in the workers
+    exit_code: int = 0
+    counts: dict = field(default_factory=dict)  #: points per status (ok, failed, unstable, skipped)
+    verdicts: dict = field(default_factory=dict)  #: points per verdict (:data:`VERDICTS`)
+    criteria: dict = field(default_factory=dict)  #: points that failed each criterion
+    keys: list = field(default_factory=list)
+    shape: list = field(default_factory=list)  #: values per key (grid), or [n] (zip)
+    out: str | None = None
+    warnings: list = field(default_factory=list)  #: what the sweep warned about (journal lines not reused)
+
+
+def _default_jobs() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - non-Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 2 * 3600:
+        return f"{seconds / 60:.0f} minutes"
+    if seconds < 2 * 86400:
+        return f"{seconds / 3600:.0f} hours"
+    return f"{seconds / 86400:,.0f} days"
+
+
+def _too_big(plan: Plan, where: str, workers: int | None) -> str:
+    n = plan.n_points
+    dims = f" ({' x '.join(f'{c:,}' for c in plan.shape)})" if len(plan.shape) > 1 else ""
+    if workers:
+        t, on = n * SECONDS_PER_POINT / workers, f"on {workers} worker{'s' if workers != 1 else ''}"
+    else:
+        t, on = n * SECONDS_PER_POINT, "on one worker (the cluster's size is not known before it runs)"
+    return (f"{where}: the plan has {n:,} points{dims}, more than {MAX_POINTS:,}: at about {SECONDS_PER_POINT:g} s "
+            f"per point (the paper case on one core) {on} that is about {_duration(t)}; give --yes to run it, "
+            "or sweep fewer points")
+
+
+def _plan_check(plan: Plan):
+    """The journal's test of a point record against the plan (:meth:`Journal.load`): the point
+    is in the plan, its row's swept values are the plan's, and its key is the point's."""
+
+    def fmt(v):
+        return f"{v:.6g}" if isinstance(v, float) else repr(v)
+
+    def check(rec) -> str | None:
+        row = rec["row"]
+        i = row["point"]
+        if i >= plan.n_points:
+            return f"not in the plan (it has {plan.n_points} points)"
+        combo, values, _ = plan.values_at(i)
+        for k, v in values.items():
+            if k not in row:
+                return f"its row has no {k}"
+            if _dumps(row[k]) != _dumps(v):
+                return f"{k} is {fmt(row[k])} in the journal but {fmt(v)} in the plan"
+        if rec["key"] != Point(i, values, combo).key:
+            return "its key is not the plan's point's"
+        return None
+
+    return check
+
+
+def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None, dask_local: int | None = None,
+              out=None, resume: bool = False, force: bool = False, yes: bool = False, zip: bool = False,
+              progress=None, keep_traces: bool = False, report: bool = True, warn=None) -> pd.DataFrame:
+    """Run a sweep of a case (see the module docstring) and return its table.
+
+    Parameters
+    ----------
+    case_path : the case file (TOML)
+    varies : ``["KEY=START:STOP:N", "KEY=a,b,c", ...]`` or :class:`Vary` objects; None or empty
+        uses the case's ``[sweep]`` table
+    jobs : local worker processes (default: the usable cores)
+    scheduler : a Dask scheduler address (``tcp://host:8786``), ``Client`` or ``LocalCluster``
+    dask_local : run on a local Dask cluster of this many worker processes
+    out : folder for the journal, ``results.parquet``, ``results.csv``, ``sweep.html``
+        (None: nothing is written and ``resume`` is not possible). It must not exist, be empty,
+        or hold a sweep (with ``resume`` or ``force``); see the module docstring, "Files"
+    resume : reuse the rows of ``out``'s journal and run only the missing points
+    force : write into ``out`` even if it holds an earlier sweep (replaced, unless ``resume``),
+        another shakecli output or a folder shakecli did not create (or is a file)
+    yes : run a plan of more than :data:`MAX_POINTS` points
+    zip : pair the k-th values of every key instead of the full grid
+    progress : called as ``progress(done, total, row)`` in the parent (``row`` None for the
+        initial call, made once the workers exist)
+    keep_traces : keep each point's time series and frequency responses in
+        ``out/traces/point-NNNNN.npz``
+    report : write ``sweep.html``
+    warn : called as ``warn(message)`` for each warning (a journal line not reused, and why);
+        they are also in ``SweepInfo.warnings``
+
+    Returns
+    -------
+    pandas.DataFrame, one row per point sorted by ``point``; ``df.attrs["sweep"]`` is a
+    :class:`SweepInfo` as a dict (``exit_code``, ``computed``, ``reused``, ``verdicts``, ...).
+
+    Raises
+    ------
+    CaseError, OptionError, OutputError : bad input (nothing was run, nothing written or
+        deleted); also when every point is skipped.
+    """
+    t_start = time.perf_counter()
+    if sum(x is not None for x in (scheduler, dask_local)) > 1:
+        raise OptionError("--scheduler and --dask-local: give one of them")
+    if jobs is not None and (scheduler is not None or dask_local is not None):
+        raise OptionError("--jobs: applies to the local process pool; a Dask cluster's workers set the parallelism")
+    if jobs is not None and jobs < 1:
+        raise OptionError(f"--jobs: must be at least 1, got {jobs}")
+    if dask_local is not None and dask_local < 1:
+        raise OptionError(f"--dask-local: must be at least 1, got {dask_local}")
+    if resume and out is None:
+        raise OptionError("--resume: needs --out (the folder that holds the journal)")
+    if force and out is None:
+        raise OptionError("--force: needs --out (the folder to write into)")
+    if isinstance(scheduler, (str, os.PathLike)):
+        scheduler = check_scheduler_address(scheduler)
+    plan = plan_sweep(case_path, varies, zip=zip)
+    keys = plan.keys
+    n = plan.n_points
+    where = "--vary" if varies else f"{plan.case_path}: sweep.vary"
+    if n > MAX_POINTS and not yes:
+        workers = jobs or dask_local or (None if scheduler is not None else _default_jobs())
+        raise OptionError(_too_big(plan, where, workers))
+    header = {"format": JOURNAL_FORMAT, "shakecli_version": __version__, "case": plan.case_path,
+              "case_sha256": plan.sha256, "varies": [v.describe() for v in plan.varies], "zip": plan.zip,
+              "keys": keys, "n_points": n, "plan_hash": plan.plan_hash}
+    info = SweepInfo(n_points=n, keys=keys, shape=plan.shape, out=None if out is None else str(out))
+
+    def note(msg: str) -> None:
+        info.warnings.append(msg)
+        if warn is not None:
+            warn(msg)
+
+    outdir = OutDir(out, resume=resume, force=force) if out is not None else None  # looks; refuses
+    journal = Journal(outdir.path / JOURNAL) if outdir is not None else None
+    mem_rows: dict[int, dict] = {}
+    prepared = False
+    ran = [0]  #: points run and journaled by this call
+    try:
+        resuming = bool(resume and journal is not None and journal.path.exists())
+        if resume and not resuming and not force and outdir.state == "sweep":
+            left = [f for f in OUT_FILES if f != JOURNAL and (outdir.path / f).exists()]
+            if left:
+                raise OutputError(f"--resume: {outdir.path} has no {JOURNAL} to resume, only the results of an "
+                                  f"earlier sweep ({', '.join(left)}); give --force to replace that sweep")
+        if resuming:
+            journal.load(header, check=_plan_check(plan), warn=note)  # reads; refuses another sweep's
+        done = journal.done if journal is not None else mem_rows.keys()
+        n_done = len(done)
+        info.reused = n_done - (len(journal.skipped) if journal is not None else 0)
+
+        # the points still to do, generated and validated lazily, up to the first one that runs
+        def pending():
+            for index, combo, values, skip in plan.iter_values():
+                if index not in done:
+                    yield Point(index, values, combo, skip if skip is not None else plan.validate(values))
+
+        gen = pending()
+        head: list[Point] = []
+        for p in gen:
+            head.append(p)
+            if p.skip is None:
+                break
+        has_work = bool(head) and head[-1].skip is None
+        if not has_work and info.reused == 0:
+            reasons = sorted({p.skip for p in head})
+            raise OptionError(f"{where}: every one of the {n} points fails validation, e.g. {reasons[0]}")
+
+        backend = None
+        if has_work:  # the backend first: an unreachable scheduler leaves nothing behind
+            if scheduler is not None or dask_local is not None:
+                backend = _dask_backend(scheduler, dask_local)
+            else:
+                import shakecli.run  # noqa: F401  (imported once here, inherited by fork-started workers)
+
+                backend = _process_backend(jobs or _default_jobs())
+            info.backend = backend.name
+        try:
+            if outdir is not None:
+                outdir.prepare(plan.case_path, replace=force and not resuming)
+                prepared = True
+                if not resuming:
+                    journal.create(header)
+            count = [n_done]
+            started = [False]
+
+            def record(point: Point, result: dict):
+                rec = {"key": point.key, "row": result["row"], "meta": result.get("meta", {})}
+                if journal is not None:
+                    journal.append(rec)
+                else:
+                    mem_rows[point.index] = json.loads(_dumps({"type": "point", **rec}))
+                if result["row"].get("status") != "skipped":
+                    ran[0] += 1
+                count[0] += 1
+                if progress and started[0]:
+                    progress(count[0], n, result["row"])
+
+            def on_start():
+                started[0] = True
+                if progress:
+                    progress(count[0], n, None)
+
+            def tasks():
+                for p in itertools.chain(head, gen):
+                    if p.skip is not None:  # skipped points are rows too
+                        record(p, {"row": {"point": p.index, **p.values, "status": "skipped", "error": p.skip}})
+                        continue
+                    yield {"index": p.index, "values": p.values,
+                           "overrides": [(v.target.doc_path, p.values[v.target.path]) for v in plan.varies],
+                           "doc": plan.doc, "fname": plan.case_path, "sha256": plan.sha256, "base_dir": plan.base_dir,
+                           "keep_traces": bool(keep_traces and out is not None), "parent_pid": os.getpid()}
+
+            def on_result(task, result):
+                point = Point(task["index"], task["values"], ())
+                arrays = result.pop("arrays", None)
+                if arrays is not None:
+                    tdir = outdir.path / "traces"
+                    tdir.mkdir(exist_ok=True)
+                    _atomic_write(tdir / f"point-{point.index:05d}.npz", lambda pth: _save_npz(pth, arrays))
+                record(point, result)
+                info.computed += 1
+
+            if backend is None:
+                for _ in tasks():  # only skipped points are left
+                    raise AssertionError("a point to run without a backend")  # pragma: no cover
+                on_start()
+            else:
+                _drive(backend, tasks(), on_result, on_start=on_start)
+                info.backend = backend.name
+        finally:
+            if backend is not None:
+                backend.close()
+        if journal is not None:
+            journal.close()
+        worker_s = [0.0]
+
+        def rows():
+            recs = journal.records() if journal is not None else (mem_rows[i] for i in sorted(mem_rows))
+            for rec in recs:
+                worker_s[0] += float((rec.get("meta") or {}).get("elapsed_s") or 0.0)
+                yield rec["row"]
+
+        df = table(rows(), keys, {v.target.path: _kind(v.target) for v in plan.varies})
+        info.worker_s = worker_s[0]
+        info.counts = {s: int((df["status"] == s).sum()) for s in STATUSES}
+        info.verdicts = verdict_counts(df)
+        info.criteria = criteria_counts(df)
+        info.skipped = info.counts["skipped"]
+        info.exit_code = exit_code(df)
+        info.wall_s = time.perf_counter() - t_start
+        df.attrs["sweep"] = dataclasses.asdict(info)
+        if outdir is not None:
+            write_tables(df, outdir.path)
+            if report:
+                from shakecli.report.sweep import render_sweep_report
+
+                render_sweep_report(df, outdir.path, keys=keys, info=dataclasses.asdict(info),
+                                    case_name=plan.base.name, varies=[v.describe() for v in plan.varies], zip=plan.zip)
+    except BaseException:
+        if journal is not None:
+            journal.close()
+        if prepared and ran[0] == 0 and not resuming:
+            outdir.undo()  # nothing of value was written: leave no folder or journal behind
+        raise
+    finally:
+        if outdir is not None:
+            outdir.close()
+    return df
