@@ -8,6 +8,7 @@ folder beside it, which is renamed into place only when complete.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from shakecli import __version__
@@ -24,7 +25,7 @@ def run_case(case: Case, progress=None) -> CaseResults:
     and evaluate its criteria and reference figures."""
     t0 = time.perf_counter()
     a = analyse_case(case, progress=progress)
-    warnings = list(a["warnings"])
+    warnings = list(a.warnings)
     if case.tests.allow_divergence:
         warnings = [ALLOWED + w if "the simulation" in w else w for w in warnings]
     for path, note in case.notes.items():
@@ -33,25 +34,25 @@ def run_case(case: Case, progress=None) -> CaseResults:
     base = CaseResults(
         shakecli_version=__version__, schema=1, case_name=case.name, case_file=str(case.file), sha256=case.sha256,
         description=case.case.description, reference_text=case.case.reference,
-        derived=a["derived"], parameters=parameter_rows(case), frequency=a["frequency"], step=a["step"],
-        sine=a["sine"], bode=a["bode"], sensitivity=a["sensitivity"], traces=a["traces"], warnings=warnings,
-        timings=a["timings"],
+        derived=a.derived, parameters=parameter_rows(case), frequency=a.frequency, step=a.step,
+        sine=a.sine, bode=a.bode, sensitivity=a.sensitivity, traces=a.traces, warnings=warnings,
+        timings=dict(a.timings),
         # valve bench and table envelope
-        valve=None if a["valve"] is None else a["valve"].figures,
-        valve_curves=[] if a["valve"] is None else a["valve"].curves,
-        envelope=a["envelope"]["violations"], envelope_points=a["envelope"]["points"],
-        envelope_curve=a["envelope"]["curve"],
+        valve=None if a.valve is None else a.valve.figures,
+        valve_curves=[] if a.valve is None else a.valve.curves,
+        envelope=a.envelope.violations, envelope_points=a.envelope.points,
+        envelope_curve=a.envelope.curve,
     )
     doc = base.to_json()
     criteria = evaluate_criteria(case, doc)
     reference = reference_table(case, doc)
-    timings = dict(a["timings"], total=time.perf_counter() - t0)
+    timings = dict(a.timings, total=time.perf_counter() - t0)
     extra = {}
-    if a["valve"] is not None:
+    if a.valve is not None:
         from shakecli.analysis.valve_bench import with_limits
 
-        extra["valve_table"] = with_limits(a["valve"].table, criteria)
-    return CaseResults(**{**base.__dict__, "criteria": criteria, "reference": reference, "timings": timings, **extra})
+        extra["valve_table"] = with_limits(a.valve.table, criteria)
+    return replace(base, criteria=criteria, reference=reference, timings=timings, **extra)
 
 
 def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS, *, force: bool = False) -> Path:
@@ -65,12 +66,21 @@ def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS, *
     replaced only when it is a report folder shakecli wrote (or ``force``); an OS error while
     writing (a full disk, a read-only file system) is an :class:`~shakecli.errors.OutputError`
     naming the path and the reason.
-    The wall time of each step is added to ``res.timings`` (``write_json``, ``write_csv``,
-    ``report_plots``, ``report_html``, ``report_pdf``; not part of results.json).
+    The wall time of each step is returned by :func:`write_outputs_timed` (``res`` is frozen and
+    left as it is).
+    """
+    return write_outputs_timed(res, out_dir, stem, formats, force=force)[0]
+
+
+def write_outputs_timed(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS, *,
+                        force: bool = False) -> tuple[Path, dict[str, float]]:
+    """:func:`write_outputs`, also returning the wall time of each step in seconds
+    (``write_json``, ``write_csv``, ``report_plots``, ``report_html``, ``report_pdf``; not part
+    of results.json) — what ``shakecli run`` adds to ``res.timings`` in ``$SHAKECLI_TIMINGS``.
     """
     from shakecli.outdir import staged
 
-    timings = {}
+    timings: dict[str, float] = {}
     with staged(out_dir, stem, "run", force, previous="the previous report") as tmp:
         if "json" in formats:
             t0 = time.perf_counter()
@@ -86,7 +96,4 @@ def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS, *
             from shakecli.report.render import render_report
 
             timings.update(render_report(res, tmp, html="html" in formats, pdf="pdf" in formats))
-    final = Path(out_dir) / stem
-    if isinstance(res.timings, dict):
-        res.timings.update(timings)
-    return final
+    return Path(out_dir) / stem, timings

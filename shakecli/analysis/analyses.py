@@ -12,6 +12,7 @@ import math
 import time
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import control
 import numpy as np
@@ -21,9 +22,24 @@ from shakecli.case.schema import sine_record_samples
 from shakecli.model.derived import derived_quantities
 from shakecli.model.plant import OUTPUT_NAMES, Plant
 from shakecli.notch.design import design_from_rejection
-from shakecli.results import MODES, BodeCurve, FrequencyFigures, SensitivityCurve, SineFigures, StepFigures, Trace
+from shakecli.results import (
+    MODES,
+    BodeCurve,
+    EnvelopeCurve,
+    EnvelopePoint,
+    EnvelopeViolation,
+    FrequencyFigures,
+    SensitivityCurve,
+    SineFigures,
+    StepFigures,
+    Trace,
+)
 from shakecli.sim import vibration
 from shakecli.sim.engine import Engine, SimResult
+
+if TYPE_CHECKING:  # imported where they run (the envelope and the valve bench load lazily)
+    from shakecli.analysis.envelope import TableLimits
+    from shakecli.analysis.valve_bench import ValveBenchResult
 
 DIR_SIGN = {"extend": 1, "retract": -1}
 PREROLL_S = 0.05  #: time at rest before a step [s]
@@ -534,10 +550,41 @@ def converged_notch(case, sine_conv) -> float:
     return float(np.mean(vals)) if vals else case.notch.initial_frequency
 
 
-def analyse_case(case, progress=None):
-    """Run every analysis of the case; returns a dict of the pieces :mod:`shakecli.run` assembles."""
+@dataclass(frozen=True)
+class EnvelopeAnalysis:
+    """The table envelope of a case (:func:`envelope_analysis`): the scalar ``limits`` (SI),
+    the ``points`` (EnvelopePoint of every test command), the ``violations``
+    (EnvelopeViolation) and the ``curve`` (EnvelopeCurve, for the plot)."""
+
+    limits: TableLimits
+    points: list[EnvelopePoint]
+    violations: list[EnvelopeViolation]
+    curve: EnvelopeCurve
+
+
+@dataclass(frozen=True)
+class CaseAnalysis:
+    """Every analysis of a case (:func:`analyse_case`), the pieces :mod:`shakecli.run` assembles
+    into a :class:`~shakecli.results.CaseResults`."""
+
+    derived: dict
+    frequency: dict  #: direction -> mode -> FrequencyFigures
+    bode: list[BodeCurve]
+    sensitivity: list[SensitivityCurve]
+    step: dict  #: direction -> mode -> StepFigures
+    sine: dict  #: test name -> mode -> SineFigures
+    traces: list[Trace]
+    warnings: list[str]
+    timings: dict[str, float]  #: analysis -> wall seconds
+    notch_hz: dict[str, float]  #: direction -> adaptive notch frequency [Hz]
+    envelope: EnvelopeAnalysis
+    valve: ValveBenchResult | None  #: None when the case has no [tests.valve] items
+
+
+def analyse_case(case, progress=None) -> CaseAnalysis:
+    """Run every analysis of the case; returns the pieces :mod:`shakecli.run` assembles."""
     warnings: list[str] = []
-    timings = {}
+    timings: dict[str, float] = {}
 
     def tick(name, t0):
         timings[name] = time.perf_counter() - t0
@@ -567,12 +614,12 @@ def analyse_case(case, progress=None):
         t0 = time.perf_counter()
         valve = valve_analysis(case, warnings)
         tick("valve", t0)
-    return dict(derived=derived, frequency=freq, bode=bode, sensitivity=sens, step=step, sine=sine,
-                traces=step_tr + sine_tr, warnings=warnings, timings=timings, notch_hz=notch_hz,
-                envelope=envelope, valve=valve)
+    return CaseAnalysis(derived=derived, frequency=freq, bode=bode, sensitivity=sens, step=step, sine=sine,
+                        traces=step_tr + sine_tr, warnings=warnings, timings=timings, notch_hz=notch_hz,
+                        envelope=envelope, valve=valve)
 
 
-def envelope_analysis(case, plant: Plant, warnings: list) -> dict:
+def envelope_analysis(case, plant: Plant, warnings: list) -> EnvelopeAnalysis:
     """The table envelope (docs/metrics.md, :mod:`shakecli.analysis.envelope`): every step and sine
     command checked; violations are warned (the runs still happen, and are reported)."""
     from shakecli.analysis import envelope
@@ -580,8 +627,8 @@ def envelope_analysis(case, plant: Plant, warnings: list) -> dict:
     lim, points, violations, warn = envelope.check_case(case, plant)
     warnings.extend(warn)
     f_lo = min([case.tests.frequency.f_min] + [s.frequency for s in case.sine_tests]) / 2
-    return dict(limits=lim, points=points, violations=violations,
-                curve=envelope.envelope_curve(lim, f_min=f_lo, f_max=1.5 * case.table.frequency_max))
+    return EnvelopeAnalysis(limits=lim, points=points, violations=violations,
+                            curve=envelope.envelope_curve(lim, f_min=f_lo, f_max=1.5 * case.table.frequency_max))
 
 
 def valve_analysis(case, warnings: list):

@@ -143,7 +143,7 @@ def register(app: typer.Typer) -> None:
         OUT/<case-stem> is replaced only when it is a report folder shakecli wrote (--force:
         always); the output paths are checked before anything is simulated."""
         from shakecli import outdir
-        from shakecli.run import run_case, simulation_failed, write_outputs
+        from shakecli.run import run_case, simulation_failed, write_outputs_timed
 
         t_start = time.perf_counter()
         formats = _formats(fmt)
@@ -194,14 +194,15 @@ def register(app: typer.Typer) -> None:
                 t1 = time.perf_counter()
                 display.writing(task, label, formats)
                 try:
-                    folder = write_outputs(res, out, path.stem, formats, force=force)
+                    folder, out_timings = write_outputs_timed(res, out, path.stem, formats, force=force)
                 finally:
                     display.resume()
                 t_write = time.perf_counter() - t1
                 display.done(task, label, "report", t_write)
                 display.finish(task)
                 results.append((path, res, folder))
-                all_timings[path.stem] = dict(res.timings, write_outputs=t_write, case_total=time.perf_counter() - t0)
+                all_timings[path.stem] = dict(res.timings, **out_timings, write_outputs=t_write,
+                                              case_total=time.perf_counter() - t0)
                 failed_sims = simulation_failed(res)
                 code = 3 if failed_sims else (0 if res.passed else 1)
                 worst = max(worst, code)

@@ -637,7 +637,7 @@ def render_report(res, folder, html: bool = True, pdf: bool = True) -> dict:
     """Write ``report.html`` and/or ``report.pdf`` of ``res`` into ``folder``.
 
     Returns the wall time of each step in seconds, ``{"report_plots", "report_html",
-    "report_pdf"}``, also merged into ``res.timings`` (which is not part of results.json).
+    "report_pdf"}`` (not part of results.json; ``res`` is left as it is).
     The caller (:func:`shakecli.run.write_outputs`) writes into a temporary folder and renames it
     into place only when everything succeeded.
     """
@@ -663,8 +663,6 @@ def render_report(res, folder, html: bool = True, pdf: bool = True) -> dict:
         finally:
             tmp.unlink(missing_ok=True)
         timings["report_pdf"] = time.perf_counter() - t0
-    if isinstance(getattr(res, "timings", None), dict):
-        res.timings.update(timings)
     return timings
 
 
