@@ -14,6 +14,8 @@ code 2 and a one-line message naming the file or the option.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from enum import StrEnum
 from typing import Optional
 
 import numpy as np
@@ -24,8 +26,26 @@ from shakecli import metrics
 from shakecli.cli.common import data_console, err_console, guarded, print_json
 from shakecli.errors import DataError, OptionError, UnitError
 
-KINDS = ("sine", "step")
-QUANTITIES = ("displacement", "acceleration", "other")
+
+class Kind(StrEnum):
+    """``--kind``: which test the log is."""
+
+    SINE = "sine"
+    STEP = "step"
+
+
+class Quantity(StrEnum):
+    """``--quantity``: what a sine log's signal is."""
+
+    DISPLACEMENT = "displacement"
+    ACCELERATION = "acceleration"
+    OTHER = "other"
+
+
+# the option stays a string parsed here (not a typer Enum choice) so that the accepted spellings
+# (any case, surrounding blanks) and the one-line messages stay the same
+KINDS = tuple(k.value for k in Kind)
+QUANTITIES = tuple(q.value for q in Quantity)
 
 
 def _number(option: str, text: Optional[str], dimension: Optional[str] = None) -> Optional[float]:
@@ -133,13 +153,9 @@ def analyze(
     json_out: bool = typer.Option(False, "--json", help="Print the results.json keys to stdout and nothing else."),
 ):
     """Compute the step or sine metrics of the engine on measured test data."""
-    if kind is None:
-        raise OptionError("--kind: required: sine or step")
-    kind = kind.strip().lower()
-    if kind not in KINDS:
-        raise OptionError(f"--kind: must be sine or step, got {kind!r}")
+    kind_ = _parse_kind(kind)
     _check_kind_options(
-        kind,
+        kind_.value,
         {
             "--fundamental": fundamental,
             "--settle-time": settle_time,
@@ -151,57 +167,99 @@ def analyze(
         },
     )
     extra = (reference_column,) if reference_column is not None else ()
-    if kind == "step":
-        y_initial = _number("--initial", initial)
-        y_final = _number("--final", final)
-        t_step = _number("--step-time", step_time, "time")
-        t, signals, fs, names = metrics.read_measured_columns(
-            data, extra, time_col=time_column, signal_col=signal_column
-        )
-        y = signals[0]
-        reference = None
-        if reference_column is not None:
-            ts_ref, reference = _step_time_from_reference(t, signals[1], names[2], data)
-            if t_step is None:
-                t_step = ts_ref
-                _note(f"step time {t_step:.6g} s and commanded value {reference:.6g} from column '{names[2]}'")
-        if t_step is None:
-            t_step = float(t[0])
-        if not t[0] <= t_step < t[-1]:
-            raise OptionError(f"--step-time: {t_step:.6g} s is outside the record of {data} [{t[0]:.6g}, {t[-1]:.6g}] s")
-        try:
-            res = metrics.step_metrics(
-                t, y, y_initial=y_initial, y_final=y_final, reference=reference, step_time=t_step
-            )
-        except DataError as exc:
-            raise DataError(f"{data}: {exc}") from None
-        if json_out:
-            print_json(res.to_dict())
-            return
-        data_console().print(
-            _table(
-                f"step: {data} (column '{names[1]}', {fs:.6g} Hz)",
-                [
-                    ("rise time (10–90 %)", res.rise_time_s, "s"),
-                    ("overshoot", res.overshoot_percent, "%"),
-                    ("settling time (2 %)", res.settling_time_s, "s"),
-                    ("peak time", res.peak_time_s, "s"),
-                    ("steady-state error (command − final value)", res.steady_state_error, "signal"),
-                    ("initial value", res.initial_value, "signal"),
-                    ("final value (measured, mean of the last 5 %)", res.measured_final_value, "signal"),
-                    ("final value the figures refer to" + (" (command)" if (y_final is not None or reference is not None)
-                                                           else " (measured)"), res.final_value, "signal"),
-                    ("peak value", res.peak_value, "signal"),
-                    ("undershoot", res.undershoot_percent, "%"),
-                    ("step time", res.step_time_s, "s"),
-                ],
-            )
-        )
-        if not math.isfinite(res.steady_state_error):
-            _note("steady-state error needs a target: give --reference-column or --final")
-        return
+    columns = _Columns(data, extra, time_column, signal_column, reference_column)
+    if kind_ is Kind.STEP:
+        _analyze_step(columns, initial, final, step_time, json_out)
+    else:
+        _analyze_sine(columns, fundamental, settle_time, max_harmonic_hz, quantity, json_out)
 
-    # sine
+
+def _parse_kind(kind: Optional[str]) -> Kind:
+    """``--kind`` (case and surrounding blanks ignored) as a :class:`Kind`."""
+    if kind is None:
+        raise OptionError("--kind: required: sine or step")
+    kind = kind.strip().lower()
+    if kind not in KINDS:
+        raise OptionError(f"--kind: must be sine or step, got {kind!r}")
+    return Kind(kind)
+
+
+def _parse_quantity(quantity: Optional[str]) -> Quantity:
+    """``--quantity`` (default displacement) as a :class:`Quantity`."""
+    qty = "displacement" if quantity is None else quantity.strip().lower()
+    if qty not in QUANTITIES:
+        raise OptionError(f"--quantity: must be displacement, acceleration or other, got {quantity!r}")
+    return Quantity(qty)
+
+
+@dataclass(frozen=True)
+class _Columns:
+    """Where the log is and which of its columns to read."""
+
+    data: str
+    extra: tuple
+    time_column: Optional[str]
+    signal_column: Optional[str]
+    reference_column: Optional[str]
+
+    def read(self):
+        return metrics.read_measured_columns(self.data, self.extra, time_col=self.time_column,
+                                             signal_col=self.signal_column)
+
+
+def _analyze_step(columns: _Columns, initial, final, step_time, json_out: bool) -> None:
+    """``--kind step``: the step figures of the signal, printed as JSON or a table."""
+    data, reference_column = columns.data, columns.reference_column
+    y_initial = _number("--initial", initial)
+    y_final = _number("--final", final)
+    t_step = _number("--step-time", step_time, "time")
+    t, signals, fs, names = columns.read()
+    y = signals[0]
+    reference = None
+    if reference_column is not None:
+        ts_ref, reference = _step_time_from_reference(t, signals[1], names[2], data)
+        if t_step is None:
+            t_step = ts_ref
+            _note(f"step time {t_step:.6g} s and commanded value {reference:.6g} from column '{names[2]}'")
+    if t_step is None:
+        t_step = float(t[0])
+    if not t[0] <= t_step < t[-1]:
+        raise OptionError(f"--step-time: {t_step:.6g} s is outside the record of {data} [{t[0]:.6g}, {t[-1]:.6g}] s")
+    try:
+        res = metrics.step_metrics(
+            t, y, y_initial=y_initial, y_final=y_final, reference=reference, step_time=t_step
+        )
+    except DataError as exc:
+        raise DataError(f"{data}: {exc}") from None
+    if json_out:
+        print_json(res.to_dict())
+        return
+    data_console().print(
+        _table(
+            f"step: {data} (column '{names[1]}', {fs:.6g} Hz)",
+            [
+                ("rise time (10–90 %)", res.rise_time_s, "s"),
+                ("overshoot", res.overshoot_percent, "%"),
+                ("settling time (2 %)", res.settling_time_s, "s"),
+                ("peak time", res.peak_time_s, "s"),
+                ("steady-state error (command − final value)", res.steady_state_error, "signal"),
+                ("initial value", res.initial_value, "signal"),
+                ("final value (measured, mean of the last 5 %)", res.measured_final_value, "signal"),
+                ("final value the figures refer to" + (" (command)" if (y_final is not None or reference is not None)
+                                                       else " (measured)"), res.final_value, "signal"),
+                ("peak value", res.peak_value, "signal"),
+                ("undershoot", res.undershoot_percent, "%"),
+                ("step time", res.step_time_s, "s"),
+            ],
+        )
+    )
+    if not math.isfinite(res.steady_state_error):
+        _note("steady-state error needs a target: give --reference-column or --final")
+
+
+def _sine_options(fundamental, settle_time, max_harmonic_hz, quantity):
+    """The sine options parsed and checked on their own: (f1 or None, settle time or None,
+    f_max, quantity)."""
     f1 = _number("--fundamental", fundamental, "frequency")
     if f1 is not None and not f1 > 0:
         raise OptionError(f"--fundamental: must be > 0 Hz, got {fundamental!r}")
@@ -213,13 +271,11 @@ def analyze(
         f_max = 500.0
     elif not f_max > 0:
         raise OptionError(f"--max-harmonic-hz: must be > 0 Hz, got {max_harmonic_hz!r}")
-    qty = "displacement" if quantity is None else quantity.strip().lower()
-    if qty not in QUANTITIES:
-        raise OptionError(f"--quantity: must be displacement, acceleration or other, got {quantity!r}")
+    return f1, t_settle, f_max, _parse_quantity(quantity)
 
-    t, signals, fs, names = metrics.read_measured_columns(data, extra, time_col=time_column, signal_col=signal_column)
-    y = signals[0]
-    reference = signals[1] if reference_column is not None else None
+
+def _sine_fundamental(data, t, y, fs, names, f1, f_max, t_settle) -> float:
+    """The fundamental (given, or estimated from the spectrum), checked against the record."""
     if t_settle is not None and t_settle >= t[-1] - t[0]:
         raise OptionError(f"--settle-time: {t_settle:.6g} s is not shorter than the {t[-1] - t[0]:.6g} s record of {data}")
     if f1 is None:
@@ -237,13 +293,24 @@ def analyze(
         if (t.size - i0) * f1 / fs < 1.0 - 1e-9:
             raise OptionError(f"--settle-time: {t_settle:.6g} s leaves less than one whole cycle of {f1:.6g} Hz of the "
                               f"{t[-1] - t[0]:.6g} s record of {data}")
+    return f1
+
+
+def _analyze_sine(columns: _Columns, fundamental, settle_time, max_harmonic_hz, quantity, json_out: bool) -> None:
+    """``--kind sine``: the sine figures of the signal, printed as JSON or a table."""
+    data = columns.data
+    f1, t_settle, f_max, qty = _sine_options(fundamental, settle_time, max_harmonic_hz, quantity)
+    t, signals, fs, names = columns.read()
+    y = signals[0]
+    reference = signals[1] if columns.reference_column is not None else None
+    f1 = _sine_fundamental(data, t, y, fs, names, f1, f_max, t_settle)
     try:
         res = metrics.sine_metrics(t, y, f1, reference=reference, settle_time=t_settle, max_harmonic_hz=f_max)
         accel = None
         distortion = res.distortion_percent
-        if qty == "displacement":
+        if qty is Quantity.DISPLACEMENT:
             accel = metrics.acceleration_distortion(t, y, f1, settle_time=t_settle, max_frequency_hz=f_max)
-        elif qty == "acceleration":
+        elif qty is Quantity.ACCELERATION:
             accel, distortion = res.distortion_percent, None
     except DataError as exc:
         raise DataError(f"{data}: {exc}") from None
@@ -255,10 +322,10 @@ def analyze(
         f"thd_percent sums harmonics 2..{res.harmonics_used} (up to {f_max:.6g} Hz), "
         f"thd_matlab_percent harmonics 2..6 (MATLAB thd)"
     )
-    if qty == "displacement":
+    if qty is Quantity.DISPLACEMENT:
         _note(f"distortion_accel_percent: the acceleration's IEC distortion from the displacement "
               f"(f^4 weighting up to {f_max:.6g} Hz)")
-    elif qty == "acceleration":
+    elif qty is Quantity.ACCELERATION:
         _note("--quantity acceleration: thd and distortion_accel_percent are of the acceleration; "
               "distortion_percent (displacement) is null")
     if json_out:
