@@ -873,6 +873,122 @@ def _plan_check(plan: Plan):
     return check
 
 
+def _check_options(jobs, scheduler, dask_local, resume: bool, force: bool, out):
+    """The option combinations :func:`run_sweep` refuses (before anything is read); returns the
+    scheduler, an address checked."""
+    if sum(x is not None for x in (scheduler, dask_local)) > 1:
+        raise OptionError("--scheduler and --dask-local: give one of them")
+    if jobs is not None and (scheduler is not None or dask_local is not None):
+        raise OptionError("--jobs: applies to the local process pool; a Dask cluster's workers set the parallelism")
+    if jobs is not None and jobs < 1:
+        raise OptionError(f"--jobs: must be at least 1, got {jobs}")
+    if dask_local is not None and dask_local < 1:
+        raise OptionError(f"--dask-local: must be at least 1, got {dask_local}")
+    if resume and out is None:
+        raise OptionError("--resume: needs --out (the folder that holds the journal)")
+    if force and out is None:
+        raise OptionError("--force: needs --out (the folder to write into)")
+    if isinstance(scheduler, (str, os.PathLike)):
+        scheduler = check_scheduler_address(scheduler)
+    return scheduler
+
+
+def _journal_header(plan) -> dict:
+    """The first line of the journal: what sweep it is."""
+    return {"format": JOURNAL_FORMAT, "shakecli_version": __version__, "case": plan.case_path,
+            "case_sha256": plan.sha256, "varies": [v.describe() for v in plan.varies], "zip": plan.zip,
+            "keys": plan.keys, "n_points": plan.n_points, "plan_hash": plan.plan_hash}
+
+
+def _pending(plan, done):
+    """The points still to do, generated and validated lazily: ``(head, rest)``, ``head`` the
+    points up to and including the first one that runs (all of them when none runs), ``rest``
+    the generator of the others."""
+
+    def pending():
+        for index, combo, values, skip in plan.iter_values():
+            if index not in done:
+                yield Point(index, values, combo, skip if skip is not None else plan.validate(values))
+
+    gen = pending()
+    head: list[Point] = []
+    for p in gen:
+        head.append(p)
+        if p.skip is None:
+            break
+    return head, gen
+
+
+def _make_backend(scheduler, dask_local, jobs) -> _Backend:
+    """The Dask cluster or the local process pool the points run on."""
+    if scheduler is not None or dask_local is not None:
+        return _dask_backend(scheduler, dask_local)
+    import shakecli.run  # noqa: F401  (imported once here, inherited by fork-started workers)
+
+    return _process_backend(jobs or _default_jobs())
+
+
+def _task(plan, p: Point, keep_traces: bool) -> dict:
+    """What a worker needs to run point ``p``."""
+    return {"index": p.index, "values": p.values,
+            "overrides": [(v.target.doc_path, p.values[v.target.path]) for v in plan.varies],
+            "doc": plan.doc, "fname": plan.case_path, "sha256": plan.sha256, "base_dir": plan.base_dir,
+            "keep_traces": keep_traces, "parent_pid": os.getpid()}
+
+
+class _Recorder:
+    """Records each finished point (in the journal, or in memory without ``out``) and reports
+    progress: ``count`` points done (reused included), ``ran`` run and journaled by this call."""
+
+    def __init__(self, journal, mem_rows: dict, progress, n: int):
+        self.journal, self.mem_rows, self.progress, self.n = journal, mem_rows, progress, n
+        self.count = 0
+        self.ran = 0
+        self.started = False
+
+    def record(self, point: Point, result: dict) -> None:
+        rec = {"key": point.key, "row": result["row"], "meta": result.get("meta", {})}
+        if self.journal is not None:
+            self.journal.append(rec)
+        else:
+            self.mem_rows[point.index] = json.loads(_dumps({"type": "point", **rec}))
+        if result["row"].get("status") != "skipped":
+            self.ran += 1
+        self.count += 1
+        if self.progress and self.started:
+            self.progress(self.count, self.n, result["row"])
+
+    def on_start(self) -> None:
+        self.started = True
+        if self.progress:
+            self.progress(self.count, self.n, None)
+
+
+class _Rows:
+    """The rows of the sweep (journal or memory) in point order, summing the workers' time."""
+
+    def __init__(self, journal, mem_rows: dict):
+        self.journal, self.mem_rows = journal, mem_rows
+        self.worker_s = 0.0
+
+    def __iter__(self):
+        recs = self.journal.records() if self.journal is not None else (self.mem_rows[i] for i in sorted(self.mem_rows))
+        for rec in recs:
+            self.worker_s += float((rec.get("meta") or {}).get("elapsed_s") or 0.0)
+            yield rec["row"]
+
+
+def _summarise(info: SweepInfo, df: pd.DataFrame, worker_s: float, t_start: float) -> None:
+    """Fill ``info``'s counts, verdicts and exit code from the table."""
+    info.worker_s = worker_s
+    info.counts = {s: int((df["status"] == s).sum()) for s in STATUSES}
+    info.verdicts = verdict_counts(df)
+    info.criteria = criteria_counts(df)
+    info.skipped = info.counts["skipped"]
+    info.exit_code = exit_code(df)
+    info.wall_s = time.perf_counter() - t_start
+
+
 def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None, dask_local: int | None = None,
               out=None, resume: bool = False, force: bool = False, yes: bool = False, zip: bool = False,
               progress=None, keep_traces: bool = False, report: bool = True, warn=None) -> pd.DataFrame:
@@ -913,20 +1029,7 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
         deleted); also when every point is skipped.
     """
     t_start = time.perf_counter()
-    if sum(x is not None for x in (scheduler, dask_local)) > 1:
-        raise OptionError("--scheduler and --dask-local: give one of them")
-    if jobs is not None and (scheduler is not None or dask_local is not None):
-        raise OptionError("--jobs: applies to the local process pool; a Dask cluster's workers set the parallelism")
-    if jobs is not None and jobs < 1:
-        raise OptionError(f"--jobs: must be at least 1, got {jobs}")
-    if dask_local is not None and dask_local < 1:
-        raise OptionError(f"--dask-local: must be at least 1, got {dask_local}")
-    if resume and out is None:
-        raise OptionError("--resume: needs --out (the folder that holds the journal)")
-    if force and out is None:
-        raise OptionError("--force: needs --out (the folder to write into)")
-    if isinstance(scheduler, (str, os.PathLike)):
-        scheduler = check_scheduler_address(scheduler)
+    scheduler = _check_options(jobs, scheduler, dask_local, resume, force, out)
     plan = plan_sweep(case_path, varies, zip=zip)
     keys = plan.keys
     n = plan.n_points
@@ -934,9 +1037,7 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
     if n > MAX_POINTS and not yes:
         workers = jobs or dask_local or (None if scheduler is not None else _default_jobs())
         raise OptionError(_too_big(plan, where, workers))
-    header = {"format": JOURNAL_FORMAT, "shakecli_version": __version__, "case": plan.case_path,
-              "case_sha256": plan.sha256, "varies": [v.describe() for v in plan.varies], "zip": plan.zip,
-              "keys": keys, "n_points": n, "plan_hash": plan.plan_hash}
+    header = _journal_header(plan)
     info = SweepInfo(n_points=n, keys=keys, shape=plan.shape, out=None if out is None else str(out))
 
     def note(msg: str) -> None:
@@ -948,7 +1049,7 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
     journal = Journal(outdir.path / JOURNAL) if outdir is not None else None
     mem_rows: dict[int, dict] = {}
     prepared = False
-    ran = [0]  #: points run and journaled by this call
+    recorder = _Recorder(journal, mem_rows, progress, n)
     try:
         resuming = bool(resume and journal is not None and journal.path.exists())
         if resume and not resuming and not force and outdir.state == "sweep":
@@ -962,18 +1063,7 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
         n_done = len(done)
         info.reused = n_done - (len(journal.skipped) if journal is not None else 0)
 
-        # the points still to do, generated and validated lazily, up to the first one that runs
-        def pending():
-            for index, combo, values, skip in plan.iter_values():
-                if index not in done:
-                    yield Point(index, values, combo, skip if skip is not None else plan.validate(values))
-
-        gen = pending()
-        head: list[Point] = []
-        for p in gen:
-            head.append(p)
-            if p.skip is None:
-                break
+        head, gen = _pending(plan, done)
         has_work = bool(head) and head[-1].skip is None
         if not has_work and info.reused == 0:
             reasons = sorted({p.skip for p in head})
@@ -981,12 +1071,7 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
 
         backend = None
         if has_work:  # the backend first: an unreachable scheduler leaves nothing behind
-            if scheduler is not None or dask_local is not None:
-                backend = _dask_backend(scheduler, dask_local)
-            else:
-                import shakecli.run  # noqa: F401  (imported once here, inherited by fork-started workers)
-
-                backend = _process_backend(jobs or _default_jobs())
+            backend = _make_backend(scheduler, dask_local, jobs)
             info.backend = backend.name
         try:
             if outdir is not None:
@@ -994,35 +1079,15 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
                 prepared = True
                 if not resuming:
                     journal.create(header)
-            count = [n_done]
-            started = [False]
-
-            def record(point: Point, result: dict):
-                rec = {"key": point.key, "row": result["row"], "meta": result.get("meta", {})}
-                if journal is not None:
-                    journal.append(rec)
-                else:
-                    mem_rows[point.index] = json.loads(_dumps({"type": "point", **rec}))
-                if result["row"].get("status") != "skipped":
-                    ran[0] += 1
-                count[0] += 1
-                if progress and started[0]:
-                    progress(count[0], n, result["row"])
-
-            def on_start():
-                started[0] = True
-                if progress:
-                    progress(count[0], n, None)
+            recorder.count = n_done
+            keep = bool(keep_traces and out is not None)
 
             def tasks():
                 for p in itertools.chain(head, gen):
                     if p.skip is not None:  # skipped points are rows too
-                        record(p, {"row": {"point": p.index, **p.values, "status": "skipped", "error": p.skip}})
+                        recorder.record(p, {"row": {"point": p.index, **p.values, "status": "skipped", "error": p.skip}})
                         continue
-                    yield {"index": p.index, "values": p.values,
-                           "overrides": [(v.target.doc_path, p.values[v.target.path]) for v in plan.varies],
-                           "doc": plan.doc, "fname": plan.case_path, "sha256": plan.sha256, "base_dir": plan.base_dir,
-                           "keep_traces": bool(keep_traces and out is not None), "parent_pid": os.getpid()}
+                    yield _task(plan, p, keep)
 
             def on_result(task, result):
                 point = Point(task["index"], task["values"], ())
@@ -1031,37 +1096,24 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
                     tdir = outdir.path / "traces"
                     tdir.mkdir(exist_ok=True)
                     _atomic_write(tdir / f"point-{point.index:05d}.npz", lambda pth: _save_npz(pth, arrays))
-                record(point, result)
+                recorder.record(point, result)
                 info.computed += 1
 
             if backend is None:
                 for _ in tasks():  # only skipped points are left
                     raise AssertionError("a point to run without a backend")  # pragma: no cover
-                on_start()
+                recorder.on_start()
             else:
-                _drive(backend, tasks(), on_result, on_start=on_start)
+                _drive(backend, tasks(), on_result, on_start=recorder.on_start)
                 info.backend = backend.name
         finally:
             if backend is not None:
                 backend.close()
         if journal is not None:
             journal.close()
-        worker_s = [0.0]
-
-        def rows():
-            recs = journal.records() if journal is not None else (mem_rows[i] for i in sorted(mem_rows))
-            for rec in recs:
-                worker_s[0] += float((rec.get("meta") or {}).get("elapsed_s") or 0.0)
-                yield rec["row"]
-
-        df = table(rows(), keys, {v.target.path: _kind(v.target) for v in plan.varies})
-        info.worker_s = worker_s[0]
-        info.counts = {s: int((df["status"] == s).sum()) for s in STATUSES}
-        info.verdicts = verdict_counts(df)
-        info.criteria = criteria_counts(df)
-        info.skipped = info.counts["skipped"]
-        info.exit_code = exit_code(df)
-        info.wall_s = time.perf_counter() - t_start
+        rows = _Rows(journal, mem_rows)
+        df = table(rows, keys, {v.target.path: _kind(v.target) for v in plan.varies})
+        _summarise(info, df, rows.worker_s, t_start)
         df.attrs["sweep"] = dataclasses.asdict(info)
         if outdir is not None:
             write_tables(df, outdir.path)
@@ -1073,7 +1125,7 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
     except BaseException:
         if journal is not None:
             journal.close()
-        if prepared and ran[0] == 0 and not resuming:
+        if prepared and recorder.ran == 0 and not resuming:
             outdir.undo()  # nothing of value was written: leave no folder or journal behind
         raise
     finally:
