@@ -388,33 +388,74 @@ def render_sweep_report(df: pd.DataFrame, out_dir, *, keys, info: dict | None = 
     out_dir = Path(out_dir)
     keys = list(keys)
     df = df.reset_index(drop=True).copy()
+    units = _key_units(df, keys)
+    grid = _grid(df, keys, info, zip)
+    df["_g1"] = grid[:, 0] if keys else 0
+    df["_g2"] = grid[:, 1] if len(keys) > 1 else 0
+    sub, slice_note = _map_slice(df, keys, grid, zip)
+
+    metrics = _metrics(df)
+    two_d = len(keys) >= 2 and not zip
+    maps = _maps(sub, keys, metrics, units, two_d)
+    maps_title = (f"Maps over {keys[0]} and {keys[1]}" if two_d else
+                  f"Metrics against {keys[0]}" + (" (zipped keys)" if zip and len(keys) > 1 else "")) if keys else "Metrics"
+    notch = _notch_plot(sub, keys, units, two_d) if keys else None
+
+    key_labels = [_label(k, units[k][0]) for k in keys]
+    metric_cols = [m[0] for m in metrics][:8]
+    problems, crit_df, crit_rows, rows = _point_tables(df, keys, units, metric_cols)
+    counts = list(verdict_counts(df).items())
+    criteria = list(criteria_counts(df).items())
+    if "exit_code" in info:
+        code = int(info["exit_code"])
+    else:
+        code = exit_code(df)
+    summary = _summary(df, info, keys, zip, counts)
+    axis_values = _axis_values(df, keys, units)
+    env = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined)
+    page = env.from_string(_TEMPLATE).render(
+        case_name=case_name, summary=summary, varies=list(varies or keys), axis_values=axis_values, counts=counts,
+        exit_code=code, exit_text=_EXIT_TEXT.get(code, ""), slice_note=slice_note, maps=maps, maps_title=maps_title,
+        notch=notch, problems=problems, key_labels=key_labels, rows=rows, truncated=len(df) > MAX_TABLE_ROWS,
+        n_points=len(df), metric_labels=metric_cols, version=__version__, criteria=criteria, crit_rows=crit_rows,
+        crit_truncated=len(crit_df) > MAX_TABLE_ROWS, n_crit=len(crit_df),
+        n_problems=int((df["status"].astype(str) != "ok").sum()))
+    return _write_page(out_dir, page)
+
+
+def _key_units(df: pd.DataFrame, keys: list) -> dict:
+    """Each swept key's display unit and scale: key -> (unit, scale)."""
     units = {}
     for k in keys:
         u = _key_unit(k)
         units[k] = _display_scale(u, df[k].tolist()) if u else ("", 1.0)
+    return units
+
+
+def _grid(df: pd.DataFrame, keys: list, info: dict, zip: bool) -> np.ndarray:
+    """Each row's index along every key (the point itself for a zipped or unshaped sweep)."""
     point = df["point"].to_numpy(dtype=np.int64)
     shape = [int(n) for n in (info.get("shape") or [len(df)])]
     if zip or len(shape) != len(keys):
-        grid = np.column_stack([point] * max(1, len(keys)))
-    else:
-        grid = np.column_stack(np.unravel_index(point, shape))
-    df["_g1"] = grid[:, 0] if keys else 0
-    df["_g2"] = grid[:, 1] if len(keys) > 1 else 0
+        return np.column_stack([point] * max(1, len(keys)))
+    return np.column_stack(np.unravel_index(point, shape))
 
-    # the slice the maps show (first value of every key beyond the second)
-    sub = df
-    slice_note = ""
-    if len(keys) > 2 and not zip:
-        mask = np.ones(len(df), dtype=bool)
-        for j in range(2, len(keys)):
-            mask &= grid[:, j] == 0
-        sub = df[mask]
-        fixed = ", ".join(f"{k} = {_fmt(df[k][mask].iloc[0])}" for k in keys[2:])
-        slice_note = f"The maps and the notch plot show the slice {fixed} (the first value of every key after the second)."
 
+def _map_slice(df: pd.DataFrame, keys: list, grid: np.ndarray, zip: bool) -> tuple[pd.DataFrame, str]:
+    """The slice the maps show (first value of every key beyond the second) and its note."""
+    if not (len(keys) > 2 and not zip):
+        return df, ""
+    mask = np.ones(len(df), dtype=bool)
+    for j in range(2, len(keys)):
+        mask &= grid[:, j] == 0
+    fixed = ", ".join(f"{k} = {_fmt(df[k][mask].iloc[0])}" for k in keys[2:])
+    return df[mask], f"The maps and the notch plot show the slice {fixed} (the first value of every key after the second)."
+
+
+def _maps(sub: pd.DataFrame, keys: list, metrics, units: dict, two_d: bool) -> list[dict]:
+    """A heat map (two keys) or a line plot / status strip (one key, or zipped) per metric and
+    for pass / fail."""
     maps = []
-    metrics = _metrics(df)
-    two_d = len(keys) >= 2 and not zip
     for col, title, unit in metrics + [("_status", "Pass / fail", "")]:
         if two_d:
             data = _heatmap(sub, keys[0], keys[1], col, title, unit, units)
@@ -426,22 +467,26 @@ def render_sweep_report(df: pd.DataFrame, out_dir, *, keys, info: dict | None = 
                 data = _lines(sub, keys[0], None, [(col, title)], title, unit, units)
         if data:
             maps.append({"data": data, "caption": title + (f" [{unit}]" if unit else "")})
-    maps_title = (f"Maps over {keys[0]} and {keys[1]}" if two_d else
-                  f"Metrics against {keys[0]}" + (" (zipped keys)" if zip and len(keys) > 1 else "")) if keys else "Metrics"
+    return maps
 
-    notch = None
-    if keys:
-        cols = [("frequency.extend.adaptive.notch_frequency_hz", "adaptive notch"),
-                ("derived.hydraulic_frequency_hz_extend", "hydraulic mode, extend"),
-                ("derived.hydraulic_frequency_hz_retract", "hydraulic mode, retract")]
-        data = _lines(sub, keys[0], keys[1] if two_d else None, cols,
-                      "Adaptive notch (solid) and hydraulic mode of the linearised plant (dashed: extend, dotted: retract)",
-                      "frequency [Hz]", units)
-        if data:
-            notch = {"data": data, "caption": "The adaptive notch's converged frequency (frequency.*.adaptive."
-                                              "notch_frequency_hz) and derived.hydraulic_frequency_hz_* per point."}
 
-    key_labels = [_label(k, units[k][0]) for k in keys]
+def _notch_plot(sub: pd.DataFrame, keys: list, units: dict, two_d: bool) -> dict | None:
+    """The adaptive notch and the hydraulic modes against the first key, or None."""
+    cols = [("frequency.extend.adaptive.notch_frequency_hz", "adaptive notch"),
+            ("derived.hydraulic_frequency_hz_extend", "hydraulic mode, extend"),
+            ("derived.hydraulic_frequency_hz_retract", "hydraulic mode, retract")]
+    data = _lines(sub, keys[0], keys[1] if two_d else None, cols,
+                  "Adaptive notch (solid) and hydraulic mode of the linearised plant (dashed: extend, dotted: retract)",
+                  "frequency [Hz]", units)
+    if not data:
+        return None
+    return {"data": data, "caption": "The adaptive notch's converged frequency (frequency.*.adaptive."
+                                     "notch_frequency_hz) and derived.hydraulic_frequency_hz_* per point."}
+
+
+def _point_tables(df: pd.DataFrame, keys: list, units: dict, metric_cols: list):
+    """The rows of the page's tables: (problems, the points that failed criteria as a frame,
+    their rows, every point's row), each table at most :data:`MAX_TABLE_ROWS` rows."""
 
     def shown(r, k):
         v = r[k]
@@ -457,25 +502,27 @@ def render_sweep_report(df: pd.DataFrame, out_dir, *, keys, info: dict | None = 
     crit_rows = [{"point": int(r["point"]), "vals": [shown(r, k) for k in keys],
                   "criteria": "" if pd.isna(r["criteria_failed"]) else str(r["criteria_failed"])}
                  for _, r in crit_df.head(MAX_TABLE_ROWS).iterrows()]
-    metric_cols = [m[0] for m in metrics][:8]
     rows = [{"point": int(r["point"]), "vals": [shown(r, k) for k in keys], "status": str(r["status"]),
              "passed": _fmt(None if pd.isna(r["passed"]) else bool(r["passed"])),
              "criteria": "" if pd.isna(r["criteria_failed"]) else str(r["criteria_failed"]),
              "metrics": [_fmt(r[c]) for c in metric_cols]}
             for _, r in df.head(MAX_TABLE_ROWS).iterrows()]
-    counts = list(verdict_counts(df).items())
-    criteria = list(criteria_counts(df).items())
-    if "exit_code" in info:
-        code = int(info["exit_code"])
-    else:
-        code = exit_code(df)
-    summary = (f"{len(df)} points: " + ", ".join(f"{n} {v}" for v, n in counts)
-               + (f"; {info['computed']} run by the last invocation, {info.get('reused', 0)} from the journal"
-                  if "computed" in info else "")
-               + (f"; {info['backend']}" if info.get("backend") else "")
-               + (f"; wall time {info['wall_s']:.1f} s, worker time {info.get('worker_s', 0.0):.1f} s"
-                  if info.get("wall_s") else "")
-               + ("; values paired (zip)" if zip else "; full grid" if len(keys) > 1 else "") + ".")
+    return problems, crit_df, crit_rows, rows
+
+
+def _summary(df: pd.DataFrame, info: dict, keys: list, zip: bool, counts: list) -> str:
+    """The page's one-sentence summary: verdicts, reuse, backend, times, grid or zip."""
+    return (f"{len(df)} points: " + ", ".join(f"{n} {v}" for v, n in counts)
+            + (f"; {info['computed']} run by the last invocation, {info.get('reused', 0)} from the journal"
+               if "computed" in info else "")
+            + (f"; {info['backend']}" if info.get("backend") else "")
+            + (f"; wall time {info['wall_s']:.1f} s, worker time {info.get('worker_s', 0.0):.1f} s"
+               if info.get("wall_s") else "")
+            + ("; values paired (zip)" if zip else "; full grid" if len(keys) > 1 else "") + ".")
+
+
+def _axis_values(df: pd.DataFrame, keys: list, units: dict) -> list[str]:
+    """Each key's distinct values (the first 12), in its display unit."""
     axis_values = []
     for k in keys:
         u, s = units[k]
@@ -483,14 +530,11 @@ def render_sweep_report(df: pd.DataFrame, out_dir, *, keys, info: dict | None = 
         shown_vals = [_fmt(v * s if isinstance(v, (float, np.floating)) else v) for v in vals[:12]]
         axis_values.append(", ".join(shown_vals) + (" …" if len(vals) > 12 else "") + (f" {u}" if u else "")
                            + f" ({len(vals)} distinct)")
-    env = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined)
-    page = env.from_string(_TEMPLATE).render(
-        case_name=case_name, summary=summary, varies=list(varies or keys), axis_values=axis_values, counts=counts,
-        exit_code=code, exit_text=_EXIT_TEXT.get(code, ""), slice_note=slice_note, maps=maps, maps_title=maps_title,
-        notch=notch, problems=problems, key_labels=key_labels, rows=rows, truncated=len(df) > MAX_TABLE_ROWS,
-        n_points=len(df), metric_labels=metric_cols, version=__version__, criteria=criteria, crit_rows=crit_rows,
-        crit_truncated=len(crit_df) > MAX_TABLE_ROWS, n_crit=len(crit_df),
-        n_problems=int((df["status"].astype(str) != "ok").sum()))
+    return axis_values
+
+
+def _write_page(out_dir: Path, page: str) -> Path:
+    """Write ``out_dir/sweep.html`` atomically."""
     path = out_dir / "sweep.html"
     tmp = out_dir / f".sweep.html.partial-{os.getpid()}"
     try:
