@@ -419,14 +419,38 @@ def _warning_class(w: str) -> str:
 
 def build_content(res, plots: dict) -> Content:
     """Sections of format-neutral blocks from results and the figures of :mod:`plots`."""
+    tables = _report_tables(res)
+    n_fail = sum(not c.passed for c in res.criteria)
+    sim_fail = [w for w in res.warnings if "the simulation" in w]
+    verdict_text = _verdict_text(res, n_fail, sim_fail)
+    verdict = "PASS" if (res.passed and not sim_fail) else "FAIL"
+    cover = _cover(res, n_fail, sim_fail)
+    num = _Numbering(tables)
+    # in reading order: figures and tables are numbered as they are met
+    sections = [_parameters_section(res, num), _frequency_section(res, plots, num)]
+    sections += [_step_section(plots, num), _sine_section(plots, num)]
+    sections += _valve_and_more_sections(plots, tables, num)
+    sections.append(Section("reference", "Paper reproduction", _keep([num.T("reference")])))
+    sections.append(Section("criteria", "Acceptance criteria", _keep([
+        Para(verdict_text, "verdict-line " + ("pass" if verdict == "PASS" else "fail")), num.T("criteria")]), major=False))
+    sections.append(_warnings_section(res, plots, tables, num))
+    return Content(title=f"Qualification report — {res.case_name}", case_name=res.case_name,
+                   description=res.description, reference=res.reference_text, verdict=verdict,
+                   verdict_text=verdict_text, cover=cover, sections=sections)
+
+
+def _report_tables(res) -> dict:
+    """Every table of ``CaseResults.tables()`` with its display labels; short ones kept on a page."""
     dfs = res.tables()
     tables = {name: (TABLE_BUILDERS[name](res, df) if name in TABLE_BUILDERS else generic_table(name, df))
               for name, df in dfs.items()}
     for t in tables.values():
         if len(t.rows) <= KEEP_ROWS:
             t.cls = (t.cls + " keep").strip()
-    n_fail = sum(not c.passed for c in res.criteria)
-    sim_fail = [w for w in res.warnings if "the simulation" in w]
+    return tables
+
+
+def _verdict_text(res, n_fail: int, sim_fail: list) -> str:
     if not res.criteria:
         verdict_text = "No acceptance criteria set."
     elif n_fail:
@@ -435,8 +459,11 @@ def build_content(res, plots: dict) -> Content:
         verdict_text = f"All {len(res.criteria)} acceptance criteria passed."
     if sim_fail:
         verdict_text += f" {len(sim_fail)} simulation run{'s' if len(sim_fail) != 1 else ''} failed."
-    verdict = "PASS" if (res.passed and not sim_fail) else "FAIL"
-    cover = KeyValues("cover-facts", [
+    return verdict_text
+
+
+def _cover(res, n_fail: int, sim_fail: list) -> KeyValues:
+    return KeyValues("cover-facts", [
         ("Case", res.case_name, ""),
         ("Reference", res.reference_text or "—", ""),
         ("Case file", res.case_file, "mono"),
@@ -447,33 +474,46 @@ def build_content(res, plots: dict) -> Content:
          "fail" if n_fail else "pass"),
         ("Warnings", str(len(res.warnings)), "fail" if sim_fail else ""),
     ])
-    n_fig = [0]
-    n_tab = [0]
 
-    def F(p):
-        n_fig[0] += 1
-        return Figure(p, n_fig[0])
 
-    def T(name):
-        t = tables.get(name)
+class _Numbering:
+    """Numbers the figures (``F``) and tables (``T``, by name; None when the case has no such
+    table) in the order the report shows them."""
+
+    def __init__(self, tables: dict):
+        self.tables = tables
+        self.n_fig = 0
+        self.n_tab = 0
+
+    def F(self, p):
+        self.n_fig += 1
+        return Figure(p, self.n_fig)
+
+    def T(self, name):
+        t = self.tables.get(name)
         if t is None:
             return None
-        n_tab[0] += 1
-        t.number = n_tab[0]
+        self.n_tab += 1
+        t.number = self.n_tab
         return t
 
-    def keep(xs):
-        return [x for x in xs if x is not None]
 
-    sections = []
-    counts = {}
+def _keep(xs):
+    return [x for x in xs if x is not None]
+
+
+def _parameters_section(res, num: _Numbering) -> Section:
+    counts: dict = {}
     for p in res.parameters:
         counts[p.get("source", "")] = counts.get(p.get("source", ""), 0) + 1
     summary = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
-    sections.append(Section("parameters", "Parameters", keep([
+    return Section("parameters", "Parameters", _keep([
         Para(f"{len(res.parameters)} resolved values ({summary})."),
-        T("parameters"), T("derived")])))
+        num.T("parameters"), num.T("derived")]))
 
+
+def _frequency_section(res, plots: dict, num: _Numbering) -> Section:
+    F, T = num.F, num.T
     fplots = {p.id: p for p in plots.get("frequency", [])}
     pole_items = []
     for d in DIRECTIONS:
@@ -490,37 +530,43 @@ def build_content(res, plots: dict) -> Content:
     if pole_items:
         blocks.append(Items("unstable-poles", pole_items))
     blocks += [F(fplots[k]) for k in ("fig-paths", "fig-sensitivity") if k in fplots]
-    sections.append(Section("frequency", "Frequency response", keep(blocks)))
+    return Section("frequency", "Frequency response", _keep(blocks))
 
-    blocks = [F(p) for p in plots.get("step", [])] + [T("step")]
-    sections.append(Section("step", "Step response", keep(blocks)))
 
+def _step_section(plots: dict, num: _Numbering) -> Section:
+    blocks = [num.F(p) for p in plots.get("step", [])] + [num.T("step")]
+    return Section("step", "Step response", _keep(blocks))
+
+
+def _sine_section(plots: dict, num: _Numbering) -> Section:
     sp = plots.get("sine", [])
-    blocks = [F(p) for p in sp if p.id != "fig-notch"] + [T("sine")] + [F(p) for p in sp if p.id == "fig-notch"]
-    sections.append(Section("sine", "Sine response", keep(blocks)))
+    blocks = ([num.F(p) for p in sp if p.id != "fig-notch"] + [num.T("sine")]
+              + [num.F(p) for p in sp if p.id == "fig-notch"])
+    return Section("sine", "Sine response", _keep(blocks))
 
+
+def _valve_and_more_sections(plots: dict, tables: dict, num: _Numbering) -> list[Section]:
+    """The valve bench's section and one of the tables no other section shows, when there are."""
+    out = []
     known = {n for n in TABLE_BUILDERS if not n.startswith("valve")}
     valve = [n for n in tables if n.startswith("valve")]
-    vplots = [F(p) for p in plots.get("valve", [])]
+    vplots = [num.F(p) for p in plots.get("valve", [])]
     if valve or vplots:
-        sections.append(Section("valve", "Servo-valve characteristics", keep(vplots + [T(n) for n in valve])))
+        out.append(Section("valve", "Servo-valve characteristics", _keep(vplots + [num.T(n) for n in valve])))
     others = [n for n in tables if n not in known and not n.startswith("valve") and not n.startswith("envelope")]
     if others:
-        sections.append(Section("more", "More results", keep([T(n) for n in others])))
+        out.append(Section("more", "More results", _keep([num.T(n) for n in others])))
+    return out
 
-    sections.append(Section("reference", "Paper reproduction", keep([T("reference")])))
-    sections.append(Section("criteria", "Acceptance criteria", keep([
-        Para(verdict_text, "verdict-line " + ("pass" if verdict == "PASS" else "fail")), T("criteria")]), major=False))
+
+def _warnings_section(res, plots: dict, tables: dict, num: _Numbering) -> Section:
     warn_items = [(w, _warning_class(w)) for w in res.warnings]
     warn_items += [(f"envelope: {v.test}: {v.quantity} {fmt(v.value)} exceeds the limit {fmt(v.limit)}", "envelope")
                    for v in res.envelope]
-    sections.append(Section("warnings", "Warnings", keep([
-        Items("warnings-list", warn_items, empty="No warnings."), T("envelope")]
-        + [T(n) for n in tables if n.startswith("envelope") and n != "envelope"]
-        + [F(p) for p in plots.get("envelope", [])]), major=False))
-    return Content(title=f"Qualification report — {res.case_name}", case_name=res.case_name,
-                   description=res.description, reference=res.reference_text, verdict=verdict,
-                   verdict_text=verdict_text, cover=cover, sections=sections)
+    return Section("warnings", "Warnings", _keep([
+        Items("warnings-list", warn_items, empty="No warnings."), num.T("envelope")]
+        + [num.T(n) for n in tables if n.startswith("envelope") and n != "envelope"]
+        + [num.F(p) for p in plots.get("envelope", [])]), major=False)
 
 
 # ----------------------------------------------------------------------------------------------
