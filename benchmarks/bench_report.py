@@ -5,7 +5,8 @@ Each repetition is a fresh `shakecli run` process (a cold interpreter: every imp
 first-figure / first-PDF costs are paid), timed from outside; the split comes from inside the
 command through ``SHAKECLI_TIMINGS`` (see shakecli/cli/run.py): ``setup`` … ``frequency`` are the
 analyses of run_case, ``report_plots`` / ``report_html`` / ``report_pdf`` are measured in
-shakecli.report.render.render_report, ``write_json`` / ``write_csv`` in shakecli.run.write_outputs_timed (returned with the folder).
+shakecli.report.render.render_report, ``write_json`` / ``write_csv`` in
+shakecli.run.write_outputs_timed (returned with the folder).
 "start-up" is the process wall time before the command body (interpreter, imports, case loading).
 
     python benchmarks/bench_report.py                  # 3 repetitions, numba cache as it is
