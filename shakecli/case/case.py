@@ -110,16 +110,14 @@ class Case:
 
         >>> case.with_values({"operating.supply_pressure": "28 MPa"})  # doctest: +SKIP
         """
-        doc = copy.deepcopy(dict(self.source))
-        for key, value in values.items():
+        doc = dict(self.source)
+        for key in values:
             node = doc
-            *parts, last = str(key).split(".")
-            for part in parts:
-                nxt = node.setdefault(part, {})
-                if not isinstance(nxt, dict):
+            for part in str(key).split(".")[:-1]:
+                node = node.get(part, {})
+                if not isinstance(node, dict):
                     raise CaseError([(self.file, key, f"{part} is not a table in this case")])
-                node = nxt
-            node[last] = value
+        doc = apply_overrides(doc, [(tuple(str(k).split(".")), v) for k, v in values.items()])
         base = Path(self.file).parent if self.file not in ("", "<memory>") else None
         return resolve(doc, self.file, "", base_dir=base)
 
@@ -376,6 +374,22 @@ def load_case(path, text: str | None = None) -> Case:
 
 #: the one-line reason for a TOML document nested deeper than Python's recursion allows
 TOO_DEEP = "TOML nesting too deep"
+
+
+def apply_overrides(doc: dict, overrides) -> dict:
+    """A copy of the TOML document ``doc`` with ``overrides`` (``[(doc_path, value), ...]``,
+    a path a tuple of table names and array indices) set; what :meth:`Case.with_values` and
+    the sweep's points are resolved from."""
+    out = copy.deepcopy(doc)
+    for doc_path, value in overrides:
+        node = out
+        for p in doc_path[:-1]:
+            if isinstance(p, int):
+                node = node[p]
+            else:
+                node = node.setdefault(p, {})
+        node[doc_path[-1]] = value
+    return out
 
 
 def parse_toml(text: str, fname: str) -> dict:

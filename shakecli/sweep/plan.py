@@ -13,7 +13,7 @@ from functools import cached_property
 from pathlib import Path
 
 from shakecli import __version__
-from shakecli.case.case import Case, resolve
+from shakecli.case.case import Case, apply_overrides, resolve
 from shakecli.case.schema import ENV_KEYS, SINE_KEYS, Key, key_index
 from shakecli.case.units import si_unit, to_si
 from shakecli.errors import CaseError, OptionError, UnitError
@@ -614,20 +614,6 @@ def _si_document(doc: dict, case: Case) -> dict:
         for name in list(out["criteria"]):
             if name in case.criteria:
                 out["criteria"][name] = case.criteria[name]
-    return out
-
-
-def apply_overrides(doc: dict, overrides) -> dict:
-    """A copy of ``doc`` with ``overrides`` (``[(doc_path, value), ...]``) set."""
-    out = copy.deepcopy(doc)
-    for doc_path, value in overrides:
-        node = out
-        for p in doc_path[:-1]:
-            if isinstance(p, int):
-                node = node[p]
-            else:
-                node = node.setdefault(p, {})
-        node[doc_path[-1]] = value
     return out
 
 
