@@ -1,6 +1,6 @@
 """shakecli: batch analysis and qualification reports for electro-hydraulic shaking tables.
 
-Public API (imported lazily, so ``import shakecli`` stays cheap):
+Public API (imported lazily, so ``import shakecli`` stays cheap; ``__version__`` too):
 
 - :func:`load_case` — TOML case file -> validated frozen dataclasses of SI floats
   (:mod:`shakecli.case.case`);
@@ -15,14 +15,6 @@ Public API (imported lazily, so ``import shakecli`` stays cheap):
 
 See docs/api.md.
 """
-from importlib.metadata import PackageNotFoundError
-from importlib.metadata import version as _version
-
-try:
-    __version__ = _version("shakecli")
-except PackageNotFoundError:  # pragma: no cover - running from a bare checkout
-    __version__ = "0.0.0+unknown"
-
 _API = {
     "load_case": ("shakecli.case.case", "load_case"),
     "run_case": ("shakecli.run", "run_case"),
@@ -41,7 +33,22 @@ _API = {
 __all__ = ["__version__", *_API]
 
 
+def _package_version() -> str:
+    """The installed distribution's version (``__version__``), read once on first use:
+    :mod:`importlib.metadata` costs some 20 ms that ``shakecli --help`` need not pay."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("shakecli")
+    except PackageNotFoundError:  # pragma: no cover - running from a bare checkout
+        return "0.0.0+unknown"
+
+
 def __getattr__(name):
+    if name == "__version__":
+        value = _package_version()
+        globals()["__version__"] = value  # later look-ups find the attribute itself
+        return value
     if name in _API:
         import importlib
 

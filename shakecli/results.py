@@ -9,9 +9,11 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-import numpy as np
-import pandas as pd
+if TYPE_CHECKING:  # imported where used: ``shakecli validate`` and ``show`` need neither
+    import numpy as np
+    import pandas as pd
 
 DIRECTIONS = ("extend", "retract")
 MODES = ("off", "fixed", "adaptive")
@@ -315,12 +317,22 @@ class CaseResults:
     envelope_points: list = field(default_factory=list)  #: EnvelopePoint of every test command
     criteria: list = field(default_factory=list)  #: CriterionResult
     reference: list = field(default_factory=list)  #: ReferenceRow
-    warnings: list = field(default_factory=list)  #: str
+    warnings: list = field(default_factory=list)  #: WarningRecord (a plain text becomes a ``note``)
     timings: dict = field(default_factory=dict)  #: analysis -> wall seconds (not in results.json)
+
+    def __post_init__(self):
+        object.__setattr__(self, "warnings", [WarningRecord.coerce(w) for w in self.warnings])
+
+    @property
+    def verdict(self) -> Verdict:
+        """The one verdict (:func:`verdict`) of this run."""
+        return verdict(self)
 
     @property
     def passed(self) -> bool:
-        return all(c.passed for c in self.criteria)
+        """The verdict is ``passed``: every criterion met and no run diverged that the case did
+        not allow (``results.json`` ``passed``)."""
+        return self.verdict.passed
 
     def to_json(self) -> dict:
         """The ``results.json`` document (the README)."""
@@ -329,7 +341,9 @@ class CaseResults:
             "schema": self.schema,
             "case": {"name": self.case_name, "file": self.case_file, "sha256": self.sha256},
             "passed": self.passed,
-            "warnings": list(self.warnings),
+            "verdict": self.verdict.to_dict(),
+            "warnings": [w.text() for w in self.warnings],
+            "warning_records": [w.to_dict() for w in self.warnings],
             "derived": {k: _jf(v) for k, v in self.derived.items()},
             "frequency": {d: {m: f.to_dict() for m, f in modes.items()} for d, modes in self.frequency.items()},
             "step": {d: {m: s.to_dict() for m, s in modes.items()} for d, modes in self.step.items()},
@@ -343,6 +357,8 @@ class CaseResults:
 
     def tables(self) -> dict[str, pd.DataFrame]:
         """One DataFrame per report table (also written as ``tables/<name>.csv``)."""
+        import pandas as pd
+
         out = {}
         out["parameters"] = pd.DataFrame(self.parameters)
         out["derived"] = pd.DataFrame([{"quantity": k, "value": v} for k, v in self.derived.items()])
@@ -385,15 +401,130 @@ def flatten(doc: dict, prefix: str = "") -> dict:
 # --------------------------------------------------------------------------------------------
 ALLOWED = "(allowed by tests.allow_divergence) "
 
+#: warning kinds: ``diverged`` (a time-domain run diverged or left the stroke: exit code 3
+#: unless allowed), ``unstable`` (a linearised loop is unstable), ``null`` (a figure could not
+#: be computed), ``saturation`` (current limit hit), ``envelope`` (a test leaves the table
+#: envelope), ``adaptation`` (the adaptive notch did not move), ``calibrated`` (a calibrated
+#: parameter, said in every report), ``valve`` (the valve bench), ``note`` (anything else).
+WARNING_KINDS = ("diverged", "unstable", "null", "saturation", "envelope", "adaptation", "calibrated", "valve",
+                 "note")
+
+
+@dataclass(frozen=True)
+class WarningRecord:
+    """One warning of a run: what kind it is, the dotted key path it concerns
+    (``step.extend.adaptive``, ``frequency.retract.fixed.bandwidth_3db_hz``), the message, and
+    whether the case allowed it (``tests.allow_divergence`` for ``diverged``). The verdict reads
+    ``kind`` and ``allowed``, never the text; :meth:`text` is what reports and ``results.json``
+    ``warnings`` show."""
+
+    kind: str
+    key: str
+    message: str
+    allowed: bool = False
+
+    def __post_init__(self):
+        if self.kind not in WARNING_KINDS:
+            raise ValueError(f"unknown warning kind {self.kind!r}")
+
+    def text(self) -> str:
+        body = f"{self.key}: {self.message}" if self.key else self.message
+        return (ALLOWED if self.allowed else "") + body
+
+    __str__ = text
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "key": self.key, "message": self.message, "allowed": self.allowed}
+
+    @classmethod
+    def coerce(cls, w) -> WarningRecord:
+        """A record as it is; a plain text (older callers) becomes a ``note``."""
+        return w if isinstance(w, cls) else cls("note", "", str(w))
+
 
 def simulation_failed(res: CaseResults) -> list[str]:
-    """Warnings that say a time-domain run diverged and the case did not allow it (exit code 3)."""
-    return [w for w in res.warnings if "the simulation" in w and not w.startswith(ALLOWED)]
+    """The texts of the warnings that say a time-domain run diverged and the case did not allow
+    it (exit code 3)."""
+    return [w.text() for w in res.warnings if w.kind == "diverged" and not w.allowed]
+
+
+#: the verdict of one case run: status -> exit code (the README's exit codes)
+STATUS_EXIT = {"passed": 0, "failed": 1, "diverged": 3, "error": 4}
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The one verdict of a case run, used by ``run``, the report, the index page, JUnit and the
+    sweep table. ``status``: ``passed`` (every criterion met, or none set; diverged runs only
+    when the case allows them), ``failed`` (a criterion failed), ``diverged`` (a time-domain
+    run diverged and the case does not allow it; this wins over failed criteria), ``error``
+    (the run raised: ``reason``)."""
+
+    status: str
+    exit_code: int
+    n_criteria: int = 0
+    failed_criteria: tuple = ()  #: CriterionResult of the failed ones
+    diverged: tuple = ()  #: WarningRecord of the not-allowed diverged runs
+    allowed_divergence: tuple = ()  #: WarningRecord of the diverged runs the case allowed
+    reason: str = ""
+
+    @property
+    def passed(self) -> bool:
+        return self.status == "passed"
+
+    @property
+    def label(self) -> str:
+        """``PASS``, ``FAIL``, ``DIVERGED`` or ``ERROR``: the report's badge."""
+        return {"passed": "PASS", "failed": "FAIL", "diverged": "DIVERGED", "error": "ERROR"}[self.status]
+
+    def summary(self) -> str:
+        """One sentence: the criteria, the runs that diverged (allowed or not)."""
+        if self.status == "error":
+            return f"The run failed: {self.reason}"
+        n_fail = len(self.failed_criteria)
+        if not self.n_criteria:
+            text = "No acceptance criteria set."
+        elif n_fail:
+            names = ", ".join(c.name for c in self.failed_criteria)
+            text = f"{n_fail} of {self.n_criteria} acceptance criteria failed: {names}."
+        else:
+            text = f"All {self.n_criteria} acceptance criteria passed."
+        if self.diverged:
+            n = len(self.diverged)
+            text += f" {n} time-domain run{'s' if n != 1 else ''} diverged."
+        if self.allowed_divergence:
+            n = len(self.allowed_divergence)
+            text += (f" {n} time-domain run{'s' if n != 1 else ''} diverged, allowed by"
+                     " tests.allow_divergence.")
+        return text
+
+    def to_dict(self) -> dict:
+        return {"status": self.status, "exit_code": self.exit_code,
+                "failed_criteria": [c.name for c in self.failed_criteria],
+                "diverged": [w.key for w in self.diverged],
+                "allowed_divergence": [w.key for w in self.allowed_divergence]}
+
+
+def verdict(res: CaseResults | None, error: BaseException | str | None = None) -> Verdict:
+    """The verdict of a case run (:class:`Verdict`): ``error`` when ``res`` is None (the run
+    raised ``error``), else ``diverged`` > ``failed`` > ``passed``."""
+    if res is None:
+        return Verdict("error", STATUS_EXIT["error"], reason=str(error or "no result"))
+    failed = tuple(c for c in res.criteria if not c.passed)
+    div = tuple(w for w in res.warnings if w.kind == "diverged" and not w.allowed)
+    allowed = tuple(w for w in res.warnings if w.kind == "diverged" and w.allowed)
+    status = "diverged" if div else ("failed" if failed else "passed")
+    return Verdict(status, STATUS_EXIT[status], len(res.criteria), failed, div, allowed)
+
+
+#: sweep-row ``status`` (ok / unstable / failed / skipped) -> the verdict status of the point
+ROW_STATUS = {"unstable": "diverged", "failed": "error"}
 
 
 def exit_code(df: pd.DataFrame) -> int:
-    """the README exit code of a finished sweep: 3 if a point failed or went unstable, else 1
-    if a point that ran failed a criterion, else 0. Skipped points do not count."""
+    """The README exit code of a finished sweep, from the per-point verdicts with the same
+    precedence as :func:`verdict`: 3 if a point diverged or failed to run, else 1 if a point
+    that ran failed a criterion, else 0. Skipped points do not count."""
     st = df["status"].astype(str)
     if st.isin(["failed", "unstable"]).any():
         return 3

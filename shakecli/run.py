@@ -15,22 +15,40 @@ from shakecli import __version__
 from shakecli.analysis.analyses import analyse_case
 from shakecli.analysis.criteria import evaluate_criteria, reference_table
 from shakecli.case.case import Case, parameter_rows
-from shakecli.results import ALLOWED, CaseResults, dumps, simulation_failed  # noqa: F401  (simulation_failed: its old home)
+from shakecli.results import CaseResults, WarningRecord, dumps, simulation_failed, verdict  # noqa: F401  (re-exported)
 
 FORMATS = ("html", "pdf", "json", "csv")
 
 
+def analysis_steps(case: Case) -> tuple[str, ...]:
+    """The analyses :func:`run_case` runs on ``case``, in their order: the labels its
+    ``progress`` callback reports (those of :func:`shakecli.analysis.analyses.analyse_case`)."""
+    return ("setup", "sine", "step", "frequency") + (("valve",) if case.tests.valve.items else ())
+
+
 def run_case(case: Case, progress=None) -> CaseResults:
     """Run the frequency, step and sine analyses of ``case`` (extend/retract × off/fixed/adaptive)
-    and evaluate its criteria and reference figures."""
+    and evaluate its criteria and reference figures.
+
+    ``progress``, if given, is called after each analysis as ``progress(done, total, label)``:
+    the number of analyses finished, their number (:func:`analysis_steps`) and the name of the
+    one just finished (``"setup"``, ``"sine"``, ...); its wall time is in ``timings``."""
     t0 = time.perf_counter()
-    a = analyse_case(case, progress=progress)
+    steps = analysis_steps(case)
+    done = 0
+
+    def tick(label: str, _seconds: float) -> None:
+        nonlocal done
+        done += 1
+        progress(done, max(len(steps), done), label)
+
+    a = analyse_case(case, progress=tick if progress is not None else None)
     warnings = list(a.warnings)
     if case.tests.allow_divergence:
-        warnings = [ALLOWED + w if "the simulation" in w else w for w in warnings]
+        warnings = [replace(w, allowed=True) if w.kind == "diverged" else w for w in warnings]
     for path, note in case.notes.items():
         if note.lower().startswith("calibrated"):
-            warnings.append(f"calibrated parameter {path}: {note.split(':', 1)[1].strip()}")
+            warnings.append(WarningRecord("calibrated", path, f"calibrated parameter, {note.split(':', 1)[1].strip()}"))
     base = CaseResults(
         shakecli_version=__version__, schema=1, case_name=case.name, case_file=str(case.file), sha256=case.sha256,
         description=case.case.description, reference_text=case.case.reference,

@@ -152,7 +152,7 @@ def test_step_reference_column_gives_step_time_and_error(tmp_path):
 
 
 def test_step_settling_off_the_command_shows_in_the_figures(tmp_path):
-    """Issue 10: a response that creeps to 0.89 mm for a 1 mm command (--final 1e-3) has no
+    """A response that creeps to 0.89 mm for a 1 mm command (--final 1e-3) has no
     overshoot, no rise time (it never reaches 90 %), no settling time (never within ±2 % of the
     command) and a steady-state error of +0.11 mm; the human table prints the measured final
     value beside the commanded one."""
@@ -254,3 +254,94 @@ def test_step_without_a_step_is_bad_data(tmp_path):
     res = _run("analyze", p, "--kind", "step")
     assert res.exit_code == 2
     assert str(p) in res.stderr and "no step" in res.stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# which column is the signal
+# ---------------------------------------------------------------------------------------------
+def _command_and_response(tmp_path, header, name="log.csv"):
+    """A clean 2 Hz command and a distorted response (10 % third, 5 % fifth harmonic: THD
+    11.18 %) in columns 1 and 2 after the time; ``header`` None writes no header row."""
+    fs, f1 = 1000.0, 2.0
+    t = np.arange(5000) / fs
+    w = 2 * np.pi * f1
+    cmd = np.sin(w * t)
+    resp = 0.9 * (np.sin(w * t - 0.3) + 0.1 * np.sin(3 * w * t) + 0.05 * np.sin(5 * w * t))
+    path = tmp_path / name
+    np.savetxt(path, np.column_stack([t, cmd, resp]), delimiter=",", header=header or "", comments="", fmt="%.12g")
+    return path
+
+
+THD_RESPONSE = 100 * math.hypot(0.1, 0.05)
+
+
+@pytest.mark.parametrize("header", ["time,command,response", "t,Command,Response [mm]", "time,cmd,y",
+                                    "time,u,x_p (m)"])
+def test_three_columns_pick_the_response_by_name(tmp_path, header):
+    p = _command_and_response(tmp_path, header)
+    res = _run("analyze", p, "--kind", "sine", "--fundamental", "2", "--json")
+    out = _json(res)
+    assert out["thd_percent"] == pytest.approx(THD_RESPONSE, abs=0.01)  # the response, not the clean command
+    picked = header.split(",")[2]
+    assert f"signal column '{picked}' picked by its name" in res.stderr
+
+
+def test_three_unnamed_columns_exit_2_listing_them(tmp_path):
+    p = _command_and_response(tmp_path, None)
+    for kind in ("sine", "step"):
+        res = _run("analyze", p, "--kind", kind, "--json")
+        assert res.exit_code == 2 and res.stdout == ""
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1, res.stderr
+        assert str(p) in lines[0] and "columns 0, 1, 2" in lines[0] and "--signal-column" in lines[0]
+
+
+def test_three_columns_without_a_signal_name_exit_2_listing_them(tmp_path):
+    p = _command_and_response(tmp_path, "time,command,feedback_2")
+    res = _run("analyze", p, "--kind", "sine")
+    assert res.exit_code == 2 and res.stdout == ""
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(p) in lines[0]
+    assert "(time, command, feedback_2)" in lines[0] and "--signal-column" in lines[0]
+
+
+def test_the_explicit_signal_column_wins(tmp_path):
+    p = _command_and_response(tmp_path, "time,command,response")
+    for col in ("command", "1"):
+        res = _run("analyze", p, "--kind", "sine", "--fundamental", "2", "--signal-column", col, "--json")
+        out = _json(res)
+        assert out["thd_percent"] < 1e-6  # the clean command, as asked
+        assert "picked by its name" not in res.stderr
+    p = _command_and_response(tmp_path, None, name="plain.csv")
+    out = _json(_run("analyze", p, "--kind", "sine", "--fundamental", "2", "--signal-column", "2", "--json"))
+    assert out["thd_percent"] == pytest.approx(THD_RESPONSE, abs=0.01)
+
+
+def test_the_one_column_left_besides_the_reference_is_the_signal(tmp_path):
+    p = _command_and_response(tmp_path, "time,command,feedback_2")
+    out = _json(_run("analyze", p, "--kind", "sine", "--fundamental", "2", "--reference-column", "command", "--json"))
+    assert out["thd_percent"] == pytest.approx(THD_RESPONSE, abs=0.01)
+    assert out["amplitude_ratio"] == pytest.approx(0.9, rel=1e-6)
+
+
+def test_two_columns_keep_the_second_as_the_signal(tmp_path):
+    p = _command_and_response(tmp_path, "time,command,response")
+    lines = p.read_text().splitlines()
+    two = tmp_path / "two.csv"
+    two.write_text("\n".join(",".join(ln.split(",")[::2]) for ln in lines) + "\n")  # time, response
+    assert two.read_text().startswith("time,response")
+    two_cmd = tmp_path / "two_cmd.csv"
+    two_cmd.write_text("\n".join(",".join(ln.split(",")[:2]) for ln in lines) + "\n")  # time, command
+    assert _json(_run("analyze", two, "--kind", "sine", "--fundamental", "2", "--json"))["thd_percent"] == pytest.approx(
+        THD_RESPONSE, abs=0.01)
+    assert _json(_run("analyze", two_cmd, "--kind", "sine", "--fundamental", "2", "--json"))["thd_percent"] < 1e-6
+
+
+def test_the_help_lists_the_signal_names_of_the_reader():
+    from shakecli.cli.common import SIGNAL_NAMES_HELP
+    from shakecli.metrics.logs import SIGNAL_NAMES
+
+    assert SIGNAL_NAMES_HELP == ", ".join(SIGNAL_NAMES)
+    for args in (["analyze", "--help"], ["notch", "track", "--help"]):
+        shown = "".join(runner.invoke(app, args, terminal_width=200).output.split())
+        assert "".join(SIGNAL_NAMES_HELP.split()) in shown, args

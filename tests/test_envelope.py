@@ -194,7 +194,8 @@ def test_check_case_and_enforce_mode_become_criteria():
     lim, points, viol, warnings = E.check_case(case)
     assert [p.test for p in points] == ["step.extend", "step.retract", "sine.ok", "sine.too_fast"]
     assert {v.test for v in viol} == {"sine.too_fast"}
-    assert any(w.startswith("envelope: sine.too_fast is outside the table envelope: velocity") for w in warnings)
+    assert any(w.kind == "envelope" and w.text().startswith("envelope: sine.too_fast is outside the table envelope: velocity")
+               for w in warnings)
     doc = {"envelope": {"points": [p.to_dict() for p in points]}}
     crit = {c.name: c for c in evaluate_criteria(case, doc) if c.name.startswith("table_envelope")}
     assert crit["table_envelope[sine.too_fast]"].passed is False

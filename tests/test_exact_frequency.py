@@ -146,7 +146,7 @@ def test_unstable_no_notch_loop_is_named_and_attenuation_not_computable():
             assert figs[d][m].attenuation_at_resonance_db is None
             assert figs[d][m].peak_reduction_db is None
         assert figs[d]["adaptive"].loop_notch_depth_db > 20.0
-    assert any("without notch is unstable" in x for x in w)
+    assert any(x.kind == "unstable" and "without notch is unstable" in x.message for x in w)
     doc = {"frequency": {d: {m: figs[d][m].to_dict() for m in figs[d]} for d in figs}}
     crit = {c.name: c for c in evaluate_criteria(case, doc)}
     for d in ("extend", "retract"):

@@ -18,21 +18,32 @@ def _commands(cmd, path=()):
         yield from _commands(sub, path + (name,))
 
 
+def _source_texts(cmd) -> list[str]:
+    """Every help text the source gives a command for its own ``--help``: its help (docstring or
+    ``help=``), its epilog and the help of each option and argument."""
+    return [cmd.help or "", cmd.epilog or ""] + [getattr(p, "help", None) or "" for p in cmd.params]
+
+
+def _squashed(text: str) -> str:
+    """``text`` without whitespace: click rewraps help texts, also after a hyphen
+    ("--reference-" / "column"), which must not count as a lost token."""
+    return "".join(text.split())
+
+
 def test_every_bracketed_word_of_every_help_text_is_shown():
     root = typer.main.get_command(app)
-    checked = 0
+    checked, seen = 0, set()
     for path, cmd in _commands(root):
-        texts = [cmd.help or ""] + [getattr(p, "help", None) or "" for p in cmd.params]
-        wanted = {m for t in texts for m in re.findall(r"\[[^\[\]\s][^\[\]]*\]", t)}
-        if not wanted:
-            continue
-        r = runner.invoke(app, [*path, "--help"], terminal_width=200)
+        seen.add(path)
+        r = runner.invoke(app, [*path, "--help"], terminal_width=80)  # every command and subcommand
         assert r.exit_code == 0, (path, r.output)
-        shown = " ".join(r.output.split())
+        shown = _squashed(r.output)
+        wanted = {m for t in _source_texts(cmd) for m in re.findall(r"\[[^\[\]\s][^\[\]]*\]", t)}
         for w in wanted:
-            assert " ".join(w.split()) in shown, (path, w)
+            assert _squashed(w) in shown, (path, w)
             checked += 1
-    assert checked >= 5  # [dB], [Hz], [sweep.vary], ... are in the help texts
+    assert {("notch", "design"), ("notch", "track"), ("analyze",), ("sweep",), ("run",), ("keys",)} <= seen
+    assert checked >= 10  # [dB], [Hz], [s], [sweep.vary], [mm], ... are in the help texts
 
 
 def test_exit_codes_are_documented_in_the_root_help():

@@ -1,4 +1,4 @@
-"""`shakecli notch design` and `shakecli notch track` (INTERFACE.md sections 1 and 3)."""
+"""`shakecli notch design` and `shakecli notch track` at the typer edge (CliRunner against shakecli.cli.app)."""
 from __future__ import annotations
 
 import json
@@ -164,3 +164,74 @@ def test_track_bad_data_exit_2(tmp_path):
     np.savetxt(bad, np.column_stack([t, np.sin(t)]), delimiter=",", header="t,x", comments="")
     res = _run(["notch", "track", str(bad), "--f-init", "50"])
     assert res.exit_code == 2 and "uniform" in res.stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# track: which column, and whether the tracker moved
+# ---------------------------------------------------------------------------------------------
+def _three_columns(path, header, dur=1.0):
+    """time, a zero command and a 47 Hz response (the tracker moves only on the latter)."""
+    n = int(dur * FS)
+    t = np.arange(n) / FS
+    x = np.sin(2 * np.pi * 47.0 * t) + 0.05 * np.random.default_rng(3).standard_normal(n)
+    np.savetxt(path, np.column_stack([t, np.zeros(n), x]), delimiter=",", header=header or "", comments="")
+
+
+def test_track_picks_the_response_column_by_name(tmp_path):
+    data = tmp_path / "rec.csv"
+    _three_columns(data, "time,command,response", dur=2.0)
+    res = _run(["notch", "track", str(data), "--f-init", "40", "--json"])
+    assert res.exit_code == 0, res.stderr
+    s = json.loads(res.stdout)
+    assert "signal column 'response' picked by its name" in res.stderr
+    assert s["moved"] == [True] and s["f0_final_hz"][0] == pytest.approx(47.0, rel=5e-3)
+    assert s["settling_reason"] == [None] and 0.0 < s["settling_time_s"][0] < 1.5
+    assert "settled (within 0.5 % of final) after" in res.stderr
+    # the explicit column wins: the zero command does not move the tracker
+    res = _run(["notch", "track", str(data), "--f-init", "40", "--signal-column", "command", "--json"])
+    assert res.exit_code == 0, res.stderr
+    assert json.loads(res.stdout)["moved"] == [False]
+
+
+def test_track_three_unnamed_columns_exit_2(tmp_path):
+    data = tmp_path / "plain.csv"
+    _three_columns(data, None, dur=0.1)
+    res = _run(["notch", "track", str(data), "--f-init", "40"])
+    assert res.exit_code == 2 and res.stdout == ""
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(data) in lines[0] and "columns 0, 1, 2" in lines[0] and "--signal-column" in lines[0]
+
+
+def test_a_tracker_that_never_moved_is_not_settled(tmp_path):
+    data = tmp_path / "still.csv"
+    t = np.arange(int(0.5 * FS)) / FS
+    np.savetxt(data, np.column_stack([t, np.zeros_like(t)]), delimiter=",", header="time,accel", comments="")
+    res = _run(["notch", "track", str(data), "--f-init", "40", "--json"])
+    assert res.exit_code == 0, res.stderr
+    s = json.loads(res.stdout)
+    assert s["moved"] == [False] and s["settling_time_s"] == [None]
+    assert s["settling_reason"][0].startswith("did not move from the initial 40 Hz")
+    assert "did not move from the initial 40 Hz" in res.stderr and "settled" not in res.stderr
+
+
+def test_settling_of_an_estimate():
+    from shakecli.cli.notch import settling
+
+    t = np.arange(1000) / 1000.0  # 1 s
+    flat = np.full(t.size, 40.0)
+    s = settling(t, flat, 40.0, 20.0, 200.0)
+    assert s["moved"] is False and s["settling_time_s"] is None and "did not move" in s["reason"]
+    # within the 0.5 % band of the start all along: not moved either
+    s = settling(t, 40.0 + 0.15 * np.sin(7 * t), 40.0, 20.0, 200.0)
+    assert s["moved"] is False
+    # a ramp from 40 to 47 Hz over 0.3 s, then 47: settled when it entered 47 +- 0.235 Hz
+    ramp = np.minimum(40.0 + 7.0 * t / 0.3, 47.0)
+    s = settling(t, ramp, 40.0, 20.0, 200.0)
+    k = int(np.flatnonzero(np.abs(ramp - 47.0) > 0.005 * 47.0)[-1]) + 1
+    assert s["moved"] is True and s["reason"] is None and s["settling_time_s"] == pytest.approx(t[k])
+    # still ramping at the end of the record: moved, but no settling time
+    s = settling(t, 40.0 + 7.0 * t, 40.0, 20.0, 200.0)
+    assert s["moved"] is True and s["settling_time_s"] is None and s["reason"].startswith("still moving")
+    # a run to the clamp is named as such
+    s = settling(t, np.minimum(40.0 + 1000.0 * t, 200.0), 40.0, 20.0, 200.0)
+    assert s["at_clamp"] == "f_max"

@@ -23,7 +23,7 @@ from shakecli.case.case import load_case
 from shakecli.cli import app
 from shakecli.report import plots as P
 from shakecli.report import render
-from shakecli.results import CaseResults, EnvelopeViolation, Trace
+from shakecli.results import CaseResults, EnvelopeViolation, Trace, WarningRecord
 from shakecli.run import run_case, write_outputs
 
 runner = CliRunner()
@@ -31,9 +31,11 @@ runner = CliRunner()
 EVIL_NAME = 'esc <script>alert("name")</script>'
 EVIL_DESC = 'desc <img src=x onerror="alert(1)"> & <b>bold</b> https://example.invalid/x'
 
-SECTIONS = ["cover", "parameters", "frequency", "step", "sine", "reference", "criteria", "warnings"]
-HEADINGS = ["Parameters", "Frequency response", "Step response", "Sine response", "Paper reproduction",
-            "Acceptance criteria", "Warnings"]
+#: results first: the cover (verdict, headline table), the analyses, the paper, the criteria, the
+#: warnings, and the parameter table as the appendix
+SECTIONS = ["cover", "frequency", "step", "sine", "reference", "criteria", "warnings", "parameters"]
+HEADINGS = ["Frequency response", "Step response", "Sine response", "Paper reproduction",
+            "Acceptance criteria", "Warnings", "Appendix A. Parameters"]
 TABLES = ["parameters", "derived", "frequency", "step", "sine", "reference", "criteria", "envelope"]
 FIGURES = ["fig-bode-extend", "fig-bode-retract", "fig-paths", "fig-sensitivity", "fig-step-extend",
            "fig-step-retract", "fig-sine-sin-half-hz", "fig-notch", "fig-envelope"]
@@ -99,7 +101,7 @@ def test_html_has_every_section_table_and_figure(doc):
     for h in HEADINGS:
         assert h in h2, h
     # the table of contents links every section
-    toc = [a.get("href") for a in ids["contents"].iter("a")]
+    toc = [a.get("href") for a in ids["contents"].find(".//ol").iter("a")]
     assert toc == [f"#{s}" for s in SECTIONS[1:]]
 
 
@@ -137,7 +139,7 @@ def test_every_report_table_is_its_csv(doc, report):
         assert f"tables/{t}.csv" in text_of(ids[f"table-{t}"])
 
 
-def test_parameters_table_has_value_unit_and_provenance(doc, res):
+def test_parameters_table_has_value_unit_and_provenance(doc, res, report):
     rows = _body_rows(by_id(doc)["table-parameters"])
     assert len(rows) == len(res.parameters) >= 90
     kinds = {"given", "paper", "inferred", "typical", "calibrated", "default", "derived"}
@@ -146,21 +148,40 @@ def test_parameters_table_has_value_unit_and_provenance(doc, res):
         c = cells[p["key"]]
         assert c[-2] in kinds and c[-2] == p["source"]
     pa = cells["operating.supply_pressure"]
-    assert pa[1:4] == ["p_s", "2.1e7", "Pa"]
+    assert pa[1:4] == ["p_s", "21", "MPa"]  # engineering units in the report ...
+    assert cells["cylinder.stroke"][2:4] == ["60", "mm"]
+    assert cells["valve.spool.radial_clearance"][2:4] == ["10", "µm"]
+    assert cells["valve.rated_current"][2:4] == ["40", "mA"]
+    import pandas as pd  # ... SI in the CSV
+
+    csv = pd.read_csv(report / "tables" / "parameters.csv").set_index("key")
+    assert float(csv.loc["operating.supply_pressure", "value"]) == 2.1e7
+    assert csv.loc["operating.supply_pressure", "unit"] == "Pa"
     assert "calibrated" in cells["controller.kp"] and "critical gain" in " ".join(cells["controller.kp"])
     derived = _body_rows(by_id(doc)["table-derived"])
     assert {text_of(r.find("td")) for r in derived} == set(res.derived)
 
 
 def test_frequency_table_names_the_path_and_figures_plot_it(doc, res):
-    rows = _body_rows(by_id(doc)["table-frequency"])
+    block = by_id(doc)["table-frequency"]
+    rows = _body_rows(block)
     assert len(rows) == 6
+    head = [text_of(th) for th in block.find(".//thead").iter("th")]
+    paths = {f.path.split("; adaptive notch at")[0] for modes in res.frequency.values() for f in modes.values()}
+    stables = {("yes" if f.stable else "no") for modes in res.frequency.values() for f in modes.values()}
+    note = text_of(block.find(".//p"))
+    if len(paths) == 1:  # the same on every row: said once, in the note, not in a column
+        assert "Path" not in head and f"Path: {paths.pop()}" in note
+    if len(stables) == 1:
+        assert "Stable" not in head and f"Stable: {stables.pop()}" in note
     for r in rows:
-        d, mode_text, path, stable = (text_of(c) for c in r.findall("td")[:4])
-        mode = {"without notch": "off", "fixed notch": "fixed", "adaptive notch": "adaptive"}[mode_text]
-        f = res.frequency[d][mode]
-        assert path == f.path
-        assert stable == ("yes" if f.stable else "no")
+        cells = dict(zip(head, (text_of(c) for c in r.findall("td"))))
+        mode = {"without notch": "off", "fixed notch": "fixed", "adaptive notch": "adaptive"}[cells["Notch"]]
+        f = res.frequency[cells["Direction"]][mode]
+        if "Path" in cells:
+            assert cells["Path"] == f.path.split("; adaptive notch at")[0]
+        if "Stable" in cells:
+            assert cells["Stable"] == ("yes" if f.stable else "no")
     for d in ("extend", "retract"):
         off = res.frequency[d]["off"]
         svg = _svg(by_id(doc)[f"fig-bode-{d}"])
@@ -185,7 +206,8 @@ def test_step_sine_reference_and_criteria_tables(doc, res):
         cells = [text_of(c) for c in r.findall("td")]
         assert cells[0] == rr.quantity
         assert cells[2] == render.fmt(rr.shakecli)
-        assert cells[3].startswith(render.pct(rr.difference))
+        assert cells[3] == render._difference_text(rr.difference, rr.paper, rr.shakecli)
+        assert "+0.00 %" not in cells[3]
     crit = _body_rows(ids["table-criteria"])
     assert len(crit) == len(res.criteria)
     for r, c in zip(crit, res.criteria):
@@ -196,8 +218,8 @@ def test_step_sine_reference_and_criteria_tables(doc, res):
 
 def test_warnings_listed(doc, res):
     items = [text_of(li) for li in by_id(doc)["warnings-list"].iter("li")]
-    assert items == list(res.warnings)
-    assert any("calibrated parameter controller.kp" in w for w in items)
+    assert items == [w.text() for w in res.warnings]
+    assert any(w.startswith("controller.kp: calibrated parameter") for w in items)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -254,7 +276,8 @@ def test_report_reads_results_and_never_simulates(res, tmp_path, monkeypatch):
 def test_envelope_violations_and_failed_runs_are_shown(res):
     bad = dataclasses.replace(
         res, envelope=[EnvelopeViolation("sine.fast", "velocity [m/s]", 0.9, 0.6)],
-        warnings=list(res.warnings) + ["step.extend.off: the simulation left the cylinder stroke at t = 0.1 s"])
+        warnings=list(res.warnings) + [WarningRecord("diverged", "step.extend.off",
+                                                     "the simulation left the cylinder stroke at t = 0.1 s")])
     text = render.html_report(bad, P.all_plots(bad))
     d = html5lib.HTMLParser(strict=True, namespaceHTMLElements=False).parse(text)
     ids = by_id(d)
@@ -263,7 +286,7 @@ def test_envelope_violations_and_failed_runs_are_shown(res):
     items = {text_of(li): li.get("class") for li in ids["warnings-list"].iter("li")}
     assert items["step.extend.off: the simulation left the cylinder stroke at t = 0.1 s"] == "sim"
     assert any(k.startswith("envelope: sine.fast") for k in items)
-    assert "FAIL" in text_of(ids["verdict"]) and "1 simulation run failed" in text_of(ids["verdict"])
+    assert "DIVERGED" in text_of(ids["verdict"]) and "1 time-domain run diverged" in text_of(ids["verdict"])
 
 
 # ----------------------------------------------------------------------------------------------
@@ -283,7 +306,12 @@ def test_pdf_has_the_sections_and_page_numbers(report):
         assert hd in full, hd
     assert f"Page 1 of {n}" in texts[0] and f"Page {n} of {n}" in texts[-1]
     # running header: the case name and the section on the pages after the cover
-    assert "Frequency response" in texts[n // 2] or "Step response" in texts[n // 2] or "Sine response" in texts[n // 2]
+    assert any(h in texts[n // 2] for h in HEADINGS)
+    # results first: page 1 has the verdict and the headline table, the parameters are the appendix
+    assert ("FAIL" in texts[0]) or ("PASS" in texts[0])
+    assert "Headline figures" in texts[0] and "Peak-gain reduction at f_r" in texts[0]
+    assert "Key Symbol Value Unit Source" not in texts[0] + texts[1] + texts[2]
+    assert "Appendix A. Parameters" in texts[-1] or "Appendix A. Parameters" in texts[-2]
     assert 'esc <script>alert("name")</script>' in texts[1].replace("\n", " ")
 
 
@@ -448,3 +476,72 @@ def test_valve_bench_section(tmp_path):
     labels = [ax.get_ylabel() for ax in figs[0].figure.axes if ax.get_visible()]
     assert len(labels) == len({(c.item, c.y_label, c.y_unit) for c in res.valve_curves})
     assert all(UNIT.search(lab) for lab in labels), labels
+
+
+# ----------------------------------------------------------------------------------------------
+# results first: the headline table, "—" with its reason, keys that break only between words
+# ----------------------------------------------------------------------------------------------
+def test_summary_table_has_the_headline_figures_paper_values_and_criteria(doc, res):
+    ids = by_id(doc)
+    cover = ids["cover"]
+    assert cover.find(".//*[@id='table-summary']") is not None  # on the cover, after the verdict
+    rows = ids["table-summary"].find(".//tbody").findall("tr")
+    body = [[text_of(c) for c in r.findall("td")] for r in rows if r.findall("td")]
+    att = [r for r in body if r[0] == "Peak-gain reduction at f_r [dB]"]
+    assert [r[1] for r in att] == ["extend", "retract"]
+    for r in att:
+        f = res.frequency[r[1]]
+        for j, m in enumerate(("off", "fixed", "adaptive")):
+            v = f[m].attenuation_at_resonance_db
+            assert r[2 + j].startswith(render.fmt(v, 3) if v is not None else "—")
+    # the paper's value beside the adaptive attenuation (the small case keeps the paper's references)
+    paper = {rr.quantity: rr.paper for rr in res.reference}
+    if "Peak gain reduction extending [dB]" in paper:
+        assert f"paper {render.fmt(paper['Peak gain reduction extending [dB]'][0], 3)}" in att[0][4]
+    thd = [r for r in body if r[0] == "THD [%]"]
+    assert [r[1] for r in thd] == list(res.sine)
+    names = [r[0] for r in body]
+    assert "Step overshoot [%]" in names and "Step settling time 2 % [s]" in names
+    crit = [r for r in body if r[0] in {c.name.split("[")[0] for c in res.criteria}]
+    assert len(crit) == len(res.criteria)
+    assert [r[-1] for r in crit] == [("pass" if c.passed else "FAIL") for c in res.criteria]
+
+
+def test_a_value_that_cannot_be_computed_is_a_dash_with_its_reason(res):
+    from shakecli.results import StepFigures, WarningRecord
+
+    step = {d: dict(m) for d, m in res.step.items()}
+    f = step["extend"]["adaptive"]
+    step["extend"]["adaptive"] = dataclasses.replace(f, settling_time_s=None)
+    why = "null, the response never stays within the 2 % band of the command in 2 s (it keeps oscillating)"
+    others = [w for w in res.warnings if not w.key.startswith("step.extend.adaptive")]
+    bad = dataclasses.replace(res, step=step, warnings=others + [
+        WarningRecord("null", "step.extend.adaptive.settling_time_s", why)])
+    assert StepFigures  # the figures type the step table reads
+    text = render.html_report(bad, P.all_plots(bad))
+    d = html5lib.HTMLParser(strict=True, namespaceHTMLElements=False).parse(text)
+    block = by_id(d)["table-step"]
+    row = [r for r in _body_rows(block) if [text_of(c) for c in r.findall("td")[:2]] == ["extend", "adaptive notch"]][0]
+    cell = row.findall("td")[4]
+    mark = text_of(cell.find("sup"))
+    assert text_of(cell) == "—" + mark
+    notes = {text_of(li.find("sup")): text_of(li) for li in block.iter("li")}
+    assert "The response never stays within the 2 % band of the command in 2 s (it keeps oscillating)" in notes[mark]
+    body = text_of(d.find("body"))
+    for bad_word in ("nan", "NaN", "inf", "+0.00 %"):
+        assert not re.search(rf"(?<![A-Za-z]){re.escape(bad_word)}(?![A-Za-z])", body), bad_word
+
+
+def test_keys_break_only_after_a_dot_or_an_underscore(html_text):
+    assert "valve.<wbr>torque_<wbr>motor.<wbr>armature_<wbr>inertia" in html_text
+    assert "word-break: break-all" not in html_text.split(".key {", 1)[1].split("}", 1)[0]
+
+
+def test_contents_list_sections_tables_and_figures(doc):
+    ids = by_id(doc)
+    tables = [text_of(a) for a in ids["list-of-tables"].iter("a")]
+    figures = [text_of(a) for a in ids["list-of-figures"].iter("a")]
+    assert tables[0] == "Table 1. Headline figures"
+    assert [t.split(".")[0] for t in tables] == [f"Table {i}" for i in range(1, len(tables) + 1)]
+    assert len(figures) >= len(FIGURES) and figures[0].startswith("Figure 1. ")
+    assert any("Resolved parameters" in t for t in tables)

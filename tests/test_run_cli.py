@@ -11,6 +11,7 @@ import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import html5lib
 import pytest
 from typer.testing import CliRunner
 
@@ -472,3 +473,35 @@ def test_step_peak_time_from_run_equals_analyze_on_the_same_trace(tmp_path):
         assert 0 < fig["peak_time_s"] <= 0.3 + 1e-12  # within the 0.3 s run after the step
         n_checked += 1
     assert n_checked == 6
+
+
+def test_allowed_divergence_without_criteria_is_one_verdict_everywhere(tmp_path):
+    """``tests.allow_divergence = true`` and no criteria: one verdict (shakecli.results.verdict),
+    ``passed``, in results.json, the exit code, report.html, the index page and JUnit; the
+    diverged runs are still listed, marked allowed."""
+    extra = dict(DIVERGING)
+    extra["[tests.frequency]\n"] = "[tests]\nallow_divergence = true\n\n[tests.frequency]\n"
+    a = write_case(tmp_path, "wild_a", criteria="", extra=extra)
+    b = write_case(tmp_path, "wild_b", criteria="", extra=extra)
+    out, junit = tmp_path / "out", tmp_path / "junit.xml"
+    r = run(a, b, "--out", out, "--format", "json,html", "--junit", junit)
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads((out / "wild_a" / "results.json").read_text())
+    assert doc["passed"] is True and doc["criteria"] == []
+    assert doc["verdict"]["status"] == "passed" and doc["verdict"]["exit_code"] == 0
+    assert len(doc["verdict"]["allowed_divergence"]) == 9 and doc["verdict"]["diverged"] == []
+    recs = [w for w in doc["warning_records"] if w["kind"] == "diverged"]
+    assert len(recs) == 9 and all(w["allowed"] for w in recs)
+    html = html5lib.parse((out / "wild_a" / "report.html").read_text(), namespaceHTMLElements=False)
+    verdict = next(e for e in html.iter() if e.get("id") == "verdict")
+    word = "".join(verdict.itertext())
+    assert "PASS" in word and "FAIL" not in word and "DIVERGED" not in word
+    assert "9 time-domain runs diverged, allowed by tests.allow_divergence" in word
+    index = html5lib.parse((out / "index.html").read_text(), namespaceHTMLElements=False)
+    cells = ["".join(td.itertext()).strip() for td in index.iter("td")]
+    assert cells.count("PASS") == 2 and "FAIL" not in cells
+    root = ET.parse(junit).getroot()
+    assert root.get("errors") == "0" and root.get("failures") == "0"
+    sim = [c for c in root.iter("testcase") if c.get("name") == "simulation"]
+    assert len(sim) == 2 and all(c.find("error") is None for c in sim)
+    assert all("allowed by tests.allow_divergence" in c.find("system-out").text for c in sim)

@@ -586,7 +586,7 @@ def test_the_report_counts_verdicts_and_names_the_failed_criterion_per_point(mix
     assert re.search(r"<code>thd_max\[s5\.adaptive\]</code></td><td>1</td>", page)
     # the pass/fail map labels each point with its verdict (SVG text, not a picture of text)
     svg = _figure(page, "Pass / fail")
-    assert "thd_max[s5.adaptive]" in svg and svg.count(">pass<") == 2 and "failed criteria" in svg
+    assert ">thd_max<" in svg and svg.count(">pass<") == 2 and "failed criteria" in svg  # the short name
     # a two-key map: each cell says its verdict; diverged and failed-to-run points are told apart
     df = _read(out)
     two = df.assign(**{"operating.supply_pressure": 21e6})
@@ -596,7 +596,7 @@ def test_the_report_counts_verdicts_and_names_the_failed_criterion_per_point(mix
     page = render_sweep_report(two, tmp_path, keys=["operating.supply_pressure", "operating.load_pressure"],
                                info=info).read_text()
     svg = _figure(page, "Pass / fail")
-    assert "thd_max[s5.adaptive]" in svg and ">diverged<" in svg and "to run" in svg
+    assert ">thd_max<" in svg and ">diverged<" in svg and "to run" in svg
     assert "diverged (unstable)" in svg and "failed to run" in svg
     assert "3 points: 0 passed, 1 failed criteria, 1 diverged, 1 failed to run, 0 skipped" in page
 

@@ -18,10 +18,12 @@ import control
 import numpy as np
 
 from shakecli import metrics
+from shakecli.metrics.sine import FUNDAMENTAL_SHARE_MIN, fundamental_share
 from shakecli.case.schema import sine_record_samples
 from shakecli.model.derived import derived_quantities
 from shakecli.model.plant import OUTPUT_NAMES, Plant
 from shakecli.notch.design import design_from_rejection
+from shakecli.results import WarningRecord as W
 from shakecli.results import (
     MODES,
     BodeCurve,
@@ -360,15 +362,15 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
         where0 = f"frequency.{dname}"
         pk0 = got[dname, "off", "band_max"][1] if off.stable else None
         if off.stable and f_r[dname] is None:
-            warnings.append(f"{where0}.off.resonance_hz: null, no lightly damped closed-loop pole of the no-notch "
-                            f"loop shows a peak in {f[0]:g}-{f[-1]:g} Hz, so attenuation_at_resonance_db is null")
+            warnings.append(W("null", f"{where0}.off.resonance_hz", f"null, no lightly damped closed-loop pole of the no-notch "
+                            f"loop shows a peak in {f[0]:g}-{f[-1]:g} Hz, so attenuation_at_resonance_db is null"))
         if not off.stable:
             desc = ", ".join(f"{fp:.1f} Hz (growth {g:.3g} 1/s)" for fp, g in _unstable_poles(off))
-            warnings.append(f"{where0}: the linearised closed loop without notch is unstable (poles outside the unit "
+            warnings.append(W("unstable", where0, f"the linearised closed loop without notch is unstable (poles outside the unit "
                             f"circle at {desc}): its frequency response does not exist, so resonance_hz, peak_db, "
                             f"bandwidths, attenuation_at_resonance_db and peak_reduction_db are null for it and "
                             f"attenuation/peak reduction for every notch; loop_notch_depth_db is the notch's depth on "
-                            f"the loop transfer L")
+                            f"the loop transfer L"))
         figs[dname] = {}
         for m in MODES:
             R, lp = resp[dname, m], loops[dname, m]
@@ -380,18 +382,18 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
                 if math.isfinite(fpk):
                     res_hz, peak_db = fpk, pk
                 elif m != "off":
-                    warnings.append(f"{where}.resonance_hz, peak_db: null, no lightly damped closed-loop pole shows a "
-                                    f"peak in {f[0]:g}-{f[-1]:g} Hz (the notch removed the resonance)")
+                    warnings.append(W("null", f"{where}.resonance_hz, peak_db", f"null, no lightly damped closed-loop pole shows a "
+                                    f"peak in {f[0]:g}-{f[-1]:g} Hz (the notch removed the resonance)"))
                 b3, b90 = got[dname, m, "bw3"], got[dname, m, "bw90"]
                 bw3 = b3 if math.isfinite(b3) else None
                 bw90 = b90 if math.isfinite(b90) else None
                 if bw3 is None:
-                    warnings.append(f"{where}.bandwidth_3db_hz: null, |T| does not fall 3 dB below its DC gain in the band")
+                    warnings.append(W("null", f"{where}.bandwidth_3db_hz", "null, |T| does not fall 3 dB below its DC gain in the band"))
                 if bw90 is None:
-                    warnings.append(f"{where}.bandwidth_90deg_hz: null, the phase of T does not reach -90 deg in the band")
+                    warnings.append(W("null", f"{where}.bandwidth_90deg_hz", "null, the phase of T does not reach -90 deg in the band"))
             elif m != "off" or off.stable:
                 desc = ", ".join(f"{fp:.1f} Hz" for fp, _g in _unstable_poles(lp))
-                warnings.append(f"{where}: null closed-loop figures, the linearised closed loop is unstable (poles at {desc})")
+                warnings.append(W("unstable", where, f"null closed-loop figures, the linearised closed loop is unstable (poles at {desc})"))
             mg = got[dname, m, "margins"]
             # attenuation and peak reduction: closed-loop figures against the no-notch loop
             if m == "off":
@@ -403,11 +405,11 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
                 if off.stable and stable and f_r[dname] is not None:
                     att = _db1(got[dname, "off", "T(f_r)"]) - _db1(got[dname, m, "T(f_r)"])
                     if not math.isfinite(att):
-                        warnings.append(f"{where}.attenuation_at_resonance_db: null, the notch zero sits exactly at f_r")
+                        warnings.append(W("null", f"{where}.attenuation_at_resonance_db", "null, the notch zero sits exactly at f_r"))
                         att = None
                 elif off.stable and not stable:
-                    warnings.append(f"{where}.attenuation_at_resonance_db, peak_reduction_db: null, the loop with this "
-                                    f"notch is unstable")
+                    warnings.append(W("null", f"{where}.attenuation_at_resonance_db, peak_reduction_db", "null, the loop with this "
+                                      "notch is unstable"))
                 if off.stable and stable and pk0 is not None:
                     pred = pk0 - got[dname, m, "band_max"][1]
                 depth = None
@@ -452,10 +454,10 @@ def sensitivity_analysis(case, warnings: list):
 # ----------------------------------------------------------------------------------------------
 def _check_run(r: SimResult, what: str, warnings: list) -> bool:
     if not r.ok:
-        warnings.append(f"{what}: the simulation {r.message}")
+        warnings.append(W("diverged", what, f"the simulation {r.message}"))
         return False
     if r.n_saturated:
-        warnings.append(f"{what}: amplifier current limit hit in {r.n_saturated} samples")
+        warnings.append(W("saturation", what, f"amplifier current limit hit in {r.n_saturated} samples"))
     return True
 
 
@@ -492,8 +494,8 @@ def step_analysis(case, engine: Engine, warnings: list, adaptive_f0: float | Non
                                f"{cmd * 1e3:.4g} mm command")
                     else:
                         why = "it keeps oscillating"
-                    warnings.append(f"step.{dname}.{m}.settling_time_s: null, the response never stays within the "
-                                    f"2 % band of the command in {st.duration:g} s ({why})")
+                    warnings.append(W("null", f"step.{dname}.{m}.settling_time_s", f"null, the response never stays within the "
+                                      f"2 % band of the command in {st.duration:g} s ({why})"))
                 # peak_time_s counts from the step already (step_time = PREROLL_S)
                 figs[dname][m] = StepFigures(sm.rise_time_s, sm.overshoot_percent, sm.settling_time_s,
                                              sm.peak_time_s, sm.steady_state_error, sm.initial_value,
@@ -528,7 +530,23 @@ def sine_analysis(case, engine: Engine, warnings: list):
             if ok:
                 md = metrics.sine_metrics(r.t, r.y, s.frequency, reference=ref, settle_time=settle)
                 ma = metrics.sine_metrics(r.t, r.acc, s.frequency, settle_time=settle)
-                figs[s.name][m] = SineFigures(md.thd_percent, md.distortion_percent, ma.distortion_percent,
+                d_acc = ma.distortion_percent
+                share = fundamental_share(d_acc)
+                if share < FUNDAMENTAL_SHARE_MIN:
+                    warnings.append(W("null", f"sine.{s.name}.{m}.distortion_accel_percent",
+                                      f"null, the fundamental is {100 * share:.2g} % of the RMS acceleration (below "
+                                      f"{100 * FUNDAMENTAL_SHARE_MIN:g} %): the vibration dominates and the IEC "
+                                      f"distortion is not a meaningful percentage"))
+                    d_acc = None
+                if m == "adaptive":
+                    f0 = case.notch.initial_frequency
+                    moved = float(np.max(np.abs(r.notch_hz - f0))) if r.notch_hz.size else 0.0
+                    if moved < NOTCH_MOVED_HZ:
+                        warnings.append(W("adaptation", f"sine.{s.name}.adaptive",
+                                          f"the adaptive notch never left its initial frequency {f0:g} Hz (largest "
+                                          f"excursion {moved:.2g} Hz): its results are those of a fixed notch at "
+                                          f"{f0:g} Hz"))
+                figs[s.name][m] = SineFigures(md.thd_percent, md.distortion_percent, d_acc,
                                               md.amplitude_ratio, md.phase_lag_deg, fn, md.thd5_percent,
                                               md.harmonics_used, s.frequency, s.amplitude)
                 if m == "adaptive":
@@ -538,6 +556,10 @@ def sine_analysis(case, engine: Engine, warnings: list):
             rr = r.trimmed()
             traces.append(Trace("sine", s.name, m, rr.t, rr.ref, rr.y, rr.acc, rr.i, rr.notch_hz, r.message))
     return figs, traces, conv
+
+
+#: an adaptive notch whose frequency stays within this of its initial one [Hz] "never moved"
+NOTCH_MOVED_HZ = 1e-3
 
 
 def converged_notch(case, sine_conv) -> float:
@@ -637,5 +659,5 @@ def valve_analysis(case, warnings: list):
     from shakecli.analysis import valve_bench
 
     res = valve_bench.run_bench(case)
-    warnings.extend(res.warnings)
+    warnings.extend(W("valve", "", str(w)) for w in res.warnings)
     return res

@@ -44,7 +44,7 @@ from shakecli.model import cylinder as cyl
 from shakecli.model import load as ld
 from shakecli.model import plant as pl
 from shakecli.model.plant import Plant
-from shakecli.results import EnvelopeCurve, EnvelopePoint, EnvelopeViolation
+from shakecli.results import EnvelopeCurve, EnvelopePoint, EnvelopeViolation, WarningRecord
 
 
 @dataclass(frozen=True)
@@ -210,8 +210,8 @@ def check_case(case, plant: Plant | None = None):
         viol += v
         ran = "ran anyway, table.envelope = enforce fails it" if case.table.envelope == "enforce" else "ran anyway"
         for e in v:
-            warnings.append(f"envelope: {name} is outside the table envelope: {e.quantity} {e.value:.4g} > limit "
-                            f"{e.limit:.4g} ({ran})")
+            warnings.append(WarningRecord("envelope", "envelope", f"{name} is outside the table envelope: "
+                                          f"{e.quantity} {e.value:.4g} > limit {e.limit:.4g} ({ran})"))
     return lim, points, viol, warnings
 
 

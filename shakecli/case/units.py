@@ -21,15 +21,30 @@ from __future__ import annotations
 import math
 import re
 from functools import cache
-from typing import Any
-
-import pint
+from typing import TYPE_CHECKING, Any
 
 from shakecli.errors import UnitError
 
-#: The single registry of the package.
-ureg: pint.UnitRegistry = pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
-ureg.define("standard_gravity_g = 9.80665 m/s^2")
+if TYPE_CHECKING:
+    import pint
+
+
+@cache
+def _registry() -> pint.UnitRegistry:
+    """The single registry of the package (module attribute ``ureg``), built at the first unit
+    string: importing pint and building the registry takes a few tenths of a second, which
+    ``shakecli keys`` and a case of plain SI numbers do not need."""
+    import pint
+
+    ureg: pint.UnitRegistry = pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
+    ureg.define("standard_gravity_g = 9.80665 m/s^2")
+    return ureg
+
+
+def __getattr__(name: str):
+    if name == "ureg":  # the single registry of the package, as it was a module attribute
+        return _registry()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 #: Dimensions used in the case schema: name -> (pint dimensionality string, SI unit label)
 DIMENSIONS: dict[str, tuple[str | None, str]] = {
@@ -83,6 +98,7 @@ def si_unit(dimension: str) -> str:
 
 @cache
 def _dimensionality(dimension: str):
+    ureg = _registry()
     dim_str = DIMENSIONS[dimension][0]
     if not dim_str:
         return ureg.dimensionless.dimensionality
@@ -150,6 +166,7 @@ def to_si(value, dimension: str) -> float:
     rest = _RECIPROCAL.sub("", _EXPONENT.sub("", text[lead.end():].replace("²", "^2").replace("³", "^3")))
     if re.search(r"(?<![A-Za-z_])\d", rest):  # a digit that is not part of a unit name
         raise UnitError(f"cannot read {value!r}: more than one number (write one number and one unit)")
+    ureg = _registry()
     try:
         q: Any = ureg.Quantity(_prep(text, dimension))
     except Exception as exc:  # pint raises several types (UndefinedUnitError, DimensionalityError...)

@@ -8,8 +8,10 @@ A thin edge over :mod:`shakecli.metrics` (the README's exit codes): it reads the
   stdout and nothing else;
 - otherwise: a small table to stderr.
 
-Notes (an estimated fundamental, the window used...) always go to stderr. Bad input exits with
-code 2 and a one-line message naming the file or the option.
+Notes (an estimated fundamental, the window used, a signal column picked by its name...) always
+go to stderr. Bad input exits with code 2 and a one-line message naming the file or the option:
+a log of more than two columns none of which is named like a measured signal (and no
+``--signal-column``) is bad input, never read as its command column.
 """
 from __future__ import annotations
 
@@ -18,13 +20,14 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Optional
 
-import numpy as np
 import typer
 from rich.table import Table
 
-from shakecli import metrics
-from shakecli.cli.common import data_console, err_console, guarded, print_json
+from shakecli.cli.common import SIGNAL_NAMES_HELP, data_console, err_console, guarded, print_json, term
 from shakecli.errors import DataError, OptionError, UnitError
+
+# numpy and shakecli.metrics are imported in the functions that use them: ``shakecli --help``
+# and the case commands load this module too
 
 
 class Kind(StrEnum):
@@ -81,7 +84,10 @@ def _check_kind_options(kind, given: dict) -> None:
 
 
 def _step_time_from_reference(t, r, name, path) -> tuple[float, float]:
-    """Step time (first sample past half the reference's step) and the reference's final value."""
+    """Step time (first sample past half the reference's step) [s] and the reference's final
+    value [signal units]."""
+    import numpy as np
+
     n_tail = max(1, int(round(0.05 * (r.size - 1))))
     r_end = float(np.mean(r[-n_tail:]))
     r0 = float(r[0])
@@ -93,6 +99,8 @@ def _step_time_from_reference(t, r, name, path) -> tuple[float, float]:
 
 
 def _fmt(v, digits=5) -> str:
+    import numpy as np
+
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "—"
     if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
@@ -111,7 +119,7 @@ def _table(title: str, rows) -> Table:
 
 
 def _note(text: str) -> None:
-    err_console.print(f"note: {text}", markup=False)
+    err_console.print(f"note: {term(text)}", markup=False)
 
 
 @guarded
@@ -125,7 +133,10 @@ def analyze(
         None, "--time-column", help="Time column (seconds): name or 0-based index. Default: the first column."
     ),
     signal_column: Optional[str] = typer.Option(
-        None, "--signal-column", help="Signal column: name or 0-based index. Default: the second column."
+        None, "--signal-column", help="Signal column: name or 0-based index. Default: the second column of a two-column "
+        "log; of more columns the one left besides the time and --reference-column, else the first column named "
+        f"{SIGNAL_NAMES_HELP} (case and a trailing unit such as [mm] ignored); otherwise exit 2 asking for "
+        "this option."
     ),
     reference_column: Optional[str] = typer.Option(
         None,
@@ -152,7 +163,16 @@ def analyze(
     ),
     json_out: bool = typer.Option(False, "--json", help="Print the results.json keys to stdout and nothing else."),
 ):
-    """Compute the step or sine metrics of the engine on measured test data."""
+    """Compute the step or sine metrics of the engine on measured test data.
+
+    The signal column, unless ``--signal-column`` names it: the second column of a two-column
+    log; of a log with more columns, the one left besides the time and ``--reference-column``,
+    else the first column named (case-insensitively, a trailing unit such as ``[mm]`` ignored)
+    signal, response, measured, measurement, y, output, feedback, actual, displacement, disp,
+    position, pos, x_p, table, acceleration, accel (:data:`shakecli.metrics.logs.SIGNAL_NAMES`).
+    A command column is never taken for the signal: without such a name the command exits 2
+    with one line naming the file, listing its columns and asking for ``--signal-column``.
+    """
     kind_ = _parse_kind(kind)
     _check_kind_options(
         kind_.value,
@@ -203,17 +223,26 @@ class _Columns:
     reference_column: Optional[str]
 
     def read(self):
-        return metrics.read_measured_columns(self.data, self.extra, time_col=self.time_column,
-                                             signal_col=self.signal_column)
+        """``(t, signals, fs, names, notes)``: :func:`shakecli.metrics.read_measured_columns`, and
+        the lines to say on stderr once every check passed (a signal column picked by its name)."""
+        from shakecli import metrics
+
+        notes: list[str] = []
+        t, signals, fs, names = metrics.read_measured_columns(self.data, self.extra, time_col=self.time_column,
+                                                              signal_col=self.signal_column,
+                                                              signal_option="--signal-column", notes=notes)
+        return t, signals, fs, names, notes
 
 
 def _analyze_step(columns: _Columns, initial, final, step_time, json_out: bool) -> None:
     """``--kind step``: the step figures of the signal, printed as JSON or a table."""
+    from shakecli import metrics
+
     data, reference_column = columns.data, columns.reference_column
     y_initial = _number("--initial", initial)
     y_final = _number("--final", final)
     t_step = _number("--step-time", step_time, "time")
-    t, signals, fs, names = columns.read()
+    t, signals, fs, names, notes = columns.read()
     y = signals[0]
     reference = None
     if reference_column is not None:
@@ -231,6 +260,8 @@ def _analyze_step(columns: _Columns, initial, final, step_time, json_out: bool) 
         )
     except DataError as exc:
         raise DataError(f"{data}: {exc}") from None
+    for text in notes:
+        _note(text)
     if json_out:
         print_json(res.to_dict())
         return
@@ -275,7 +306,9 @@ def _sine_options(fundamental, settle_time, max_harmonic_hz, quantity):
 
 
 def _sine_fundamental(data, t, y, fs, names, f1, f_max, t_settle) -> float:
-    """The fundamental (given, or estimated from the spectrum), checked against the record."""
+    """The fundamental [Hz] (given, or estimated from the spectrum), checked against the record."""
+    from shakecli import metrics
+
     if t_settle is not None and t_settle >= t[-1] - t[0]:
         raise OptionError(f"--settle-time: {t_settle:.6g} s is not shorter than the {t[-1] - t[0]:.6g} s record of {data}")
     if f1 is None:
@@ -298,9 +331,11 @@ def _sine_fundamental(data, t, y, fs, names, f1, f_max, t_settle) -> float:
 
 def _analyze_sine(columns: _Columns, fundamental, settle_time, max_harmonic_hz, quantity, json_out: bool) -> None:
     """``--kind sine``: the sine figures of the signal, printed as JSON or a table."""
+    from shakecli import metrics
+
     data = columns.data
     f1, t_settle, f_max, qty = _sine_options(fundamental, settle_time, max_harmonic_hz, quantity)
-    t, signals, fs, names = columns.read()
+    t, signals, fs, names, notes = columns.read()
     y = signals[0]
     reference = signals[1] if columns.reference_column is not None else None
     f1 = _sine_fundamental(data, t, y, fs, names, f1, f_max, t_settle)
@@ -316,6 +351,8 @@ def _analyze_sine(columns: _Columns, fundamental, settle_time, max_harmonic_hz, 
         raise DataError(f"{data}: {exc}") from None
     out = res.to_dict(distortion_accel_percent=accel)
     out["distortion_percent"] = None if distortion is None else out["distortion_percent"]
+    for text in notes:
+        _note(text)
     _note(
         f"analysed the last {res.cycles_used} whole cycle(s) of {f1:.6g} Hz, "
         f"{'coherent, rectangular' if res.coherent else res.window} window; "
@@ -355,5 +392,6 @@ def register(app) -> None:
     """Add the ``analyze`` command to the typer app."""
     app.command(
         "analyze",
-        help="Compute the step or sine metrics on measured data: a CSV log with a time column and a signal column.",
+        help="Compute the step or sine metrics on measured data: a CSV log with a time column and a signal column "
+             "(of more columns, the signal is the column named like one: see --signal-column).",
     )(analyze)

@@ -13,7 +13,6 @@ import typer
 from rich.console import Console
 
 from shakecli.errors import ShakeError, ShakeInputError
-from shakecli.results import dumps
 
 #: Progress, warnings and log lines go to stderr; what a command was asked for (its tables,
 #: its ``--json`` document, validate's verdicts) goes to stdout (:func:`data_console`).
@@ -30,6 +29,12 @@ def data_console() -> Console:
                    soft_wrap=True, emoji=False)
 
 DEBUG = {"on": False}
+
+#: The signal-column names of :data:`shakecli.metrics.logs.SIGNAL_NAMES`, for the help texts of
+#: ``analyze`` and ``notch track`` (written out: importing shakecli.metrics for a help text
+#: would load numpy; tests/test_cli_surface.py checks that the two lists agree).
+SIGNAL_NAMES_HELP = ("signal, response, measured, measurement, y, output, feedback, actual, displacement, disp, "
+                     "position, pos, x_p, table, acceleration, accel")
 
 
 def fail(message: str, code: int = 2) -> None:
@@ -122,6 +127,15 @@ def load_case_file(path):
     return load_case(p)
 
 
+def dumps(obj, *, compact: bool = False) -> str:
+    """:func:`shakecli.results.dumps` (deterministic JSON, NaN -> null), imported when first
+    used: :mod:`shakecli.results` brings numpy, which ``--help`` and ``validate`` do not need."""
+    from shakecli.results import dumps as _dumps
+
+    return _dumps(obj, compact=compact)
+
+
 def print_json(obj) -> None:
+    """Write ``obj`` as the JSON document of a command to stdout (:func:`dumps`)."""
     sys.stdout.write(dumps(obj) + "\n")
     sys.stdout.flush()

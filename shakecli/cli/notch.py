@@ -14,7 +14,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from shakecli.cli.common import data_console, err_console, guarded, print_json
+from shakecli.cli.common import SIGNAL_NAMES_HELP, data_console, err_console, guarded, print_json, term
 from shakecli.errors import DataError
 
 notch_app = typer.Typer(no_args_is_help=True, add_completion=False, rich_markup_mode=None,
@@ -132,13 +132,16 @@ def design(
 
 # ------------------------------------------------------------------------------------------
 def read_signal_csv(path: Path, time_column: Optional[str], signal_column: Optional[str],
-                    adapt_column: Optional[str] = None):
+                    adapt_column: Optional[str] = None, notes: Optional[list] = None):
     """Read a recorded signal: a time column [s] and a signal column (and optionally a separate
     adaptation column). Returns ``(t, u, v, fs)``; ``v`` is None when no adaptation column.
 
     The reader of ``shakecli analyze`` (:func:`shakecli.metrics.read_measured_columns`): ``,``,
     ``;``, tab or whitespace separated, ``#`` comments, an optional header; columns by name or
-    0-based index.
+    0-based index. Without ``signal_column`` the signal is the other column of a two-column
+    file, else the one left besides the time and the adaptation column, else the column named
+    like a measured signal (:data:`shakecli.metrics.logs.SIGNAL_NAMES`); ``notes``, if given,
+    receives a line saying which column was picked by its name.
 
     Raises
     ------
@@ -150,7 +153,8 @@ def read_signal_csv(path: Path, time_column: Optional[str], signal_column: Optio
 
     extra = (adapt_column,) if adapt_column is not None else ()
     try:
-        t, signals, fs, _ = metrics.read_measured_columns(path, extra, time_col=time_column, signal_col=signal_column)
+        t, signals, fs, _ = metrics.read_measured_columns(path, extra, time_col=time_column, signal_col=signal_column,
+                                                          signal_option="--signal-column", notes=notes)
     except DataError as exc:
         msg = str(exc)
         for what, option in (("time", "--time-column"), ("signal", "--signal-column"), ("reference", "--adapt-column")):
@@ -160,14 +164,76 @@ def read_signal_csv(path: Path, time_column: Optional[str], signal_column: Optio
     return t, signals[0], (signals[1] if adapt_column is not None else None), fs
 
 
+#: The settling band: within this fraction of the final estimate from the settling time on.
+SETTLE_BAND = 5e-3
+#: A tracker "moved" when its estimate left the initial frequency by more than this fraction of
+#: it (the settling band: an estimate that stayed inside it has no settling to speak of).
+MOVE_TOLERANCE = SETTLE_BAND
+#: A settled stretch shorter than this fraction of the record is still moving, not settled.
+MIN_SETTLED_FRACTION = 0.1
+
+
+def settling(t, f, f_init: float, f_min: float, f_max: float) -> dict:
+    """How one section's frequency estimate ``f`` [Hz] over the times ``t`` [s] ended.
+
+    - ``moved``: the estimate left ``f_init`` [Hz] by more than :data:`MOVE_TOLERANCE` of it at
+      some sample. A tracker that never did has no settling time (adaptation frozen or not
+      locked: no narrow-band component in the band, a step size too small for the record, or
+      the frequency was already within the band of ``f_init``).
+    - ``settling_time_s`` [s]: for a tracker that moved, the time from the start after which the
+      estimate stays within :data:`SETTLE_BAND` of its final value to the end; ``None`` (still
+      moving) when that stretch is shorter than :data:`MIN_SETTLED_FRACTION` of the record.
+    - ``reason``: why there is no settling time (``None`` when there is one); ``at_clamp``:
+      ``"f_min"``/``"f_max"`` when the final estimate sits on that clamp [Hz].
+    """
+    import numpy as np
+
+    final = float(f[-1])
+    n = f.shape[0]
+    duration = float(t[-1] - t[0])
+    moved = bool(np.max(np.abs(f - f_init)) > MOVE_TOLERANCE * abs(f_init))
+    at_clamp = None
+    for name, edge in (("f_min", f_min), ("f_max", f_max)):
+        if abs(final - edge) <= SETTLE_BAND * abs(edge):
+            at_clamp = name
+    if not moved:
+        return {"moved": False, "settling_time_s": None, "at_clamp": at_clamp,
+                "reason": f"did not move from the initial {f_init:g} Hz (it stayed within {100 * MOVE_TOLERANCE:g} % "
+                          "of it), so it has no settling time"}
+    outside = np.flatnonzero(np.abs(f - final) > SETTLE_BAND * abs(final))
+    k = 0 if outside.size == 0 else int(outside[-1]) + 1
+    t_settle = float(t[k] - t[0]) if k < n else duration
+    if duration - t_settle < MIN_SETTLED_FRACTION * duration:
+        return {"moved": True, "settling_time_s": None, "at_clamp": at_clamp,
+                "reason": f"still moving: it last left the {100 * SETTLE_BAND:g} % band of its final value at "
+                          f"{t_settle:.3f} s of the {duration:.3f} s record"}
+    return {"moved": True, "settling_time_s": t_settle, "at_clamp": at_clamp, "reason": None}
+
+
+def _settling_text(s: dict, f_min: float, f_max: float) -> str:
+    """One section's :func:`settling` as the summary line says it."""
+    if s["settling_time_s"] is None:
+        text = s["reason"]
+    else:
+        text = f"settled (within {100 * SETTLE_BAND:g} % of final) after {s['settling_time_s']:.3f} s"
+    if s["at_clamp"] is not None:
+        edge = f_min if s["at_clamp"] == "f_min" else f_max
+        text += f" (at the --{s['at_clamp'].replace('_', '-')} clamp {edge:g} Hz)"
+    return text
+
+
 @notch_app.command("track")
 @guarded
 def track_cmd(
     data: Path = typer.Argument(..., help="CSV with a time column [s] and a signal column."),
     f_init: float = typer.Option(..., "--f-init", help="Initial notch frequency [Hz]."),
     time_column: Optional[str] = typer.Option(None, "--time-column", help="Time column [s] (default: the first)."),
-    signal_column: Optional[str] = typer.Option(None, "--signal-column",
-                                                help="Signal column (default: the first other column)."),
+    signal_column: Optional[str] = typer.Option(
+        None, "--signal-column",
+        help="Signal column: name or 0-based index. Default: the second column of a two-column file; of more columns "
+             "the one left besides the time and --adapt-column, else the first column named "
+             f"{SIGNAL_NAMES_HELP} (case and a trailing unit such as [m/s^2] ignored); otherwise exit 2 asking for "
+             "this option."),
     adapt_column: Optional[str] = typer.Option(None, "--adapt-column",
                                                help="Separate adaptation signal (default: the signal itself)."),
     algorithm: str = typer.Option("regalia", "--algorithm", help="regalia | least-squares | joint-process."),
@@ -190,27 +256,33 @@ def track_cmd(
     out: Optional[Path] = typer.Option(None, "--out", help="Write time_s, f0_hz (f0_hz_2, ...), notch_output CSV."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
 ):
-    """Run an adaptive notch over a recorded signal and write its frequency estimate."""
+    """Run an adaptive notch over a recorded signal and write its frequency estimate.
+
+    The summary (stderr; with --json also on stdout) says for each section whether its estimate
+    moved from the initial frequency (by more than 0.5 %) and, if it did, when it settled: from
+    then on within 0.5 % of its final value to the end of the record (and for at least the last
+    tenth of it, else it is still moving). A tracker that never moved did not lock and has no
+    settling time ("moved": false, "settling_time_s": null, and the reason)."""
     import numpy as np
 
     from shakecli.notch.design import TrackerConfig, track
 
-    t, u, v, fs = read_signal_csv(data, time_column, signal_column, adapt_column)
+    notes: list[str] = []
+    t, u, v, fs = read_signal_csv(data, time_column, signal_column, adapt_column, notes)
     cfg = TrackerConfig(fs=fs, f_init=f_init, f_min=f_min, f_max=f_max, algorithm=algorithm,
                         bandwidth_hz=bandwidth, uncertainty_hz=uncertainty, rejection_db=rejection,
                         step_size=step_size, forgetting=forgetting, warmup_s=warmup,
                         freeze_ratio=freeze_ratio, slew_hz_per_s=slew, bandpass=bandpass,
                         sections=sections, f_init_sections=tuple(f_init_more or ()))
     res = track(cfg, u, v)
+    for text in notes:  # after every check: bad input stays one line
+        err_console.print(f"note: {term(text)}", markup=False)
     f = res.f0_hz
     n = f.shape[0]
     tail = slice(max(0, n - int(round(fs))), n)  # the last second (or the whole record)
     final = f[-1]
-    settle = []
-    for k in range(f.shape[1]):
-        far = np.abs(f[:, k] - final[k]) > 0.005 * final[k]
-        idx = np.flatnonzero(far)
-        settle.append(0.0 if idx.size == 0 else float(t[idx[-1] + 1] - t[0]) if idx[-1] + 1 < n else None)
+    ends = [settling(t, f[:, k], f_k, cfg.f_min, cfg.f_max) for k, f_k in enumerate(cfg.initial_frequencies)]
+    settle = [e["settling_time_s"] for e in ends]
     summary = {
         "file": str(data),
         "algorithm": algorithm,
@@ -224,7 +296,12 @@ def track_cmd(
         "f0_std_last_s_hz": f[tail].std(axis=0).tolist(),
         "f0_min_hz": f.min(axis=0).tolist(),
         "f0_max_hz": f.max(axis=0).tolist(),
+        "moved": [e["moved"] for e in ends],
         "settling_time_s": settle,
+        "settling_reason": [e["reason"] for e in ends],
+        "at_clamp": [e["at_clamp"] for e in ends],
+        "move_tolerance_percent": 100 * MOVE_TOLERANCE,
+        "settling_band_percent": 100 * SETTLE_BAND,
         "freeze_ratio": cfg.freeze_ratio_value,
         "resets": int(res.resets),
         "out": None if out is None else str(out),
@@ -237,10 +314,12 @@ def track_cmd(
         except OSError as exc:
             raise DataError(f"{out}: cannot write: {exc}") from None
     last = ", ".join(f"{m:.4f} +- {s:.4f}" for m, s in zip(summary["f0_mean_last_s_hz"], summary["f0_std_last_s_hz"]))
+    ended = [_settling_text(e, cfg.f_min, cfg.f_max) for e in ends]
+    if len(ended) > 1:
+        ended = [f"section {k + 1} {text}" for k, text in enumerate(ended)]
     err_console.print(
-        f"{data}: {algorithm}, {n} samples at {fs:g} Hz; f0 {', '.join(f'{a:g}' for a in cfg.initial_frequencies)} Hz"
-        f" -> {', '.join(f'{a:.4f}' for a in final)} Hz (last second {last} Hz);"
-        f" settled (within 0.5 % of final) after {', '.join('never' if s is None else f'{s:.3f} s' for s in settle)};"
-        f" resets {res.resets}" + (f"; wrote {out}" if out is not None else ""))
+        f"{term(data)}: {algorithm}, {n} samples at {fs:g} Hz; f0 {', '.join(f'{a:g}' for a in cfg.initial_frequencies)} Hz"
+        f" -> {', '.join(f'{a:.4f}' for a in final)} Hz (last second {last} Hz); {'; '.join(ended)};"
+        f" resets {res.resets}" + (f"; wrote {term(out)}" if out is not None else ""), markup=False)
     if as_json:
         print_json(summary)

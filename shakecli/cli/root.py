@@ -9,7 +9,6 @@ from typing import Optional
 
 import typer
 
-from shakecli import __version__
 from shakecli.cli.common import DEBUG
 
 app = typer.Typer(
@@ -28,6 +27,8 @@ app = typer.Typer(
 
 def _version_cb(value: bool):
     if value:
+        from shakecli import __version__
+
         typer.echo(f"shakecli {__version__}")
         raise typer.Exit(0)
 

@@ -72,62 +72,96 @@ def _check_index(out: Path, force: bool) -> None:
 
 
 class _Display:
-    """The stderr progress display: a rich spinner and bar per case plus one line per finished
-    analysis with its wall time. The analyses are counted as run_case reports them (their number
-    and order belong to shakecli.analysis.analyses)."""
+    """The stderr progress display: one rich bar with ETA over every analysis of every case of the
+    run (and the writing of each report), plus one line per finished analysis with its wall time.
+    The analyses are counted as run_case reports them (:func:`shakecli.run.analysis_steps`)."""
 
-    def __init__(self, enabled: bool):
+    def __init__(self, enabled: bool, total: int):
         self.enabled = enabled
+        self.total = total
+        self.completed = 0
         self.progress = None
+        self.task = None
         if enabled:
-            from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+            from rich import progress as rp
 
-            self.progress = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(),
-                                     TextColumn("{task.completed} done"), TimeElapsedColumn(),
-                                     console=err_console, transient=True)
+            self.progress = rp.Progress(rp.SpinnerColumn(), rp.TextColumn("{task.description}"), rp.BarColumn(),
+                                        rp.MofNCompleteColumn(), rp.TimeElapsedColumn(), rp.TextColumn("ETA"),
+                                        rp.TimeRemainingColumn(), console=err_console, transient=True)
 
     def __enter__(self):
         if self.progress is not None:
             self.progress.__enter__()
+            self.task = self.progress.add_task("starting", total=self.total)
         return self
 
     def __exit__(self, *exc):
         if self.progress is not None:
             self.progress.__exit__(*exc)
 
-    def start(self, name: str):
-        if self.progress is None:
-            return None
-        return self.progress.add_task(f"{name}: simulating", total=None)
+    def start(self, name: str, step: str):
+        """Case ``name`` (rich markup escaped) starts with its analysis ``step``."""
+        if self.progress is not None:
+            self.progress.update(self.task, description=f"{name}: {step}")
 
-    def done(self, task, name: str, step: str, seconds: float):
+    def done(self, name: str, step: str, seconds: float, following: str | None, more: int = 0):
+        """``step`` of case ``name`` finished after ``seconds`` [s]; ``following`` runs next.
+        ``more``: analyses of this case beyond those counted in the total (none, unless the
+        analyses and :func:`shakecli.run.analysis_steps` disagree)."""
         if self.progress is None:
             return
         self.progress.console.print(f"  {name}: {step} {seconds:.2f} s")
-        self.progress.update(task, advance=1, description=f"{name}: {step} done, simulating")
+        self.completed += 1
+        self.total += more
+        self.progress.update(self.task, completed=self.completed, total=self.total,
+                             description=f"{name}: {following}" if following else f"{name}: {step} done")
 
-    def writing(self, task, name: str, formats):
+    def writing(self, name: str, formats):
         """Say that the files are being written, then stop the live refresh: the report forks
         plot workers, and no thread may hold a lock (of the terminal, of stderr) across a fork."""
         if self.progress is None:
             return
         self.progress.console.print(f"  {name}: writing {', '.join(formats)} ...")
-        self.progress.update(task, description=f"{name}: writing")
+        self.progress.update(self.task, description=f"{name}: writing")
         self.progress.stop()
 
     def resume(self):
         if self.progress is not None:
             self.progress.start()
 
-    def finish(self, task):
-        if self.progress is not None and task is not None:
-            self.progress.remove_task(task)
+
+def _failed_criterion_text(c) -> str:
+    """``criterion NAME failed: QUANTITY VALUE UNIT > LIMIT UNIT`` for a failed
+    :class:`shakecli.results.CriterionResult` (its value and limit as results.json has them)."""
+    import math
+
+    from shakecli.case.schema import CRITERION_RULES, VALVE_CRITERION_RULES
+
+    base = c.name.split("[", 1)[0]
+    if base in CRITERION_RULES:
+        _, quantity, _, sense, _ = CRITERION_RULES[base]
+    elif base in VALVE_CRITERION_RULES:
+        quantity, _, sense, _, _ = VALVE_CRITERION_RULES[base]
+    elif base == "table_envelope":
+        quantity, sense = "envelope utilisation", "max"
+    else:
+        quantity, sense = "value", "max" if base.endswith("_max") else "min"
+    unit = f" {c.unit}" if c.unit else ""
+    limit = f"{c.limit:.4g}{unit}"
+    head = f"criterion {term(c.name)} failed:"
+    if c.value is None or not math.isfinite(c.value):
+        why = term(c.reason) if c.reason else "see the warnings"
+        return f"{head} {quantity} could not be computed ({why}); limit {'>=' if sense == 'min' else '<='} {limit}"
+    if sense == "maxabs":
+        return f"{head} |{quantity}| {abs(c.value):.4g}{unit} > {limit}"
+    return f"{head} {quantity} {c.value:.4g}{unit} {'<' if sense == 'min' else '>'} {limit}"
 
 
 def register(app: typer.Typer) -> None:
     @app.command("run")
     @guarded
     def run(
+        ctx: typer.Context,
         cases: List[Path] = typer.Argument(..., help="Case files (TOML)."),
         out: Path = typer.Option(Path("shakecli-reports"), "--out", help="Output folder; each case gets OUT/<case-stem>/."),
         fmt: str = typer.Option("html,pdf,json,csv", "--format", help="Comma-separated: html, pdf, json, csv."),
@@ -135,6 +169,9 @@ def register(app: typer.Typer) -> None:
         quiet: bool = typer.Option(False, "--quiet", help="No progress or summary on stderr."),
         force: bool = typer.Option(False, "--force", help="Replace OUT/<case-stem> (and OUT/index.html) even when "
                                    "shakecli did not write it: a user's folder, a file, a folder with added files."),
+        templates: Optional[Path] = typer.Option(None, "--templates", help="A folder of report templates: each "
+                                                 "file in it (e.g. header.html.j2) replaces the shipped one of the "
+                                                 "same name (docs/templates.md)."),
     ):
         """Run every test of the case(s): frequency, step and sine; extend and retract; notch off,
         fixed and adaptive. Writes OUT/<case-stem>/report.html, report.pdf, results.json and
@@ -143,11 +180,16 @@ def register(app: typer.Typer) -> None:
         OUT/<case-stem> is replaced only when it is a report folder shakecli wrote (--force:
         always); the output paths are checked before anything is simulated."""
         from shakecli import outdir
-        from shakecli.run import run_case, simulation_failed, write_outputs_timed
+        from shakecli.run import analysis_steps, run_case, write_outputs_timed
 
         t_start = time.perf_counter()
         formats = _formats(fmt)
         _check_out_option(out, "--out")
+        from shakecli.report.render import check_templates, use_templates
+
+        if templates is not None:
+            check_templates(templates)
+        ctx.call_on_close(use_templates(templates))  # for this command only
         if junit is not None:
             if junit.is_dir():
                 raise OptionError(f"--junit: {junit} is a folder")
@@ -179,40 +221,47 @@ def register(app: typer.Typer) -> None:
         outdir.remove_stale(out)  # the hidden temporary folders of killed runs
         show = not quiet and sys.stderr.isatty()
         results, worst, all_timings = [], 0, {}
-        with _Display(show) as display:
+        steps_of = {id(case): analysis_steps(case) for _, case in loaded}
+        with _Display(show, sum(len(s) + 1 for s in steps_of.values())) as display:  # + 1: the report
             for path, case in loaded:
                 t0 = time.perf_counter()
                 label = escape(term(case.name))  # the progress display renders rich markup
-                task = display.start(label)
+                steps = steps_of[id(case)]
+                display.start(label, steps[0])
+                last = [t0]
 
-                def progress(name, dt, _l=label, _t=task):
-                    display.done(_t, _l, name, dt)
+                def progress(done, total, name, _l=label, _s=steps, _last=last):
+                    now = time.perf_counter()
+                    following = _s[done] if done < len(_s) else "writing"
+                    display.done(_l, name, now - _last[0], following, more=int(done > len(_s)))
+                    _last[0] = now
 
                 if not quiet:
                     err_console.print(f"shakecli: running {term(case.name)} ({term(path)})", markup=False)
                 res = run_case(case, progress=progress)
                 t1 = time.perf_counter()
-                display.writing(task, label, formats)
+                display.writing(label, formats)
                 try:
                     folder, out_timings = write_outputs_timed(res, out, path.stem, formats, force=force)
                 finally:
                     display.resume()
                 t_write = time.perf_counter() - t1
-                display.done(task, label, "report", t_write)
-                display.finish(task)
+                display.done(label, "report", t_write, None)
                 results.append((path, res, folder))
                 all_timings[path.stem] = dict(res.timings, **out_timings, write_outputs=t_write,
                                               case_total=time.perf_counter() - t0)
-                failed_sims = simulation_failed(res)
-                code = 3 if failed_sims else (0 if res.passed else 1)
-                worst = max(worst, code)
+                v = res.verdict
+                worst = max(worst, v.exit_code)
                 if not quiet:
-                    n_fail = sum(not c.passed for c in res.criteria)
-                    verdict = "PASS" if res.passed else f"FAIL ({n_fail} of {len(res.criteria)} criteria)"
+                    n_fail = len(v.failed_criteria)
+                    verdict = {"passed": "PASS", "failed": f"FAIL ({n_fail} of {v.n_criteria} criteria)",
+                               "diverged": "DIVERGED"}[v.status]
                     err_console.print(f"  {term(case.name)}: {verdict}; {len(res.warnings)} warnings; "
                                       f"{time.perf_counter() - t0:.1f} s -> {term(folder)}", markup=False)
-                    for w in failed_sims:
-                        err_console.print(f"  error: {term(w)}", markup=False)
+                    for c in v.failed_criteria:
+                        err_console.print(f"  {_failed_criterion_text(c)}", markup=False)
+                    for w in v.diverged:
+                        err_console.print(f"  error: {term(w.text())}", markup=False)
         if len(results) > 1 and ("html" in formats or "pdf" in formats):
             from shakecli.report.render import render_index
 

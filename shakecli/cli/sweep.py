@@ -58,6 +58,7 @@ def register(app: typer.Typer) -> None:
     @app.command("sweep")
     @guarded
     def sweep(
+        ctx: typer.Context,
         case: Path = typer.Argument(..., help="Case file (TOML)."),
         vary: Optional[List[str]] = typer.Option(None, "--vary", help=_VARY_HELP),
         jobs: Optional[int] = typer.Option(None, "--jobs", help="Local worker processes (default: the cores)."),
@@ -71,6 +72,9 @@ def register(app: typer.Typer) -> None:
         zip_: bool = typer.Option(False, "--zip", help="Pair the k-th values of every key instead of the full grid."),
         keep_traces: bool = typer.Option(False, "--keep-traces", help="Keep every point's time series in OUT/traces/."),
         quiet: bool = typer.Option(False, "--quiet", help="No progress bar or summary on stderr."),
+        templates: Optional[Path] = typer.Option(None, "--templates", help="A folder of templates: each file in it "
+                                                 "(e.g. sweep_header.html.j2) replaces the shipped one of the same "
+                                                 "name in OUT/sweep.html (docs/templates.md)."),
     ):
         """Run a case over a grid of parameter values: one row per point (swept values, status,
         every metric of results.json) in OUT/results.parquet and results.csv, an append-only
@@ -80,8 +84,12 @@ def register(app: typer.Typer) -> None:
         a file --force. A plan of more than 10,000 points needs --yes. Exit 0 every point ran and
         passed, 1 a criterion failed, 2 bad input (nothing run or written), 3 a point failed or
         diverged."""
+        from shakecli.report.render import check_templates, use_templates
         from shakecli.sweep.sweep import run_sweep
 
+        if templates is not None:
+            check_templates(templates)  # before anything is planned or run
+        ctx.call_on_close(use_templates(templates))  # for this command only
         out_dir = out if out is not None else Path("shakecli-reports") / f"{case.stem}-sweep"
         show_bar = not quiet and sys.stderr.isatty()
 

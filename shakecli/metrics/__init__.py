@@ -51,6 +51,7 @@ from shakecli.metrics.frequency import (
     peak_reduction_db,
     resonance,
 )
+from shakecli.metrics.frf import FrfEstimate, FrfFigures, check_uniform, frf_figures, frf_table, h1_estimate
 from shakecli.metrics.logs import (
     _is_number,
     _pick,
@@ -100,4 +101,5 @@ __all__ = [
     "margins",
     "read_measured_csv",
     "read_measured_columns",
+    "check_uniform", "h1_estimate", "FrfEstimate", "frf_figures", "FrfFigures", "frf_table",
 ]

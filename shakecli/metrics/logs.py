@@ -2,6 +2,7 @@
 :func:`read_measured_csv`."""
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -54,8 +55,53 @@ def _pick(names, col, default_index, what, path):
 
 
 
+#: Column names taken for the signal when a log has more than two columns and no signal column
+#: is given, in this order of preference: the first of these names that a column has (compared
+#: without regard to case, a trailing unit in brackets or parentheses ignored: ``"Response
+#: [mm]"``, ``"x_p (m)"``) is the signal. Command and reference names (``command``, ``cmd``,
+#: ``ref``, ``x``...) are deliberately not in the list.
+SIGNAL_NAMES = ("signal", "response", "measured", "measurement", "y", "output", "feedback", "actual",
+                "displacement", "disp", "position", "pos", "x_p", "table", "acceleration", "accel")
+
+_UNIT_SUFFIX = re.compile(r"\s*(\[[^\[\]]*\]|\([^()]*\))\s*$")
+
+
+def _bare_name(name: str) -> str:
+    """A column name as :data:`SIGNAL_NAMES` are compared: lower case, a trailing unit in
+    brackets or parentheses removed (``"Response [mm]"`` -> ``"response"``)."""
+    return _UNIT_SUFFIX.sub("", str(name)).strip().lower()
+
+
+def _pick_signal(names, it, taken, path, option, notes, has_header=True):
+    """Index of the signal column when none is given (see :func:`read_measured_columns`):
+    the one column besides the time column (a file of two columns), the one column left besides
+    the time and the other requested columns, or the column with the first name of
+    :data:`SIGNAL_NAMES`; else a :class:`DataError` that lists the columns and names ``option``."""
+    others = [i for i in range(len(names)) if i != it]
+    if not others:
+        raise DataError(f"{path}: has {len(names)} column(s); the signal column is missing")
+    if len(names) == 2:
+        return others[0]
+    left = [i for i in others if i not in taken]
+    if len(left) == 1:
+        return left[0]
+    bare = {i: _bare_name(names[i]) for i in left}
+    for want in SIGNAL_NAMES:
+        for i in left:
+            if bare[i] == want:
+                if notes is not None:
+                    notes.append(f"signal column '{names[i]}' picked by its name of the {len(names)} columns "
+                                 f"({', '.join(names)}); give {option} to choose another")
+                return i
+    if not has_header:
+        raise DataError(f"{path}: cannot tell the signal column: the {len(names)} columns have no names (no header "
+                        f"row; columns {', '.join(names)}, 0-based); give {option} (a 0-based column index)")
+    raise DataError(f"{path}: cannot tell the signal column: none of the {len(names)} columns ({', '.join(names)}) "
+                    f"is named {', '.join(SIGNAL_NAMES)}; give {option} (a column name or 0-based index)")
+
+
 def read_measured_columns(path, columns=(), *, time_col=None, signal_col=None, min_samples=MIN_SAMPLES,
-                          jitter_tol=0.01):
+                          jitter_tol=0.01, signal_option="signal_col", notes=None):
     """Read a measured log: a uniformly sampled time column and one or more signal columns.
 
     Parameters
@@ -68,11 +114,22 @@ def read_measured_columns(path, columns=(), *, time_col=None, signal_col=None, m
     time_col : str or int, optional
         Time column (name or 0-based index). Default: the first column. Times in seconds. [s]
     signal_col : str or int, optional
-        Signal column. Default: the second column.
+        Signal column. Default: in a file of two columns the one that is not the time; in a file
+        of more, the one column left besides the time and ``columns``, else the column named
+        like a measured signal (the first name of :data:`SIGNAL_NAMES` that a column has:
+        ``response``, ``measured``, ``y``, ``displacement``...; case and a trailing ``[unit]``
+        ignored). A command column is never taken for the signal: a file of several columns
+        none of which has such a name is a :class:`DataError` asking for ``signal_option``.
     min_samples : int, optional
         Fewest samples accepted. [1]
     jitter_tol : float, optional
         Largest accepted deviation of one time step from the median step, as a fraction. [1]
+    signal_option : str, optional
+        How the error messages name the signal-column option (``"--signal-column"`` on the
+        command line).
+    notes : list, optional
+        When given, a line is appended for a signal column picked without ``signal_col`` in a
+        file of more than two columns (which column, and why).
 
     Returns
     -------
@@ -120,8 +177,11 @@ def read_measured_columns(path, columns=(), *, time_col=None, signal_col=None, m
         names = [str(i) for i in range(df.shape[1])]
 
     it = _pick(names, time_col, 0, "time", p)
-    iy = _pick(names, signal_col, 1, "signal", p)
     extra = [_pick(names, c, -1, "reference", p) for c in columns]
+    if signal_col is None:
+        iy = _pick_signal(names, it, {i % len(names) for i in extra}, p, signal_option, notes, has_header)
+    else:
+        iy = _pick(names, signal_col, 1, "signal", p)
     n = df.shape[0]
     if n < min_samples:
         raise DataError(f"{p}: only {n} data rows; need at least {min_samples}")
@@ -187,7 +247,8 @@ def read_measured_csv(path, time_col=None, signal_col=None):
     time_col : str or int, optional
         Time column (name or 0-based index); default the first. [s]
     signal_col : str or int, optional
-        Signal column (name or 0-based index); default the second.
+        Signal column (name or 0-based index); default the other column of a two-column file,
+        else the column named like a measured signal (see :func:`read_measured_columns`).
 
     Returns
     -------

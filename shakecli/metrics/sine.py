@@ -504,6 +504,19 @@ def iec_distortion(x, fs, f1, *, settle_cycles=None) -> float:
 
 
 
+#: the IEC 60068-2-6 distortion is reported only when the fundamental carries at least this share
+#: of the RMS signal [1]: below it (d > 995 %) the motion is not a sine with some distortion but
+#: noise or vibration with a small sine in it, and d is a percentage of a near-zero fundamental
+FUNDAMENTAL_SHARE_MIN = 0.10
+
+
+def fundamental_share(distortion_percent: float) -> float:
+    """``a_1 / a_tot`` [1] of a signal with IEC distortion ``d`` [%]: ``1 / sqrt(1 + (d/100)^2)``,
+    since ``d = sqrt(a_tot^2 - a_1^2) / a_1``; ``nan`` for a ``nan`` distortion."""
+    d = float(distortion_percent) / 100.0
+    return 1.0 / math.sqrt(1.0 + d * d) if math.isfinite(d) else float("nan")
+
+
 def acceleration_distortion(
     t, x, fundamental_hz, *, settle_time=None, settle_cycles=None, max_frequency_hz=500.0
 ) -> float:

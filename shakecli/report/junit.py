@@ -3,7 +3,8 @@
 One ``<testsuite>`` per case, one ``<testcase>`` per criterion and direction / sine test (the
 names of :mod:`shakecli.analysis.criteria`, e.g. ``thd_max[sin_t.adaptive]``), with a ``<failure>``
 when it failed; plus one ``simulation`` test case per case that has an ``<error>`` when a
-time-domain run failed or diverged (exit code 3). The root ``<testsuites>`` carries the totals.
+time-domain run failed or diverged (exit code 3; a divergence the case allows is
+listed in its ``system-out`` and passes). Both come from :func:`shakecli.results.verdict`. The root ``<testsuites>`` carries the totals.
 """
 from __future__ import annotations
 
@@ -12,7 +13,6 @@ from pathlib import Path
 
 from shakecli.case.schema import CRITERION_RULES, VALVE_CRITERION_RULES
 from shakecli.outdir import _atomic_write
-from shakecli.results import simulation_failed
 
 
 def _fmt(v) -> str:
@@ -63,11 +63,14 @@ def junit_tree(pairs) -> ET.ElementTree:
                 out.text = f"{c.name} = {_fmt(c.value)}{unit} ({_sense(c.name)} {_fmt(c.limit)}{unit})"
         n += 1
         tc = ET.SubElement(suite, "testcase", classname=classname, name="simulation", time=f"{t_case:.3f}")
-        failed = simulation_failed(res)
-        if failed:
+        v = res.verdict
+        if v.diverged:
             errors += 1
-            e = ET.SubElement(tc, "error", message=f"{len(failed)} time-domain run(s) failed", type="simulation")
-            e.text = "\n".join(failed)
+            e = ET.SubElement(tc, "error", message=f"{len(v.diverged)} time-domain run(s) failed", type="simulation")
+            e.text = "\n".join(w.text() for w in v.diverged)
+        elif v.allowed_divergence:
+            out = ET.SubElement(tc, "system-out")
+            out.text = "\n".join(w.text() for w in v.allowed_divergence)
         suite.set("tests", str(n))
         suite.set("failures", str(fails))
         suite.set("errors", str(errors))

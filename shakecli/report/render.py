@@ -12,6 +12,8 @@ Nothing here runs a simulation.
 """
 from __future__ import annotations
 
+import contextvars
+import importlib.resources
 import math
 import os
 import time
@@ -21,9 +23,12 @@ from pathlib import Path
 import jinja2
 
 from shakecli.outdir import _atomic_write
+from shakecli.report.units import display
 from shakecli.results import DIRECTIONS, MODES
 
-TEMPLATES = Path(__file__).with_name("templates")
+#: the shipped templates: the package data of ``shakecli.templates`` (the folder ``templates/``
+#: of the source tree); :func:`environment` loads them through importlib.resources
+TEMPLATES = importlib.resources.files("shakecli.templates")
 
 # ----------------------------------------------------------------------------------------------
 # content model (format-neutral)
@@ -36,6 +41,7 @@ class Cell:
     cls: str = ""  #: "num", "pass", "fail", "src-typical", ...
     sub: str = ""  #: a second, smaller line (a note)
     colspan: int = 1
+    ref: str = ""  #: footnote mark ("a", "b", …) of the table's note that says why the value is "—"
 
 
 @dataclass
@@ -43,6 +49,7 @@ class Row:
     cells: list
     cls: str = ""
     group: str | None = None  #: a group heading row spanning the table instead of cells
+    head: bool = False  #: a header row inside the body (its cells are column labels)
 
 
 @dataclass
@@ -57,6 +64,7 @@ class Table:
     widths: tuple = ()  #: column widths [%] (fixed table layout: WeasyPrint skips measuring every cell)
     number: int = 0
     kind: str = "table"
+    notes: list = field(default_factory=list)  #: (mark, text): the footnotes of its "—" cells
 
 
 @dataclass
@@ -106,10 +114,27 @@ class Content:
     case_name: str
     description: str
     reference: str
-    verdict: str  #: "PASS" / "FAIL"
+    verdict: str  #: "PASS" / "FAIL" / "DIVERGED"
     verdict_text: str
     cover: KeyValues
     sections: list  #: Section (after the cover)
+    summary: list = field(default_factory=list)  #: blocks on page 1, after the verdict
+    status: str = ""  #: the verdict's status: passed / failed / diverged
+
+    @property
+    def figures(self) -> list:
+        """Every numbered figure, in order (the contents' list of figures)."""
+        return [b for b in self._blocks() if isinstance(b, Figure)]
+
+    @property
+    def tables(self) -> list:
+        """Every numbered table, in order (the contents' list of tables)."""
+        return sorted((b for b in self._blocks() if isinstance(b, Table) and b.number), key=lambda t: t.number)
+
+    def _blocks(self):
+        yield from self.summary
+        for sec in self.sections:
+            yield from sec.blocks
 
 
 # ----------------------------------------------------------------------------------------------
@@ -150,6 +175,85 @@ def pct(v) -> str:
 
 def _num_cell(v, sig=4):
     return Cell(fmt(v, sig), "num")
+
+
+class _Notes:
+    """The footnotes of one table: each reason a value is "—" once, marked a, b, c, …"""
+
+    def __init__(self):
+        self.items: list = []
+
+    def mark(self, text: str) -> str:
+        for m, t in self.items:
+            if t == text:
+                return m
+        m = "abcdefghijklmnopqrstuvwxyz"[len(self.items) % 26] * (1 + len(self.items) // 26)
+        self.items.append((m, text))
+        return m
+
+
+#: why a value is "—" when no warning says it: by the figure's last key
+_DEFAULT_REASONS = {"notch_frequency_hz": "no notch in this configuration"}
+_REASON_KINDS = ("null", "unstable", "diverged")
+
+
+def null_reason(res, path: str) -> str:
+    """Why the value at the results path ``path`` (``frequency.extend.fixed.bandwidth_3db_hz``)
+    is null: the message of the warning record with the longest key that covers it (a record's
+    key may list several figures, ``….resonance_hz, peak_db``, or a whole run,
+    ``step.extend.adaptive``)."""
+    best, msg = -1, ""
+    for w in res.warnings:
+        if getattr(w, "kind", "") not in _REASON_KINDS:
+            continue
+        head, _, rest = w.key.partition(", ")
+        keys = [head] + ([head.rsplit(".", 1)[0] + "." + f for f in rest.split(", ")] if rest else [])
+        for k in keys:
+            if (path == k or path.startswith(k + ".")) and len(k) > best:
+                best, msg = len(k), w.message
+    if msg.startswith("null, "):
+        msg = msg[len("null, "):]
+    if not msg:
+        msg = _DEFAULT_REASONS.get(path.rsplit(".", 1)[-1], "not computed; see the warnings")
+    return msg[:1].upper() + msg[1:]
+
+
+def _value_cell(res, notes: _Notes, path: str, v, sig: int = 4, unit: str = "") -> Cell:
+    """A number, in the display unit of ``unit`` (SI, :mod:`shakecli.report.units`), or "—"
+    with the footnote that says why (:func:`null_reason`)."""
+    if _isnan(v) or (isinstance(v, float) and not math.isfinite(v)):
+        return Cell("—", "num", ref=notes.mark(null_reason(res, path)))
+    if unit:
+        v, _u = display(v, unit)
+    return Cell(fmt(v, sig), "num")
+
+
+def _hoist_constant(t: Table, labels: tuple, notes: str = "") -> Table:
+    """Drop the columns ``labels`` whose cells read the same in every row, and say their value
+    once, in the caption: a note that applies to every row is given once."""
+    body = [r for r in t.rows if r.group is None and not r.head]
+    if len(body) < 2:
+        return t
+    drop = []
+    for lab in labels:
+        if lab not in t.columns:
+            continue
+        j = t.columns.index(lab)
+        vals = {r.cells[j].text for r in body}
+        if len(vals) == 1:
+            drop.append((j, lab, vals.pop()))
+    if not drop:
+        return t
+    said = "; ".join(f"{lab}: {v}" for _j, lab, v in drop)
+    idx = {j for j, _l, _v in drop}
+    t.columns = [c for j, c in enumerate(t.columns) if j not in idx]
+    for r in body:
+        r.cells = [c for j, c in enumerate(r.cells) if j not in idx]
+    if t.widths:
+        w = [x for j, x in enumerate(t.widths) if j not in idx]
+        t.widths = tuple(round(100 * x / sum(w), 2) for x in w)
+    t.caption = f"Every row — {said}. " + t.caption
+    return t
 
 
 def _isnan(v):
@@ -201,9 +305,10 @@ def parameters_table(res, df) -> Table:
         meaning = r.get("meaning") or ""
         meaning = "" if _isnan(meaning) else str(meaning)
         val = r.get("value")
-        vtxt = fmt(val, 6)
         sym = "" if _isnan(r.get("symbol")) else str(r.get("symbol") or "")
         unit = "" if _isnan(r.get("unit")) else str(r.get("unit") or "")
+        val, unit = display(val, unit)
+        vtxt = fmt(val, 6)
         if isinstance(val, str) and not unit:
             # text (name, description, choices): across the empty symbol and unit columns
             mid = [Cell(sym, "sym"), Cell(vtxt, "txt", colspan=2)] if sym else [Cell(vtxt, "txt", colspan=3)]
@@ -212,7 +317,8 @@ def parameters_table(res, df) -> Table:
         rows.append(Row([Cell(key, "key")] + mid + [Cell(src, f"src src-{src}"), Cell(meaning, "meaning", sub=note)]))
     return Table("table-parameters", "Resolved parameters", ["Key", "Symbol", "Value", "Unit", "Source", "Meaning / note"],
                  rows, csv="tables/parameters.csv", cls="parameters", widths=(24, 8, 13, 9, 9, 37),
-                 caption="Every value the analyses used, in SI, with its provenance: given (in the case file), paper, "
+                 caption="Every value the analyses used, in engineering units (tables/parameters.csv has them in "
+                         "SI), with its provenance: given (in the case file), paper, "
                          "inferred, typical, calibrated, default (the schema default) or derived (computed from "
                          "other values). The note is the case file's provenance comment.")
 
@@ -222,7 +328,8 @@ def derived_table(res, df) -> Table:
     for r in df.to_dict("records"):
         k = str(r["quantity"])
         sym, meaning, unit = DERIVED_LABELS.get(k, ("", k.replace("_", " "), _unit_from_key(k)))
-        rows.append(Row([Cell(k, "key"), Cell(sym, "sym"), Cell(meaning), _num_cell(r["value"]), Cell(unit)]))
+        val, unit = display(r["value"], unit)
+        rows.append(Row([Cell(k, "key"), Cell(sym, "sym"), Cell(meaning), _num_cell(val), Cell(unit)]))
     return Table("table-derived", "Derived quantities", ["Quantity", "Symbol", "Meaning", "Value", "Unit"], rows,
                  csv="tables/derived.csv", widths=(28, 8, 44, 11, 9),
                  caption="K_c … K_h are the paper's closed forms (docs/model.md) on this case; K_h,model the stiffness "
@@ -239,13 +346,15 @@ FREQ_COLS = [("resonance_hz", "f_r [Hz]"), ("peak_db", "Peak [dB]"),
 
 
 def frequency_table(res, df) -> Table:
-    rows = []
+    rows, notes = [], _Notes()
     for r in df.to_dict("records"):
         stable = bool(r.get("stable"))
+        at = f"frequency.{r['direction']}.{r['notch']}"
         rows.append(Row([Cell(str(r["direction"])), Cell(MODE_TEXT.get(r["notch"], str(r["notch"]))),
-                         Cell(str(r.get("path") or ""), "path"), Cell("yes" if stable else "no", "" if stable else "fail")]
-                        + [_num_cell(r.get(k)) for k, _ in FREQ_COLS]))
-    return Table("table-frequency", "Frequency-response figures and peak gain reduction",
+                         Cell(str(r.get("path") or "").split("; adaptive notch at")[0], "path"),
+                         Cell("yes" if stable else "no", "" if stable else "fail")]
+                        + [_value_cell(res, notes, f"{at}.{k}", r.get(k)) for k, _ in FREQ_COLS]))
+    t = Table("table-frequency", "Frequency-response figures and peak gain reduction",
                  ["Direction", "Notch", "Path", "Stable"] + [lab for _, lab in FREQ_COLS], rows,
                  csv="tables/frequency.csv", cls="wide",
                  widths=(7.5, 8, 17, 5.5) + (6.2,) * 10,
@@ -258,23 +367,32 @@ def frequency_table(res, df) -> Table:
                          "resonance, the notch's own depth (not the paper's attenuation). A closed loop that is "
                          "unstable has no frequency response: its figures are —. The adaptive rows use the notch "
                          "frequency the time-domain runs converged to.")
+    t.notes = notes.items
+    return _hoist_constant(t, ("Path", "Stable"))
 
 
 STEP_COLS = [("rise_time_s", "Rise 10–90 % [s]"), ("overshoot_percent", "Overshoot [%]"),
              ("settling_time_s", "Settling 2 % [s]"), ("peak_time_s", "Peak time [s]"),
-             ("steady_state_error", "Steady-state error [m]"), ("final_value", "Final value [m]")]
+             ("steady_state_error", "Steady-state error [mm]"), ("final_value", "Final value [mm]")]
+#: SI unit of the step columns shown in a display unit
+_STEP_UNITS = {"steady_state_error": "m", "final_value": "m"}
 
 
 def step_table(res, df) -> Table:
+    notes = _Notes()
     rows = [Row([Cell(str(r["direction"])), Cell(MODE_TEXT.get(r["notch"], str(r["notch"])))]
-                + [_num_cell(r.get(k)) for k, _ in STEP_COLS]) for r in df.to_dict("records")]
-    return Table("table-step", "Step-response figures", ["Direction", "Notch"] + [lab for _, lab in STEP_COLS], rows,
+                + [_value_cell(res, notes, f"step.{r['direction']}.{r['notch']}.{k}", r.get(k),
+                               unit=_STEP_UNITS.get(k, "")) for k, _ in STEP_COLS])
+            for r in df.to_dict("records")]
+    t = Table("table-step", "Step-response figures", ["Direction", "Notch"] + [lab for _, lab in STEP_COLS], rows,
                  csv="tables/step.csv", widths=(12, 16) + (12,) * 6,
                  caption="MATLAB stepinfo semantics with explicit initial (0) and final (the command) values, "
                          "interpolated between samples; times from the step instant: rise, overshoot and the 2 % "
                          "settling band all refer to the command, so a response that settles off its command has "
                          "no settling time (—). Steady-state error: command minus the final value, the measured "
                          "mean of the last 5 % of the record. Positive steps extend, negative steps retract.")
+    t.notes = notes.items
+    return t
 
 
 SINE_COLS = [("thd_percent", "THD [%]"), ("harmonics_used", "H"),
@@ -284,9 +402,11 @@ SINE_COLS = [("thd_percent", "THD [%]"), ("harmonics_used", "H"),
 
 
 def sine_table(res, df) -> Table:
+    notes = _Notes()
     rows = [Row([Cell(str(r["test"])), Cell(MODE_TEXT.get(r["notch"], str(r["notch"])))]
-                + [_num_cell(r.get(k)) for k, _ in SINE_COLS]) for r in df.to_dict("records")]
-    return Table("table-sine", "Sine-response figures: THD and distortion", ["Test", "Notch"] + [lab for _, lab in SINE_COLS],
+                + [_value_cell(res, notes, f"sine.{r['test']}.{r['notch']}.{k}", r.get(k)) for k, _ in SINE_COLS])
+            for r in df.to_dict("records")]
+    t = Table("table-sine", "Sine-response figures: THD and distortion", ["Test", "Notch"] + [lab for _, lab in SINE_COLS],
                  rows, csv="tables/sine.csv", cls="wide", widths=(11, 13, 9, 6) + (8.71,) * 7,
                  caption="THD: RMS of every harmonic 2…H up to 500 Hz over the fundamental (as Simulink's FFT "
                          "analysis with a maximum frequency; it reaches past the 40–50 Hz resonance); H: the highest "
@@ -294,6 +414,8 @@ def sine_table(res, df) -> Table:
                          "distortion √(a_tot² − a₁²)/a₁ with DC removed, on the displacement and on the acceleration "
                          "(IEC's 25 % limit applies to the latter). Amp. ratio and phase lag: fundamental of the "
                          "displacement against the command. Notch: the final adaptive frequency, or the fixed one.")
+    t.notes = notes.items
+    return t
 
 
 def reference_table(res, df) -> Table:
@@ -308,7 +430,7 @@ def reference_table(res, df) -> Table:
         cls = "num"
         if d is not None and math.isfinite(d):
             cls += " ok" if abs(d) <= 0.10 else " off"
-        dtxt = pct(d) + (" (in range)" if d == 0 and isinstance(paper, tuple) and len(paper) > 1 else "")
+        dtxt = _difference_text(d, paper, ref.shakecli)
         rows.append(Row([Cell(ref.quantity), Cell(ptxt, "num"), _num_cell(ref.shakecli), Cell(dtxt, cls),
                          Cell(ref.note, "note")]))
     return Table("table-reference", "Paper reproduction", ["Quantity", "Paper", "shakecli", "Difference", "Note"], rows,
@@ -318,22 +440,121 @@ def reference_table(res, df) -> Table:
                          "shakecli value comes from (its results.json key) or why it differs.")
 
 
+def _difference_text(d, paper, value=None) -> str:
+    """The reference table's difference: a signed percentage, "in range" for a value inside a
+    published range and "within the bound" for one on the right side of a published bound
+    (never "+0.00 %" for either), "—" when there is no value."""
+    if d is None or not math.isfinite(d):
+        return "—"
+    if d == 0:
+        if isinstance(paper, tuple) and len(paper) > 1:
+            return "in range"
+        p0 = paper[0] if isinstance(paper, tuple) else paper
+        if value is not None and value != p0:
+            return "within the bound"
+    return pct(d)
+
+
+def criterion_cells(c, notes: _Notes) -> list:
+    """Criterion, evaluated on, value, limit, result: a criterion's row (the criteria table and
+    the summary); a value that could not be computed is "—" with its reason as a footnote."""
+    base = c.name.split("[", 1)[0]
+    sense = "≤" if base.endswith("_max") else ("≥" if base.endswith("_min") else "")
+    if base in ("steady_state_error_max", "valve_null_bias_max"):  # compared on |value|
+        sense = "|value| ≤"
+    where = c.name[len(base):].strip("[]")
+    if _isnan(c.value):
+        reason = (c.reason or "not computable").removeprefix("not computable: ")
+        value = Cell("—", "num", ref=notes.mark(reason[:1].upper() + reason[1:] + "; the criterion fails"))
+    else:
+        value = Cell(f"{fmt(c.value)} {c.unit}".strip(), "num")
+    return [Cell(base, "key"), Cell(where), value, Cell(f"{sense} {fmt(c.limit)} {c.unit}".strip(), "num"),
+            Cell("pass" if c.passed else "FAIL", "pass" if c.passed else "fail")]
+
+
 def criteria_table(res, df) -> Table:
-    rows = []
-    for c in res.criteria:
-        base = c.name.split("[", 1)[0]
-        sense = "≤" if base.endswith("_max") else ("≥" if base.endswith("_min") else "")
-        if base in ("steady_state_error_max", "valve_null_bias_max"):  # compared on |value|
-            sense = "|value| ≤"
-        where = c.name[len(base):].strip("[]")
-        rows.append(Row([Cell(base, "key"), Cell(where), Cell(f"{fmt(c.value)} {c.unit}".strip(), "num"),
-                         Cell(f"{sense} {fmt(c.limit)} {c.unit}".strip(), "num"),
-                         Cell("pass" if c.passed else "FAIL", "pass" if c.passed else "fail")],
-                        cls="" if c.passed else "failed"))
-    return Table("table-criteria", "Acceptance criteria", ["Criterion", "Evaluated on", "Value", "Limit", "Result"], rows,
+    notes = _Notes()
+    rows = [Row(criterion_cells(c, notes), cls="" if c.passed else "failed") for c in res.criteria]
+    t = Table("table-criteria", "Acceptance criteria", ["Criterion", "Evaluated on", "Value", "Limit", "Result"], rows,
                  csv="tables/criteria.csv", widths=(22, 26, 18, 18, 16),
                  caption="Each criterion of the case, per direction or sine test, on the adaptive notch (the "
                          "configuration under qualification). A value that could not be computed fails.")
+    t.notes = notes.items
+    return t
+
+
+# ----------------------------------------------------------------------------------------------
+# the summary on page 1: the headline figures, the paper's values beside them, the criteria
+# ----------------------------------------------------------------------------------------------
+#: headline rows: (label, results section, figure key, per "direction" or "sine" test)
+SUMMARY_ROWS = (
+    ("Resonance f_r [Hz]", "frequency", "resonance_hz", "direction"),
+    ("Peak-gain reduction at f_r [dB]", "frequency", "attenuation_at_resonance_db", "direction"),
+    ("Reduction of the maximum [dB]", "frequency", "peak_reduction_db", "direction"),
+    ("THD [%]", "sine", "thd_percent", "sine"),
+    ("Step overshoot [%]", "step", "overshoot_percent", "direction"),
+    ("Step settling time 2 % [s]", "step", "settling_time_s", "direction"),
+)
+_SUMMARY_GROUPS = {"frequency": "Frequency response (linearised closed loop, exact frequencies)",
+                   "sine": "Sine response (nonlinear closed loop)", "step": "Step response (nonlinear closed loop)"}
+
+
+def _paper_values(res) -> dict:
+    """results path -> (paper value text, cell class) of the case's ``[reference]`` figures."""
+    from shakecli.case.schema import REFERENCE
+
+    by_meaning = {meaning: path for path, meaning in REFERENCE.values()}
+    out = {}
+    for r in res.reference:
+        path = by_meaning.get(r.quantity)
+        if path is None:
+            continue
+        paper = r.paper
+        if isinstance(paper, tuple) and len(paper) > 1:
+            ptxt = f"{fmt(paper[0], 3)}–{fmt(paper[1], 3)}"
+        else:
+            ptxt = fmt(paper[0] if isinstance(paper, tuple) else paper, 3)
+        d = r.difference
+        cls = "" if d is None or not math.isfinite(d) else ("ok" if abs(d) <= 0.10 else "off")
+        out[path] = (ptxt, cls)
+    return out
+
+
+def summary_table(res) -> Table:
+    """The headline figures off → fixed → adaptive per direction or sine test, the paper's value
+    under each figure the case has a ``[reference]`` for, then every criterion."""
+    notes, paper = _Notes(), _paper_values(res)
+    rows, group = [], None
+    for label, section, key, per in SUMMARY_ROWS:
+        data = getattr(res, section) or {}
+        for where, modes in data.items():
+            if group != section:
+                rows.append(Row([], group=_SUMMARY_GROUPS[section]))
+                group = section
+            cells = [Cell(label), Cell(str(where))]
+            for m in MODES:
+                fig = modes.get(m)
+                path = f"{section}.{where}.{m}.{key}"
+                c = _value_cell(res, notes, path, None if fig is None else getattr(fig, key, None), sig=3)
+                if path in paper:
+                    ptxt, pcls = paper[path]
+                    c.sub = f"paper {ptxt}"
+                    c.cls = f"{c.cls} {pcls}".strip()
+                cells.append(c)
+            rows.append(Row(cells))
+    if res.criteria:
+        rows.append(Row([], group="Acceptance criteria"))
+        rows.append(Row([Cell(h) for h in ("Criterion", "Evaluated on", "Value", "Limit", "Result")], head=True))
+        rows += [Row(criterion_cells(c, notes), cls="" if c.passed else "failed") for c in res.criteria]
+    t = Table("table-summary", "Headline figures", ["Figure", "Direction / test", "Without notch", "Fixed notch",
+                                                    "Adaptive notch"], rows, cls="summary keep",
+              widths=(30, 16, 18, 18, 18),
+              caption="The figures the qualification rests on; the sections after this page give the rest and how "
+                      "each is computed (docs/metrics.md). “paper” is the published value of the case's [reference] "
+                      "(green within 10 % or inside the published range, red otherwise; the Paper reproduction "
+                      "table gives the differences).")
+    t.notes = notes.items
+    return t
 
 
 def envelope_table(res, df) -> Table:
@@ -403,40 +624,43 @@ TABLE_BUILDERS = {
 # ----------------------------------------------------------------------------------------------
 # content
 # ----------------------------------------------------------------------------------------------
-def _warning_class(w: str) -> str:
-    if "the simulation" in w:
-        return "sim"
-    if "unstable" in w:
-        return "unstable"
-    if "current limit" in w or "saturat" in w:
-        return "saturation"
-    if w.startswith("calibrated"):
-        return "calibrated"
-    if "envelope" in w:
-        return "envelope"
-    return "other"
+#: the CSS class of a warning item, by its kind (shakecli.results.WARNING_KINDS)
+_WARNING_CLASS = {"diverged": "sim", "unstable": "unstable", "saturation": "saturation", "calibrated": "calibrated",
+                  "envelope": "envelope", "adaptation": "adaptation"}
+
+
+def _warning_class(w) -> str:
+    if w.kind == "diverged" and w.allowed:
+        return "allowed"
+    return _WARNING_CLASS.get(w.kind, "other")
 
 
 def build_content(res, plots: dict) -> Content:
-    """Sections of format-neutral blocks from results and the figures of :mod:`plots`."""
+    """Sections of format-neutral blocks from results and the figures of :mod:`plots`.
+
+    Results first: page 1 has the verdict and the headline table (:func:`summary_table`); then
+    the figures and detailed tables per analysis, the paper reproduction, the criteria, the
+    warnings; the full parameter table is the appendix."""
     tables = _report_tables(res)
-    n_fail = sum(not c.passed for c in res.criteria)
-    sim_fail = [w for w in res.warnings if "the simulation" in w]
-    verdict_text = _verdict_text(res, n_fail, sim_fail)
-    verdict = "PASS" if (res.passed and not sim_fail) else "FAIL"
-    cover = _cover(res, n_fail, sim_fail)
+    tables["summary"] = summary_table(res)
+    v = res.verdict
+    verdict_text = v.summary()
+    cover = _cover(res, v)
     num = _Numbering(tables)
     # in reading order: figures and tables are numbered as they are met
-    sections = [_parameters_section(res, num), _frequency_section(res, plots, num)]
-    sections += [_step_section(plots, num), _sine_section(plots, num)]
+    summary = [num.T("summary")]
+    summary += [Para(f"{w.key}: {w.message}.", "note adaptation") for w in res.warnings if w.kind == "adaptation"]
+    sections = [_frequency_section(res, plots, num), _step_section(plots, num), _sine_section(res, plots, num)]
     sections += _valve_and_more_sections(plots, tables, num)
-    sections.append(Section("reference", "Paper reproduction", _keep([num.T("reference")])))
+    sections.append(Section("reference", "Paper reproduction", _keep([num.T("reference"), num.T("derived")])))
     sections.append(Section("criteria", "Acceptance criteria", _keep([
-        Para(verdict_text, "verdict-line " + ("pass" if verdict == "PASS" else "fail")), num.T("criteria")]), major=False))
+        Para(verdict_text, "verdict-line " + ("pass" if v.passed else "fail")), num.T("criteria")]), major=False))
     sections.append(_warnings_section(res, plots, tables, num))
+    sections.append(_parameters_section(res, num))
     return Content(title=f"Qualification report — {res.case_name}", case_name=res.case_name,
-                   description=res.description, reference=res.reference_text, verdict=verdict,
-                   verdict_text=verdict_text, cover=cover, sections=sections)
+                   description=res.description, reference=res.reference_text, verdict=v.label,
+                   verdict_text=verdict_text, cover=cover, sections=sections, summary=_keep(summary),
+                   status=v.status)
 
 
 def _report_tables(res) -> dict:
@@ -450,19 +674,8 @@ def _report_tables(res) -> dict:
     return tables
 
 
-def _verdict_text(res, n_fail: int, sim_fail: list) -> str:
-    if not res.criteria:
-        verdict_text = "No acceptance criteria set."
-    elif n_fail:
-        verdict_text = f"{n_fail} of {len(res.criteria)} acceptance criteria failed."
-    else:
-        verdict_text = f"All {len(res.criteria)} acceptance criteria passed."
-    if sim_fail:
-        verdict_text += f" {len(sim_fail)} simulation run{'s' if len(sim_fail) != 1 else ''} failed."
-    return verdict_text
-
-
-def _cover(res, n_fail: int, sim_fail: list) -> KeyValues:
+def _cover(res, v) -> KeyValues:
+    n_fail = len(v.failed_criteria)
     return KeyValues("cover-facts", [
         ("Case", res.case_name, ""),
         ("Reference", res.reference_text or "—", ""),
@@ -472,7 +685,7 @@ def _cover(res, n_fail: int, sim_fail: list) -> KeyValues:
         ("Results schema", str(res.schema), ""),
         ("Criteria", f"{len(res.criteria) - n_fail} passed, {n_fail} failed" if res.criteria else "none set",
          "fail" if n_fail else "pass"),
-        ("Warnings", str(len(res.warnings)), "fail" if sim_fail else ""),
+        ("Warnings", str(len(res.warnings)), "fail" if v.diverged else ""),
     ])
 
 
@@ -507,9 +720,9 @@ def _parameters_section(res, num: _Numbering) -> Section:
     for p in res.parameters:
         counts[p.get("source", "")] = counts.get(p.get("source", ""), 0) + 1
     summary = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
-    return Section("parameters", "Parameters", _keep([
-        Para(f"{len(res.parameters)} resolved values ({summary})."),
-        num.T("parameters"), num.T("derived")]))
+    return Section("parameters", "Appendix A. Parameters", _keep([
+        Para(f"{len(res.parameters)} resolved values ({summary}), in engineering units."),
+        num.T("parameters")]))
 
 
 def _frequency_section(res, plots: dict, num: _Numbering) -> Section:
@@ -538,9 +751,10 @@ def _step_section(plots: dict, num: _Numbering) -> Section:
     return Section("step", "Step response", _keep(blocks))
 
 
-def _sine_section(plots: dict, num: _Numbering) -> Section:
+def _sine_section(res, plots: dict, num: _Numbering) -> Section:
     sp = plots.get("sine", [])
     blocks = ([num.F(p) for p in sp if p.id != "fig-notch"] + [num.T("sine")]
+              + [Para(f"{w.key}: {w.message}.", "note adaptation") for w in res.warnings if w.kind == "adaptation"]
               + [num.F(p) for p in sp if p.id == "fig-notch"])
     return Section("sine", "Sine response", _keep(blocks))
 
@@ -548,7 +762,7 @@ def _sine_section(plots: dict, num: _Numbering) -> Section:
 def _valve_and_more_sections(plots: dict, tables: dict, num: _Numbering) -> list[Section]:
     """The valve bench's section and one of the tables no other section shows, when there are."""
     out = []
-    known = {n for n in TABLE_BUILDERS if not n.startswith("valve")}
+    known = {n for n in TABLE_BUILDERS if not n.startswith("valve")} | {"summary"}
     valve = [n for n in tables if n.startswith("valve")]
     vplots = [num.F(p) for p in plots.get("valve", [])]
     if valve or vplots:
@@ -560,7 +774,7 @@ def _valve_and_more_sections(plots: dict, tables: dict, num: _Numbering) -> list
 
 
 def _warnings_section(res, plots: dict, tables: dict, num: _Numbering) -> Section:
-    warn_items = [(w, _warning_class(w)) for w in res.warnings]
+    warn_items = [(w.text(), _warning_class(w)) for w in res.warnings]
     warn_items += [(f"envelope: {v.test}: {v.quantity} {fmt(v.value)} exceeds the limit {fmt(v.limit)}", "envelope")
                    for v in res.envelope]
     return Section("warnings", "Warnings", _keep([
@@ -601,7 +815,7 @@ def clip_content(c: Content) -> Content:
                   for label, value, cls in b.rows]
 
     kv(c.cover)
-    for sec in c.sections:
+    for sec in [Section("summary", "", c.summary)] + c.sections:
         for b in sec.blocks:
             if isinstance(b, Table):
                 for r in b.rows:
@@ -622,15 +836,82 @@ def clip_content(c: Content) -> Content:
 # ----------------------------------------------------------------------------------------------
 # rendering
 # ----------------------------------------------------------------------------------------------
-_ENV = None
+class _PackagedLoader(jinja2.BaseLoader):
+    """The shipped templates, read through importlib.resources (:data:`TEMPLATES`)."""
+
+    def get_source(self, environment, template):
+        node = TEMPLATES
+        for part in template.split("/"):
+            if part in ("", ".", ".."):
+                raise jinja2.TemplateNotFound(template)
+            node = node.joinpath(part)
+        if not node.is_file():
+            raise jinja2.TemplateNotFound(template)
+        filename = str(node) if isinstance(node, Path) else None  # named in a template's errors
+        return node.read_text(encoding="utf-8"), filename, lambda: True
+
+    def list_templates(self):
+        return sorted(p.name for p in TEMPLATES.iterdir() if p.is_file() and not p.name.startswith(("_", ".")))
 
 
-def environment() -> jinja2.Environment:
-    global _ENV
-    if _ENV is None:
-        _ENV = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)), autoescape=True,
-                                  undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
-    return _ENV
+#: the ``--templates`` folder of the running command (None: the shipped templates only)
+_OVERRIDE: contextvars.ContextVar[Path | None] = contextvars.ContextVar("shakecli_templates", default=None)
+_ENVS: dict = {}
+
+
+def template_loader(override=None) -> jinja2.BaseLoader:
+    """The templates: a file of the folder ``override`` replaces the shipped one of the same name
+    (``header.html.j2`` alone replaces the report's header); the shipped ones otherwise."""
+    if override is None:
+        return _PackagedLoader()
+    return jinja2.ChoiceLoader([jinja2.FileSystemLoader(str(override)), _PackagedLoader()])
+
+
+def use_templates(folder):
+    """Render every report of this context with the templates of ``folder`` over the shipped
+    ones (None: the shipped ones only) until the returned function is called, which restores
+    the previous choice (a command registers it with ``click.Context.call_on_close``).
+    ``folder`` is checked by :func:`check_templates`."""
+    token = _OVERRIDE.set(None if folder is None else Path(folder).resolve())
+    return lambda: _OVERRIDE.reset(token)
+
+
+def templates_folder() -> Path | None:
+    """The folder of :func:`use_templates` in this context, or None."""
+    return _OVERRIDE.get()
+
+
+def check_templates(folder, option: str = "--templates") -> None:
+    """Bad input before anything is simulated: ``folder`` is missing or not a folder, or one of
+    its templates does not compile. Raises :class:`~shakecli.errors.OptionError` (exit 2)."""
+    from shakecli.errors import OptionError
+
+    p = Path(folder)
+    if not p.exists():
+        raise OptionError(f"{option}: {p} does not exist")
+    if not p.is_dir():
+        raise OptionError(f"{option}: {p} is not a folder")
+    env = environment(p.resolve())
+    for f in sorted(p.iterdir()):
+        if f.is_file() and f.suffix == ".j2":
+            try:
+                env.get_template(f.name)
+            except jinja2.TemplateSyntaxError as exc:
+                raise OptionError(f"{option}: {f}: line {exc.lineno}: {exc.message}") from None
+            except (OSError, UnicodeDecodeError) as exc:
+                raise OptionError(f"{option}: {f}: cannot be read ({exc})") from None
+
+
+def environment(override=None) -> jinja2.Environment:
+    """The report's jinja2 environment (autoescape, strict undefined) over the templates of
+    ``override`` (default: the folder of :func:`use_templates`, if any) and the shipped ones."""
+    folder = _OVERRIDE.get() if override is None else Path(override).resolve()
+    env = _ENVS.get(folder)
+    if env is None:
+        env = _ENVS[folder] = jinja2.Environment(loader=template_loader(folder), autoescape=True,
+                                                 undefined=jinja2.StrictUndefined, trim_blocks=True,
+                                                 lstrip_blocks=True)
+    return env
 
 
 def html_report(res, plots: dict) -> str:
@@ -722,8 +1003,9 @@ def render_index(results, out) -> Path:
     for item in results:
         path, res = item[0], item[1]
         folder = Path(item[2]) if len(item) > 2 and item[2] is not None else out / Path(path).stem
-        n_fail = sum(not c.passed for c in res.criteria)
-        sim = sum("the simulation" in w for w in res.warnings)
+        v = res.verdict
+        n_fail = len(v.failed_criteria)
+        sim = len(v.diverged)
         try:
             rel = folder.relative_to(out).as_posix()
         except ValueError:
@@ -732,7 +1014,7 @@ def render_index(results, out) -> Path:
         rows.append(dict(name=clip_text(res.case_name, MAX_NAME), file=str(path), stem=Path(path).stem,
                          href=f"{rel}/report.html" if has_html else None,
                          pdf=f"{rel}/report.pdf" if (folder / "report.pdf").exists() else None,
-                         verdict="PASS" if (res.passed and not sim) else "FAIL",
+                         verdict=v.label, status=v.status,
                          criteria=f"{len(res.criteria) - n_fail} / {len(res.criteria)}", sim=sim,
                          warnings=len(res.warnings), sha256=res.sha256, version=res.shakecli_version))
     text = environment().get_template("index.html.j2").render(rows=rows)

@@ -3,9 +3,12 @@
 It reads the table (:func:`shakecli.sweep.sweep.run_sweep`'s DataFrame) and never runs a simulation.
 Plots use matplotlib's object API (no pyplot state) and are inlined as SVG data URIs
 (deterministic: fixed ``svg.hashsalt``, no date); the page is rendered by jinja2 with autoescape
-on, and nothing in it is marked safe: every value, error text and key name is escaped.
+on from ``templates/sweep.html.j2`` (its header ``sweep_header.html.j2``; ``--templates`` replaces
+either, docs/templates.md), and nothing in it is marked safe: every value, error text and key
+name is escaped.
 
-Content: a summary; heat maps over the first two swept keys of the resonance frequency,
+Content: a summary; maps over the first two swept keys (one cell per point on the points' true
+grid, :func:`map_cells`; the pass/fail cells name the failed criteria) of the resonance frequency,
 attenuation at the resonance, THD without and with the adaptive notch, step overshoot and
 pass/fail (line plots when one key is swept or the keys are zipped; with more than two keys,
 the slice at the first value of the others, said so); the adaptive notch frequency against the
@@ -18,6 +21,7 @@ import base64
 import io
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -33,84 +37,23 @@ STATUS_COLORS = ("#2e9d4f", "#f0a030", "#d62728", "#7f1010", "#b0b0b0")
 MAX_TABLE_ROWS = 300
 MAX_LINES = 8
 
-_TEMPLATE = """<!DOCTYPE html>
-<html lang="en">
-<head>
-<meta charset="utf-8">
-<title>Sweep of {{ case_name }}</title>
-<style>
-body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 2em auto; max-width: 72em;
-       color: #222; line-height: 1.4; padding: 0 1em; }
-h1 { font-size: 1.6em; } h2 { font-size: 1.25em; margin-top: 2em; border-bottom: 1px solid #ccc; }
-table { border-collapse: collapse; font-size: 0.85em; margin: 0.5em 0 1em 0; }
-th, td { border: 1px solid #ccc; padding: 0.2em 0.5em; text-align: right; vertical-align: top; }
-th { background: #f3f3f3; } td.text { text-align: left; max-width: 40em; }
-.ok { color: #2e7d32; } .bad { color: #b71c1c; } .note { color: #555; font-size: 0.9em; }
-figure { display: inline-block; margin: 0.5em; vertical-align: top; }
-figure img { max-width: 34em; } figcaption { font-size: 0.85em; color: #444; max-width: 40em; }
-code { background: #f5f5f5; padding: 0 0.2em; }
-</style>
-</head>
-<body>
-<h1>Sweep of {{ case_name }}</h1>
-<p>{{ summary }}</p>
-<table>
-<tr><th>swept key</th><th>values</th></tr>
-{% for v in varies %}<tr><td class="text"><code>{{ v }}</code></td><td class="text">{{ axis_values[loop.index0] }}</td></tr>
-{% endfor %}
-</table>
-<table>
-<tr>{% for s, n in counts %}<th>{{ s }}</th>{% endfor %}<th>exit code</th></tr>
-<tr>{% for s, n in counts %}<td>{{ n }}</td>{% endfor %}<td>{{ exit_code }} ({{ exit_text }})</td></tr>
-</table>
-{% if criteria %}<table>
-<tr><th>criterion</th><th>points that failed it</th></tr>
-{% for name, n in criteria %}<tr><td class="text"><code>{{ name }}</code></td><td>{{ n }}</td></tr>
-{% endfor %}
-</table>{% endif %}
-{% if slice_note %}<p class="note">{{ slice_note }}</p>{% endif %}
 
-<h2>{{ maps_title }}</h2>
-{% for f in maps %}<figure><img alt="{{ f.caption }}" src="data:image/svg+xml;base64,{{ f.data }}"><figcaption>{{ f.caption }}</figcaption></figure>
-{% endfor %}
-{% if not maps %}<p class="note">No metric of the sweep could be plotted (no point ran).</p>{% endif %}
+def environment(templates=None):
+    """The sweep page's jinja2 environment (autoescape, strict undefined; whitespace as written)
+    over the templates of ``templates`` (default: those of ``--templates``) and the shipped ones."""
+    import jinja2
 
-<h2>Adaptive notch frequency against the operating point</h2>
-{% if notch %}<figure><img alt="{{ notch.caption }}" src="data:image/svg+xml;base64,{{ notch.data }}"><figcaption>{{ notch.caption }}</figcaption></figure>
-{% else %}<p class="note">No point has an adaptive notch frequency.</p>{% endif %}
+    from shakecli.report.render import template_loader, templates_folder
 
-<h2>Failed, unstable and skipped points</h2>
-{% if problems %}
-{% if problems|length < n_problems %}<p class="note">The first {{ problems|length }} of {{ n_problems }}; results.csv has them all.</p>{% endif %}
-<table>
-<tr><th>point</th>{% for k in key_labels %}<th>{{ k }}</th>{% endfor %}<th>status</th><th>reason</th></tr>
-{% for r in problems %}<tr><td>{{ r.point }}</td>{% for v in r.vals %}<td>{{ v }}</td>{% endfor %}<td class="bad">{{ r.status }}</td><td class="text">{{ r.error }}</td></tr>
-{% endfor %}
-</table>
-{% else %}<p class="ok">Every point ran.</p>{% endif %}
+    folder = templates_folder() if templates is None else Path(templates).resolve()
+    env = _ENVS.get(folder)
+    if env is None:
+        env = _ENVS[folder] = jinja2.Environment(loader=template_loader(folder), autoescape=True,
+                                                 undefined=jinja2.StrictUndefined)
+    return env
 
-<h2>Points that failed criteria</h2>
-{% if crit_rows %}
-{% if crit_truncated %}<p class="note">The first {{ crit_rows|length }} of {{ n_crit }}; the column criteria_failed of results.csv lists them all.</p>{% endif %}
-<table>
-<tr><th>point</th>{% for k in key_labels %}<th>{{ k }}</th>{% endfor %}<th>criteria failed</th></tr>
-{% for r in crit_rows %}<tr><td>{{ r.point }}</td>{% for v in r.vals %}<td>{{ v }}</td>{% endfor %}<td class="text bad">{{ r.criteria }}</td></tr>
-{% endfor %}
-</table>
-{% else %}<p class="ok">No point that ran failed a criterion.</p>{% endif %}
 
-<h2>Points</h2>
-{% if truncated %}<p class="note">The first {{ rows|length }} of {{ n_points }} points; all of them are in results.csv and results.parquet.</p>{% endif %}
-<table>
-<tr><th>point</th>{% for k in key_labels %}<th>{{ k }}</th>{% endfor %}<th>status</th><th>passed</th><th>criteria failed</th>{% for c in metric_labels %}<th>{{ c }}</th>{% endfor %}</tr>
-{% for r in rows %}<tr><td>{{ r.point }}</td>{% for v in r.vals %}<td>{{ v }}</td>{% endfor %}<td class="{{ 'ok' if r.status == 'ok' else 'bad' }}">{{ r.status }}</td><td>{{ r.passed }}</td><td class="text">{{ r.criteria }}</td>{% for v in r.metrics %}<td>{{ v }}</td>{% endfor %}</tr>
-{% endfor %}
-</table>
-<p class="note">Generated by shakecli {{ version }} from results.parquet; the metric keys are those of results.json
-(docs/metrics.md), flattened; <code>linear.*</code> are quantities of the linearised plant.</p>
-</body>
-</html>
-"""
+_ENVS: dict = {}
 
 _EXIT_TEXT = {0: "every point ran and passed its criteria", 1: "a criterion failed",
               3: "a point failed to run or diverged", 2: "bad input"}
@@ -189,23 +132,98 @@ def _axis(col: pd.Series):
     return pos, cats
 
 
-def _edges(C: np.ndarray) -> np.ndarray:
-    """Cell corners of a structured grid of centres ``C`` (n1 × n2): midpoints between
-    neighbours, extrapolated by half a cell at the borders (handles curvilinear grids, e.g. a
-    load range relative to the supply). An axis with one value gets a cell of ±10 %."""
+def _extents(v: np.ndarray, clip_zero: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The cell bounds of the values ``v`` along one grid line (the points that differ only in
+    this key): halfway to the neighbouring values, by value (any order of the points), half a
+    step beyond the outermost ones. ``clip_zero``: a cell never crosses zero when every value is
+    on one side of it (a load range from 0 gives a first cell [0, half a step], not one reaching
+    to a negative pressure). A line of one distinct value gets a cell of ±10 % (±0.5 at zero)."""
+    v = np.asarray(v, dtype=float)
+    lo, hi = np.empty_like(v), np.empty_like(v)
+    order = np.argsort(v, kind="stable")
+    s = v[order]
+    if len(s) == 1 or s[-1] == s[0]:
+        w = np.where(s != 0, 0.1 * np.abs(s), 0.5)
+        lo[order], hi[order] = s - w, s + w
+    else:
+        mid = 0.5 * (s[:-1] + s[1:])
+        lo[order] = np.concatenate([[s[0] - (mid[0] - s[0])], mid])
+        hi[order] = np.concatenate([mid, [s[-1] + (s[-1] - mid[-1])]])
+    if clip_zero:
+        if s[0] >= 0:
+            lo = np.maximum(lo, 0.0)
+        if s[-1] <= 0:
+            hi = np.minimum(hi, 0.0)
+    return lo, hi
 
-    def pad(A, axis):
-        first, last = np.take(A, [0], axis=axis), np.take(A, [-1], axis=axis)
-        if A.shape[axis] == 1:
-            w = np.where(first != 0, 0.1 * np.abs(first), 0.5)
-            return np.concatenate([first - w, first + w], axis=axis)
-        lo = 1.5 * first - 0.5 * np.take(A, [1], axis=axis)
-        hi = 1.5 * last - 0.5 * np.take(A, [-2], axis=axis)
-        n = A.shape[axis]
-        mid = 0.5 * (np.take(A, range(0, n - 1), axis=axis) + np.take(A, range(1, n), axis=axis))
-        return np.concatenate([lo, mid, hi], axis=axis)
 
-    return pad(pad(C, 0), 1)
+def cell_rects(X: np.ndarray, Y: np.ndarray, clip_x: bool = True, clip_y: bool = True):
+    """The cells of a two-key map on the true grid of the points: ``(x0, x1, y0, y1)``, each
+    n1 × n2 like the centres ``X`` (first key, along axis 0) and ``Y`` (second key, along
+    axis 1). A point's x-extent comes from the points of its grid line along the first key, its
+    y-extent from those along the second key: with a range relative to the first key
+    (``load=0:0.8*supply``) every column has its own y-extents, computed from that column's own
+    values, so each cell sits at its point's actual (x, y). ``clip_x`` / ``clip_y``: numeric axes
+    (see :func:`_extents`; a categorical axis has positions 0, 1, ... and cells ±0.5)."""
+    X = np.asarray(X, dtype=float)
+    Y = np.asarray(Y, dtype=float)
+    x0, x1 = np.empty_like(X), np.empty_like(X)
+    y0, y1 = np.empty_like(Y), np.empty_like(Y)
+    for j in range(X.shape[1]):
+        x0[:, j], x1[:, j] = _extents(X[:, j], clip_x)
+    for i in range(Y.shape[0]):
+        y0[i, :], y1[i, :] = _extents(Y[i, :], clip_y)
+    return x0, x1, y0, y1
+
+
+@dataclass
+class MapCells:
+    """What a two-key map draws, one entry per grid cell (n1 × n2): the point's position
+    (``X``, ``Y``, in the axes' display units), its cell (``x0``..``y1``), its value ``Z``
+    (status code for the pass/fail map) and its text (``labels``; None where unlabelled)."""
+
+    X: np.ndarray
+    Y: np.ndarray
+    x0: np.ndarray
+    x1: np.ndarray
+    y0: np.ndarray
+    y1: np.ndarray
+    Z: np.ndarray
+    labels: list
+    x_ticks: list | None  #: category names of a non-numeric first key, else None
+    y_ticks: list | None
+
+
+def map_cells(sub: pd.DataFrame, k1: str, k2: str, col: str, units: dict) -> MapCells | None:
+    """The cells of the map of ``col`` (``"_status"``: pass / fail) over (k1, k2) on the rows
+    ``sub`` (one slice of the grid, with the grid indices ``_g1``, ``_g2``); None when a grid
+    cell has no point. Pure: no drawing (tests inspect it)."""
+    g1 = sub["_g1"].to_numpy()
+    g2 = sub["_g2"].to_numpy()
+    n1, n2 = int(g1.max()) + 1, int(g2.max()) + 1
+    x, xt = _axis(sub[k1])
+    y, yt = _axis(sub[k2])
+    (_, s1), (_, s2) = units[k1], units[k2]
+    X = np.full((n1, n2), np.nan)
+    Y = np.full((n1, n2), np.nan)
+    Z = np.full((n1, n2), np.nan)
+    X[g1, g2] = x * (s1 if xt is None else 1.0)
+    Y[g1, g2] = y * (s2 if yt is None else 1.0)
+    if np.isnan(X).any() or np.isnan(Y).any():
+        return None
+    status = col == "_status"
+    Z[g1, g2] = _status_code(sub) if status else pd.to_numeric(sub[col], errors="coerce").to_numpy(dtype=float)
+    labels: list = [[None] * n2 for _ in range(n1)]
+    if n1 * n2 <= MAX_CELL_LABELS:  # small grids: each cell says its verdict or value
+        if status:
+            for i, j, text in zip(g1, g2, _cell_labels(sub)):
+                labels[i][j] = text
+        else:
+            for i in range(n1):
+                for j in range(n2):
+                    labels[i][j] = f"{Z[i, j]:.3g}" if math.isfinite(Z[i, j]) else "×"
+    x0, x1, y0, y1 = cell_rects(X, Y, clip_x=xt is None, clip_y=yt is None)
+    return MapCells(X, Y, x0, x1, y0, y1, Z, labels, xt, yt)
 
 
 def _status_code(df: pd.DataFrame) -> np.ndarray:
@@ -220,17 +238,24 @@ def _status_code(df: pd.DataFrame) -> np.ndarray:
     return out
 
 
+def criterion_short_name(name: str) -> str:
+    """``thd_max[s5.adaptive]`` -> ``thd_max``: a criterion's name without its test and mode."""
+    return name.split("[", 1)[0].strip()
+
+
 def _cell_labels(df: pd.DataFrame) -> list[str]:
-    """Per point, the pass/fail map's cell text: ``pass``, the failed criteria (one a line, at
-    most three), ``diverged``, ``failed`` or ``skipped``."""
+    """Per point, the pass/fail map's cell text: ``pass``; the failed criteria by short name
+    (``thd_max``, each once, one a line, at most two, then ``+N`` for the others); ``diverged``,
+    ``failed to run`` or ``skipped``."""
     out = []
     for st, passed, crit in zip(df["status"].astype(str), df["passed"], df["criteria_failed"]):
         if st == "ok":
             if passed is True or (not pd.isna(passed) and bool(passed)):
                 out.append("pass")
                 continue
-            names = [] if pd.isna(crit) else [c for c in str(crit).split(", ") if c]
-            shown = names[:3] + ([f"+{len(names) - 3} more"] if len(names) > 3 else [])
+            full = [] if pd.isna(crit) else [c for c in str(crit).split(", ") if c]
+            names = list(dict.fromkeys(criterion_short_name(c) for c in full))
+            shown = names[:2] + ([f"+{len(names) - 2}"] if len(names) > 2 else [])
             out.append("\n".join(shown) or "failed")
         else:
             out.append({"unstable": "diverged", "failed": "failed\nto run"}.get(st, st))
@@ -256,67 +281,65 @@ def _metrics(df: pd.DataFrame) -> list[tuple[str, str, str]]:
 
 
 def _heatmap(sub, k1, k2, col, title, unit, units):
-    """Heat map of ``col`` over (k1, k2) on the rows ``sub`` (one slice of the grid)."""
+    """Map of ``col`` over (k1, k2) on the rows ``sub`` (one slice of the grid): one rectangle
+    per point on its true grid (:func:`map_cells`), the axes in the keys' display units."""
     import matplotlib.colors as mcolors
     from matplotlib import colormaps
+    from matplotlib.collections import PolyCollection
 
-    g1 = sub["_g1"].to_numpy()
-    g2 = sub["_g2"].to_numpy()
-    n1, n2 = int(g1.max()) + 1, int(g2.max()) + 1
-    x, xt = _axis(sub[k1])
-    y, yt = _axis(sub[k2])
-    (u1, s1), (u2, s2) = units[k1], units[k2]
-    X = np.full((n1, n2), np.nan)
-    Y = np.full((n1, n2), np.nan)
-    Z = np.full((n1, n2), np.nan)
-    X[g1, g2] = x * (s1 if xt is None else 1.0)
-    Y[g1, g2] = y * (s2 if yt is None else 1.0)
-    categorical = col == "_status"
-    vals = _status_code(sub) if categorical else pd.to_numeric(sub[col], errors="coerce").to_numpy(dtype=float)
-    Z[g1, g2] = vals
-    if np.isnan(X).any() or np.isnan(Y).any():
+    m = map_cells(sub, k1, k2, col, units)
+    if m is None:
         return None
+    status = col == "_status"
+    if not status and not np.isfinite(m.Z).any():
+        return None
+    (u1, _), (u2, _) = units[k1], units[k2]
     fig = _figure()
     ax = fig.add_subplot(1, 1, 1)
-    big = n1 * n2 > 4096  # a large grid: the cells as one raster image inside the SVG, no cell borders
-    edges = {"edgecolors": "none", "rasterized": True} if big else {"edgecolors": "white", "linewidth": 0.5}
-    if categorical:
-        cmap = mcolors.ListedColormap(STATUS_COLORS)
-        norm = mcolors.BoundaryNorm(np.arange(-0.5, len(STATUS_COLORS) + 0.5), cmap.N)
-        ax.pcolormesh(_edges(X), _edges(Y), Z, cmap=cmap, norm=norm, **edges)
+    n = m.Z.size
+    verts = np.stack([np.stack([m.x0, m.y0], -1), np.stack([m.x1, m.y0], -1), np.stack([m.x1, m.y1], -1),
+                      np.stack([m.x0, m.y1], -1)], axis=-2).reshape(n, 4, 2)
+    big = n > 4096  # a large grid: the cells as one raster image inside the SVG, no cell borders
+    style = {"edgecolors": "none", "rasterized": True} if big else {"edgecolors": "white", "linewidths": 0.5}
+    if status:
+        codes = m.Z.ravel().astype(int)
+        cells = PolyCollection(verts, facecolors=[STATUS_COLORS[c] for c in codes], **style)
+        ax.add_collection(cells)
         from matplotlib.patches import Patch
 
-        present = sorted({int(v) for v in vals})
+        present = sorted(set(codes.tolist()))
         ax.legend(handles=[Patch(color=STATUS_COLORS[c], label=STATUS_LABELS[c]) for c in present], fontsize=7,
                   loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
-        if n1 * n2 <= MAX_CELL_LABELS:  # each cell says its verdict: which criteria failed
-            labels = _cell_labels(sub)
-            for i, j, text in zip(g1, g2, labels):
-                ax.text(X[i, j], Y[i, j], text, ha="center", va="center", fontsize=4.5 if "\n" in text else 5.5,
-                        color="black", linespacing=1.0)
     else:
         cmap = colormaps["viridis"].with_extremes(bad="#e8e8e8")
-        Zm = np.ma.masked_invalid(Z)
-        if Zm.count() == 0:
-            return None
-        mesh = ax.pcolormesh(_edges(X), _edges(Y), Zm, cmap=cmap, shading="flat", **edges)
-        fig.colorbar(mesh, ax=ax, label=unit)
-        if n1 * n2 <= 64:  # value labels on small grids only (text is most of the drawing time)
-            lo, hi = np.nanmin(Z), np.nanmax(Z)
-            for i in range(n1):
-                for j in range(n2):
-                    if math.isfinite(Z[i, j]):
-                        frac = 0.5 if hi == lo else (Z[i, j] - lo) / (hi - lo)
-                        ax.text(X[i, j], Y[i, j], f"{Z[i, j]:.3g}", ha="center", va="center", fontsize=6.5,
-                                color="white" if frac < 0.6 else "black")
-                    else:
-                        ax.text(X[i, j], Y[i, j], "×", ha="center", va="center", fontsize=8, color="#777")
-    ax.set_xlabel(_label(k1, "" if xt else u1))
-    ax.set_ylabel(_label(k2, "" if yt else u2))
-    if xt:
-        ax.set_xticks(range(len(xt)), xt)
-    if yt:
-        ax.set_yticks(range(len(yt)), yt)
+        Zm = np.ma.masked_invalid(m.Z.ravel())
+        cells = PolyCollection(verts, cmap=cmap, norm=mcolors.Normalize(Zm.min(), Zm.max()), **style)
+        cells.set_array(Zm)
+        ax.add_collection(cells)
+        fig.colorbar(cells, ax=ax, label=unit)
+    lo, hi = np.nanmin(m.Z), np.nanmax(m.Z)
+    for i in range(m.Z.shape[0]):
+        for j in range(m.Z.shape[1]):
+            text = m.labels[i][j]
+            if text is None:
+                continue
+            cx, cy = 0.5 * (m.x0[i, j] + m.x1[i, j]), 0.5 * (m.y0[i, j] + m.y1[i, j])
+            if status:
+                ax.text(cx, cy, text, ha="center", va="center", fontsize=4.5 if "\n" in text else 5.5,
+                        color="black", linespacing=1.0)
+            elif math.isfinite(m.Z[i, j]):
+                frac = 0.5 if hi == lo else (m.Z[i, j] - lo) / (hi - lo)
+                ax.text(cx, cy, text, ha="center", va="center", fontsize=6.5, color="white" if frac < 0.6 else "black")
+            else:
+                ax.text(cx, cy, text, ha="center", va="center", fontsize=8, color="#777")
+    ax.set_xlim(float(m.x0.min()), float(m.x1.max()))
+    ax.set_ylim(float(m.y0.min()), float(m.y1.max()))
+    ax.set_xlabel(_label(k1, "" if m.x_ticks else u1))
+    ax.set_ylabel(_label(k2, "" if m.y_ticks else u2))
+    if m.x_ticks:
+        ax.set_xticks(range(len(m.x_ticks)), m.x_ticks)
+    if m.y_ticks:
+        ax.set_yticks(range(len(m.y_ticks)), m.y_ticks)
     ax.set_title(title, fontsize=9)
     return _svg(fig)
 
@@ -370,7 +393,7 @@ def _lines(df, k1, k2, cols, title, ylabel, units, styles=None):
 # the page
 # ----------------------------------------------------------------------------------------------
 def render_sweep_report(df: pd.DataFrame, out_dir, *, keys, info: dict | None = None, case_name: str = "",
-                        varies=None, zip: bool = False) -> Path:
+                        varies=None, zip: bool = False, templates=None) -> Path:
     """Write ``out_dir/sweep.html`` (atomically) from a sweep table; returns its path.
 
     Parameters
@@ -379,9 +402,10 @@ def render_sweep_report(df: pd.DataFrame, out_dir, *, keys, info: dict | None = 
     keys : the swept keys in order (the first two are the heat-map axes)
     info : :class:`shakecli.sweep.sweep.SweepInfo` as a dict (counts, backend, times, exit code)
     case_name : the base case's name; varies : the ``KEY=SPEC`` texts; zip : paired sweep
+    templates : a folder whose files replace the shipped templates of the same name
+        (``sweep.html.j2``, ``sweep_header.html.j2``); default: the folder of
+        :func:`shakecli.report.render.use_templates` (``--templates``), if any
     """
-    import jinja2
-
     from shakecli import __version__
 
     info = info or {}
@@ -412,8 +436,7 @@ def render_sweep_report(df: pd.DataFrame, out_dir, *, keys, info: dict | None = 
         code = exit_code(df)
     summary = _summary(df, info, keys, zip, counts)
     axis_values = _axis_values(df, keys, units)
-    env = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined)
-    page = env.from_string(_TEMPLATE).render(
+    page = environment(templates).get_template("sweep.html.j2").render(
         case_name=case_name, summary=summary, varies=list(varies or keys), axis_values=axis_values, counts=counts,
         exit_code=code, exit_text=_EXIT_TEXT.get(code, ""), slice_note=slice_note, maps=maps, maps_title=maps_title,
         notch=notch, problems=problems, key_labels=key_labels, rows=rows, truncated=len(df) > MAX_TABLE_ROWS,

@@ -19,7 +19,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 from shakecli.errors import SimulationError
 from shakecli.model import plant as pl
@@ -74,6 +73,8 @@ def valve_propagator(plant: Plant, h: float) -> ValvePropagator:
 
     Raises SimulationError if the valve block depends on the state (the split would not be exact).
     """
+    import scipy.linalg
+
     act = pl.active_states(plant.p)
     vidx = np.array([s for s in act if s < pl.S_P1], dtype=np.int64)
     x_a = np.zeros(pl.N_STATES)

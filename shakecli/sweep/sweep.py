@@ -58,7 +58,7 @@ The ``[sweep]`` table of a case file (ignored by ``run``/``validate``; read here
 Statuses
 --------
 ``ok`` (ran; no time-domain run diverged), ``unstable`` (ran, but a time-domain simulation
-diverged or left the stroke: :func:`shakecli.run.simulation_failed`), ``failed`` (``run_case``
+diverged or left the stroke: :func:`shakecli.results.verdict`), ``failed`` (``run_case``
 raised; the message is in ``error``), ``skipped`` (the point failed validation; the reason is in
 ``error``). ``passed`` is the case's acceptance criteria on the point (``None`` unless it ran).
 
@@ -379,7 +379,7 @@ def run_point(task: dict) -> dict:
     with ``keep_traces``, ``"arrays"``; never raises for a failure of the point itself."""
     t0, c0 = time.perf_counter(), time.process_time()
     from shakecli.results import flatten
-    from shakecli.run import run_case, simulation_failed
+    from shakecli.run import run_case
 
     if task.get("single_thread_blas", True) and os.getpid() != task.get("parent_pid"):
         single_thread_blas()  # in worker processes only, not in a caller hosting threaded Dask workers
@@ -403,9 +403,11 @@ def run_point(task: dict) -> dict:
         meta.update(elapsed_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0)
         return out
     doc = res.to_json()
-    bad = simulation_failed(res)
-    failed_criteria = [c.name for c in res.criteria if not c.passed]
-    row.update(status="unstable" if bad else "ok", error="; ".join(bad) if bad else None, passed=bool(res.passed),
+    v = res.verdict
+    bad = [w.text() for w in v.diverged]
+    failed_criteria = [c.name for c in v.failed_criteria]
+    row.update(status="unstable" if bad else "ok", error="; ".join(bad) if bad else None,
+               passed=not failed_criteria,
                criteria_failed=", ".join(failed_criteria) or None, n_warnings=len(res.warnings),
                envelope_violations=len(res.envelope))
     row.update(lin)
@@ -414,7 +416,7 @@ def run_point(task: dict) -> dict:
     if doc.get("valve") is None:
         flat.pop("valve", None)
     row.update(flat)
-    row["warnings"] = " | ".join(res.warnings) or None
+    row["warnings"] = " | ".join(w.text() for w in res.warnings) or None
     if task.get("keep_traces"):
         out["arrays"] = _trace_arrays(res)
     meta.update(elapsed_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0)

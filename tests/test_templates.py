@@ -1,0 +1,119 @@
+"""Report templates: the shipped ones load as package data, and ``--templates DIR`` of
+``shakecli run`` / ``shakecli sweep`` replaces any of them by a file of the same name in DIR
+(a company's header.html.j2: its name and wording on the report, the HTML and the PDF).
+
+One cut-down paper case (tests/test_run_cli.py) is run once through the CLI, with one PDF.
+"""
+from __future__ import annotations
+
+import pytest
+from test_run_cli import small_case_text
+from test_sweep_map import KEYS, _table
+from typer.testing import CliRunner
+
+from shakecli.cli import app
+from shakecli.report import render
+from shakecli.report import sweep as S
+
+runner = CliRunner()
+
+MARKER = "tmpl-marker-7f3a"
+COMPANY = "Acme Shaker Testing GmbH"
+DEFAULT_KICKER = "shakecli qualification report"
+HEADER = (f'<p class="kicker" id="{MARKER}">{COMPANY} — acceptance test</p>\n'
+          '<h1><span class="running-name">{{ c.case_name }}</span></h1>\n'
+          # the PDF's page footer names shakecli in report.css; a header may restyle it
+          f'<style>@media print {{ @page {{ @bottom-right {{ content: "{COMPANY}"; }} }} }}</style>\n')
+
+
+@pytest.fixture(scope="module")
+def company(tmp_path_factory):
+    d = tmp_path_factory.mktemp("company")
+    (d / "header.html.j2").write_text(HEADER, encoding="utf-8")
+    (d / "sweep_header.html.j2").write_text(f"<h1>{COMPANY}: sweep of {{{{ case_name }}}}</h1><p>{MARKER}</p>\n",
+                                            encoding="utf-8")
+    (d / "notes.txt").write_text("not a template: ignored\n")
+    return d
+
+
+@pytest.fixture(scope="module")
+def case_file(tmp_path_factory):
+    p = tmp_path_factory.mktemp("case") / "tmpl.toml"
+    p.write_text(small_case_text(name="tmpl"))
+    return p
+
+
+@pytest.fixture(scope="module")
+def report(case_file, company, tmp_path_factory):
+    out = tmp_path_factory.mktemp("out")
+    r = runner.invoke(app, ["run", str(case_file), "--out", str(out), "--format", "html,pdf", "--quiet",
+                            "--templates", str(company)])
+    assert r.exit_code in (0, 1), r.output
+    return out / "tmpl"
+
+
+def test_the_shipped_templates_load_through_the_package():
+    names = render.environment().list_templates()
+    for name in ("report.html.j2", "header.html.j2", "macros.html.j2", "index.html.j2", "report.css",
+                 "sweep.html.j2", "sweep_header.html.j2"):
+        assert name in names
+    assert DEFAULT_KICKER in render.environment().get_template("header.html.j2").render(
+        c={"case_name": "x", "description": ""})
+
+
+def test_a_header_of_the_templates_folder_replaces_the_shipped_one(report):
+    html = (report / "report.html").read_text(encoding="utf-8")
+    assert MARKER in html and COMPANY in html
+    assert f'<p class="kicker">{DEFAULT_KICKER}</p>' not in html
+    assert '<span class="running-name">tmpl</span>' in html
+    assert "Acceptance criteria" in html  # the rest of the report is the shipped one
+    from pypdf import PdfReader
+
+    text = " ".join(" ".join((page.extract_text() or "").split()) for page in PdfReader(str(report / "report.pdf")).pages)
+    assert f"{COMPANY} — acceptance test".upper() in text  # the cover (its kicker style is upper case)
+    assert text.count(COMPANY) > 2 and DEFAULT_KICKER.upper() not in text.upper()  # and every page's footer
+
+
+def test_the_templates_folder_applies_to_its_command_only(report, company):
+    # after the command, the shipped templates are back for the library and the next command
+    assert render.templates_folder() is None
+    assert DEFAULT_KICKER in render.environment().get_template("header.html.j2").render(
+        c={"case_name": "x", "description": ""})
+    assert MARKER in render.environment(company).get_template("header.html.j2").render(c={"case_name": "x"})
+
+
+@pytest.mark.parametrize("command", ["run", "sweep"])
+def test_a_bad_templates_folder_is_exit_2_naming_the_option_and_path(command, case_file, tmp_path):
+    extra = ["--vary", "supply=14MPa:21MPa:2"] if command == "sweep" else []
+    a_file = tmp_path / "header.html.j2"
+    a_file.write_text("x")
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "header.html.j2").write_text("{% if %}\n")
+    for bad, why in ((tmp_path / "missing", "does not exist"), (a_file, "is not a folder"),
+                     (broken, "header.html.j2: line 1")):
+        out = tmp_path / f"out-{command}"
+        r = runner.invoke(app, [command, str(case_file), *extra, "--out", str(out), "--templates", str(bad)])
+        assert r.exit_code == 2, r.output
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("shakecli: error: --templates: "), r.stderr
+        assert str(bad) in lines[0] and why in lines[0], lines[0]
+        assert not out.exists()
+
+
+def test_the_sweep_page_takes_its_header_from_the_templates_folder(company, tmp_path):
+    df, shape = _table()
+    page = S.render_sweep_report(df, tmp_path, keys=KEYS, info={"shape": shape}, case_name="swp",
+                                 templates=company).read_text()
+    assert f"<h1>{COMPANY}: sweep of swp</h1>" in page and MARKER in page
+    assert "<h1>Sweep of swp</h1>" not in page
+    page = S.render_sweep_report(df, tmp_path, keys=KEYS, info={"shape": shape}, case_name="swp").read_text()
+    assert "<h1>Sweep of swp</h1>" in page and MARKER not in page
+    # use_templates (what --templates sets) applies until it is undone
+    undo = render.use_templates(company)
+    try:
+        page = S.render_sweep_report(df, tmp_path, keys=KEYS, info={"shape": shape}, case_name="swp").read_text()
+    finally:
+        undo()
+    assert MARKER in page
+    assert render.templates_folder() is None
