@@ -28,6 +28,9 @@ _API = {
     "SineFigures": ("shakecli.results", "SineFigures"),
     "CriterionResult": ("shakecli.results", "CriterionResult"),
     "ReferenceRow": ("shakecli.results", "ReferenceRow"),
+    "WarningRecord": ("shakecli.results", "WarningRecord"),
+    "Verdict": ("shakecli.results", "Verdict"),
+    "verdict": ("shakecli.results", "verdict"),
 }
 
 __all__ = ["__version__", *_API]

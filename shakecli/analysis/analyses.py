@@ -18,12 +18,11 @@ import control
 import numpy as np
 
 from shakecli import metrics
-from shakecli.metrics.sine import FUNDAMENTAL_SHARE_MIN, fundamental_share
 from shakecli.case.schema import sine_record_samples
+from shakecli.metrics.sine import FUNDAMENTAL_SHARE_MIN, fundamental_share
 from shakecli.model.derived import derived_quantities
 from shakecli.model.plant import OUTPUT_NAMES, Plant
 from shakecli.notch.design import design_from_rejection
-from shakecli.results import WarningRecord as W
 from shakecli.results import (
     MODES,
     BodeCurve,
@@ -36,6 +35,7 @@ from shakecli.results import (
     StepFigures,
     Trace,
 )
+from shakecli.results import WarningRecord as W
 from shakecli.sim import vibration
 from shakecli.sim.engine import Engine, SimResult
 
@@ -382,18 +382,22 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
                 if math.isfinite(fpk):
                     res_hz, peak_db = fpk, pk
                 elif m != "off":
-                    warnings.append(W("null", f"{where}.resonance_hz, peak_db", f"null, no lightly damped closed-loop pole shows a "
+                    warnings.append(W("null", f"{where}.resonance_hz, peak_db",
+                                      f"null, no lightly damped closed-loop pole shows a "
                                     f"peak in {f[0]:g}-{f[-1]:g} Hz (the notch removed the resonance)"))
                 b3, b90 = got[dname, m, "bw3"], got[dname, m, "bw90"]
                 bw3 = b3 if math.isfinite(b3) else None
                 bw90 = b90 if math.isfinite(b90) else None
                 if bw3 is None:
-                    warnings.append(W("null", f"{where}.bandwidth_3db_hz", "null, |T| does not fall 3 dB below its DC gain in the band"))
+                    warnings.append(W("null", f"{where}.bandwidth_3db_hz",
+                                      "null, |T| does not fall 3 dB below its DC gain in the band"))
                 if bw90 is None:
-                    warnings.append(W("null", f"{where}.bandwidth_90deg_hz", "null, the phase of T does not reach -90 deg in the band"))
+                    warnings.append(W("null", f"{where}.bandwidth_90deg_hz",
+                                      "null, the phase of T does not reach -90 deg in the band"))
             elif m != "off" or off.stable:
                 desc = ", ".join(f"{fp:.1f} Hz" for fp, _g in _unstable_poles(lp))
-                warnings.append(W("unstable", where, f"null closed-loop figures, the linearised closed loop is unstable (poles at {desc})"))
+                warnings.append(W("unstable", where, f"null closed-loop figures, the linearised closed loop is unstable "
+                                                      f"(poles at {desc})"))
             mg = got[dname, m, "margins"]
             # attenuation and peak reduction: closed-loop figures against the no-notch loop
             if m == "off":
@@ -405,10 +409,12 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
                 if off.stable and stable and f_r[dname] is not None:
                     att = _db1(got[dname, "off", "T(f_r)"]) - _db1(got[dname, m, "T(f_r)"])
                     if not math.isfinite(att):
-                        warnings.append(W("null", f"{where}.attenuation_at_resonance_db", "null, the notch zero sits exactly at f_r"))
+                        warnings.append(W("null", f"{where}.attenuation_at_resonance_db",
+                                          "null, the notch zero sits exactly at f_r"))
                         att = None
                 elif off.stable and not stable:
-                    warnings.append(W("null", f"{where}.attenuation_at_resonance_db, peak_reduction_db", "null, the loop with this "
+                    warnings.append(W("null", f"{where}.attenuation_at_resonance_db, peak_reduction_db",
+                                      "null, the loop with this "
                                       "notch is unstable"))
                 if off.stable and stable and pk0 is not None:
                     pred = pk0 - got[dname, m, "band_max"][1]

@@ -24,7 +24,7 @@ from types import MappingProxyType
 from typing import Any
 
 from shakecli.case import schema
-from shakecli.case.schema import CRITERIA, ENV_KEYS, KEYS, REFERENCE, SINE_KEYS, Key
+from shakecli.case.schema import CRITERIA, ENV_KEYS, KEYS, MEASURED_KEYS, REFERENCE, SINE_KEYS, Key
 from shakecli.case.units import si_unit, to_si
 from shakecli.errors import CaseError, UnitError
 
@@ -69,6 +69,8 @@ _ROOT_TREE = _tree(KEYS)
 _, SECTION_CLASSES = _build_classes(_ROOT_TREE)
 SineTest = make_dataclass("SineTest", [(k.name, object) for k in SINE_KEYS], frozen=True)
 VibrationSource = make_dataclass("VibrationSource", [(k.name, object) for k in ENV_KEYS], frozen=True)
+#: one ``[[measured]]`` log (the targets of shakecli calibrate, docs/calibrate.md)
+MeasuredLog = make_dataclass("MeasuredLog", [(k.name, object) for k in MEASURED_KEYS], frozen=True)
 
 
 @dataclass(frozen=True)
@@ -90,6 +92,8 @@ class Case:
     table: Any
     sine_tests: tuple = ()
     environment: tuple = ()
+    #: ``[[measured]]`` logs (:data:`MeasuredLog`), ``file`` as written (relative to the case's folder)
+    measured: tuple = ()
     criteria: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
     reference: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
     #: ``[reference_notes]``: the case's own word on a reproduction row (why it differs), shown in
@@ -412,7 +416,8 @@ def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path
     """Validate a parsed TOML document and build the :class:`Case` (see :func:`load_case`)."""
     problems: list[tuple[str, str, str]] = []
     # [sweep] (zip, [sweep.vary]) is read and checked by shakecli.sweep.sweep, not by the case loader
-    extra = {"tests.sine", "vibration.environment", "criteria", "reference", "reference_notes", "provenance", "sweep"}
+    extra = {"tests.sine", "vibration.environment", "criteria", "reference", "reference_notes", "provenance", "sweep",
+             "measured"}
     tree = {**_ROOT_TREE}
     tree.setdefault("tests", {})
     for e in extra:  # allowed sections handled elsewhere
@@ -447,6 +452,8 @@ def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path
 
     sines = _read_items(doc, "tests.sine", SINE_KEYS, fname, problems)
     envs = _read_items(doc, "vibration.environment", ENV_KEYS, fname, problems)
+    measured = _read_items(doc, "measured", MEASURED_KEYS, fname, problems)
+    _check_measured(measured, fname, problems, base_dir)
     criteria = _read_criteria(doc, fname, problems)
     reference = _read_reference(doc, fname, problems)
     if not any(k.startswith("tests.sine") for _, k, _ in problems):  # else the names are not known
@@ -483,6 +490,7 @@ def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path
         **top,
         sine_tests=tuple(SineTest(**s) for s in sines),
         environment=tuple(VibrationSource(**e) for e in envs),
+        measured=tuple(MeasuredLog(**m) for m in measured),
         criteria=MappingProxyType(criteria),
         reference=MappingProxyType(reference),
         reference_notes=MappingProxyType(reference_notes),
@@ -514,8 +522,7 @@ def _check_notch(case: Case, fname: str) -> list[tuple[str, str, str]]:
     and the fixed design at both ends of the clamp range, where the frequency analyses may put
     the adapted notch. The messages of :mod:`shakecli.notch.design` name CLI options; here they name
     the case keys. Returns the problems (each key once)."""
-    from shakecli.notch.design import InfeasibleNotchError, NotchOptionError, design_from_rejection
-    from shakecli.sim.engine import notch_config
+    from shakecli.notch.design import InfeasibleNotchError, NotchOptionError, design_from_rejection, notch_config
 
     n, fs = case.notch, case.controller.sample_rate
     out: dict[str, str] = {}
@@ -906,6 +913,52 @@ def _cross_check(v, sines, envs, fname, problems, base_dir, valve_present=True):
                 problems.append((fname, f"{p}.file", f"file not found: {e['file']} (relative to the case's folder)"))
             elif not regular:
                 problems.append((fname, f"{p}.file", f"not a regular file: {e['file']} (a CSV file is needed)"))
+
+
+def _csv_header(f: Path) -> list[str]:
+    """The column names of the first line of a CSV file (comma, semicolon or tab separated)."""
+    with f.open(encoding="utf-8", errors="replace") as fh:
+        line = fh.readline().strip().removeprefix("\ufeff")
+    sep = max((",", ";", "\t"), key=line.count)
+    return [c.strip().strip('"') for c in line.split(sep)]
+
+
+#: ``[[measured]]`` columns each kind needs (the coherence column is used when present)
+MEASURED_COLUMNS = {"frf": ("frequency_column", "gain_column", "phase_column"),
+                    "step": ("time_column", "response_column"), "sine": ("time_column", "response_column")}
+
+
+def _check_measured(items, fname, problems, base_dir):
+    """``[[measured]]``: the file exists relative to the case's folder and its header names the
+    columns of its kind; the band is ordered."""
+    for i, m in enumerate(items):
+        p = f"measured[{i}]"
+        if m["f_min"] is not None and m["f_max"] is not None and m["f_min"] >= m["f_max"]:
+            problems.append((fname, f"{p}.f_min", "must be below f_max"))
+        if m["file"] is None or base_dir is None:
+            continue
+        f = Path(base_dir) / m["file"]
+        try:
+            exists, regular = f.exists(), f.is_file()
+        except (OSError, ValueError) as exc:
+            problems.append((fname, f"{p}.file", f"cannot use the path {m['file']!r}: {exc}"))
+            continue
+        if not exists:
+            problems.append((fname, f"{p}.file", f"no such file: {m['file']} (relative to the case's folder)"))
+            continue
+        if not regular:
+            problems.append((fname, f"{p}.file", f"not a regular file: {m['file']} (a CSV file is needed)"))
+            continue
+        try:
+            header = _csv_header(f)
+        except OSError as exc:
+            problems.append((fname, f"{p}.file", f"cannot read {m['file']}: {exc.strerror}"))
+            continue
+        low = {h.lower() for h in header}
+        for col in MEASURED_COLUMNS.get(m["kind"], ()):
+            if m[col] is not None and m[col].lower() not in low:
+                problems.append((fname, f"{p}.{col}", f"no column {m[col]!r} in {m['file']} (its columns: "
+                                                      f"{', '.join(header) or 'none'})"))
 
 
 #: time at rest before each step run [s]; equal to shakecli.analysis.analyses.PREROLL_S (tests/test_case.py)

@@ -2,7 +2,7 @@
 is built from :mod:`shakecli.case.schema`, the same definitions the validator uses."""
 from __future__ import annotations
 
-from shakecli.case.schema import CRITERIA, ENV_KEYS, KEYS, REFERENCE, REQUIRED, SINE_KEYS
+from shakecli.case.schema import CRITERIA, ENV_KEYS, KEYS, MEASURED_KEYS, REFERENCE, REQUIRED, SINE_KEYS
 from shakecli.case.units import DIMENSIONS, si_unit
 
 
@@ -60,6 +60,8 @@ def case_file_reference() -> str:
         out += [f"## `[{sec}]`" if sec != "(top level)" else "## top level", ""] + _table(keys) + [""]
     out += ["## `[[tests.sine]]` (one table per sine test)", ""] + _table(SINE_KEYS) + [""]
     out += ["## `[[vibration.environment]]` (one table per vibration source)", ""] + _table(ENV_KEYS) + [""]
+    out += ["## `[[measured]]` (one table per measured log; the targets of `shakecli calibrate`, docs/calibrate.md)",
+            ""] + _table(MEASURED_KEYS) + [""]
     out += ["## `[criteria]`", "", "| criterion | unit | meaning |", "|---|---|---|"]
     out += [f"| `{n}` | {_unit(d)} | {m} |" for n, (d, m) in CRITERIA.items()] + [""]
     out += ["## `[reference]`", "", "The paper's published figures; a number or a `[low, high]` range.", "",

@@ -316,6 +316,34 @@ ENV_KEYS: tuple[Key, ...] = (
     K("vibration.environment.seed", "int", 0, "", "Random: seed.", 0, 2**31 - 1),
 )
 
+#: Items of ``[[measured]]``: logs measured on the real table, the targets of ``shakecli calibrate``
+#: (docs/calibrate.md)
+MEASURED_KEYS: tuple[Key, ...] = (
+    K("measured.kind", "enum", REQUIRED, "", "What the log holds: \"frf\" a frequency-response table (frequency, gain, "
+      "phase, optionally coherence), \"step\" or \"sine\" a time record (time, response).", choices=("frf", "step", "sine")),
+    K("measured.file", "str", REQUIRED, "", "CSV file of the log, with a header row (relative to the case's folder; an "
+      "absolute path is taken as it is); it must exist, be a regular file and hold the columns named below."),
+    K("measured.direction", "enum", "extend", "", "Operating point of the measurement: the direction the model is "
+      "linearised about.", choices=("extend", "retract")),
+    K("measured.path", "enum", "closed-loop", "", "kind = \"frf\": the transfer measured: \"closed-loop\" reference -> table "
+      "displacement, \"plant\" valve current -> table displacement, \"valve\" valve current -> spool displacement.",
+      choices=("closed-loop", "plant", "valve")),
+    K("measured.notch", "enum", "off", "", "kind = \"frf\", path = \"closed-loop\": the notch in the loop during the "
+      "measurement: \"off\" or \"fixed\" (the case's fixed notch).", choices=("off", "fixed")),
+    K("measured.frequency_column", "str", "frequency_hz", "", "FRF column of the frequency [Hz]."),
+    K("measured.gain_column", "str", "gain_db", "", "FRF column of the gain [dB]."),
+    K("measured.phase_column", "str", "phase_deg", "", "FRF column of the phase [deg]."),
+    K("measured.coherence_column", "str", "coherence", "", "FRF column of the coherence (0 to 1); used when the file has it."),
+    K("measured.coherence_min", "dimensionless", 0.9, "", "FRF points whose coherence is below this are not fitted.",
+      0.0, 1.0, "nonneg"),
+    K("measured.time_column", "str", "time", "", "Step / sine column of the time [s]."),
+    K("measured.response_column", "str", "response", "", "Step / sine column of the table displacement [m]."),
+    K("measured.f_min", "frequency", None, "", "Lowest frequency of the log that is fitted.", 1e-3, 1e5, "positive",
+      note="if absent: the lowest of the log"),
+    K("measured.f_max", "frequency", None, "", "Highest frequency of the log that is fitted.", 1e-3, 1e5, "positive",
+      note="if absent: the highest of the log"),
+)
+
 # how each criterion is evaluated (shakecli.analysis.criteria) and compared (the JUnit messages)
 #: criterion -> (results section, metric key, scale from case value to metric unit, sense, unit)
 CRITERION_RULES = {

@@ -15,6 +15,14 @@ Conventions beyond pint's defaults:
   215 MPa and ``"21 MPa 3"`` as 63 MPa, and a unit without a number (``"MPa"``) as 1 MPa;
 - on a frequency key an angular unit is an angular frequency: ``"628 rad/s"`` and
   ``"6000 rpm"`` are 100 Hz (pint treats the radian as dimensionless and would give 628 Hz).
+
+Fast path: importing pint (it imports numpy, scipy and dask) and building its registry take a
+few tenths of a second, most of a ``shakecli validate``. The plain ``"<number> <unit>"`` strings
+of case files whose unit is in :data:`_FAST_UNITS` for the key's dimension (``"21 MPa"``,
+``"63 L/min"``, ``"3 %"``) are therefore converted without pint, by the factor pint itself uses
+(the same float, so the same result to the bit: tests/test_units_fast.py checks each entry and
+every such string of the cases and tests against pint). Anything else, including a unit of the
+wrong dimension, goes through pint, with its messages.
 """
 from __future__ import annotations
 
@@ -91,6 +99,69 @@ _EXPONENT = re.compile(r"(?:\^|\*\*)\s*\(?\s*[+-]?\d+(?:\.\d+)?\s*\)?")
 _RECIPROCAL = re.compile(r"(?<![\w.])1\s*/")
 
 
+#: Units converted without pint, per schema dimension: unit text (after :func:`_fast_unit_text`)
+#: -> the factor to SI that pint uses, as pint computes it (``1e-1 ** 3`` for the litre, a
+#: cubic decimetre, is 1.0000000000000002e-3: pint's ``L`` gives that, so this does too).
+_FAST_UNITS: dict[str, dict[str, float]] = {
+    "pressure": {"Pa": 1.0, "hPa": 1e2, "kPa": 1e3, "MPa": 1e6, "GPa": 1e9, "bar": 1e5, "mbar": 1e2},
+    "length": {"m": 1.0, "km": 1e3, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "nm": 1e-9},
+    "area": {"m^2": 1.0, "cm^2": 1e-2 ** 2, "mm^2": 1e-3 ** 2},
+    "volume": {"m^3": 1.0, "dm^3": 1e-1 ** 3, "cm^3": 1e-2 ** 3, "mm^3": 1e-3 ** 3,
+               "L": 1e-1 ** 3, "l": 1e-1 ** 3, "mL": 1e-3 * 1e-1 ** 3, "ml": 1e-3 * 1e-1 ** 3},
+    "mass": {"kg": 1.0, "g": 1e-3, "mg": 1e-6},
+    "density": {"kg/m^3": 1.0, "g/cm^3": 1e-3 / 1e-2 ** 3},
+    "dynamic_viscosity": {"Pa*s": 1.0, "mPa*s": 1e-3, "cP": 1e-3},
+    "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "min": 60.0},
+    "frequency": {"Hz": 1.0, "kHz": 1e3, "1/s": 1.0},
+    "current": {"A": 1.0, "mA": 1e-3, "uA": 1e-6},
+    "force": {"N": 1.0, "mN": 1e-3, "kN": 1e3, "MN": 1e6},
+    "velocity": {"m/s": 1.0, "cm/s": 1e-2, "mm/s": 1e-3},
+    "acceleration": {"m/s^2": 1.0, "mm/s^2": 1e-3, "g": 9.80665},
+    "stiffness": {"N/m": 1.0, "kN/m": 1e3, "MN/m": 1e6, "N/mm": 1e3, "kN/mm": 1e6},
+    "damping": {"N*s/m": 1.0, "kN*s/m": 1e3, "N*s/mm": 1e3},
+    "inertia": {"kg*m^2": 1.0, "g*cm^2": 1e-3 * 1e-2 ** 2},
+    "rot_damping": {"N*m*s/rad": 1.0},
+    "rot_stiffness": {"N*m/rad": 1.0},
+    "torque_constant": {"N*m/A": 1.0},
+    "first_moment": {"kg*m": 1.0},
+    "flow": {"m^3/s": 1.0, "cm^3/s": 1e-2 ** 3, "L/s": 1e-1 ** 3, "l/s": 1e-1 ** 3,
+             "L/min": 1e-1 ** 3 / 60, "l/min": 1e-1 ** 3 / 60},
+    "flow_gain_pilot": {"m^2/s": 1.0},
+    "flow_pressure": {"m^5/(N*s)": 1.0, "m^3/(s*Pa)": 1.0},
+    "kp": {"A/m": 1.0, "mA/mm": 1.0},
+    "ki": {"A/(m*s)": 1.0},
+    "kv": {"A*s/m": 1.0},
+    "ka": {"A*s^2/m": 1.0},
+    "psd_accel": {"m^2/s^3": 1.0, "g^2/Hz": 9.80665 ** 2},
+    "accel_sensitivity": {"m/(m/s^2)": 1.0, "mm/g": 1e-3 / 9.80665},
+    "frequency_rate": {"Hz/s": 1.0},
+    "dimensionless": {"%": 1e-2},
+    "fraction": {"%": 1e-2},
+    "angle_deg": {"deg": 1.0, "°": 1.0},
+}
+#: a number as pint reads it (no leading zeros, which Python's tokenizer refuses)
+_FAST_NUMBER = re.compile(r"[+-]?(?:(?:[1-9]\d*|0)(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
+_FAST_SPACES = re.compile(r"\s*([*/^()])\s*")
+
+
+def _fast_unit_text(unit: str) -> str:
+    """The unit part of a string spelt as in :data:`_FAST_UNITS` (``"m²"``, ``"m**2"``, ``"m ^ 2"``
+    -> ``"m^2"``; ``"µm"`` -> ``"um"``; ``"N·s/m"`` -> ``"N*s/m"``)."""
+    u = unit.strip().replace("²", "^2").replace("³", "^3").replace("µ", "u").replace("μ", "u")
+    return _FAST_SPACES.sub(r"\1", u.replace("·", "*").replace("**", "^"))
+
+
+def _fast_si(text: str, dimension: str) -> float | None:
+    """``text`` in SI without pint if it is one number and a unit of :data:`_FAST_UNITS` for
+    ``dimension`` (then the same float as pint's), else None."""
+    units = _FAST_UNITS.get(dimension)
+    m = _FAST_NUMBER.match(text)
+    if units is None or m is None:
+        return None
+    factor = units.get(_fast_unit_text(text[m.end():]))
+    return None if factor is None else float(m.group(0)) * factor
+
+
 def si_unit(dimension: str) -> str:
     """SI unit label of a schema dimension (for tables and docs)."""
     return DIMENSIONS[dimension][1]
@@ -133,6 +204,11 @@ def to_si(value, dimension: str) -> float:
     UnitError
         Unknown unit, unparsable text, or a unit of the wrong dimension.
     """
+    return _to_si(value, dimension, fast=True)
+
+
+def _to_si(value, dimension: str, fast: bool) -> float:
+    """:func:`to_si`; ``fast=False`` sends every unit string through pint (the tests' reference)."""
     if isinstance(value, bool):
         raise UnitError("expected a number or a string with units, got a boolean")
     if isinstance(value, (int, float)):
@@ -166,6 +242,10 @@ def to_si(value, dimension: str) -> float:
     rest = _RECIPROCAL.sub("", _EXPONENT.sub("", text[lead.end():].replace("²", "^2").replace("³", "^3")))
     if re.search(r"(?<![A-Za-z_])\d", rest):  # a digit that is not part of a unit name
         raise UnitError(f"cannot read {value!r}: more than one number (write one number and one unit)")
+    if fast:
+        si = _fast_si(text, dimension)
+        if si is not None:
+            return si
     ureg = _registry()
     try:
         q: Any = ureg.Quantity(_prep(text, dimension))

@@ -67,6 +67,10 @@ from shakecli.cli import valve as cli_valve  # noqa: E402
 
 cli_valve.register(app)
 
+from shakecli.cli import calibrate as cli_calibrate  # noqa: E402
+
+cli_calibrate.register(app)
+
 
 def main() -> None:  # console-script entry point
     app()

@@ -11,9 +11,10 @@ must be absent or a report folder shakecli wrote (``--force`` replaces anything)
 ``--junit`` are created and test-written (an OS error is exit 2 with the path and the reason),
 and the temporary folders of killed runs in ``OUT`` are removed.
 
-Progress (one line per analysis with its wall time, and a bar) goes to stderr, only when stderr
-is a terminal and ``--quiet`` is not given; the one-line verdict per case goes to stderr unless
-``--quiet``. Setting the environment variable ``SHAKECLI_TIMINGS`` to a file name makes the
+Progress (one line per analysis with its wall time, and a bar with ETA over every analysis of
+the run) goes to stderr, only when stderr is a terminal and ``--quiet`` is not given; the
+one-line verdict per case, then one line per failed criterion (its name, value and limit), go to
+stderr unless ``--quiet``. Setting the environment variable ``SHAKECLI_TIMINGS`` to a file name makes the
 command write the wall-time split of every case there as JSON (``benchmarks/bench_report.py``).
 """
 from __future__ import annotations

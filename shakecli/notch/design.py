@@ -62,12 +62,28 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from shakecli.errors import OptionError
-from shakecli.notch import kernels as _k
-from shakecli.notch.kernels import notch_frequency_hz, notch_step  # noqa: F401  (public API)
+
+if TYPE_CHECKING:
+    from shakecli.notch.kernels import notch_frequency_hz, notch_step
+
+# The compiled kernels (shakecli.notch.kernels, which imports numba) are imported where they run:
+# the designs, the tracker configuration and its checks (what `shakecli validate` builds) need
+# none of them. ``notch_step`` and ``notch_frequency_hz`` are still names of this module.
+_KERNEL_NAMES = ("notch_frequency_hz", "notch_step")
+
+
+def __getattr__(name: str):
+    if name in _KERNEL_NAMES:
+        from shakecli.notch import kernels
+
+        return getattr(kernels, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "ALGORITHMS",
@@ -80,6 +96,7 @@ __all__ = [
     "design_from_rejection",
     "max_rejection_db",
     "max_uncertainty_hz",
+    "notch_config",
     "notch_frequency_hz",
     "notch_step",
     "track",
@@ -318,11 +335,15 @@ class NotchDesign:
         zi = np.zeros(2) if state is None else state
         if zi.shape != (2,) or zi.dtype != np.float64:
             raise ValueError("state must be a float64 array of shape (2,)")
+        from shakecli.notch import kernels as _k
+
         s1, c1, s2, c2 = self.rotations
         return _k.lattice_filter(xx, s1, c1, s2, c2, zi)
 
     def step(self, u: float, state: np.ndarray) -> float:
         """Push one sample through the lattice; ``state`` (shape (2,)) is updated in place."""
+        from shakecli.notch import kernels as _k
+
         s1, c1, s2, c2 = self.rotations
         return _k.lattice_notch(float(u), s1, c1, s2, c2, state, 0)
 
@@ -721,6 +742,21 @@ def _bandpass_sos(fs: float, f_lo: float, f_hi: float) -> np.ndarray:
     return sos
 
 
+def notch_config(case, mode: str, f0: float | None = None) -> TrackerConfig:
+    """The :class:`TrackerConfig` of a case's ``[notch]`` for ``mode`` (``"adaptive"`` or
+    ``"fixed"``): what the engine runs and what the case check builds."""
+    n = case.notch
+    if f0 is None:
+        f0 = n.initial_frequency if mode == "adaptive" else n.fixed_frequency
+    return TrackerConfig(
+        fs=case.controller.sample_rate, f_init=f0,
+        f_min=n.frequency_min, f_max=n.frequency_max, algorithm=n.algorithm,
+        adaptive=(mode == "adaptive"), uncertainty_hz=n.uncertainty, rejection_db=n.rejection,
+        step_size=n.step_size, forgetting=n.forgetting, warmup_s=n.warmup,
+        freeze_ratio=n.freeze_ratio, slew_hz_per_s=n.slew_limit,
+    )
+
+
 def tracker_arrays(cfg: TrackerConfig) -> tuple[np.ndarray, np.ndarray]:
     """Build the ``(params, state)`` arrays of :func:`notch_step` for a configuration.
 
@@ -735,6 +771,8 @@ def tracker_arrays(cfg: TrackerConfig) -> tuple[np.ndarray, np.ndarray]:
     state : ndarray of float64, 1-D
         Initial state (zero filter states, centres at their initial values).
     """
+    from shakecli.notch import kernels as _k
+
     kk = int(cfg.sections)
     fs = float(cfg.fs)
     params = np.zeros(_k.params_size(kk))
@@ -830,6 +868,8 @@ def track(cfg: TrackerConfig, u, v=None, arrays=None) -> TrackResult:
     -------
     TrackResult
     """
+    from shakecli.notch import kernels as _k
+
     uu = np.ascontiguousarray(u, dtype=np.float64)
     vv = uu if v is None else np.ascontiguousarray(v, dtype=np.float64)
     if uu.ndim != 1 or vv.shape != uu.shape:

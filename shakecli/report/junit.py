@@ -4,7 +4,8 @@ One ``<testsuite>`` per case, one ``<testcase>`` per criterion and direction / s
 names of :mod:`shakecli.analysis.criteria`, e.g. ``thd_max[sin_t.adaptive]``), with a ``<failure>``
 when it failed; plus one ``simulation`` test case per case that has an ``<error>`` when a
 time-domain run failed or diverged (exit code 3; a divergence the case allows is
-listed in its ``system-out`` and passes). Both come from :func:`shakecli.results.verdict`. The root ``<testsuites>`` carries the totals.
+listed in its ``system-out`` and passes). Both come from :func:`shakecli.results.verdict`. The
+root ``<testsuites>`` carries the totals.
 """
 from __future__ import annotations
 

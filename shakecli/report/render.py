@@ -525,7 +525,7 @@ def summary_table(res) -> Table:
     under each figure the case has a ``[reference]`` for, then every criterion."""
     notes, paper = _Notes(), _paper_values(res)
     rows, group = [], None
-    for label, section, key, per in SUMMARY_ROWS:
+    for label, section, key, _per in SUMMARY_ROWS:
         data = getattr(res, section) or {}
         for where, modes in data.items():
             if group != section:

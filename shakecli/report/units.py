@@ -7,7 +7,7 @@ mA, kN, cm³, mm². The conversion goes through the package's one pint registry
 """
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 #: SI unit as the tables write it -> (pint expression of it, pint expression of the display unit,
 #: the display unit as printed)
@@ -28,7 +28,7 @@ DISPLAY: dict[str, tuple[str, str, str]] = {
 MICRO_BELOW_M = 1e-4
 
 
-@lru_cache(maxsize=None)
+@cache
 def _factor(si: str, target: str) -> float:
     from shakecli.case.units import _registry
 

@@ -23,6 +23,7 @@ import numpy as np
 from shakecli.errors import SimulationError
 from shakecli.model import plant as pl
 from shakecli.model.plant import Plant
+from shakecli.notch.design import notch_config  # the tracker configuration of a case (the case check builds it too)
 from shakecli.sim import kernels as K
 
 NOTCH_MODES = ("off", "fixed", "adaptive")
@@ -199,22 +200,6 @@ class SimResult:
 def _cut(r: SimResult, k: int) -> SimResult:
     kw = {f: getattr(r, f)[:k] for f in ("t", "ref", "y", "x_v", "i", "acc", "p_1", "p_2", "u", "notch_hz", "x_g")}
     return SimResult(**kw, status=r.status, k_fail=r.k_fail, n_saturated=r.n_saturated, notch=r.notch, warnings=r.warnings)
-
-
-def notch_config(case, mode: str, f0: float | None = None):
-    """The :class:`shakecli.notch.design.TrackerConfig` of the case's ``[notch]`` for ``mode``."""
-    from shakecli.notch.design import TrackerConfig
-
-    n = case.notch
-    if f0 is None:
-        f0 = n.initial_frequency if mode == "adaptive" else n.fixed_frequency
-    return TrackerConfig(
-        fs=case.controller.sample_rate, f_init=f0,
-        f_min=n.frequency_min, f_max=n.frequency_max, algorithm=n.algorithm,
-        adaptive=(mode == "adaptive"), uncertainty_hz=n.uncertainty, rejection_db=n.rejection,
-        step_size=n.step_size, forgetting=n.forgetting, warmup_s=n.warmup,
-        freeze_ratio=n.freeze_ratio, slew_hz_per_s=n.slew_limit,
-    )
 
 
 class Engine:

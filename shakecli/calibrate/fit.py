@@ -1,0 +1,469 @@
+"""The calibration fit (docs/calibrate.md): bounded nonlinear least squares
+(:func:`scipy.optimize.least_squares`, trust-region reflective) over named numeric case keys.
+
+Each free key is optimised in a normalised variable ``u``: ``x = x_0 exp(u)`` when its lower
+bound is positive (log scale: a relative change), else ``x = x_0 + s u`` with ``s`` the start
+value's magnitude (or a quarter of the bound range when it is 0). The Jacobian is a forward
+difference in ``u``, its columns evaluated on a process pool with ``jobs > 1``.
+
+At the solution: ``cov_u = s² (JᵀJ)⁻¹`` with ``s² = RSS / (m − n)`` (m residuals, n keys), 95 %
+intervals from Student's t with m − n degrees of freedom, transformed back to the key's scale
+(``x exp(±t σ_u)`` for a log key), and the correlation matrix. The fit is unidentifiable when
+``cond(JᵀJ) > COND_MAX``, a pair of keys correlates beyond ``CORR_MAX``, or a key does not act
+on the target at all; then no intervals are given and the unidentifiable keys are named.
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shakecli.calibrate import targets as tg
+from shakecli.errors import CaseError, DataError, OptionError
+
+COND_MAX = 1e10  #: largest condition number of JᵀJ of an identifiable fit
+CORR_MAX = 0.99  #: largest |correlation| of two free keys of an identifiable fit
+DEFAULT_SPAN = 0.5  #: default bounds: the start value ± 50 %
+FD_STEP = 1e-6  #: forward-difference step in the normalised variables
+_NOT_CONTINUOUS = ("str", "enum", "bool", "int", "enum_list")
+
+
+@dataclass(frozen=True)
+class FreeKey:
+    """A free key: start value and bounds in SI, and its normalised variable."""
+
+    key: str
+    start: float
+    lo: float
+    hi: float
+    log: bool
+    scale: float  #: linear keys: x = start + scale u
+    unit: str = ""
+
+    def x(self, u: float) -> float:
+        return self.start * math.exp(u) if self.log else self.start + self.scale * u
+
+    def u(self, x: float) -> float:
+        return math.log(x / self.start) if self.log else (x - self.start) / self.scale
+
+    @property
+    def u_bounds(self) -> tuple[float, float]:
+        return self.u(self.lo), self.u(self.hi)
+
+
+def parse_free(case, specs) -> list[FreeKey]:
+    """``--free KEY[=LO:HI]`` options → :class:`FreeKey` (bounds in case-file form: numbers in SI
+    or strings with units, ``"0.5 GPa:1.5 GPa"``; default the start value ± 50 %). Raises
+    :class:`~shakecli.errors.OptionError` naming the key: unknown, not a continuous number,
+    bounds reversed or outside the key's plausible range, or the same key twice."""
+    from shakecli.case.case import _suggest
+    from shakecli.case.schema import key_index
+    from shakecli.case.units import si_unit, to_si
+    from shakecli.errors import UnitError
+
+    index = key_index()
+    out: list[FreeKey] = []
+    if not specs:
+        raise OptionError("--free: give at least one case key to fit (--free KEY or --free KEY=LO:HI)")
+    for spec in specs:
+        key, eq, rng = str(spec).partition("=")
+        key = key.strip()
+        where = f"--free {key}"
+        if key not in index:
+            raise OptionError(f"{where}: unknown case key{_suggest(key, index)} (shakecli keys lists them)")
+        k = index[key]
+        if k.dim in _NOT_CONTINUOUS or k.dim.endswith("_list"):
+            raise OptionError(f"{where}: not a continuous numeric key (it is {'a list' if k.dim.endswith('_list') else k.dim})")
+        if any(f.key == key for f in out):
+            raise OptionError(f"{where}: given twice")
+        x0 = case.get(key)
+        if not isinstance(x0, (int, float)) or not math.isfinite(x0):
+            raise OptionError(f"{where}: the case has no numeric value for it ({x0!r})")
+        x0 = float(x0)
+        if eq:
+            lo_s, colon, hi_s = rng.partition(":")
+            if not colon or not lo_s.strip() or not hi_s.strip():
+                raise OptionError(f"{where}={rng}: bounds must be LO:HI")
+            try:
+                lo, hi = (to_si(_number_or_text(s), k.dim) for s in (lo_s, hi_s))
+            except UnitError as exc:
+                raise OptionError(f"{where}={rng}: {exc}") from None
+            if not lo < hi:
+                raise OptionError(f"{where}={rng}: the bounds are reversed or empty (LO must be below HI)")
+        else:
+            if x0 == 0:
+                raise OptionError(f"{where}: the case's value is 0, so the default bounds ±50 % are empty; give "
+                                  "--free KEY=LO:HI")
+            lo, hi = sorted((x0 * (1 - DEFAULT_SPAN), x0 * (1 + DEFAULT_SPAN)))
+        unit = si_unit(k.dim)
+        if k.lo is not None and lo < k.lo:
+            if eq:
+                raise OptionError(f"{where}: LO = {lo:.4g} {unit} is below the key's plausible range ({k.lo:.4g} {unit})")
+            lo = k.lo
+        if k.hi is not None and hi > k.hi:
+            if eq:
+                raise OptionError(f"{where}: HI = {hi:.4g} {unit} is above the key's plausible range ({k.hi:.4g} {unit})")
+            hi = k.hi
+        if k.check == "positive" and lo <= 0:
+            raise OptionError(f"{where}: LO must be positive")
+        start = min(max(x0, lo), hi)
+        log = lo > 0
+        if not log and start == 0:
+            scale = (hi - lo) / 4
+        else:
+            scale = abs(start) if start else (hi - lo) / 4
+        out.append(FreeKey(key, start, lo, hi, log, scale, unit))
+    return out
+
+
+def _number_or_text(s: str):
+    s = s.strip()
+    try:
+        return float(s)
+    except ValueError:
+        return s
+
+
+# ----------------------------------------------------------------------------------------------
+# the problem: residuals of the free keys' values
+# ----------------------------------------------------------------------------------------------
+def build_targets(case, target: str) -> tuple[list, list[str]]:
+    """The targets of ``target`` ("measured" or "reference") and notes on what is skipped.
+    Raises :class:`~shakecli.errors.OptionError` when there is nothing to fit."""
+    notes: list[str] = []
+    if target == "measured":
+        out = []
+        for i, m in enumerate(case.measured):
+            if m.kind != "frf":
+                notes.append(f"measured[{i}] (kind = {m.kind!r}) skipped: calibrate fits frf logs only")
+                continue
+            out.append(tg.read_frf_log(case, i))
+        if not out:
+            raise OptionError("--target measured: the case has no [[measured]] log with kind = \"frf\" to fit")
+        return out, notes
+    if target == "reference":
+        names, skipped = tg.cheap_reference_names(case)
+        if skipped:
+            notes.append(f"[reference] {', '.join(skipped)} skipped: they need the time-domain runs")
+        if not names:
+            raise OptionError("--target reference: the case has no [reference] figure that is a closed form or "
+                              "derived value (kc, ctc_*, kce_*, kh_*, resonance_hz_*)")
+        return [tg.ReferenceTarget(tuple(names), tuple(skipped))], notes
+    raise OptionError(f"--target: must be 'reference' or 'measured', got {target!r}")
+
+
+class Problem:
+    """The residual function of a calibration: the free keys' normalised values → one vector
+    over every target. Picklable by its inputs (a worker process rebuilds it from the case file)."""
+
+    def __init__(self, case, free: list[FreeKey], target: str, targets=None):
+        self.case = case
+        self.free = free
+        self.target = target
+        self.targets = targets if targets is not None else build_targets(case, target)[0]
+        self.nfev = 0
+
+    def values(self, u) -> dict[str, float]:
+        return {f.key: f.x(float(v)) for f, v in zip(self.free, u)}
+
+    def case_at(self, u):
+        vals = self.values(u)
+        try:
+            return self.case.with_values(vals)
+        except CaseError as exc:
+            at = ", ".join(f"{k} = {v:.6g}" for k, v in vals.items())
+            raise DataError(f"the model cannot be evaluated at {at}: {exc.problems[0][1]}: {exc.problems[0][2]}; "
+                            "narrow the bounds (--free KEY=LO:HI)") from None
+
+    def parts(self, u) -> list[np.ndarray]:
+        """The residual vector of each target at ``u``."""
+        self.nfev += 1
+        c = self.case_at(u)
+        cache: dict = {}
+        return [tg.frf_residuals(c, t, cache) if isinstance(t, tg.FrfTarget) else tg.reference_residuals(c, t)
+                for t in self.targets]
+
+    def __call__(self, u) -> np.ndarray:
+        return np.concatenate(self.parts(u))
+
+
+# worker processes: the problem, rebuilt once per process from the case file
+_WORKER: dict = {}
+
+
+def _worker_init(case_file: str, free: list[FreeKey], target: str) -> None:
+    from shakecli.case.case import load_case
+
+    _WORKER["problem"] = Problem(load_case(case_file), free, target)
+
+
+def _worker_eval(u) -> np.ndarray:
+    return _WORKER["problem"](np.asarray(u, float))
+
+
+class Jacobian:
+    """Forward differences in the normalised variables (a step back at an upper bound), the
+    columns evaluated serially or on a process pool of ``jobs`` workers."""
+
+    def __init__(self, problem: Problem, jobs: int = 1, hi=None):
+        self.problem = problem
+        self.jobs = jobs
+        self.hi = np.full(len(problem.free), np.inf) if hi is None else np.asarray(hi, float)
+        self.pool: ProcessPoolExecutor | None = None
+        self.nfev = 0
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
+
+    def __enter__(self):
+        if self.jobs > 1:
+            c = self.problem.case
+            self.pool = ProcessPoolExecutor(max_workers=self.jobs, initializer=_worker_init,
+                                            initargs=(c.file, self.problem.free, self.problem.target))
+        return self
+
+    def __exit__(self, *exc):
+        if self.pool is not None:
+            self.pool.shutdown(cancel_futures=True)
+            self.pool = None
+
+    def fun(self, u) -> np.ndarray:
+        u = np.asarray(u, float)
+        if self._last is not None and np.array_equal(self._last[0], u):
+            return self._last[1]
+        r = self.problem(u)
+        self._last = (u.copy(), r)
+        return r
+
+    def __call__(self, u, *args) -> np.ndarray:
+        u = np.asarray(u, float)
+        f0 = self.fun(u)
+        steps = np.where(u + FD_STEP <= self.hi, FD_STEP, -FD_STEP)
+        points = []
+        for j, h in enumerate(steps):
+            uj = u.copy()
+            uj[j] += h
+            points.append(uj)
+        if self.pool is not None:
+            cols = list(self.pool.map(_worker_eval, points))
+            self.nfev += len(points)  # evaluations in the workers (the serial ones count in the problem)
+        else:
+            cols = [self.problem(p) for p in points]
+        return np.column_stack([(c - f0) / h for c, h in zip(cols, steps)])
+
+
+# ----------------------------------------------------------------------------------------------
+# result
+# ----------------------------------------------------------------------------------------------
+@dataclass
+class Fitted:
+    key: str
+    start: float
+    value: float
+    lo: float | None  #: 95 % interval (None: not identifiable)
+    hi: float | None
+    bound_lo: float
+    bound_hi: float
+    unit: str
+    at_bound: bool = False
+
+    def to_dict(self) -> dict:
+        return {"key": self.key, "start": self.start, "value": self.value, "unit": self.unit,
+                "ci95": None if self.lo is None else [self.lo, self.hi], "bounds": [self.bound_lo, self.bound_hi],
+                "at_bound": self.at_bound}
+
+
+@dataclass
+class CalibrationResult:
+    target: str
+    fitted: list[Fitted]
+    residuals: list[dict]  #: per target: name, points, rms figures (start and fitted)
+    correlation: np.ndarray | None
+    condition: float
+    identifiable: bool
+    problems: list[str]  #: why not identifiable / not converged
+    notes: list[str]
+    converged: bool
+    message: str
+    nfev: int  #: residual evaluations, the Jacobian's columns included
+    njev: int
+    rss: float
+    m: int
+    seconds: float
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.identifiable and self.converged
+
+    def residual_note(self) -> str:
+        """The residual of the fit, for the provenance note."""
+        parts = []
+        for r in self.residuals:
+            if "gain_rms_db" in r:
+                parts.append(f"{r['name']} gain rms {r['gain_rms_db']:.3g} dB, phase rms {r['phase_rms_deg']:.3g} deg")
+            else:
+                parts.append(f"{r['name']} rms relative difference {r['rms']:.3g}")
+        return "; ".join(parts)
+
+    def to_dict(self) -> dict:
+        keys = [f.key for f in self.fitted]
+        return {
+            "target": self.target, "ok": self.ok, "identifiable": self.identifiable, "converged": self.converged,
+            "message": self.message, "problems": self.problems, "notes": self.notes,
+            "fitted": [f.to_dict() for f in self.fitted], "residuals": self.residuals,
+            "correlation": None if self.correlation is None else {"keys": keys, "matrix": self.correlation.tolist()},
+            "condition_number": self.condition, "rss": self.rss, "residual_count": self.m,
+            "evaluations": self.nfev, "jacobians": self.njev, "seconds": self.seconds,
+        }
+
+
+def _summaries(problem: Problem, parts: list[np.ndarray]) -> list[dict]:
+    out = []
+    for t, r in zip(problem.targets, parts):
+        if isinstance(t, tg.FrfTarget):
+            out.append({"name": t.name, "describe": t.describe(), "points": int(t.f_hz.size), "dropped": t.dropped,
+                        **tg.frf_summary(r)})
+        else:
+            out.append({"name": "reference", "describe": t.describe(), "points": t.size,
+                        "rms": float(np.sqrt(np.mean(r ** 2))),
+                        "figures": {n: float(v) for n, v in zip(t.names, r)}})
+    return out
+
+
+def identifiability(J: np.ndarray, free: list[FreeKey]) -> tuple[float, np.ndarray | None, list[str]]:
+    """Condition number of ``JᵀJ``, the correlation of the free keys (from ``(JᵀJ)⁻¹``) and the
+    problems: keys that do not act on the target, pairs correlated beyond :data:`CORR_MAX`
+    (named as a product or a ratio for log keys), else the combination the smallest singular
+    direction names when the condition number exceeds :data:`COND_MAX`."""
+    n = J.shape[1]
+    JtJ = J.T @ J
+    norms = np.sqrt(np.diag(JtJ))
+    problems: list[str] = []
+    dead = [j for j in range(n) if norms[j] <= 1e-12 * max(norms.max(), 1e-300)]
+    for j in dead:
+        problems.append(f"{free[j].key} does not act on the target (its Jacobian column is zero); fix it")
+    with np.errstate(all="ignore"):
+        cond = float(np.linalg.cond(JtJ)) if n else 1.0
+    if not math.isfinite(cond):
+        cond = math.inf
+    corr = None
+    live = [j for j in range(n) if j not in dead]
+    if live:
+        D = np.diag(1 / norms[live])
+        Js = J[:, live] @ D  # column-scaled: the correlation does not depend on the scaling
+        try:
+            Ci = np.linalg.pinv(Js.T @ Js, rcond=1e-15)
+            d = np.sqrt(np.abs(np.diag(Ci)))
+            c_live = Ci / np.outer(d, d)
+            corr = np.full((n, n), np.nan)
+            for a, ja in enumerate(live):
+                for b, jb in enumerate(live):
+                    corr[ja, jb] = c_live[a, b]
+        except np.linalg.LinAlgError:
+            corr = None
+    pairs = []
+    if corr is not None:
+        for a in range(n):
+            for b in range(a + 1, n):
+                if math.isfinite(corr[a, b]) and abs(corr[a, b]) > CORR_MAX:
+                    pairs.append((a, b, corr[a, b]))
+    for a, b, r in pairs:
+        fa, fb = free[a], free[b]
+        if fa.log and fb.log:
+            how = "a product" if r < 0 else "a ratio"
+            problems.append(f"{fa.key} and {fb.key} act only as {how} (correlation {r:+.4f}); fix one")
+        else:
+            problems.append(f"{fa.key} and {fb.key} act only in combination (correlation {r:+.4f}); fix one")
+    if not pairs and len(live) == n and cond > COND_MAX:
+        w, V = np.linalg.eigh(JtJ / np.outer(norms, norms))
+        v = V[:, 0]
+        big = [free[j].key for j in np.argsort(-np.abs(v)) if abs(v[j]) > 0.2 * np.abs(v).max()]
+        problems.append(f"cond(JᵀJ) = {cond:.3g} > {COND_MAX:.0e}: only a combination of {', '.join(big)} is "
+                        "determined; fix one of them")
+    return cond, corr, problems
+
+
+def calibrate(case, free: list[FreeKey], target: str = "measured", jobs: int = 1,
+              progress: Callable[[str], None] | None = None, max_nfev: int | None = None,
+              jac: str = "pool") -> CalibrationResult:
+    """Fit ``free`` to ``target`` (see the module docstring). ``jac``: "pool" the Jacobian of
+    :class:`Jacobian` (``jobs`` processes), "2-point" scipy's own forward differences (serial;
+    the benchmark's peer). Raises :class:`~shakecli.errors.OptionError` with nothing to fit."""
+    from scipy import stats
+    from scipy.optimize import least_squares
+
+    t0 = time.perf_counter()
+    targets, notes = build_targets(case, target)
+    problem = Problem(case, free, target, targets)
+    m = sum(t.size for t in targets)
+    n = len(free)
+    lb = np.array([f.u_bounds[0] for f in free])
+    ub = np.array([f.u_bounds[1] for f in free])
+    u0 = np.zeros(n)
+    say = progress or (lambda s: None)
+    say(f"calibrate: {n} keys against {', '.join(t.describe() for t in targets)}: {m} residuals")
+    r_start = problem.parts(u0)
+    cost0 = 0.5 * float(sum(np.sum(r ** 2) for r in r_start))
+    say(f"calibrate: start cost {cost0:.6g}")
+    jacobian = Jacobian(problem, jobs, ub)
+    calls = {"n": 0}
+
+    def fun(u):
+        r = jacobian.fun(u)
+        calls["n"] += 1
+        if calls["n"] % 5 == 1:
+            say(f"calibrate: evaluation {problem.nfev}: cost {0.5 * float(r @ r):.6g}")
+        return r
+
+    with jacobian:
+        kw = {"max_nfev": max_nfev} if max_nfev else {}
+        if jac == "2-point":
+            sol = least_squares(fun, u0, bounds=(lb, ub), method="trf", jac="2-point", diff_step=FD_STEP, x_scale=1.0, **kw)
+        else:
+            sol = least_squares(fun, u0, bounds=(lb, ub), method="trf", jac=jacobian, x_scale=1.0, **kw)
+        J = jacobian(sol.x)
+    parts = problem.parts(sol.x)
+    r = np.concatenate(parts)
+    rss = float(r @ r)
+    cond, corr, problems = identifiability(J, free)
+    converged = sol.status > 0
+    if not converged:
+        problems.append(f"the fit did not converge: {sol.message}")
+    identifiable = not any("act" in p or "cond(" in p for p in problems)
+    dof = m - n
+    sig = None
+    if dof <= 0:
+        problems.append(f"{m} residuals for {n} keys: no degrees of freedom left for the confidence intervals")
+    elif identifiable:
+        s2 = rss / dof
+        try:
+            cov = s2 * np.linalg.inv(J.T @ J)
+            sig = np.sqrt(np.abs(np.diag(cov)))
+        except np.linalg.LinAlgError:
+            sig = None
+    tq = float(stats.t.ppf(0.975, dof)) if dof > 0 else math.nan
+    fitted = []
+    for j, f in enumerate(free):
+        x = f.x(sol.x[j])
+        lo = hi = None
+        if sig is not None and identifiable and converged:
+            if f.log:
+                lo, hi = x * math.exp(-tq * sig[j]), x * math.exp(tq * sig[j])
+            else:
+                lo, hi = x - tq * sig[j] * f.scale, x + tq * sig[j] * f.scale
+        at_bound = bool(abs(sol.x[j] - lb[j]) < 1e-9 or abs(sol.x[j] - ub[j]) < 1e-9)
+        if at_bound:
+            notes.append(f"{f.key} ends at its bound ({x:.6g} {f.unit}): widen --free {f.key}=LO:HI")
+        fitted.append(Fitted(f.key, f.start, x, lo, hi, f.lo, f.hi, f.unit, at_bound))
+    res = _summaries(problem, parts)
+    start = _summaries(problem, r_start)
+    for a, b in zip(res, start):
+        a["start"] = {k: v for k, v in b.items() if k in ("gain_rms_db", "phase_rms_deg", "rms")}
+    say(f"calibrate: done, {problem.nfev} evaluations, cost {0.5 * rss:.6g}")
+    return CalibrationResult(target=target, fitted=fitted, residuals=res, correlation=corr, condition=cond,
+                             identifiable=identifiable, problems=problems, notes=notes, converged=converged,
+                             message=str(sol.message), nfev=problem.nfev + jacobian.nfev, njev=int(sol.njev or 0),
+                             rss=rss, m=m, seconds=time.perf_counter() - t0)

@@ -1,0 +1,93 @@
+"""``shakecli calibrate --out``: a copy of the case file with the fitted values written in
+(tomlkit keeps the original's comments and layout), each fitted key's ``[provenance]`` note
+``"calibrated: by shakecli calibrate against <target>, residual <r>"``, and the files the case
+names (``[[measured]]``, csv vibration sources) re-pointed when the copy lives in another
+folder. The copy is validated before it is put in place (docs/calibrate.md)."""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from shakecli.errors import OutputError
+
+
+def _set(doc, dotted: str, value) -> None:
+    import tomlkit
+
+    parts = dotted.split(".")
+    node = doc
+    for p in parts[:-1]:
+        if p not in node:
+            node[p] = tomlkit.table()
+        node = node[p]
+    name = parts[-1]
+    new = tomlkit.item(value)
+    if name in node:
+        old = node[name]
+        trivia = getattr(old, "trivia", None)
+        if trivia is not None and trivia.comment:
+            new.trivia.comment_ws = trivia.comment_ws
+            new.trivia.comment = trivia.comment
+    node[name] = new
+
+
+def _repoint(doc, src_dir: Path, dst_dir: Path) -> None:
+    """Relative file names of ``[[measured]]`` and ``[[vibration.environment]]`` made relative
+    to ``dst_dir`` (they are relative to the case file's folder)."""
+    if src_dir.resolve() == dst_dir.resolve():
+        return
+    items = list(doc.get("measured", []) or [])
+    items += list((doc.get("vibration", {}) or {}).get("environment", []) or [])
+    for it in items:
+        f = it.get("file")
+        if isinstance(f, str) and not Path(f).is_absolute():
+            it["file"] = os.path.relpath((src_dir / f).resolve(), dst_dir.resolve())
+
+
+def calibrated_text(case, values: dict[str, float], note: str, dst_dir: Path | None = None) -> str:
+    """The case file's text with ``values`` (dotted key → SI float) set and the provenance note
+    ``note`` for each."""
+    import tomlkit
+
+    src = Path(case.file)
+    text = src.read_text(encoding="utf-8").removeprefix("\ufeff")
+    doc = tomlkit.parse(text)
+    for k, v in values.items():
+        _set(doc, k, float(f"{v:.8g}"))
+    if "provenance" not in doc:
+        doc["provenance"] = tomlkit.table()
+    for k in values:
+        doc["provenance"][k] = note
+    if dst_dir is not None:
+        _repoint(doc, src.parent, dst_dir)
+    return tomlkit.dumps(doc)
+
+
+def write_calibrated(case, values: dict[str, float], note: str, out: Path, force: bool = False) -> Path:
+    """Write the calibrated copy to ``out`` (refused if it exists, unless ``force``), after
+    checking that it validates. Raises :class:`~shakecli.errors.OutputError` (exit 2)."""
+    from shakecli.case.case import load_case
+    from shakecli.errors import CaseError
+
+    out = Path(out)
+    if (out.exists() or out.is_symlink()) and not force:
+        raise OutputError(f"--out: {out} exists; refusing to replace it (choose another name or give --force)")
+    if out.is_dir():
+        raise OutputError(f"--out: {out} is a folder")
+    if not out.parent.is_dir():
+        raise OutputError(f"--out: the folder {out.parent} does not exist")
+    text = calibrated_text(case, values, note, out.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}-", suffix=".toml", dir=out.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        try:
+            load_case(tmp)
+        except CaseError as exc:
+            raise OutputError(f"--out: the calibrated case does not validate: {str(exc).splitlines()[0]}") from None
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return out

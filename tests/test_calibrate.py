@@ -1,0 +1,186 @@
+"""shakecli calibrate (docs/calibrate.md): recovery of hidden values from a synthetic measured
+FRF, identifiability, bad input, the calibrated copy of the case, and the [[measured]] schema."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from shakecli.calibrate import fit
+from shakecli.calibrate.targets import model_response, synthetic_frf
+from shakecli.case.case import load_case
+from shakecli.cli import app
+from shakecli.errors import CaseError
+
+from conftest import CASES
+
+runner = CliRunner()
+PAPER = CASES / "paper-14mpa.toml"
+THREE = ("load.mass", "fluid.bulk_modulus", "load.viscous_damping")
+TRUE = {"load.mass": 400.0, "fluid.bulk_modulus": 8.2e8, "load.viscous_damping": 1000.0}
+#: the paper case with a stiff specimen: without a load spring the closed-loop FRF sets only
+#: m/beta_e and one damping combination (load.mass and fluid.bulk_modulus correlate +1.0000),
+#: with K = 3e7 N/m (about the hydraulic stiffness) all three keys are identifiable
+STIFF = ('viscous_damping = "1000 N*s/m"', 'viscous_damping = "1000 N*s/m"\nstiffness = "3e7 N/m"  # a stiff specimen')
+OFF = {  # 30 % off
+    'mass = "400 kg"  ': 'mass = "520 kg"  ',
+    'bulk_modulus = "8.2e8 Pa"': 'bulk_modulus = "5.74e8 Pa"',
+    'viscous_damping = "1000 N*s/m"': 'viscous_damping = "1300 N*s/m"',
+}
+MEASURED = '[[measured]]\nkind = "frf"\nfile = "frf.csv"\ndirection = "extend"\n\n'
+
+
+def _text(replace: dict, measured: str = MEASURED) -> str:
+    src = PAPER.read_text().replace(*STIFF)
+    for a, b in replace.items():
+        assert a in src, a
+        src = src.replace(a, b)
+    return src.replace("[table]  ", measured + "[table]  ", 1)
+
+
+@pytest.fixture(scope="module")
+def fitted_folder(tmp_path_factory) -> Path:
+    """true.toml (the hidden values), frf.csv (its closed loop, extend, 100 log-spaced points,
+    0.05 dB / 0.3 deg noise) and off.toml (the three keys 30 % off, the log as [[measured]])."""
+    d = tmp_path_factory.mktemp("cal")
+    (d / "true.toml").write_text(PAPER.read_text().replace(*STIFF))
+    true = load_case(d / "true.toml")
+    synthetic_frf(true, d / "frf.csv", np.logspace(0, np.log10(200), 100), noise_db=0.05, noise_deg=0.3, seed=3)
+    (d / "off.toml").write_text(_text(OFF))
+    return d
+
+
+def _free(*keys):
+    return [a for k in keys for a in ("--free", k)]
+
+
+def test_recovers_three_hidden_values_with_intervals(fitted_folder):
+    r = runner.invoke(app, ["calibrate", str(fitted_folder / "off.toml"), *_free(*THREE), "--json", "--quiet"])
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["ok"] and doc["identifiable"] and doc["converged"]
+    for f in doc["fitted"]:
+        true = TRUE[f["key"]]
+        assert abs(f["value"] / true - 1) < 0.02, f
+        lo, hi = f["ci95"]
+        assert lo <= true <= hi, f
+    res = doc["residuals"][0]
+    assert res["gain_rms_db"] < 0.07 and res["phase_rms_deg"] < 0.4  # the noise, not a misfit
+    assert res["start"]["gain_rms_db"] > 1
+    corr = np.array(doc["correlation"]["matrix"])
+    assert corr.shape == (3, 3) and np.allclose(np.diag(corr), 1)
+    assert doc["condition_number"] < fit.COND_MAX
+
+
+def test_mass_and_bulk_modulus_alone_are_a_ratio_without_a_load_spring(tmp_path):
+    """Without the specimen's stiffness the closed loop sees only m/beta_e (and a damping
+    combination): calibrate says so and reports no fit."""
+    (tmp_path / "true.toml").write_text(PAPER.read_text())
+    synthetic_frf(load_case(tmp_path / "true.toml"), tmp_path / "frf.csv", np.logspace(0, np.log10(200), 60))
+    src = PAPER.read_text().replace('mass = "400 kg"  ', 'mass = "500 kg"  ').replace("[table]  ", MEASURED + "[table]  ", 1)
+    (tmp_path / "c.toml").write_text(src)
+    r = runner.invoke(app, ["calibrate", str(tmp_path / "c.toml"), *_free("load.mass", "fluid.bulk_modulus"), "--quiet"])
+    assert r.exit_code == 1, r.stderr
+    assert "load.mass and fluid.bulk_modulus act only as a ratio" in r.stderr
+
+
+def test_gains_in_series_are_named_as_a_product(fitted_folder):
+    base = load_case(fitted_folder / "true.toml")
+    f = np.logspace(0, 2, 30)
+    T0 = model_response(base, "extend", "closed-loop", f)
+    other = base.with_values({"controller.kp": 2 * base.controller.kp, "controller.amplifier_gain": 0.5})
+    T1 = model_response(other, "extend", "closed-loop", f)
+    assert np.max(np.abs(T1 - T0) / np.abs(T0)) < 1e-9  # T depends on K_amp K_p only
+    r = runner.invoke(app, ["calibrate", str(fitted_folder / "off.toml"),
+                            *_free("controller.kp", "controller.amplifier_gain"), "--quiet"])
+    assert r.exit_code == 1, r.stderr
+    assert "controller.kp and controller.amplifier_gain act only as a product" in r.stderr
+    assert "no fit reported" in r.stderr
+    assert "95 % low" in r.stdout and "—" in r.stdout  # no intervals
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--free", "load.mas"], "--free load.mas: unknown case key (did you mean 'load.mass'?)"),
+    (["--free", "valve.model"], "--free valve.model: not a continuous numeric key"),
+    (["--free", "load.mass=600:300"], "--free load.mass=600:300: the bounds are reversed"),
+    (["--free", "load.mass=1 m:2 m"], "--free load.mass=1 m:2 m:"),
+    (["--free", "load.mass", "--target", "bogus"], "--target"),
+    ([], "--free: give at least one case key"),
+])
+def test_bad_options_exit_2_naming_the_option(fitted_folder, args, needle):
+    r = runner.invoke(app, ["calibrate", str(fitted_folder / "off.toml"), *args, "--quiet"])
+    assert r.exit_code == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+
+
+def test_no_targets_exit_2(fitted_folder):
+    r = runner.invoke(app, ["calibrate", str(fitted_folder / "true.toml"), "--free", "load.mass", "--quiet"])
+    assert r.exit_code == 2
+    assert r.stderr.count("\n") == 1 and "no [[measured]] log" in r.stderr
+    (fitted_folder / "noref.toml").write_text(PAPER.read_text().split("[reference]  ")[0] + "\n")
+    r = runner.invoke(app, ["calibrate", str(fitted_folder / "noref.toml"), "--free", "load.mass", "--target",
+                            "reference", "--quiet"])
+    assert r.exit_code == 2 and "--target reference: the case has no [reference] figure" in r.stderr
+
+
+def test_reference_target_fits_the_closed_forms(tmp_path):
+    # the paper's K_h = 4.88e7 N/m with the case's A_1, V_e: beta_e follows (inferred 8.2e8 Pa)
+    src = PAPER.read_text().replace('bulk_modulus = "8.2e8 Pa"', 'bulk_modulus = "1.0e9 Pa"')
+    (tmp_path / "c.toml").write_text(src)
+    r = runner.invoke(app, ["calibrate", str(tmp_path / "c.toml"), "--free", "fluid.bulk_modulus=5e8:1.5e9",
+                            "--target", "reference", "--json", "--quiet"])
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads(r.stdout)
+    (f,) = doc["fitted"]
+    assert 7.5e8 < f["value"] < 9e8 and f["ci95"][0] < f["value"] < f["ci95"][1]
+    assert any("skipped" in n for n in doc["notes"])  # the THD and attenuation rows need the runs
+
+
+def test_out_writes_a_valid_copy_with_comments_and_provenance(fitted_folder, tmp_path):
+    out = tmp_path / "sub" / "calibrated.toml"
+    out.parent.mkdir()
+    r = runner.invoke(app, ["calibrate", str(fitted_folder / "off.toml"), *_free(*THREE), "--out", str(out), "--quiet"])
+    assert r.exit_code == 0, r.stderr
+    text = out.read_text()
+    assert "# The seed paper's case" in text  # a comment of the original
+    assert "# inferred: puts sqrt(K_h/m_t)" in text  # the comment on the fitted line is kept
+    c = load_case(out)  # validates (the measured file re-pointed from the new folder)
+    assert abs(c.load.mass / 400 - 1) < 0.02
+    note = c.notes["load.mass"]
+    assert note.startswith("calibrated: by shakecli calibrate against measured, residual measured[0] gain rms")
+    assert c.provenance["fluid.bulk_modulus"] == "calibrated"
+    v = runner.invoke(app, ["validate", str(out)])
+    assert v.exit_code == 0, v.stderr
+    again = runner.invoke(app, ["calibrate", str(fitted_folder / "off.toml"), "--free", "load.mass", "--out", str(out)])
+    assert again.exit_code == 2 and "exists" in again.stderr and "--force" in again.stderr
+
+
+@pytest.mark.slow
+def test_jobs_2_gives_the_same_fit(fitted_folder):
+    c = load_case(fitted_folder / "off.toml")
+    keys = fit.parse_free(c, THREE)
+    a = fit.calibrate(c, keys, "measured", jobs=1)
+    b = fit.calibrate(c, keys, "measured", jobs=2)
+    for fa, fb in zip(a.fitted, b.fitted):
+        assert fa.value == pytest.approx(fb.value, rel=1e-9)
+
+
+# ----------------------------------------------------------------------------------------------
+# the [[measured]] schema
+# ----------------------------------------------------------------------------------------------
+def test_measured_entries_are_validated(fitted_folder):
+    bad = _text({}, '[[measured]]\nkind = "frf"\nfile = "nope.csv"\n\n[[measured]]\nkind = "bode"\nfile = "frf.csv"\n\n'
+                    '[[measured]]\nkind = "frf"\nfile = "frf.csv"\ngain_column = "mag"\nf_min = "50 Hz"\nf_max = "10 Hz"\n\n')
+    with pytest.raises(CaseError) as exc:
+        load_case(fitted_folder / "bad.toml", text=bad)
+    keys = {k for _, k, _ in exc.value.problems}
+    assert {"measured[0].file", "measured[1].kind", "measured[2].gain_column", "measured[2].f_min"} <= keys
+    msg = str(exc.value)
+    assert "measured[0].file: no such file: nope.csv" in msg
+    c = load_case(fitted_folder / "off.toml")
+    (m,) = c.measured
+    assert (m.kind, m.path, m.notch, m.coherence_min) == ("frf", "closed-loop", "off", 0.9)
