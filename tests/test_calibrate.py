@@ -128,8 +128,10 @@ def test_no_targets_exit_2(fitted_folder):
 
 
 def test_reference_target_fits_the_closed_forms(tmp_path):
-    # the paper's K_h = 4.88e7 N/m with the case's A_1, V_e: beta_e follows (inferred 8.2e8 Pa)
+    # the paper's K_h = 4.88e7 N/m with the case's A_1, V_e: beta_e follows (inferred 8.2e8 Pa); the
+    # paper's kh_retract contradicts it (the case says so) and would pull beta_e to 3.8e8 Pa
     src = PAPER.read_text().replace('bulk_modulus = "8.2e8 Pa"', 'bulk_modulus = "1.0e9 Pa"')
+    src = "\n".join(ln for ln in src.splitlines() if not ln.startswith("kh_retract = ")) + "\n"
     (tmp_path / "c.toml").write_text(src)
     r = runner.invoke(app, ["calibrate", str(tmp_path / "c.toml"), "--free", "fluid.bulk_modulus=5e8:1.5e9",
                             "--target", "reference", "--json", "--quiet"])

@@ -4,15 +4,18 @@ Start-up: ``--help``, ``--version``, ``keys``, ``validate`` and ``show`` must no
 libraries they do not need (each run in a fresh interpreter: an import made by an earlier test
 would hide one). What remains, and why:
 
-- ``validate`` reads unit strings with pint, which imports numpy and the top-level ``scipy``
-  package (no scipy subpackage) itself; the notch check builds the tracker configuration
-  through :mod:`shakecli.sim.engine`, whose kernel modules import numba (nothing is compiled);
-  a vertical table's standstill check (not in the case used here) needs scipy.optimize;
+- ``validate`` needs numpy only (the notch check builds the tracker configuration with
+  :func:`shakecli.notch.design.notch_config`, which imports no compiled kernel). The unit
+  strings of the case used here are all plain ``"<number> <unit>"`` strings that
+  :func:`shakecli.case.units.to_si` converts without pint (pint would import numpy, scipy and
+  dask); another unit loads pint, and a vertical table's standstill check (not in the case used
+  here) needs the plant kernels (numba) and scipy.optimize;
 - ``show`` evaluates the derived quantities on the linearised plant: numba (the plant
-  kernels), scipy.optimize (the operating point) and python-control (the state-space model),
-  which imports matplotlib.
+  kernels) and scipy.optimize (the operating point); the hydraulic mode comes from the plant's
+  Jacobian directly, not from a python-control model (python-control imports matplotlib).
 
-Neither ever needs pandas or WeasyPrint. Wall times are measured by hand, not here.
+Neither ever needs python-control, matplotlib, pandas or WeasyPrint. Wall times are measured by
+hand, not here.
 
 `run`: the progress callback of :func:`shakecli.run.run_case` counts the analyses of
 :func:`shakecli.run.analysis_steps`, and a failed criterion is named on stderr with its value
@@ -68,14 +71,15 @@ def test_help_version_and_keys_load_nothing_heavy(args):
 
 def test_validate_loads_only_what_the_case_check_needs():
     out = _imported("validate", str(CASES / "paper-14mpa.toml"))
-    loaded = [m for m in ("control", "matplotlib", "weasyprint", "pandas", "pyarrow") if m in out["top"]]
-    assert loaded == [], loaded
-    assert out["scipy"] == []  # pint imports the bare scipy package; no subpackage is loaded
+    loaded = [m for m in HEAVY + ("pint", "dask", "pyarrow") if m in out["top"]]
+    assert loaded == [], loaded  # numpy only
+    assert out["scipy"] == []
 
 
-def test_show_never_loads_pandas_or_weasyprint():
+def test_show_loads_neither_control_nor_matplotlib():
     out = _imported("show", str(CASES / "paper-14mpa.toml"))
-    loaded = [m for m in ("weasyprint", "pandas", "pyarrow") if m in out["top"]]
+    loaded = [m for m in ("control", "matplotlib", "weasyprint", "pandas", "pyarrow", "pint", "dask")
+              if m in out["top"]]
     assert loaded == [], loaded
 
 

@@ -372,8 +372,11 @@ def identifiability(J: np.ndarray, free: list[FreeKey]) -> tuple[float, np.ndarr
                     pairs.append((a, b, corr[a, b]))
     for a, b, r in pairs:
         fa, fb = free[a], free[b]
+        # the relation from the columns themselves (the sign of a pseudo-inverse's correlation
+        # flips when JᵀJ is exactly singular): the same effect is a product, opposite a ratio
+        cos = float(J[:, a] @ J[:, b] / (norms[a] * norms[b]))
         if fa.log and fb.log:
-            how = "a product" if r < 0 else "a ratio"
+            how = "a product" if cos > 0 else "a ratio"
             problems.append(f"{fa.key} and {fb.key} act only as {how} (correlation {r:+.4f}); fix one")
         else:
             problems.append(f"{fa.key} and {fb.key} act only in combination (correlation {r:+.4f}); fix one")

@@ -1,4 +1,4 @@
-"""`shakecli analyze DATA.csv --kind sine|step`: the engine's metrics on measured data.
+"""`shakecli analyze DATA.csv --kind sine|step|frf`: the engine's metrics on measured data.
 
 A thin edge over :mod:`shakecli.metrics` (the README's exit codes): it reads the log with
 :func:`shakecli.metrics.read_measured_columns`, calls :func:`shakecli.metrics.step_metrics` or
@@ -6,7 +6,12 @@ A thin edge over :mod:`shakecli.metrics` (the README's exit codes): it reads the
 
 - with ``--json``: the ``step`` or ``sine`` keys of ``results.json`` (docs/metrics.md) to
   stdout and nothing else;
-- otherwise: a small table to stderr.
+- otherwise: a small table to stdout.
+
+``--kind frf`` estimates the frequency response from an input column to an output column
+(:func:`shakecli.metrics.read_io_columns`, a CSV or a MAT-file; :func:`shakecli.metrics.frf.h1_estimate`)
+and prints its figures; ``--out DIR`` writes ``DIR/frf.csv`` and ``DIR/frf.svg`` (a folder that
+does not exist yet or that ``analyze --kind frf`` wrote, as ``shakecli valve --out``).
 
 Notes (an estimated fundamental, the window used, a signal column picked by its name...) always
 go to stderr. Bad input exits with code 2 and a one-line message naming the file or the option:
@@ -35,6 +40,7 @@ class Kind(StrEnum):
 
     SINE = "sine"
     STEP = "step"
+    FRF = "frf"
 
 
 class Quantity(StrEnum):
@@ -72,15 +78,28 @@ def _number(option: str, text: Optional[str], dimension: Optional[str] = None) -
     return value
 
 
+#: the options of one kind only
+_ONLY = {
+    "sine": ("--fundamental", "--settle-time", "--max-harmonic-hz", "--quantity"),
+    "step": ("--initial", "--final", "--step-time"),
+    "frf": ("--input", "--output", "--window", "--nperseg", "--overlap", "--noverlap", "--min-coherence", "--out",
+            "--force"),
+}
+#: the options of sine and step that --kind frf names otherwise
+_NOT_FRF = {"--signal-column": "--output", "--reference-column": "--input"}
+
+
 def _check_kind_options(kind, given: dict) -> None:
-    only = {
-        "sine": ("--fundamental", "--settle-time", "--max-harmonic-hz", "--quantity"),
-        "step": ("--initial", "--final", "--step-time"),
-    }
-    other = "step" if kind == "sine" else "sine"
-    for opt in only[other]:
-        if given.get(opt) is not None:
-            raise OptionError(f"{opt}: only valid with --kind {other}")
+    for other, opts in _ONLY.items():
+        if other == kind:
+            continue
+        for opt in opts:
+            if given.get(opt) is not None:
+                raise OptionError(f"{opt}: only valid with --kind {other}")
+    if kind == "frf":
+        for opt, instead in _NOT_FRF.items():
+            if given.get(opt) is not None:
+                raise OptionError(f"{opt}: not valid with --kind frf; give {instead}")
 
 
 def _step_time_from_reference(t, r, name, path) -> tuple[float, float]:
@@ -124,8 +143,10 @@ def _note(text: str) -> None:
 
 @guarded
 def analyze(
-    data: str = typer.Argument(..., metavar="DATA.csv", help="Measured log: a time column (s) and a signal column."),
-    kind: Optional[str] = typer.Option(None, "--kind", help="Which test the log is: sine or step."),
+    data: str = typer.Argument(..., metavar="DATA.csv", help="Measured log: a time column (s) and a signal column; "
+                               "with --kind frf also a MATLAB .mat file (v4, v6, v7), its vectors the columns."),
+    kind: Optional[str] = typer.Option(None, "--kind", help="Which test the log is: sine, step, or frf (a frequency "
+                                       "response estimated from an input and an output column, H1 with coherence)."),
     fundamental: Optional[str] = typer.Option(
         None, "--fundamental", help="Sine: fundamental frequency, e.g. 1 or '1 Hz'. Estimated from the spectrum if left out."
     ),
@@ -161,6 +182,39 @@ def analyze(
         "--quantity",
         help="Sine: what the signal is, displacement (default), acceleration or other; sets distortion_accel_percent.",
     ),
+    input_col: Optional[str] = typer.Option(
+        None, "--input", help="Frf: the input column (the command or reference, or the coil current): name or 0-based "
+        "index. Default: the first column named reference, command, cmd, ref, input, u, current, i (case and a "
+        "trailing unit such as [mA] ignored); otherwise exit 2 listing the columns."
+    ),
+    output_col: Optional[str] = typer.Option(
+        None, "--output", help="Frf: the output column (the response): name or 0-based index. Default: the one column "
+        f"left besides the time and the input, else the first column named {SIGNAL_NAMES_HELP}."
+    ),
+    window: Optional[str] = typer.Option(
+        None, "--window", help="Frf: Welch window, a scipy.signal.get_window name (default hann), or name,parameter "
+        "(tukey,0.25)."
+    ),
+    nperseg: Optional[str] = typer.Option(
+        None, "--nperseg", help="Frf: segment length [samples]. Default: the longest power of two (at least 256) "
+        "giving 8 or more averages at 50 % overlap."
+    ),
+    overlap: Optional[str] = typer.Option(
+        None, "--overlap", help="Frf: overlap of the segments as a fraction of --nperseg, in [0, 1) [1] (default 0.5)."
+    ),
+    noverlap: Optional[str] = typer.Option(
+        None, "--noverlap", help="Frf: overlap of the segments [samples] (instead of --overlap)."
+    ),
+    min_coherence: Optional[str] = typer.Option(
+        None, "--min-coherence", help="Frf: coherence a frequency bin needs to count for the figures [1] (default 0.9)."
+    ),
+    out: Optional[str] = typer.Option(
+        None, "--out", help="Frf: write DIR/frf.csv (frequency_hz, gain_db, phase_deg, coherence) and DIR/frf.svg "
+        "(Bode plot and coherence); DIR must not exist or be a folder analyze --kind frf wrote."
+    ),
+    force: bool = typer.Option(
+        False, "--force", help="Frf: replace --out DIR even when shakecli did not write it."
+    ),
     json_out: bool = typer.Option(False, "--json", help="Print the results.json keys to stdout and nothing else."),
 ):
     """Compute the step or sine metrics of the engine on measured test data.
@@ -184,8 +238,26 @@ def analyze(
             "--initial": initial,
             "--final": final,
             "--step-time": step_time,
+            "--input": input_col,
+            "--output": output_col,
+            "--window": window,
+            "--nperseg": nperseg,
+            "--overlap": overlap,
+            "--noverlap": noverlap,
+            "--min-coherence": min_coherence,
+            "--out": out,
+            "--force": True if force else None,
+            "--signal-column": signal_column,
+            "--reference-column": reference_column,
         },
     )
+    if kind_ is Kind.FRF:
+        opts = _FrfOptions.parse(window, nperseg, overlap, noverlap, min_coherence)
+        _analyze_frf(data, time_column, input_col, output_col, opts, out, force, json_out)
+        return
+    if data.lower().endswith(".mat"):
+        raise DataError(f"{data}: a MAT-file log is read by --kind frf only; save the columns as CSV for "
+                        f"--kind {kind_.value}")
     extra = (reference_column,) if reference_column is not None else ()
     columns = _Columns(data, extra, time_column, signal_column, reference_column)
     if kind_ is Kind.STEP:
@@ -197,10 +269,10 @@ def analyze(
 def _parse_kind(kind: Optional[str]) -> Kind:
     """``--kind`` (case and surrounding blanks ignored) as a :class:`Kind`."""
     if kind is None:
-        raise OptionError("--kind: required: sine or step")
+        raise OptionError("--kind: required: sine or step (or frf)")
     kind = kind.strip().lower()
     if kind not in KINDS:
-        raise OptionError(f"--kind: must be sine or step, got {kind!r}")
+        raise OptionError(f"--kind: must be sine or step, got {kind!r} (or frf)")
     return Kind(kind)
 
 
@@ -387,11 +459,243 @@ def _analyze_sine(columns: _Columns, fundamental, settle_time, max_harmonic_hz, 
         )
     )
 
+# ---------------------------------------------------------------------------------------------
+# --kind frf
+# ---------------------------------------------------------------------------------------------
+#: what ``--out DIR`` holds (besides the marker)
+FRF_FILES = ("frf.csv", "frf.svg")
+#: the marker kind of an ``--out DIR`` folder
+FRF_OUT_KIND = "frf"
+#: ``--min-coherence`` default (:data:`shakecli.metrics.frf.FRF_MIN_COHERENCE`, written out so
+#: that the help text needs no numpy)
+FRF_MIN_COHERENCE_DEFAULT = 0.9
+
+
+def _whole(option: str, text: str, least: int) -> int:
+    try:
+        value = float(text)
+    except ValueError:
+        raise OptionError(f"{option}: not a whole number: {text!r}") from None
+    if not (math.isfinite(value) and value.is_integer()):
+        raise OptionError(f"{option}: must be a whole number of samples, got {text!r}")
+    if value < least:
+        raise OptionError(f"{option}: must be >= {least}, got {text!r}")
+    return int(value)
+
+
+def _parse_window(text: Optional[str]):
+    """``--window``: a name (``hann``) or ``name,parameter[,...]`` (``tukey,0.25``) as the
+    ``scipy.signal.get_window`` spec."""
+    if text is None:
+        return "hann"
+    parts = [x.strip() for x in text.split(",")]
+    if not parts[0]:
+        raise OptionError(f"--window: a scipy.signal.get_window name such as hann, got {text!r}")
+    if len(parts) == 1:
+        return parts[0].lower()
+    try:
+        params = tuple(float(x) for x in parts[1:])
+    except ValueError:
+        raise OptionError(f"--window: the parameters after the name must be numbers, got {text!r}") from None
+    return (parts[0].lower(), *params)
+
+
+@dataclass(frozen=True)
+class _FrfOptions:
+    """The ``--kind frf`` options, parsed and checked on their own."""
+
+    window: object
+    nperseg: Optional[int]
+    overlap: Optional[float]
+    noverlap: Optional[int]
+    min_coherence: float
+
+    @classmethod
+    def parse(cls, window, nperseg, overlap, noverlap, min_coherence) -> "_FrfOptions":
+        nps = None if nperseg is None else _whole("--nperseg", nperseg, 8)
+        if overlap is not None and noverlap is not None:
+            raise OptionError("--overlap: give --overlap (a fraction) or --noverlap (samples), not both")
+        frac = _number("--overlap", overlap)
+        if frac is not None and not 0.0 <= frac < 1.0:
+            raise OptionError(f"--overlap: must be a fraction in [0, 1), got {overlap!r}")
+        nov = None if noverlap is None else _whole("--noverlap", noverlap, 0)
+        if nov is not None and nps is not None and nov >= nps:
+            raise OptionError(f"--noverlap: must be below --nperseg ({nps}), got {nov}")
+        coh = _number("--min-coherence", min_coherence)
+        if coh is None:
+            coh = FRF_MIN_COHERENCE_DEFAULT
+        elif not 0.0 <= coh <= 1.0:
+            raise OptionError(f"--min-coherence: must be in [0, 1], got {min_coherence!r}")
+        return cls(_parse_window(window), nps, frac, nov, coh)
+
+
+def _frf_target(out: str):
+    """``--out DIR`` as an absolute path with a usable name."""
+    import os
+    from pathlib import Path
+
+    from shakecli.errors import OutputError
+
+    final = Path(os.path.abspath(out))
+    if not final.name or final.name in (".", ".."):
+        raise OutputError(f"--out: {out} does not name a folder")
+    return final
+
+
+def _check_frf_target(final, force: bool) -> None:
+    """Bad input unless ``final`` may be written: it does not exist, or it is a folder that
+    ``analyze --kind frf`` wrote (its marker) holding only its files, or ``force`` (the rules of
+    :func:`shakecli.outdir.check_target`)."""
+    from shakecli import outdir
+    from shakecli.errors import OutputError
+
+    if force or not (final.exists() or final.is_symlink()):
+        return
+    if final.is_symlink():
+        what = "is a symbolic link"
+    elif not final.is_dir():
+        what = "is a file"
+    else:
+        marker = outdir.read_marker(final)
+        kind = str(marker.get("kind") or "") if marker is not None else outdir.owner(final)
+        if kind == FRF_OUT_KIND:
+            try:
+                entries = sorted(final.iterdir())
+            except OSError as exc:
+                raise OutputError(f"--out: cannot list {final}: {outdir.os_reason(exc)}") from None
+            extra = [e.name + ("/" if e.is_dir() else "") for e in entries
+                     if e.name not in (outdir.MARKER, *FRF_FILES) or e.is_symlink() or not e.is_file()]
+            if not extra:
+                return
+            shown = ", ".join(extra[:3]) + (f" and {len(extra) - 3} more" if len(extra) > 3 else "")
+            what = f"holds files shakecli did not write ({shown})"
+        elif kind:
+            what = f"holds the output of `shakecli {kind}`, not of `shakecli analyze --kind frf`"
+        else:
+            what = f"is a folder shakecli did not create (no {outdir.MARKER} marker)"
+    raise OutputError(f"--out: {final} {what}; refusing to replace it (move it away, choose another --out, "
+                      f"or give --force)")
+
+
+def _write_frf_outputs(final, est, figs, title: str, force: bool) -> None:
+    """``final/frf.csv`` and ``final/frf.svg``, written into a hidden temporary folder beside it
+    (with the marker) and renamed into place when complete (:func:`shakecli.outdir.staged`)."""
+    from shakecli import outdir
+    from shakecli.report.frf_plot import frf_svg
+
+    _check_frf_target(final, force)  # again: the folder may have changed while the log was read
+    outdir.prepare_dir(final.parent, "--out")
+    outdir.remove_stale(final.parent)
+    svg = frf_svg(est.f_hz, est.gain_db, est.phase_deg, est.coherence, min_coherence=figs.min_coherence,
+                  title=title, resonance_hz=figs.resonance_hz)
+    # the target was checked above (with the rules of this kind): publish may replace it
+    with outdir.staged(final.parent, final.name, FRF_OUT_KIND, force=True,
+                       previous="the previous frf output") as tmp:
+        est.table().to_csv(tmp / "frf.csv", index=False, float_format="%.10g")
+        (tmp / "frf.svg").write_bytes(svg)
+
+
+def _frf_document(data, names, n, est, figs, opts: _FrfOptions, out) -> dict:
+    """The ``analyze --kind frf --json`` document."""
+    from shakecli.results import _jf
+
+    doc: dict = dict(figs.to_dict())
+    doc.update({
+        "coherent_from_hz": _jf(figs.coherent_from_hz),
+        "coherent_to_hz": _jf(figs.coherent_to_hz),
+        "coherent_bins": int(figs.coherent_bins),
+        "min_coherence": figs.min_coherence,
+        "n_averages": int(est.n_averages),
+        "nperseg": int(est.nperseg),
+        "noverlap": int(est.noverlap),
+        "resolution_hz": _jf(est.resolution_hz),
+        "fs_hz": _jf(est.fs_hz),
+        "samples": int(n),
+        "reason": figs.reason or None,
+        "log": {"file": str(data), "time_column": names[0], "input_column": names[1], "output_column": names[2]},
+        "options": {
+            "window": list(est.window) if isinstance(est.window, tuple) else est.window,
+            "nperseg": opts.nperseg,
+            "overlap": opts.overlap,
+            "noverlap": opts.noverlap,
+            "min_coherence": opts.min_coherence,
+            "detrend": est.detrend,
+        },
+        "out": None if out is None else str(out),
+    })
+    return doc
+
+
+def _analyze_frf(data, time_column, input_col, output_col, opts: _FrfOptions, out, force: bool,
+                 json_out: bool) -> None:
+    """``--kind frf``: the H1 estimate of the log, its figures printed as JSON or a table, and
+    with ``--out`` its table and plot."""
+    from shakecli import metrics
+    from shakecli.metrics.frf import default_nperseg, h1_estimate
+
+    final = None
+    if out is not None:
+        final = _frf_target(out)
+        _check_frf_target(final, force)  # before anything is read
+    notes: list[str] = []
+    t, u, y, fs, names = metrics.read_io_columns(data, time_col=time_column, input_col=input_col,
+                                                 output_col=output_col, notes=notes)
+    nps = opts.nperseg if opts.nperseg is not None else default_nperseg(t.size)
+    if opts.noverlap is not None:
+        nov = opts.noverlap
+        if nov >= nps:
+            raise OptionError(f"--noverlap: must be below the segment length ({nps} samples), got {nov}")
+    else:
+        nov = int(round((0.5 if opts.overlap is None else opts.overlap) * nps))
+        nov = min(nov, nps - 1)
+    try:
+        est = h1_estimate(u, y, fs, window=opts.window, nperseg=nps, noverlap=nov)
+    except OptionError as exc:
+        msg = str(exc)
+        raise OptionError(msg if msg.startswith("window") is False else f"--{msg}") from None
+    except DataError as exc:
+        raise DataError(f"{data}: {exc}") from None
+    figs = est.figures(opts.min_coherence)
+    title = f"frf: {data} ('{names[1]}' -> '{names[2]}', {fs:.6g} Hz)"
+    if final is not None:
+        _write_frf_outputs(final, est, figs, term(title), force)
+    for text in notes:
+        _note(text)
+    _note(f"H1 estimate: {est.n_averages} averages of {est.nperseg} samples ({est.noverlap} overlap), "
+          f"{est.resolution_hz:.4g} Hz bins, {est.window} window; figures on the {figs.coherent_bins} bins "
+          f"with coherence >= {figs.min_coherence:g}")
+    if figs.reason:
+        _note(figs.reason)
+    if final is not None:
+        err_console.print(f"shakecli analyze: {term(data)} -> {term(final)}", markup=False)
+    if json_out:
+        print_json(_frf_document(data, names, t.size, est, figs, opts, final))
+        return
+    data_console().print(
+        _table(
+            term(title),
+            [
+                ("resonance", figs.resonance_hz, "Hz"),
+                ("peak", figs.peak_db, "dB"),
+                ("bandwidth (−3 dB)", figs.bandwidth_3db_hz, "Hz"),
+                ("bandwidth (−90°)", figs.bandwidth_90deg_hz, "Hz"),
+                ("coherent band from", figs.coherent_from_hz, "Hz"),
+                ("coherent band to", figs.coherent_to_hz, "Hz"),
+                (f"bins with coherence ≥ {figs.min_coherence:g}", figs.coherent_bins, "1"),
+                ("averages", est.n_averages, "1"),
+                ("segment length (nperseg)", est.nperseg, "samples"),
+                ("resolution", est.resolution_hz, "Hz"),
+            ],
+        )
+    )
+
 
 def register(app) -> None:
     """Add the ``analyze`` command to the typer app."""
     app.command(
         "analyze",
         help="Compute the step or sine metrics on measured data: a CSV log with a time column and a signal column "
-             "(of more columns, the signal is the column named like one: see --signal-column).",
+             "(of more columns, the signal is the column named like one: see --signal-column); with --kind frf the "
+             "frequency response from an input to an output column (CSV or .mat): resonance [Hz], peak [dB], "
+             "bandwidths [Hz], coherence [1].",
     )(analyze)

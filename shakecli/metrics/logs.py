@@ -262,3 +262,192 @@ def read_measured_csv(path, time_col=None, signal_col=None):
     """
     t, (y,), fs, _ = read_measured_columns(path, (), time_col=time_col, signal_col=signal_col)
     return t, y, fs
+
+
+#: Column names taken for the input of a frequency-response estimate (``analyze --kind frf``)
+#: when no input column is given, in this order of preference, compared as :data:`SIGNAL_NAMES`
+#: are (case and a trailing unit ignored): the command or reference, or the coil current.
+INPUT_NAMES = ("reference", "command", "cmd", "ref", "input", "u", "current", "i")
+
+#: Names of a MAT-file's time variable, preferred to its first variable (MATLAB's ``save`` writes
+#: the variables in alphabetical order, so the first is seldom the time).
+TIME_NAMES = ("time", "t")
+
+
+def _read_csv_strings(p: Path):
+    """``(names, has_header, df)``: a CSV log parsed as :func:`read_measured_columns` does, its
+    cells as text (``df``, the header row removed)."""
+    import pandas as pd
+
+    sep = _sniff_sep(p)
+    try:
+        df = pd.read_csv(p, sep=sep, header=None, dtype=str, comment="#", skip_blank_lines=True,
+                         skipinitialspace=True, engine="c" if sep != r"\s+" else "python",
+                         encoding="utf-8-sig", keep_default_na=False)
+    except pd.errors.EmptyDataError:
+        raise DataError(f"{p}: the file is empty") from None
+    except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as exc:
+        msg = " ".join(str(exc).split())
+        raise DataError(f"{p}: cannot read as CSV: {msg}") from None
+    if df.shape[0] == 0:
+        raise DataError(f"{p}: the file is empty")
+    first = [str(v).strip() for v in df.iloc[0].tolist()]
+    has_header = not all(_is_number(v) for v in first if v != "")
+    if has_header:
+        names = [v if v else str(i) for i, v in enumerate(first)]
+        df = df.iloc[1:].reset_index(drop=True)
+    else:
+        names = [str(i) for i in range(df.shape[1])]
+    return names, has_header, df
+
+
+def _checked_values(p: Path, name: str, vals, raw=None):
+    """``vals`` as floats, refusing a non-finite or absurd value (the column and 1-based data row
+    named; ``raw`` the cells as text, for the message)."""
+    vals = np.asarray(vals, dtype=float)
+    bad = ~np.isfinite(vals)
+    if np.any(bad):
+        r = int(np.flatnonzero(bad)[0])
+        txt = "nan" if raw is None else str(raw.iloc[r]).strip()
+        what = "empty cell" if txt == "" else f"not a finite number ({txt!r})"
+        raise DataError(f"{p}: column '{name}', data row {r + 1}: {what}")
+    huge = np.abs(vals) > MAX_ABS_VALUE
+    if np.any(huge):
+        r = int(np.flatnonzero(huge)[0])
+        txt = f"{vals[r]:.6g}" if raw is None else str(raw.iloc[r]).strip()
+        raise DataError(f"{p}: column '{name}', data row {r + 1}: {txt!r} is out of range "
+                        f"(|value| > {MAX_ABS_VALUE:g}; its square would overflow)")
+    return vals
+
+
+def _pick_by_name(names, candidates, wanted, what, path, option, notes, has_header):
+    """The first of ``candidates`` (indices) whose bare name is the first possible of ``wanted``;
+    else a :class:`DataError` listing the columns and asking for ``option``."""
+    bare = {i: _bare_name(names[i]) for i in candidates}
+    for want in wanted:
+        for i in candidates:
+            if bare[i] == want:
+                if notes is not None:
+                    notes.append(f"{what} column '{names[i]}' picked by its name of the {len(names)} columns "
+                                 f"({', '.join(names)}); give {option} to choose another")
+                return i
+    if not has_header:
+        raise DataError(f"{path}: cannot tell the {what} column: the {len(names)} columns have no names (no header "
+                        f"row; columns {', '.join(names)}, 0-based); give {option} (a 0-based column index)")
+    raise DataError(f"{path}: cannot tell the {what} column: none of the {len(names)} columns ({', '.join(names)}) "
+                    f"is named {', '.join(wanted)}; give {option} (a column name or 0-based index)")
+
+
+def read_io_columns(path, *, time_col=None, input_col=None, output_col=None, min_samples=MIN_SAMPLES,
+                    input_option="--input", output_option="--output", notes=None):
+    """Read a log of an input and an output column over a uniformly sampled time column (the
+    frequency-response estimate of ``analyze --kind frf``).
+
+    Parameters
+    ----------
+    path : str or Path
+        A CSV log (as :func:`read_measured_columns` reads it) or, by the suffix ``.mat``, a
+        MATLAB v4 / v6 / v7 MAT-file whose vector variables are the columns
+        (:func:`shakecli.metrics.matfile.read_mat`; a v7.3 file is refused naming the ways to
+        read it).
+    time_col : str or int, optional
+        Time column (name or 0-based index). Default: the first column; of a MAT-file the
+        variable named ``time`` or ``t`` (:data:`TIME_NAMES`, case ignored) if there is one. [s]
+    input_col, output_col : str or int, optional
+        Input (the command or reference, or the coil current) and output (the response) columns.
+        Default input: the first name of :data:`INPUT_NAMES` a column besides the time has.
+        Default output: the one column left besides the time and the input, else the first name
+        of :data:`SIGNAL_NAMES`. Without such a name: a :class:`DataError` listing the columns.
+    min_samples : int, optional
+        Fewest samples accepted. [1]
+    input_option, output_option : str, optional
+        How the messages name the options.
+    notes : list, optional
+        When given, a line is appended for each column picked by its name.
+
+    Returns
+    -------
+    t : ndarray
+        Time. [s]
+    u, y : ndarray
+        Input and output. [file unit]
+    fs : float
+        Sample rate (:func:`shakecli.metrics.frf.check_uniform`). [Hz]
+    names : list of str
+        Names of the time, input and output columns.
+
+    Raises
+    ------
+    DataError
+        One line naming the file: missing file, unknown or missing column (the columns listed),
+        the same column twice, bad cells, too few samples, and a time column that
+        :func:`~shakecli.metrics.frf.check_uniform` refuses (its message).
+    """
+    from shakecli.metrics.frf import check_uniform
+    from shakecli.metrics.matfile import mat_to_frame, read_mat
+
+    p = Path(path)
+    if not p.is_file():
+        raise DataError(f"{p}: no such file")
+    is_mat = p.suffix.lower() == ".mat"
+    if is_mat:
+        variables = read_mat(p)
+        names, has_header, df = list(variables), True, None
+    else:
+        names, has_header, df = _read_csv_strings(p)
+
+    if time_col is None and is_mat:
+        bare = [_bare_name(n) for n in names]
+        it = next((bare.index(w) for w in TIME_NAMES if w in bare), 0)
+    else:
+        it = _pick(names, time_col, 0, "time", p)
+    others = [i for i in range(len(names)) if i != it]
+    if input_col is None:
+        if not others:
+            raise DataError(f"{p}: has {len(names)} column(s); the input and output columns are missing")
+        iu = _pick_by_name(names, others, INPUT_NAMES, "input", p, input_option, notes, has_header)
+    else:
+        iu = _pick(names, input_col, -1, f"{input_option}", p)
+    if output_col is None:
+        left = [i for i in others if i != iu]
+        if not left:
+            raise DataError(f"{p}: has {len(names)} column(s) ({', '.join(names)}); the output column is missing")
+        if len(left) == 1:
+            iy = left[0]
+        else:
+            iy = _pick_by_name(names, left, SIGNAL_NAMES, "output", p, output_option, notes, has_header)
+    else:
+        iy = _pick(names, output_col, -1, f"{output_option}", p)
+    for i, opt in ((iu, input_option), (iy, output_option)):
+        if i == it:
+            raise DataError(f"{p}: {opt}: column '{names[i]}' is the time column")
+    if iu == iy:
+        raise DataError(f"{p}: {input_option} and {output_option} are the same column '{names[iu]}'")
+
+    if is_mat:
+        try:
+            frame = mat_to_frame(variables, [names[it], names[iu], names[iy]])
+        except DataError as exc:
+            raise DataError(f"{p}: {exc}") from None
+
+        def column(i):
+            return _checked_values(p, names[i], frame[names[i]].to_numpy(dtype=float))
+
+        n = int(frame.shape[0])
+    else:
+        import pandas as pd
+
+        def column(i):
+            raw = df.iloc[:, i]
+            vals = pd.to_numeric(raw.str.strip(), errors="coerce").to_numpy(dtype=float)
+            return _checked_values(p, names[i], vals, raw)
+
+        n = int(df.shape[0])
+    if n < min_samples:
+        raise DataError(f"{p}: only {n} data rows; need at least {min_samples}")
+    t = column(it)
+    try:
+        fs = check_uniform(t)
+    except DataError as exc:
+        raise DataError(f"{p}: column '{names[it]}': {exc}") from None
+    return t, column(iu), column(iy), fs, [names[it], names[iu], names[iy]]

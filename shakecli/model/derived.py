@@ -2,8 +2,12 @@
 on the case (docs/model.md), and the hydraulic mode of the linearised plant in each direction."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
+import numpy as np
+
 from shakecli.model import cylinder as cyl
-from shakecli.model.plant import S_Y, Plant, hydraulic_mode
+from shakecli.model.plant import S_Y, STATE_NAMES, Plant, active_states, hydraulic_mode
 
 
 def derived_quantities(case, plant: Plant | None = None) -> dict[str, float]:
@@ -35,7 +39,7 @@ def derived_quantities(case, plant: Plant | None = None) -> dict[str, float]:
     for d, name in ((1, "extend"), (-1, "retract")):
         pd = plant.for_direction(d)  # the direction's static load (operating.load_sense)
         op = pd.operating_point(d)
-        f_h, z_h = hydraulic_mode(pd.linearize(d, op=op))
+        f_h, z_h = hydraulic_mode(_state_matrix(pd, op))
         out[f"hydraulic_frequency_hz_{name}"] = f_h
         out[f"hydraulic_damping_{name}"] = z_h
         # the stiffness the model has at that operating point, beta_e (A_1^2/V_1 + A_2^2/V_2),
@@ -48,3 +52,13 @@ def derived_quantities(case, plant: Plant | None = None) -> dict[str, float]:
     # weight (m_t + m_payload) g / A_1 on a vertical table (shakecli.model.load)
     out["load_pressure_effective"] = plant.param("F_ext") / plant.param("A_1")
     return out
+
+
+def _state_matrix(plant: Plant, op) -> SimpleNamespace:
+    """The ``A`` matrix and ``state_labels`` of :meth:`Plant.linearize` at ``op`` (what
+    :func:`hydraulic_mode` reads), from :meth:`Plant.jacobians` directly: the same numbers,
+    without building a python-control model (importing python-control takes about a second
+    and loads matplotlib)."""
+    A = plant.jacobians(op.x, op.i, 0.0)[0]
+    act = active_states(plant.p)
+    return SimpleNamespace(A=A[np.ix_(act, act)], state_labels=[STATE_NAMES[s] for s in act])
