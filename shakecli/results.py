@@ -355,6 +355,30 @@ class CaseResults:
             "reference": [r.to_dict() for r in self.reference],
         }
 
+    def trace_tables(self) -> dict[str, pd.DataFrame]:
+        """Every time-domain run and every frequency response as data (``run --format traces``):
+        ``traces/<step|sine>-<direction|test>-<mode>`` (time_s, reference_m, displacement_m,
+        acceleration_m_s2, current_a, notch_frequency_hz: SI, at the controller rate, up to a
+        failure) and ``frf/<direction>-<mode>-<path>`` (frequency_hz, gain_db, phase_deg, real,
+        imag of the response in its unit, e.g. m/m or m/A)."""
+        import numpy as np
+        import pandas as pd
+
+        out = {}
+        for tr in self.traces:
+            out[f"traces/{tr.kind}-{_slug(tr.name)}-{tr.mode}"] = pd.DataFrame({
+                "time_s": tr.t, "reference_m": tr.ref, "displacement_m": tr.y, "acceleration_m_s2": tr.acc,
+                "current_a": tr.i, "notch_frequency_hz": tr.notch_hz})
+        for b in self.bode:
+            h = np.asarray(b.response, dtype=complex)
+            with np.errstate(divide="ignore"):
+                gain = 20.0 * np.log10(np.abs(h))
+            out[f"frf/{b.direction}-{b.mode}-{_slug(b.path)}"] = pd.DataFrame({
+                "frequency_hz": b.f_hz, "gain_db": np.where(np.isfinite(gain), gain, np.nan),
+                "phase_deg": np.degrees(np.unwrap(np.angle(h))), "real": h.real, "imag": h.imag,
+                "unit": b.unit})
+        return out
+
     def tables(self) -> dict[str, pd.DataFrame]:
         """One DataFrame per report table (also written as ``tables/<name>.csv``)."""
         import pandas as pd
@@ -380,6 +404,12 @@ class CaseResults:
         if self.valve_table:
             out["valve_table"] = pd.DataFrame([r.to_dict() for r in self.valve_table])
         return out
+
+
+def _slug(text: str) -> str:
+    """A file-name part: letters, digits, ``-`` and ``_`` (``closed loop`` -> ``closed_loop``)."""
+    out = "".join(c if c.isalnum() or c in "-_" else "_" for c in str(text).strip())
+    return "_".join(x for x in out.split("_") if x) or "x"
 
 
 def flatten(doc: dict, prefix: str = "") -> dict:

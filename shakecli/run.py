@@ -17,7 +17,10 @@ from shakecli.analysis.criteria import evaluate_criteria, reference_table
 from shakecli.case.case import Case, parameter_rows
 from shakecli.results import CaseResults, WarningRecord, dumps, simulation_failed, verdict  # noqa: F401  (re-exported)
 
-FORMATS = ("html", "pdf", "json", "csv")
+FORMATS = ("html", "pdf", "json", "csv", "traces")
+#: what ``shakecli run`` writes without ``--format``: ``traces`` (every run and response as CSV) is
+#: asked for explicitly
+DEFAULT_FORMATS = ("html", "pdf", "json", "csv")
 
 
 def analysis_steps(case: Case) -> tuple[str, ...]:
@@ -73,7 +76,8 @@ def run_case(case: Case, progress=None) -> CaseResults:
     return replace(base, criteria=criteria, reference=reference, timings=timings, **extra)
 
 
-def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS, *, force: bool = False) -> Path:
+def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=DEFAULT_FORMATS, *,
+                  force: bool = False) -> Path:
     """Write the case's folder ``out_dir/stem`` atomically; returns its path.
 
     Everything goes into a hidden temporary folder ``out_dir/.<stem>.partial-<pid>-*`` first,
@@ -90,7 +94,7 @@ def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS, *
     return write_outputs_timed(res, out_dir, stem, formats, force=force)[0]
 
 
-def write_outputs_timed(res: CaseResults, out_dir: Path, stem: str, formats=FORMATS, *,
+def write_outputs_timed(res: CaseResults, out_dir: Path, stem: str, formats=DEFAULT_FORMATS, *,
                         force: bool = False) -> tuple[Path, dict[str, float]]:
     """:func:`write_outputs`, also returning the wall time of each step in seconds
     (``write_json``, ``write_csv``, ``report_plots``, ``report_html``, ``report_pdf``; not part
@@ -110,6 +114,13 @@ def write_outputs_timed(res: CaseResults, out_dir: Path, stem: str, formats=FORM
             for name, df in res.tables().items():
                 df.to_csv(tmp / "tables" / f"{name}.csv", index=False, float_format="%.10g")
             timings["write_csv"] = time.perf_counter() - t0
+        if "traces" in formats:
+            t0 = time.perf_counter()
+            for name, df in res.trace_tables().items():
+                path = tmp / "tables" / f"{name}.csv"
+                path.parent.mkdir(parents=True, exist_ok=True)
+                df.to_csv(path, index=False, float_format="%.10g")
+            timings["write_traces"] = time.perf_counter() - t0
         if "html" in formats or "pdf" in formats:
             from shakecli.report.render import render_report
 

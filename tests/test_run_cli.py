@@ -505,3 +505,37 @@ def test_allowed_divergence_without_criteria_is_one_verdict_everywhere(tmp_path)
     sim = [c for c in root.iter("testcase") if c.get("name") == "simulation"]
     assert len(sim) == 2 and all(c.find("error") is None for c in sim)
     assert all("allowed by tests.allow_divergence" in c.find("system-out").text for c in sim)
+
+
+def test_format_traces_writes_every_run_and_response_as_data(tmp_path):
+    """``--format traces``: every time-domain run and every frequency response as CSV under
+    tables/, in SI, the same numbers the report plots."""
+    import pandas as pd
+
+    case = write_case(tmp_path, "tr")
+    out = tmp_path / "out"
+    r = run(case, "--out", out, "--format", "json,traces", "--quiet")
+    assert r.exit_code in (0, 1), r.stderr
+    folder = out / "tr"
+    doc = json.loads((folder / "results.json").read_text())
+    traces = sorted(p.stem for p in (folder / "tables" / "traces").glob("*.csv"))
+    want = [f"step-{d}-{m}" for d in ("extend", "retract") for m in ("off", "fixed", "adaptive")]
+    want += [f"sine-{s}-{m}" for s in doc["sine"] for m in ("off", "fixed", "adaptive")]
+    assert traces == sorted(want)
+    st = pd.read_csv(folder / "tables" / "traces" / "step-extend-off.csv")
+    assert list(st.columns) == ["time_s", "reference_m", "displacement_m", "acceleration_m_s2", "current_a",
+                                "notch_frequency_hz"]
+    dt = st["time_s"].diff().dropna()
+    assert abs(dt.max() - dt.min()) < 1e-9  # the controller rate
+    assert abs(st["reference_m"].iloc[-1] - 1e-3) < 1e-12  # the 1 mm extending step, in metres
+    frf = {p.stem: pd.read_csv(p) for p in (folder / "tables" / "frf").glob("*.csv")}
+    cl = [k for k in frf if k.startswith("extend-off-closed")]
+    assert cl, sorted(frf)
+    f = frf[cl[0]]
+    assert list(f.columns[:5]) == ["frequency_hz", "gain_db", "phase_deg", "real", "imag"]
+    # the plotted curve peaks where the exact figures say, within the plot grid's resolution
+    fr = doc["frequency"]["extend"]["off"]
+    k = f["gain_db"][f["frequency_hz"] > 0.5 * fr["resonance_hz"]].idxmax()  # the resonant peak, not DC
+    assert abs(f["frequency_hz"][k] - fr["resonance_hz"]) / fr["resonance_hz"] < 0.05
+    assert f["gain_db"][k] <= fr["peak_db"] + 1e-6
+    assert not (folder / "report.html").exists()  # only what was asked for

@@ -511,7 +511,7 @@ class _FrfOptions:
     min_coherence: float
 
     @classmethod
-    def parse(cls, window, nperseg, overlap, noverlap, min_coherence) -> "_FrfOptions":
+    def parse(cls, window, nperseg, overlap, noverlap, min_coherence) -> _FrfOptions:
         nps = None if nperseg is None else _whole("--nperseg", nperseg, 8)
         if overlap is not None and noverlap is not None:
             raise OptionError("--overlap: give --overlap (a fraction) or --noverlap (samples), not both")
@@ -630,16 +630,16 @@ def _analyze_frf(data, time_column, input_col, output_col, opts: _FrfOptions, ou
                  json_out: bool) -> None:
     """``--kind frf``: the H1 estimate of the log, its figures printed as JSON or a table, and
     with ``--out`` its table and plot."""
-    from shakecli import metrics
     from shakecli.metrics.frf import default_nperseg, h1_estimate
+    from shakecli.metrics.logs import read_io_columns
 
     final = None
     if out is not None:
         final = _frf_target(out)
         _check_frf_target(final, force)  # before anything is read
     notes: list[str] = []
-    t, u, y, fs, names = metrics.read_io_columns(data, time_col=time_column, input_col=input_col,
-                                                 output_col=output_col, notes=notes)
+    t, u, y, fs, names = read_io_columns(data, time_col=time_column, input_col=input_col,
+                                         output_col=output_col, notes=notes)
     nps = opts.nperseg if opts.nperseg is not None else default_nperseg(t.size)
     if opts.noverlap is not None:
         nov = opts.noverlap
@@ -652,7 +652,7 @@ def _analyze_frf(data, time_column, input_col, output_col, opts: _FrfOptions, ou
         est = h1_estimate(u, y, fs, window=opts.window, nperseg=nps, noverlap=nov)
     except OptionError as exc:
         msg = str(exc)
-        raise OptionError(msg if msg.startswith("window") is False else f"--{msg}") from None
+        raise OptionError(f"--{msg}" if msg.split()[0].rstrip(":") in ("window", "nperseg", "noverlap") else msg) from None
     except DataError as exc:
         raise DataError(f"{data}: {exc}") from None
     figs = est.figures(opts.min_coherence)

@@ -165,7 +165,9 @@ def register(app: typer.Typer) -> None:
         ctx: typer.Context,
         cases: List[Path] = typer.Argument(..., help="Case files (TOML)."),
         out: Path = typer.Option(Path("shakecli-reports"), "--out", help="Output folder; each case gets OUT/<case-stem>/."),
-        fmt: str = typer.Option("html,pdf,json,csv", "--format", help="Comma-separated: html, pdf, json, csv."),
+        fmt: str = typer.Option("html,pdf,json,csv", "--format",
+                                help="Comma-separated: html, pdf, json, csv, traces (every time-domain run and every "
+                                     "frequency response as CSV: tables/traces/*.csv, tables/frf/*.csv; SI)."),
         junit: Optional[Path] = typer.Option(None, "--junit", help="Write JUnit XML of the criteria to FILE."),
         quiet: bool = typer.Option(False, "--quiet", help="No progress or summary on stderr."),
         force: bool = typer.Option(False, "--force", help="Replace OUT/<case-stem> (and OUT/index.html) even when "

@@ -1,5 +1,6 @@
 """Report figures from results: matplotlib's object API (``Figure`` + ``FigureCanvasSVG``, never
-pyplot) -> deterministic SVG -> ``data:image/svg+xml;base64,...`` URIs.
+pyplot) -> deterministic SVG -> ``data:image/svg+xml;base64,...`` URIs for the HTML report, and on
+request the same figure as an RGB PNG (Agg) for the PDF (:func:`png_bytes`).
 
 Every function here takes a :class:`shakecli.results.CaseResults` (or pieces of it) and draws; none
 runs a simulation. Axis labels carry SI units. Long time traces are reduced by a min/max envelope
@@ -7,7 +8,11 @@ runs a simulation. Axis labels carry SI units. Long time traces are reduced by a
 an SVG of some hundred kilobytes, with every peak of the original still visible.
 
 Determinism: the SVG ids come from ``svg.hashsalt`` (fixed here) and the ``Date`` metadata is
-``None``, so the same results give the same bytes.
+``None``, and the PNG carries no metadata, so the same results give the same bytes.
+
+The report draws its figures in forked worker processes (:class:`PendingPlots`): their ids, titles,
+captions and sizes are known at once (a dry run of the figure functions, :func:`plot_stubs`), so
+the PDF can be laid out while the figures are still being drawn.
 """
 from __future__ import annotations
 
@@ -17,7 +22,8 @@ import math
 import multiprocessing
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
+import time
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import matplotlib as mpl
@@ -70,7 +76,8 @@ REF_COLOR = "#222222"
 
 @dataclass(frozen=True)
 class Plot:
-    """One report figure: an anchor id, a title, a caption and the SVG as a data URI."""
+    """One report figure: an anchor id, a title, a caption and the SVG as a data URI (empty in a
+    stub of :func:`plot_stubs`, or when only the PNG was asked for)."""
 
     id: str
     title: str
@@ -78,6 +85,9 @@ class Plot:
     uri: str
     svg_bytes: int = 0
     figure: object = field(default=None, repr=False, compare=False)  #: the Figure, with ``keep_figures``
+    width_in: float = WIDTH_IN  #: the figure's size [in]
+    height_in: float = 0.0
+    png: bytes = field(default=b"", repr=False)  #: the RGB PNG of :func:`png_bytes`, when asked for
 
 
 # ----------------------------------------------------------------------------------------------
@@ -110,6 +120,26 @@ def svg_bytes(fig: Figure) -> bytes:
     buf = io.BytesIO()
     with mpl.rc_context(RC):
         FigureCanvasSVG(fig).print_svg(buf, metadata={"Date": None})
+    return buf.getvalue()
+
+
+def png_bytes(fig: Figure, dpi: float) -> bytes:
+    """The figure as an RGB PNG at ``dpi`` (Agg). No alpha channel (the figure's background is
+    opaque white; an alpha channel would be a second image in the PDF) and no metadata: the same
+    figure gives the same bytes. Compressed lightly: WeasyPrint decodes and recompresses it."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from PIL import Image
+
+    canvas = FigureCanvasAgg(fig)
+    before = fig.dpi
+    fig.dpi = dpi
+    try:
+        canvas.draw()
+        rgb = np.ascontiguousarray(np.asarray(canvas.buffer_rgba())[..., :3])
+    finally:
+        fig.dpi = before
+    buf = io.BytesIO()
+    Image.fromarray(rgb, "RGB").save(buf, format="PNG", compress_level=1)
     return buf.getvalue()
 
 
@@ -262,17 +292,23 @@ def _thin_linear_ticks(fig) -> None:
         ax.tick_params(which="major", bottom=False, left=False)
 
 
-#: set by all_plots(keep_figures=True): return the matplotlib Figures too (for tests)
-_KEEP = {"on": False}
+#: what :func:`_render` makes of each figure: ``keep`` the matplotlib Figure too (for tests,
+#: all_plots(keep_figures=True)); ``dry``: nothing, the stub only (:func:`plot_stubs`); ``svg``
+#: the SVG data URI; ``png_dpi`` (not None) the PNG of :func:`png_bytes` at that resolution
+_OPTS: dict = {"keep": False, "dry": False, "svg": True, "png_dpi": None}
 
 
 def _render(pid: str, title: str, caption: str, draw, height_in: float) -> Plot:
+    if _OPTS["dry"]:
+        return Plot(pid, title, caption, "", height_in=height_in)
     with mpl.rc_context(RC):
         fig = new_figure(height_in)
         draw(fig)
         _thin_linear_ticks(fig)
-        svg = svg_bytes(fig)
-    return Plot(pid, title, caption, data_uri(svg), len(svg), fig if _KEEP["on"] else None)
+        svg = svg_bytes(fig) if _OPTS["svg"] else b""
+        png = png_bytes(fig, _OPTS["png_dpi"]) if _OPTS["png_dpi"] else b""
+    return Plot(pid, title, caption, data_uri(svg) if svg else "", len(svg), fig if _OPTS["keep"] else None,
+                height_in=height_in, png=png)
 
 
 def slug(text: str) -> str:
@@ -710,18 +746,39 @@ def plot_jobs(res) -> list[tuple[str, str, tuple]]:
             + [("valve", "valve_figure", ()), ("envelope", "envelope_figure", ())])
 
 
+#: the sections of :func:`all_plots`, in report order
+SECTIONS = ("frequency", "step", "sine", "valve", "envelope")
+
+
 def all_plots(res, keep_figures: bool = False) -> dict[str, list[Plot]]:
     """Every figure of the report, by section (``keep_figures``: with the Figure objects)."""
-    out = {"frequency": [], "step": [], "sine": [], "valve": [], "envelope": []}
-    _KEEP["on"] = keep_figures
+    out: dict[str, list[Plot]] = {s: [] for s in SECTIONS}
+    _OPTS["keep"] = keep_figures
     try:
         for section, fn, args in plot_jobs(res):
             p = globals()[fn](res, *args)
             if p is not None:
                 out[section].append(p)
     finally:
-        _KEEP["on"] = False
+        _OPTS["keep"] = False
     return out
+
+
+def plot_stubs(res) -> list[tuple[tuple, Plot]]:
+    """Every figure of the report as (job of :func:`plot_jobs`, stub), in report order, without
+    drawing: a stub is the figure's :class:`Plot` (id, title, caption, size) with no image. The
+    figure functions are run with :func:`_render` doing nothing; what they compute before it
+    (labels, captions) is small."""
+    _OPTS["dry"] = True
+    try:
+        out = []
+        for job in plot_jobs(res):
+            p = globals()[job[1]](res, *job[2])
+            if p is not None:
+                out.append((job, p))
+        return out
+    finally:
+        _OPTS["dry"] = False
 
 
 # ----------------------------------------------------------------------------------------------
@@ -733,15 +790,27 @@ _COST = {"sine_figure": 3.0, "valve_figure": 2.5, "step_figure": 1.6, "paths_fig
 _SHARED = {}  #: the results a forked worker draws from (inherited, never pickled)
 
 
+def _draw(res, fn: str, args: tuple, svg: bool, png_dpi) -> Plot:
+    """Draw one figure of :func:`plot_jobs` with the outputs asked for."""
+    before = dict(_OPTS)
+    _OPTS.update(svg=svg, png_dpi=png_dpi)
+    try:
+        return globals()[fn](res, *args)
+    finally:
+        _OPTS.update(before)
+
+
 def _draw_job(job):
-    section, fn, args = job
-    return globals()[fn](_SHARED["res"], *args)
+    fn, args, svg, png_dpi = job
+    return _draw(_SHARED["res"], fn, args, svg, png_dpi)
 
 
-def warm_up() -> None:
+def warm_up(png: bool = False) -> None:
     """Draw a small figure with every kind of artist the report uses (log and linear axes, a
-    legend, titles, labels with unicode): loads the fonts and fills matplotlib's caches."""
-    if _SHARED.get("warm"):
+    legend, titles, labels with unicode): loads the fonts and fills matplotlib's caches (with
+    ``png``, Agg's too)."""
+    key = "warm-png" if png else "warm"
+    if _SHARED.get(key):
         return
 
     def draw(fig):
@@ -756,13 +825,18 @@ def warm_up() -> None:
         _legend(a, loc="lower left")
         _legend_above(b)
 
-    _render("warm-up", "", "", draw, 2.0)
-    _SHARED["warm"] = True
+    before = _OPTS["png_dpi"]
+    _OPTS["png_dpi"] = 30 if png else None
+    try:
+        _render("warm-up", "", "", draw, 2.0)
+    finally:
+        _OPTS["png_dpi"] = before
+    _SHARED[key] = True
 
 
 def plot_workers() -> int:
-    """Worker processes for :func:`all_plots_parallel`: ``SHAKECLI_REPORT_JOBS`` if set, else
-    the number of CPUs (at most 4); 1 means draw in this process."""
+    """Worker processes of :class:`PendingPlots`: ``SHAKECLI_REPORT_JOBS`` if set, else the
+    number of CPUs (at most 4); 1 means draw in this process."""
     env = os.environ.get("SHAKECLI_REPORT_JOBS", "").strip()
     if env:
         try:
@@ -800,7 +874,6 @@ def _die_with_parent(parent_pid: int) -> None:
         os._exit(1)
     if not armed:
         import threading
-        import time
 
         def watch():
             while True:
@@ -811,37 +884,84 @@ def _die_with_parent(parent_pid: int) -> None:
         threading.Thread(target=watch, name="shakecli-parent-watch", daemon=True).start()
 
 
-def all_plots_parallel(res, workers: int | None = None, while_waiting=None) -> dict[str, list[Plot]]:
-    """:func:`all_plots`, drawn by ``workers`` forked processes (the figures are independent;
-    the results are inherited by the fork, only the finished SVG strings come back). The bytes
-    are the same as drawing here. ``while_waiting``: a callable run in this process meanwhile
-    (e.g. importing WeasyPrint). Falls back to drawing here where ``fork`` is not available.
-    The workers die with this process (:func:`_die_with_parent`)."""
-    workers = plot_workers() if workers is None else workers
-    jobs = plot_jobs(res)
-    if workers < 2 or len(jobs) < 2 or "fork" not in multiprocessing.get_all_start_methods():
-        out = all_plots(res)
-        if while_waiting is not None:
-            while_waiting()
-        return out
-    order = sorted(range(len(jobs)), key=lambda k: -_COST.get(jobs[k][1], 1.0))
-    warm_up()  # once here, so that no forked worker pays the first-figure costs
-    _SHARED["res"] = res
-    try:
+class PendingPlots:
+    """The report's figures, drawn by ``workers`` forked processes while this one goes on (the
+    figures are independent; the results are inherited by the fork, only the finished images
+    come back). ``stubs`` (by section, as :func:`all_plots`) is there at once; :meth:`get` returns
+    one finished :class:`Plot` and :meth:`all` every one, waiting for them if need be. Each
+    figure has the SVG data URI if ``svg`` and the PNG of :func:`png_bytes` if ``png_dpi``.
+
+    ``waited`` adds up the seconds this process spent blocked in :meth:`get` (drawing there,
+    without workers). With one worker, or where ``fork`` is not available, nothing is drawn
+    until asked for, then here. The workers die with this process (:func:`_die_with_parent`);
+    :meth:`close` (or leaving the ``with`` block) stops them.
+    """
+
+    def __init__(self, res, *, svg: bool = True, png_dpi: float | None = None, workers: int | None = None):
+        self.res = res
+        self.svg = svg
+        self.png_dpi = png_dpi
+        self.waited = 0.0
+        stubs = plot_stubs(res)
+        self._jobs = {p.id: job for job, p in stubs}
+        self.stubs: dict[str, list[Plot]] = {s: [] for s in SECTIONS}
+        for (section, _, _), p in stubs:
+            self.stubs[section].append(p)
+        self._done: dict[str, Plot] = {}
+        self._futures: dict[str, Future] = {}
+        self._pool: ProcessPoolExecutor | None = None
+        workers = plot_workers() if workers is None else workers
+        if workers < 2 or len(stubs) < 2 or "fork" not in multiprocessing.get_all_start_methods():
+            return
+        warm_up(png=bool(png_dpi))  # once here, so that no forked worker pays the first-figure costs
+        _SHARED["res"] = res
         # concurrent.futures rather than multiprocessing.Pool: a worker that dies (killed, out of
         # memory) raises BrokenProcessPool here instead of leaving the parent waiting forever
-        ctx = multiprocessing.get_context("fork")
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx,
-                                 initializer=_die_with_parent, initargs=(os.getpid(),)) as pool:
-            futures = [pool.submit(_draw_job, jobs[k]) for k in order]
-            if while_waiting is not None:
-                while_waiting()
-            drawn = [f.result() for f in futures]
-    finally:
-        _SHARED.pop("res", None)
-    by_job = dict(zip(order, drawn))
-    out = {"frequency": [], "step": [], "sine": [], "valve": [], "envelope": []}
-    for k, (section, _, _) in enumerate(jobs):
-        if by_job[k] is not None:
-            out[section].append(by_job[k])
-    return out
+        self._pool = ProcessPoolExecutor(max_workers=min(workers, len(stubs)), mp_context=multiprocessing.get_context("fork"),
+                                         initializer=_die_with_parent, initargs=(os.getpid(),))
+        try:
+            for pid, (_, fn, args) in sorted(self._jobs.items(), key=lambda kv: -_COST.get(kv[1][1], 1.0)):
+                self._futures[pid] = self._pool.submit(_draw_job, (fn, args, svg, png_dpi))
+        except BaseException:
+            self.close()
+            raise
+
+    def get(self, pid: str) -> Plot:
+        """The finished figure ``pid`` (KeyError: no such figure in the report)."""
+        p = self._done.get(pid)
+        if p is None:
+            _, fn, args = self._jobs[pid]
+            t0 = time.perf_counter()
+            try:
+                fut = self._futures.get(pid)
+                p = fut.result() if fut is not None else _draw(self.res, fn, args, self.svg, self.png_dpi)
+            finally:
+                self.waited += time.perf_counter() - t0
+            self._done[pid] = p
+        return p
+
+    def all(self) -> dict[str, list[Plot]]:
+        """Every finished figure, by section (as :func:`all_plots`)."""
+        return {s: [self.get(p.id) for p in ps] for s, ps in self.stubs.items()}
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+            _SHARED.pop("res", None)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def all_plots_parallel(res, workers: int | None = None, while_waiting=None) -> dict[str, list[Plot]]:
+    """:func:`all_plots`, drawn by ``workers`` forked processes (:class:`PendingPlots`); the bytes
+    are the same as drawing here. ``while_waiting``: a callable run in this process meanwhile."""
+    with PendingPlots(res, workers=workers) as pending:
+        if while_waiting is not None:
+            while_waiting()
+        return pending.all()

@@ -920,14 +920,6 @@ def html_report(res, plots: dict) -> str:
     return environment().get_template("report.html.j2").render(c=content)
 
 
-def _warm_weasyprint() -> None:
-    """Import WeasyPrint and lay out a line with the report's fonts (fontconfig, the user-agent
-    stylesheet): the fixed start-up cost of the first PDF, paid while the figures are drawn."""
-    import weasyprint
-
-    weasyprint.HTML(string="<p style='font-family: DejaVu Sans'>shakecli <b>1</b> <code>2</code></p>").render()
-
-
 #: ``SOURCE_DATE_EPOCH`` while a PDF is written, unless the environment sets one: the subset
 #: fonts WeasyPrint embeds (fontTools) carry a 'head' table modification time, the current time
 #: otherwise, which made every report.pdf differ; there is no other date or random identifier in
@@ -951,46 +943,163 @@ class _source_date_epoch:
         return False
 
 
+#: the resolution of the PDF's figures [dpi]: the plot workers draw each figure as PNG too, so
+#: that WeasyPrint only embeds a picture instead of drawing the SVG (a third of the PDF's time);
+#: None puts the SVG figures (vectors, text selectable) in the PDF as well
+PDF_FIGURE_DPI: int | None = 150
+#: URL scheme of a figure in the PDF's HTML (:func:`pdf_figures`), resolved by :class:`FigureFetcher`
+FIGURE_URL = "shakecli-figure:"
+#: the figures being drawn for the PDF of this context (:class:`shakecli.report.plots.PendingPlots`)
+_PDF_FIGURES: contextvars.ContextVar = contextvars.ContextVar("shakecli_pdf_figures", default=None)
+
+
+def pdf_figures(stubs: dict) -> dict:
+    """The figures of the PDF's HTML from the stubs of the figures still being drawn (by section,
+    as :func:`shakecli.report.plots.all_plots`): each image is a small SVG of the figure's size
+    holding one ``<image>`` of URL ``shakecli-figure:<id>``. WeasyPrint lays the pages out with
+    these and fetches each figure (:class:`FigureFetcher`) only when it draws the page."""
+    import base64
+    import dataclasses
+    from urllib.parse import quote
+
+    def placeholder(p) -> str:
+        w, h = round(p.width_in * 72, 4), round(p.height_in * 72, 4)  # the size matplotlib's SVG gives [pt]
+        svg = (f'<svg xmlns="http://www.w3.org/2000/svg" xmlns:xlink="http://www.w3.org/1999/xlink" '
+               f'width="{w:g}pt" height="{h:g}pt" viewBox="0 0 {w:g} {h:g}">'
+               f'<image x="0" y="0" width="{w:g}" height="{h:g}" preserveAspectRatio="none" '
+               f'xlink:href="{FIGURE_URL}{quote(p.id)}"/></svg>')
+        return "data:image/svg+xml;base64," + base64.b64encode(svg.encode()).decode("ascii")
+
+    return {section: [dataclasses.replace(p, uri=placeholder(p)) for p in ps] for section, ps in stubs.items()}
+
+
+def _figure_body(p) -> tuple[bytes, str]:
+    """The image of a finished figure for the PDF: its PNG, or else its SVG."""
+    if p.png:
+        return p.png, "image/png"
+    import base64
+
+    return base64.b64decode(p.uri.split(",", 1)[1]), "image/svg+xml"
+
+
+def _deferred_figures() -> bool:
+    """Whether this WeasyPrint takes a URL fetcher class (:class:`FigureFetcher`, WeasyPrint 68
+    and later); older ones get the figures inline in the HTML."""
+    try:
+        from weasyprint.urls import URLFetcher, URLFetcherResponse  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+_FETCHER: dict = {}
+
+
+def figure_fetcher(figures):
+    """A WeasyPrint URL fetcher that answers ``shakecli-figure:<id>`` with the finished figure
+    ``figures.get(id)`` (waiting for it) and every other URL as WeasyPrint does. A figure that
+    cannot be had is logged by WeasyPrint, which draws the page without it; the failures are
+    kept in ``errors`` for :func:`write_pdf` to raise."""
+    cls = _FETCHER.get("cls")
+    if cls is None:
+        from urllib.parse import unquote
+
+        from weasyprint.urls import URLFetcher, URLFetcherResponse
+
+        class FigureFetcher(URLFetcher):
+            def __init__(self, figures, **kw):
+                super().__init__(**kw)
+                self.figures = figures
+                self.errors: list[BaseException] = []
+
+            def fetch(self, url, headers=None):
+                if not url.startswith(FIGURE_URL):
+                    return super().fetch(url, headers)
+                try:
+                    body, mime = _figure_body(self.figures.get(unquote(url[len(FIGURE_URL):])))
+                except Exception as exc:
+                    self.errors.append(exc)
+                    raise
+                return URLFetcherResponse(url, body, {"Content-Type": mime})
+
+        cls = _FETCHER["cls"] = FigureFetcher
+    return cls(figures)
+
+
 def write_pdf(html_text: str, path: Path) -> None:
     """HTML -> PDF through WeasyPrint (the print rules of ``report.css`` apply); deterministic
-    bytes for the same HTML (:data:`PDF_SOURCE_DATE_EPOCH`)."""
+    bytes for the same HTML (:data:`PDF_SOURCE_DATE_EPOCH`). The ``shakecli-figure:`` images of
+    :func:`pdf_figures` come from the figures :func:`render_report` is drawing meanwhile."""
     import weasyprint
 
+    figures = _PDF_FIGURES.get()
+    fetcher = None if figures is None else figure_fetcher(figures)
     with _source_date_epoch():
-        weasyprint.HTML(string=html_text, base_url=str(TEMPLATES)).write_pdf(str(path))
+        weasyprint.HTML(string=html_text, base_url=str(TEMPLATES), url_fetcher=fetcher).write_pdf(str(path))
+    if fetcher is not None and fetcher.errors:
+        raise fetcher.errors[0]
 
 
 def render_report(res, folder, html: bool = True, pdf: bool = True) -> dict:
     """Write ``report.html`` and/or ``report.pdf`` of ``res`` into ``folder``.
 
+    The figures are drawn by forked workers (:class:`shakecli.report.plots.PendingPlots`) while
+    this process lays out the PDF with placeholders of the figures' sizes (:func:`pdf_figures`);
+    WeasyPrint fetches each figure when it draws its page, as PNG (:data:`PDF_FIGURE_DPI`). The
+    HTML report has the SVG figures.
+
     Returns the wall time of each step in seconds, ``{"report_plots", "report_html",
-    "report_pdf"}`` (not part of results.json; ``res`` is left as it is).
+    "report_pdf"}``, which add up to the time of this call: ``report_plots`` is what the figures
+    add (starting the workers, waiting for them), ``report_pdf`` WeasyPrint's time otherwise (not
+    part of results.json; ``res`` is left as it is).
     The caller (:func:`shakecli.run.write_outputs`) writes into a temporary folder and renames it
     into place only when everything succeeded.
     """
     from shakecli.report import plots as P
 
     folder = Path(folder)
-    timings = {}
-    t0 = time.perf_counter()
-    # the figures are drawn by forked workers; meanwhile this process loads WeasyPrint
-    figs = P.all_plots_parallel(res, while_waiting=_warm_weasyprint if pdf else None)
-    timings["report_plots"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    text = html_report(res, figs)
-    if html:
-        _atomic_write(folder / "report.html", text.encode("utf-8"))
-    timings["report_html"] = time.perf_counter() - t0
+    t_start = time.perf_counter()
+    t_html = t_pdf = 0.0
+    png_dpi = PDF_FIGURE_DPI if pdf else None
+    with P.PendingPlots(res, svg=html or png_dpi is None, png_dpi=png_dpi) as figures:
+        if pdf:
+            t0, w0 = time.perf_counter(), figures.waited
+            deferred = _deferred_figures()
+            if deferred:
+                text = html_report(res, pdf_figures(figures.stubs))
+            else:
+                figs = figures.all()
+                text = html_report(res, {s: [_inline_png(p) for p in ps] for s, ps in figs.items()})
+            t_html += time.perf_counter() - t0 - (figures.waited - w0)
+            t0, w0 = time.perf_counter(), figures.waited
+            tmp = folder / ".report.pdf.partial"
+            token = _PDF_FIGURES.set(figures if deferred else None)
+            try:
+                write_pdf(text, tmp)
+                os.replace(tmp, folder / "report.pdf")
+            finally:
+                _PDF_FIGURES.reset(token)
+                tmp.unlink(missing_ok=True)
+            t_pdf = time.perf_counter() - t0 - (figures.waited - w0)
+        if html or not pdf:  # the HTML text is made without pdf as it always was (report_html)
+            t0, w0 = time.perf_counter(), figures.waited
+            text = html_report(res, figures.all())
+            if html:
+                _atomic_write(folder / "report.html", text.encode("utf-8"))
+            t_html += time.perf_counter() - t0 - (figures.waited - w0)
+    timings = {"report_plots": time.perf_counter() - t_start - t_html - t_pdf, "report_html": t_html}
     if pdf:
-        t0 = time.perf_counter()
-        tmp = folder / ".report.pdf.partial"
-        try:
-            write_pdf(text, tmp)
-            os.replace(tmp, folder / "report.pdf")
-        finally:
-            tmp.unlink(missing_ok=True)
-        timings["report_pdf"] = time.perf_counter() - t0
+        timings["report_pdf"] = t_pdf
     return timings
+
+
+def _inline_png(p):
+    """``p`` with its PNG as the data URI, if it has one (the PDF's HTML without
+    :func:`pdf_figures`)."""
+    import base64
+    import dataclasses
+
+    return dataclasses.replace(p, uri="data:image/png;base64," + base64.b64encode(p.png).decode("ascii")) if p.png else p
 
 
 def render_index(results, out) -> Path:
