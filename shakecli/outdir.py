@@ -40,7 +40,11 @@ _LEGACY = {
     "run": ({"results.json", "report.html", "report.pdf", "tables"}, "results.json", {"tables": ".csv"}),
     "valve": ({"valve.json", "tables", "curves", "figures"}, "valve.json",
               {"tables": ".csv", "curves": ".csv", "figures": ".svg"}),
+    # ``analyze --kind frf --out``: new with markers, so never recognised without one
+    "frf": ({"frf.csv", "frf.svg"}, None, {}),
 }
+#: what each kind is called in a refusal ("holds the output of `shakecli analyze --kind frf`")
+COMMAND_OF = {"run": "shakecli run", "valve": "shakecli valve", "frf": "shakecli analyze --kind frf"}
 
 #: shakecli's own temporary names in OUT: ``.<stem>.partial-<pid>-<random>``,
 #: ``.<stem>.valve-partial-<pid>-<random>`` and ``.<stem>.old-<pid>[-<random>]``
@@ -111,7 +115,7 @@ def _legacy_kind(folder: Path) -> str | None:
     """The kind of a folder written by a shakecli before markers, recognised by its content:
     only the names that command writes, and its JSON document names a ``shakecli_version``."""
     for kind, (_, doc_name, _) in _LEGACY.items():
-        if not (folder / doc_name).is_file() or foreign_entries(folder, kind):
+        if doc_name is None or not (folder / doc_name).is_file() or foreign_entries(folder, kind):
             continue
         try:
             doc = json.loads((folder / doc_name).read_text(encoding="utf-8"))
@@ -123,7 +127,7 @@ def _legacy_kind(folder: Path) -> str | None:
 
 
 def owner(path: Path) -> str | None:
-    """``"run"`` / ``"valve"`` when ``path`` is a folder shakecli of that kind published (its
+    """``"run"`` / ``"valve"`` / ``"frf"`` when ``path`` is a folder shakecli of that kind published (its
     marker, or the content of an older shakecli's folder); None otherwise (also for a file)."""
     p = Path(path)
     if p.is_symlink() or not p.is_dir():
@@ -153,7 +157,8 @@ def check_target(final: Path, kind: str, force: bool, option: str = "--out") -> 
             shown = ", ".join(extra[:3]) + (f" and {len(extra) - 3} more" if len(extra) > 3 else "")
             what = f"holds files shakecli did not write ({shown})"
         elif k:
-            what = f"holds the output of `shakecli {k}`, not of `shakecli {kind}`"
+            what = (f"holds the output of `{COMMAND_OF.get(k, 'shakecli ' + k)}`, not of "
+                    f"`{COMMAND_OF.get(kind, 'shakecli ' + kind)}`")
         else:
             what = f"is a folder shakecli did not create (no {MARKER} marker)"
     raise OutputError(f"{option}: {final} {what}; refusing to replace it (move it away, choose another --out, "

@@ -462,9 +462,7 @@ def _analyze_sine(columns: _Columns, fundamental, settle_time, max_harmonic_hz, 
 # ---------------------------------------------------------------------------------------------
 # --kind frf
 # ---------------------------------------------------------------------------------------------
-#: what ``--out DIR`` holds (besides the marker)
-FRF_FILES = ("frf.csv", "frf.svg")
-#: the marker kind of an ``--out DIR`` folder
+#: the marker kind of an ``--out DIR`` folder (it holds frf.csv and frf.svg: shakecli.outdir)
 FRF_OUT_KIND = "frf"
 #: ``--min-coherence`` default (:data:`shakecli.metrics.frf.FRF_MIN_COHERENCE`, written out so
 #: that the help text needs no numpy)
@@ -543,38 +541,12 @@ def _frf_target(out: str):
 
 
 def _check_frf_target(final, force: bool) -> None:
-    """Bad input unless ``final`` may be written: it does not exist, or it is a folder that
-    ``analyze --kind frf`` wrote (its marker) holding only its files, or ``force`` (the rules of
-    :func:`shakecli.outdir.check_target`)."""
+    """Bad input unless ``final`` may be written (:func:`shakecli.outdir.check_target`, kind
+    ``frf``): it does not exist, or it is a folder ``analyze --kind frf`` wrote (its marker)
+    holding only its files, or ``force``."""
     from shakecli import outdir
-    from shakecli.errors import OutputError
 
-    if force or not (final.exists() or final.is_symlink()):
-        return
-    if final.is_symlink():
-        what = "is a symbolic link"
-    elif not final.is_dir():
-        what = "is a file"
-    else:
-        marker = outdir.read_marker(final)
-        kind = str(marker.get("kind") or "") if marker is not None else outdir.owner(final)
-        if kind == FRF_OUT_KIND:
-            try:
-                entries = sorted(final.iterdir())
-            except OSError as exc:
-                raise OutputError(f"--out: cannot list {final}: {outdir.os_reason(exc)}") from None
-            extra = [e.name + ("/" if e.is_dir() else "") for e in entries
-                     if e.name not in (outdir.MARKER, *FRF_FILES) or e.is_symlink() or not e.is_file()]
-            if not extra:
-                return
-            shown = ", ".join(extra[:3]) + (f" and {len(extra) - 3} more" if len(extra) > 3 else "")
-            what = f"holds files shakecli did not write ({shown})"
-        elif kind:
-            what = f"holds the output of `shakecli {kind}`, not of `shakecli analyze --kind frf`"
-        else:
-            what = f"is a folder shakecli did not create (no {outdir.MARKER} marker)"
-    raise OutputError(f"--out: {final} {what}; refusing to replace it (move it away, choose another --out, "
-                      f"or give --force)")
+    outdir.check_target(final, FRF_OUT_KIND, force)
 
 
 def _write_frf_outputs(final, est, figs, title: str, force: bool) -> None:
@@ -588,8 +560,7 @@ def _write_frf_outputs(final, est, figs, title: str, force: bool) -> None:
     outdir.remove_stale(final.parent)
     svg = frf_svg(est.f_hz, est.gain_db, est.phase_deg, est.coherence, min_coherence=figs.min_coherence,
                   title=title, resonance_hz=figs.resonance_hz)
-    # the target was checked above (with the rules of this kind): publish may replace it
-    with outdir.staged(final.parent, final.name, FRF_OUT_KIND, force=True,
+    with outdir.staged(final.parent, final.name, FRF_OUT_KIND, force=force,
                        previous="the previous frf output") as tmp:
         est.table().to_csv(tmp / "frf.csv", index=False, float_format="%.10g")
         (tmp / "frf.svg").write_bytes(svg)
