@@ -585,3 +585,18 @@ def test_report_for_one_key_zip_and_three_keys(grid, tmp_path):
     page = render_sweep_report(three, tmp_path, keys=GRID_KEYS + ["sensors.seed"],
                                info={**info, "shape": [3, 3, 2]}).read_text()
     assert "the slice sensors.seed = 1" in page and page.count("data:image/svg+xml;base64,") >= 10
+
+
+def test_run_sweep_takes_a_case_object_with_changed_values(tmp_path):
+    """``run_sweep(case, ...)``: a Case (here one of ``Case.with_values``) is swept like its
+    file, with its changed values as the base of every point."""
+    from shakecli.case.case import load_case
+
+    p = tmp_path / "small.toml"
+    p.write_text(small_case_text())
+    case = load_case(p).with_values({"operating.load_pressure": "7 MPa"})
+    df = run_sweep(case, ["operating.supply_pressure=14MPa,21MPa"], jobs=1, report=False)
+    assert list(df["status"]) == ["ok", "ok"]
+    assert list(df["operating.supply_pressure"]) == [14e6, 21e6]
+    # every point has the changed base value, not the file's 14 MPa
+    assert all(abs(v - 7e6) < 1e-6 for v in df["derived.load_pressure_effective"])

@@ -626,20 +626,30 @@ def plan_sweep(case_path, varies=None, zip: bool = False) -> Plan:
     generates them on demand (:class:`Plan`; each validated when it is generated, an invalid
     point gets a skip reason). ``varies``: ``--vary`` strings or :class:`Vary` objects; empty or
     None takes the case's ``[sweep]`` table. Raises :class:`CaseError` / :class:`OptionError`
-    (exit 2)."""
-    case_path = Path(case_path)
-    fname = str(case_path)
-    try:
-        data = case_path.read_bytes()
-    except FileNotFoundError:
-        raise CaseError([(fname, "-", "file not found")]) from None
-    except OSError as exc:
-        raise CaseError([(fname, "-", f"cannot read: {exc.strerror}")]) from None
-    from shakecli.case.case import load_case
+    (exit 2). ``case_path`` may also be a :class:`~shakecli.case.case.Case` (for example one of
+    :meth:`Case.with_values`): its document is swept, its file names it in messages and its
+    folder resolves relative paths; the journal's hash is then that of its document."""
+    if isinstance(case_path, Case):
+        base = case_path
+        fname = str(base.file)
+        doc = _plain(base.source)
+        sha = hashlib.sha256(dumps(doc, compact=True).encode("utf-8")).hexdigest()
+        case_dir = str(Path(fname).parent)
+    else:
+        path = Path(case_path)
+        fname = str(path)
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:
+            raise CaseError([(fname, "-", "file not found")]) from None
+        except OSError as exc:
+            raise CaseError([(fname, "-", f"cannot read: {exc.strerror}")]) from None
+        from shakecli.case.case import load_case
 
-    base = load_case(case_path)  # the base case must be valid; it gives every value not swept
-    doc = tomllib.loads(data.decode("utf-8").removeprefix("\ufeff"))  # load_case took it: it parses
-    sha = hashlib.sha256(data).hexdigest()
+        base = load_case(path)  # the base case must be valid; it gives every value not swept
+        doc = tomllib.loads(data.decode("utf-8").removeprefix("\ufeff"))  # load_case took it: it parses
+        sha = hashlib.sha256(data).hexdigest()
+        case_dir = str(path.parent)
     parsed = []
     for v in varies or []:
         parsed.append(v if isinstance(v, Vary) else parse_vary(v, doc))
@@ -660,7 +670,16 @@ def plan_sweep(case_path, varies=None, zip: bool = False) -> Plan:
         _check_zip(parsed)
     _order(parsed)  # circular relative values are bad input now, not at the first point
     si_doc = _si_document(doc, base)
-    return Plan(fname, sha, si_doc, base, tuple(parsed), zipped, str(case_path.parent))
+    return Plan(fname, sha, si_doc, base, tuple(parsed), zipped, case_dir)
+
+
+def _plain(node):
+    """A case's source document as plain dicts and lists (it is kept read-only in the Case)."""
+    if hasattr(node, "items"):
+        return {k: _plain(v) for k, v in node.items()}
+    if isinstance(node, (list, tuple)):
+        return [_plain(v) for v in node]
+    return node
 
 
 def _dumps(obj) -> str:

@@ -998,7 +998,8 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
 
     Parameters
     ----------
-    case_path : the case file (TOML)
+    case_path : the case file (TOML), or a :class:`~shakecli.case.case.Case` (e.g. one of
+        ``Case.with_values``)
     varies : ``["KEY=START:STOP:N", "KEY=a,b,c", ...]`` or :class:`Vary` objects; None or empty
         uses the case's ``[sweep]`` table
     jobs : local worker processes (default: the usable cores)
