@@ -153,6 +153,33 @@ class BodeCurve:
 
 
 @dataclass(frozen=True)
+class MeasuredFrf:
+    """A closed-loop frequency response H1-estimated on the nonlinear engine (docs/metrics.md,
+    "Frequency response measured on the nonlinear engine"): ``direction``, notch ``mode``, the
+    estimate's bins ``f_hz`` [Hz], complex ``response`` (reference -> table displacement, m/m),
+    ``coherence`` [1]; ``figures``: the :data:`MEASURED_FRF_KEYS` (SI, None when not determined);
+    ``drive``: what was run (signal, amplitude, velocity, ...); ``min_coherence``: the threshold."""
+
+    direction: str
+    mode: str
+    f_hz: np.ndarray
+    response: np.ndarray
+    coherence: np.ndarray
+    figures: dict
+    drive: dict = field(default_factory=dict)
+    min_coherence: float = 0.9
+
+    def to_dict(self) -> dict:
+        return {k: self.figures.get(k) for k in MEASURED_FRF_KEYS}
+
+
+#: keys of ``frequency_measured.<direction>.<mode>`` in results.json
+MEASURED_FRF_KEYS = ("resonance_hz", "peak_db", "bandwidth_3db_hz", "bandwidth_90deg_hz", "coherent_from_hz",
+                     "coherent_to_hz", "coherent_bins", "coherent_fraction", "min_coherence",
+                     "max_gain_difference_db", "resonance_error_percent")
+
+
+@dataclass(frozen=True)
 class SensitivityCurve:
     """Vibration sensitivity (paper Figure 6): output ('x_g', 'x_v', 'y') per unit body
     acceleration, for one spring-tube stiffness K_a [N·m/rad]; response in m/(m/s²)."""
@@ -291,6 +318,77 @@ class ValveTableRow:
 
 
 @dataclass(frozen=True)
+class MeasuredFigure:
+    """One row of a measured-against-simulated comparison: a figure of the ``[[measured]]`` log,
+    the same figure of the matching simulation, ``difference`` = measured − simulated, and its
+    unit ("Hz", "dB", "%", "s", "m", "deg", "1")."""
+
+    quantity: str
+    measured: float | None
+    simulated: float | None
+    difference: float | None
+    unit: str = ""
+
+    def to_dict(self):
+        return {"quantity": self.quantity, "measured": _jf(self.measured), "simulated": _jf(self.simulated),
+                "difference": _jf(self.difference), "unit": self.unit}
+
+
+@dataclass(frozen=True)
+class MeasuredComparison:
+    """One ``[[measured]]`` log against the matching simulation (docs/metrics.md, "Measured
+    against simulated"): ``kind`` ("frf", "step", "sine"), the log ``file`` as the case names it,
+    ``direction``, ``path`` and ``notch`` of the simulation compared with, ``test`` (the sine test
+    matched), the ``figures`` (:class:`MeasuredFigure`), for an FRF the largest and RMS gain [dB] and
+    phase [deg] differences over the compared points, ``reason`` (why nothing or not everything was
+    compared; empty when all was), and the arrays of the overlay plots (SI; FRF: frequency [Hz],
+    gain [dB], phase [deg] measured and simulated at the compared points, coherence (NaN without a
+    coherence column); step / sine: measured and simulated time [s] and displacement [m])."""
+
+    kind: str
+    file: str
+    direction: str
+    path: str
+    notch: str
+    figures: tuple = ()  #: MeasuredFigure
+    gain_error_max_db: float | None = None
+    phase_error_max_deg: float | None = None
+    gain_error_rms_db: float | None = None
+    phase_error_rms_deg: float | None = None
+    test: str = ""
+    reason: str = ""
+    points: int = 0  #: FRF points compared
+    dropped: int = 0  #: FRF points outside the band, below the coherence limit or above Nyquist
+    f_hz: np.ndarray | None = field(default=None, repr=False)
+    gain_measured_db: np.ndarray | None = field(default=None, repr=False)
+    phase_measured_deg: np.ndarray | None = field(default=None, repr=False)
+    gain_simulated_db: np.ndarray | None = field(default=None, repr=False)
+    phase_simulated_deg: np.ndarray | None = field(default=None, repr=False)
+    coherence: np.ndarray | None = field(default=None, repr=False)
+    t_measured: np.ndarray | None = field(default=None, repr=False)
+    y_measured: np.ndarray | None = field(default=None, repr=False)
+    t_simulated: np.ndarray | None = field(default=None, repr=False)
+    y_simulated: np.ndarray | None = field(default=None, repr=False)
+
+    def figure(self, quantity: str) -> MeasuredFigure | None:
+        """The row of ``quantity`` (e.g. "resonance_hz"), or None."""
+        return next((r for r in self.figures if r.quantity == quantity), None)
+
+    def to_dict(self):
+        d = {"file": self.file, "kind": self.kind, "direction": self.direction, "path": self.path,
+             "notch": self.notch, "figures": [r.to_dict() for r in self.figures],
+             "gain_error_max_db": _jf(self.gain_error_max_db), "phase_error_max_deg": _jf(self.phase_error_max_deg),
+             "gain_error_rms_db": _jf(self.gain_error_rms_db), "phase_error_rms_deg": _jf(self.phase_error_rms_deg)}
+        if self.kind == "frf":
+            d["points"] = int(self.points)
+        if self.test:
+            d["test"] = self.test
+        if self.reason:
+            d["reason"] = self.reason
+        return d
+
+
+@dataclass(frozen=True)
 class CaseResults:
     """Everything ``shakecli run`` computed for one case."""
 
@@ -318,7 +416,10 @@ class CaseResults:
     criteria: list = field(default_factory=list)  #: CriterionResult
     reference: list = field(default_factory=list)  #: ReferenceRow
     warnings: list = field(default_factory=list)  #: WarningRecord (a plain text becomes a ``note``)
+    measured: list = field(default_factory=list)  #: MeasuredComparison of each [[measured]] log
     timings: dict = field(default_factory=dict)  #: analysis -> wall seconds (not in results.json)
+    #: MeasuredFrf of tests.frequency.method = "measured" / "both" (results.json frequency_measured)
+    frf_measured: list = field(default_factory=list)
 
     def __post_init__(self):
         object.__setattr__(self, "warnings", [WarningRecord.coerce(w) for w in self.warnings])
@@ -353,7 +454,8 @@ class CaseResults:
                          "points": [pt.to_dict() for pt in self.envelope_points]},
             "criteria": [c.to_dict() for c in self.criteria],
             "reference": [r.to_dict() for r in self.reference],
-        }
+            "measured": [m.to_dict() for m in self.measured],
+        } | ({"frequency_measured": measured_json(self.frf_measured)} if self.frf_measured else {})
 
     def trace_tables(self) -> dict[str, pd.DataFrame]:
         """Every time-domain run and every frequency response as data (``run --format traces``):
@@ -403,7 +505,22 @@ class CaseResults:
             out["valve"] = pd.DataFrame([{"quantity": k, "value": _jf(self.valve.get(k))} for k in VALVE_KEYS])
         if self.valve_table:
             out["valve_table"] = pd.DataFrame([r.to_dict() for r in self.valve_table])
+        if self.measured:
+            out["measured"] = pd.DataFrame(
+                [{"file": m.file, "kind": m.kind, "direction": m.direction, "path": m.path, "notch": m.notch,
+                  "test": m.test, **r.to_dict()} for m in self.measured for r in m.figures],
+                columns=["file", "kind", "direction", "path", "notch", "test", "quantity", "measured", "simulated",
+                         "difference", "unit"])
         return out
+
+
+def measured_json(curves) -> dict:
+    """``frequency_measured`` of results.json: direction -> mode -> :meth:`MeasuredFrf.to_dict`."""
+    out: dict = {}
+    for c in curves:
+        out.setdefault(c.direction, {})[c.mode] = {k: (v if isinstance(v, (int, str)) or v is None else _jf(v))
+                                                   for k, v in c.to_dict().items()}
+    return out
 
 
 def _slug(text: str) -> str:

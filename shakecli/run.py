@@ -63,7 +63,13 @@ def run_case(case: Case, progress=None) -> CaseResults:
         valve_curves=[] if a.valve is None else a.valve.curves,
         envelope=a.envelope.violations, envelope_points=a.envelope.points,
         envelope_curve=a.envelope.curve,
+        frf_measured=list(a.frf_measured),  # tests.frequency.method = "measured" | "both"
     )
+    if case.measured:  # each [[measured]] log against the matching simulation
+        from shakecli.analysis.measured import compare_measured
+
+        records, notes = compare_measured(case, base)
+        base = replace(base, measured=records, warnings=base.warnings + notes)
     doc = base.to_json()
     criteria = evaluate_criteria(case, doc)
     reference = reference_table(case, doc)

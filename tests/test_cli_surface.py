@@ -8,14 +8,16 @@ would hide one). What remains, and why:
   :func:`shakecli.notch.design.notch_config`, which imports no compiled kernel). The unit
   strings of the case used here are all plain ``"<number> <unit>"`` strings that
   :func:`shakecli.case.units.to_si` converts without pint (pint would import numpy, scipy and
-  dask); another unit loads pint, and a vertical table's standstill check (not in the case used
-  here) needs the plant kernels (numba) and scipy.optimize;
-- ``show`` evaluates the derived quantities on the linearised plant: numba (the plant
-  kernels) and scipy.optimize (the operating point); the hydraulic mode comes from the plant's
-  Jacobian directly, not from a python-control model (python-control imports matplotlib).
+  dask); another unit loads pint. A vertical table's standstill check solves for the plant's
+  operating point, which needs numpy only, as ``show`` does;
+- ``show`` evaluates the derived quantities on the linearised plant, with numpy only: the plant's
+  one-off evaluations run its kernels as plain Python (:func:`shakecli._jit.interpreted`, no
+  numba), the operating point is a Newton solve in numpy (no scipy.optimize), and the
+  hydraulic mode comes from the plant's Jacobian directly, not from a python-control model
+  (python-control imports matplotlib).
 
-Neither ever needs python-control, matplotlib, pandas or WeasyPrint. Wall times are measured by
-hand, not here.
+Neither ever needs numba, scipy, python-control, matplotlib, pandas or WeasyPrint. Wall times
+are measured by hand, not here.
 
 `run`: the progress callback of :func:`shakecli.run.run_case` counts the analyses of
 :func:`shakecli.run.analysis_steps`, and a failed criterion is named on stderr with its value
@@ -76,10 +78,20 @@ def test_validate_loads_only_what_the_case_check_needs():
     assert out["scipy"] == []
 
 
-def test_show_loads_neither_control_nor_matplotlib():
-    out = _imported("show", str(CASES / "paper-14mpa.toml"))
-    loaded = [m for m in ("control", "matplotlib", "weasyprint", "pandas", "pyarrow", "pint", "dask")
-              if m in out["top"]]
+@pytest.mark.parametrize("case", ["paper-14mpa.toml", "vertical-catalog.toml"])
+def test_show_loads_numpy_only(case):
+    """The derived quantities (operating points, Jacobians, hydraulic mode) need no numba (nor
+    llvmlite) and no scipy; the vertical table's standstill check in the case validation
+    neither."""
+    out = _imported("show", str(CASES / case))
+    loaded = [m for m in HEAVY + ("llvmlite", "pyarrow", "pint", "dask") if m in out["top"]]
+    assert loaded == [], loaded
+    assert out["scipy"] == []
+
+
+def test_validate_of_a_vertical_table_loads_numpy_only():
+    out = _imported("validate", str(CASES / "vertical-catalog.toml"))
+    loaded = [m for m in HEAVY + ("llvmlite", "pint", "dask", "pyarrow") if m in out["top"]]
     assert loaded == [], loaded
 
 

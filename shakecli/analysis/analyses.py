@@ -607,6 +607,7 @@ class CaseAnalysis:
     notch_hz: dict[str, float]  #: direction -> adaptive notch frequency [Hz]
     envelope: EnvelopeAnalysis
     valve: ValveBenchResult | None  #: None when the case has no [tests.valve] items
+    frf_measured: list | tuple = ()  #: MeasuredFrf (tests.frequency.method "measured" / "both")
 
 
 def analyse_case(case, progress=None) -> CaseAnalysis:
@@ -637,6 +638,14 @@ def analyse_case(case, progress=None) -> CaseAnalysis:
     freq, bode = frequency_analysis(case, plant, notch_hz, warnings)
     sens = sensitivity_analysis(case, warnings)
     tick("frequency", t0)
+    frf_measured: list = []
+    if case.tests.frequency.method != "linear":  # the estimate on the nonlinear engine (analysis.measured_frf)
+        from shakecli.analysis.measured_frf import measured_frf_analysis
+
+        t0 = time.perf_counter()
+        frf_measured = measured_frf_analysis(case, plant, warnings, linear=freq, engine=engine,
+                                             loop=(linear_loop, loop_responses, notch_design))
+        timings["frequency_measured"] = time.perf_counter() - t0
     valve = None
     if case.tests.valve.items:
         t0 = time.perf_counter()
@@ -644,7 +653,7 @@ def analyse_case(case, progress=None) -> CaseAnalysis:
         tick("valve", t0)
     return CaseAnalysis(derived=derived, frequency=freq, bode=bode, sensitivity=sens, step=step, sine=sine,
                         traces=step_tr + sine_tr, warnings=warnings, timings=timings, notch_hz=notch_hz,
-                        envelope=envelope, valve=valve)
+                        envelope=envelope, valve=valve, frf_measured=frf_measured)
 
 
 def envelope_analysis(case, plant: Plant, warnings: list) -> EnvelopeAnalysis:

@@ -2,7 +2,8 @@
 
 Each criterion is evaluated per direction (frequency, step) or per sine test, on the adaptive
 notch — the configuration the qualification is about — and named accordingly, e.g.
-``thd_max[sin_t.adaptive]`` or ``attenuation_min[extend.adaptive]``. A value that could not be
+``thd_max[sin_t.adaptive]`` or ``attenuation_min[extend.adaptive]``; a measured-against-simulated
+criterion per ``[[measured]]`` log, on the notch of the log, e.g. ``frf_gain_error_max_db[frf.csv]``. A value that could not be
 computed fails its criterion (it cannot be shown to pass).
 """
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import math
 
 from shakecli.case.schema import CRITERION_RULES as _RULES
+from shakecli.case.schema import MEASURED_CRITERION_KIND as _MEASURED_KIND
 from shakecli.case.schema import REFERENCE
 from shakecli.case.schema import VALVE_CRITERION_RULES as _VALVE_RULES
 from shakecli.results import CriterionResult, ReferenceRow
@@ -50,12 +52,53 @@ def envelope_criteria(case, doc: dict) -> list[CriterionResult]:
             for p in pts]
 
 
+def _measured_group(doc_measured: list, i: int) -> str:
+    """The bracket of a measured criterion: the log's file, with its index when several logs
+    name the same file."""
+    f = doc_measured[i].get("file") or f"measured[{i}]"
+    same = sum(1 for m in doc_measured if m.get("file") == f)
+    return f if same == 1 else f"{f} (measured[{i}])"
+
+
+def measured_criteria(case, doc: dict) -> list[CriterionResult]:
+    """The measured-against-simulated criteria (:data:`shakecli.case.schema.MEASURED_CRITERION_KIND`),
+    one per ``[[measured]]`` log of the criterion's kind, named ``<criterion>[<file>]``, on the
+    log's record in ``results.json`` ``measured``: its key (``gain_error_max_db``, ...) or the
+    difference of its figure (``overshoot_percent``, ...). A value that was not computed fails
+    with the record's reason; a case without a log of the kind fails once, ``<criterion>[measured]``."""
+    out = []
+    recs = list(doc.get("measured") or [])
+    for name, limit in case.criteria.items():
+        if name not in _MEASURED_KIND:
+            continue
+        _section, key, scale, sense, unit = _RULES[name]
+        lim = limit * scale
+        kind = _MEASURED_KIND[name]
+        mine = [i for i, r in enumerate(recs) if r.get("kind") == kind]
+        if not mine:
+            out.append(CriterionResult(f"{name}[measured]", None, lim, False, unit,
+                                       f"not computable: the case has no [[measured]] log of kind {kind!r}"))
+            continue
+        for i in mine:
+            r = recs[i]
+            if key in r:
+                v = r.get(key)
+            else:
+                v = next((f.get("difference") for f in r.get("figures") or [] if f.get("quantity") == key), None)
+            why = ""
+            if v is None:
+                why = f"not computable: {key} of {r.get('file')}" + (f" ({r['reason']})" if r.get("reason") else "")
+            out.append(CriterionResult(f"{name}[{_measured_group(recs, i)}]", v, lim, _passes(v, lim, sense), unit,
+                                       why))
+    return out
+
+
 def evaluate_criteria(case, doc: dict, mode: str = "adaptive") -> list[CriterionResult]:
     """Evaluate the case's criteria on a ``results.json`` document (see module docstring), then
     the valve-bench criteria and, if enforced, the table envelope."""
     out = []
     for name, limit in case.criteria.items():
-        if name in _VALVE_RULES:
+        if name in _VALVE_RULES or name in _MEASURED_KIND:
             continue
         section, key, scale, sense, unit = _RULES[name]
         lim = limit * scale
@@ -64,6 +107,7 @@ def evaluate_criteria(case, doc: dict, mode: str = "adaptive") -> list[Criterion
             why = "" if v is not None else f"not computable: {section}.{group}.{mode}.{key} is null (see the warnings)"
             out.append(CriterionResult(f"{name}[{group}.{mode}]", v, lim, _passes(v, lim, sense), unit, why))
     out += valve_criteria(case, doc.get("valve"))
+    out += measured_criteria(case, doc)
     out += envelope_criteria(case, doc)
     return out
 

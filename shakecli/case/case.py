@@ -835,6 +835,7 @@ def _cross_check(v, sines, envs, fname, problems, base_dir, valve_present=True):
                                        f"({area*half:.4g} m³): "
                                        "the chamber would vanish at the end of stroke"))
     fs = v["controller.sample_rate"]
+    problems.extend((fname, key, why) for key, why in schema.measured_frf_problems(v))
     if v["notch.frequency_min"] >= v["notch.frequency_max"]:
         problems.append((fname, "notch.frequency_min", "must be below notch.frequency_max"))
     if not (v["notch.frequency_min"] <= v["notch.initial_frequency"] <= v["notch.frequency_max"]):

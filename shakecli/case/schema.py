@@ -27,6 +27,27 @@ def sine_record_samples(settle_cycles: float, cycles: float, frequency: float, f
     return int(math.ceil((settle_cycles + cycles) / frequency * fs - 1e-9)) + 1
 
 
+def measured_frf_problems(v: dict) -> list[tuple[str, str]]:
+    """Cross-checks of the measured-FRF keys of ``[tests.frequency]`` on resolved SI values ``v``
+    (dotted key -> value): ``(key, reason)`` for each problem. The ramp's travel depends on the
+    operating point and is checked when the runs are planned."""
+    out: list[tuple[str, str]] = []
+    if v.get("tests.frequency.method", "linear") == "linear":
+        return out
+    fs = v["controller.sample_rate"]
+    n = int(round(v["tests.frequency.duration"] * fs))
+    nps = v.get("tests.frequency.nperseg")
+    if nps is not None and n < 2 * nps - nps // 2:
+        out.append(("tests.frequency.nperseg", f"{nps} samples: the record of {n} samples "
+                    f"(tests.frequency.duration x controller.sample_rate) holds fewer than 2 segments at 50 % overlap"))
+    if nps is None and n < 384:
+        out.append(("tests.frequency.duration", f"{n} samples at controller.sample_rate: fewer than the 384 that "
+                    "3 segments of 128 samples need"))
+    if 3 * v["tests.frequency.amplitude"] >= v["cylinder.stroke"] / 2:
+        out.append(("tests.frequency.amplitude", "3 x the amplitude is not below half the cylinder stroke"))
+    return out
+
+
 MAX_CASE_SAMPLES = 20_000_000
 #: Memory per sample of those records, rounded up from a measurement (a sine test of 4e5 and of
 #: 1e6 samples, results.json only: 320 bytes per sample, its three notch modes' traces included).
@@ -241,6 +262,30 @@ KEYS: tuple[Key, ...] = (
     K("tests.frequency.f_max", "frequency", 200.0, "", "Highest analysis frequency; below half the sample rate.",
       1e-3, 1e5, "positive"),
     K("tests.frequency.points", "int", 600, "", "Number of log-spaced frequencies.", 10, 100000),
+    K("tests.frequency.method", "enum", "linear", "",
+      "How the closed-loop frequency response is obtained: \"linear\", from the linearisation at the operating point "
+      "(exact frequencies); \"measured\", H1-estimated from a seeded random or chirp command run on the nonlinear "
+      "engine about the same operating point (docs/metrics.md, frequency response measured on the nonlinear engine); "
+      "\"both\", the two, the estimate drawn over the linearised Bode plot.",
+      choices=("linear", "measured", "both")),
+    K("tests.frequency.signal", "enum", "random", "",
+      "Measured method: the drive added to the reference, \"random\" (seeded band-limited white noise up to "
+      "tests.frequency.f_max) or \"chirp\" (logarithmic sweep from tests.frequency.f_min to f_max).",
+      choices=("random", "chirp")),
+    K("tests.frequency.amplitude", "length", 1e-4, "",
+      "Measured method: drive amplitude, the RMS of the random drive or the peak of the chirp; small, so that the "
+      "table velocity keeps the sign of the operating point's.", 1e-7, 0.1, "positive"),
+    K("tests.frequency.duration", "time", 12.0, "",
+      "Measured method: analysed time in all, per direction and notch mode: runs of two segments each (the "
+      "operating point's ramp must stay within 90 % of half the stroke), with seeds seed, seed + 1, ...",
+      0.1, 100.0, "positive"),
+    K("tests.frequency.seed", "int", 0, "", "Measured method: seed of the random drive.", 0, 2**31 - 1),
+    K("tests.frequency.nperseg", "int", None, "",
+      "Measured method: Welch segment length of the H1 estimate [samples].", 64, 2**22,
+      note="if absent: the longest power of two (at least 256) whose run of two segments fits the stroke"),
+    K("tests.frequency.vibration", "bool", False, "",
+      "Measured method: apply the case's [[vibration.environment]] during the runs (as the sine runs do). Off by "
+      "default: the vibration is a disturbance uncorrelated with the drive that costs coherence in its band."),
     K("tests.allow_divergence", "bool", False, "",
       "A diverging run is expected (e.g. a study of an unstable mounting): report it, exit 0/1 instead of 3."),
     K("tests.step.amplitude", "length", 1e-3, "", "Step amplitude (positive extend, negative retract); below half the "
@@ -360,7 +405,19 @@ CRITERION_RULES = {
     "bandwidth_min": ("frequency", "bandwidth_3db_hz", 1.0, "min", "Hz"),
     "gain_margin_min": ("frequency", "gain_margin_db", 1.0, "min", "dB"),
     "phase_margin_min": ("frequency", "phase_margin_deg", 1.0, "min", "deg"),
+    # measured against simulated (shakecli.analysis.measured): evaluated once per [[measured]] log of
+    # the kind MEASURED_CRITERION_KIND names, on its record's key or the difference of its figure
+    "frf_gain_error_max_db": ("measured", "gain_error_max_db", 1.0, "max", "dB"),
+    "frf_phase_error_max_deg": ("measured", "phase_error_max_deg", 1.0, "max", "deg"),
+    "frf_resonance_error_max": ("measured", "resonance_hz", 1.0, "maxabs", "Hz"),
+    "step_overshoot_error_max": ("measured", "overshoot_percent", 100.0, "maxabs", "%"),
+    "thd_error_max": ("measured", "thd_percent", 100.0, "maxabs", "%"),
 }
+
+#: measured-against-simulated criterion -> the [[measured]] kind it is evaluated on
+MEASURED_CRITERION_KIND = {"frf_gain_error_max_db": "frf", "frf_phase_error_max_deg": "frf",
+                           "frf_resonance_error_max": "frf", "step_overshoot_error_max": "step",
+                           "thd_error_max": "sine"}
 
 
 #: valve-bench criterion -> (results.json valve key, scale, sense, unit, bench item); evaluated
@@ -398,6 +455,20 @@ CRITERIA: dict[str, tuple[str, str]] = {
     "bandwidth_min": ("frequency", "Smallest -3 dB bandwidth of the closed loop, adaptive notch."),
     "gain_margin_min": ("db", "Smallest gain margin, adaptive notch."),
     "phase_margin_min": ("angle_deg", "Smallest phase margin in degrees, adaptive notch."),
+    "frf_gain_error_max_db": ("db", "Largest |measured - simulated| gain of each [[measured]] FRF log over its "
+                                    "compared points (its band, coherence >= coherence_min), the model on the same "
+                                    "path, direction and notch (every measured criterion needs a [[measured]] log of "
+                                    "its kind; without one it fails as not computable)."),
+    "frf_phase_error_max_deg": ("angle_deg", "Largest |measured - simulated| phase (wrapped to +-180 deg) of each "
+                                             "[[measured]] FRF log over its compared points."),
+    "frf_resonance_error_max": ("frequency", "Largest |measured - simulated| resonance frequency of each "
+                                             "[[measured]] FRF log (the resonance of its compared points and of "
+                                             "the model at the same frequencies)."),
+    "step_overshoot_error_max": ("fraction", "Largest |measured - simulated| step overshoot of each [[measured]] "
+                                             "step log, in percentage points (\"2 %\" allows 12 % against 10 %), "
+                                             "the simulated step of its direction and notch."),
+    "thd_error_max": ("fraction", "Largest |measured - simulated| THD of each [[measured]] sine log, in percentage "
+                                  "points, the simulated sine test of its frequency and notch."),
     "valve_hysteresis_max": ("fraction", "Largest flow-curve hysteresis of the valve bench, of rated current (every "
                                          "valve_* criterion needs a [tests.valve] table whose items include its bench "
                                          "item)."),
@@ -421,6 +492,8 @@ CRITERION_TEST: dict[str, str] = {
     "attenuation_min": "frequency", "loop_notch_depth_min": "frequency", "bandwidth_min": "frequency",
     "gain_margin_min": "frequency", "phase_margin_min": "frequency",
     "overshoot_max": "step", "settling_max": "step", "steady_state_error_max": "step",
+    "frf_gain_error_max_db": "measured", "frf_phase_error_max_deg": "measured", "frf_resonance_error_max": "measured",
+    "step_overshoot_error_max": "measured", "thd_error_max": "measured",
     "valve_hysteresis_max": "valve:flow", "valve_threshold_max": "valve:threshold",
     "valve_linearity_max": "valve:flow", "valve_symmetry_max": "valve:flow", "valve_null_bias_max": "valve:flow",
     "valve_null_shift_max": "valve:zero_drift", "valve_rated_flow_min": "valve:flow",

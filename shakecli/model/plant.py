@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shakecli._jit import njit
+from shakecli._jit import interpreted, njit
 from shakecli.errors import SimulationError
 from shakecli.model import cylinder as cyl
 from shakecli.model import load as ld
@@ -190,6 +190,10 @@ def plant_outputs(p, x, i, a_env, dx, out):
 
 
 # ---------------------------------------------------------------------------------------------
+# The one-off evaluations below (parameter vector, static gain, operating points, Jacobians: a
+# few hundred kernel calls) run the kernels as plain Python (shakecli._jit.interpreted): faster
+# than loading numba and the compiled code, which `shakecli show` therefore never does.
+@interpreted()
 def plant_params(case, supply_pressure=None, load_pressure=None, spring_tube_stiffness=None) -> np.ndarray:
     """Pack a :class:`shakecli.case.case.Case` into the plant's parameter vector (SI floats).
 
@@ -319,6 +323,7 @@ class Plant:
         plant_outputs(self.p if params is None else params, x, i, a_env, dx, out)
         return out
 
+    @interpreted()
     def spool_static_gain(self) -> float:
         """Static x_v/i of the valve model [m/A] (two-stage: the docs/model.md limit formula)."""
         m = int(self.p[P_MODEL])
@@ -353,6 +358,7 @@ class Plant:
         return Plant(q)
 
     # -- operating point ---------------------------------------------------------------------
+    @interpreted()
     def operating_point(self, direction: int, velocity: float | None = None) -> OperatingPoint:
         """Steady motion of the table in ``direction`` (+1 extend, −1 retract).
 
@@ -363,8 +369,8 @@ class Plant:
         flow-pressure coefficient smallest, the paper's worst case (§3); with an aiding load and
         null leakage the very slowest motions need a spool opening of the other sign. The
         spool opening, current, armature state and chamber pressures follow from setting every
-        derivative but ``y'`` to zero (Levenberg–Marquardt on scaled unknowns, started from the
-        leakage-free pressures of :func:`shakecli.model.cylinder.steady_pressures`). The static
+        derivative but ``y'`` to zero (Newton's method on scaled unknowns, :func:`_newton`,
+        started from the leakage-free pressures of :func:`shakecli.model.cylinder.steady_pressures`). The static
         load ``F_ext`` of this parameter vector acts (see :meth:`for_direction`).
         """
 
@@ -385,6 +391,7 @@ class Plant:
             f"no steady {'extending' if d > 0 else 'retracting'} motion found at this operating point; "
             "check the load pressure against the supply and the area ratio")
 
+    @interpreted()
     def standstill(self) -> OperatingPoint:
         """The table at rest at ``y = 0`` holding the static load ``F_ext = A_1 p_L`` (the current
         balances the load — on a vertical table the weight — and the null leakage)."""
@@ -396,8 +403,6 @@ class Plant:
         return OperatingPoint(direction=0, x=op.x, i=op.i, velocity=0.0)
 
     def _steady_motion(self, d, v_op, p1g, p2g):
-        from scipy.optimize import least_squares
-
         p = self.p
         x_vmax = p[P_X_VMAX]
         gain = self.spool_static_gain()
@@ -413,7 +418,7 @@ class Plant:
         resid_states = [s for s in active_states(p) if s != S_Y]
 
         def unpack(z):
-            x = x0.copy()
+            x = x0.astype(z.dtype)
             for k, s in enumerate(act):
                 x[s] = z[k] * scale[s]
             return x, z[-1] * i_scale
@@ -427,8 +432,7 @@ class Plant:
             dx = self.rhs(x, i, params=ps)
             return np.array([dx[s] / rscale[s] for s in resid_states])
 
-        sol = least_squares(resid, z0, xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=4000, method="lm")
-        x, i = unpack(sol.x)
+        x, i = unpack(_newton(resid, z0))
         res = self.rhs(x, i, params=ps)
         bad = max(abs(res[s]) / rscale[s] for s in resid_states)
         if not np.isfinite(bad) or bad > 1e-6:
@@ -436,6 +440,7 @@ class Plant:
         return OperatingPoint(direction=d, x=x, i=float(i), velocity=float(x[S_V]))
 
     # -- linearisation -----------------------------------------------------------------------
+    @interpreted()
     def jacobians(self, x, i, a_env=0.0, method: str = "complex-step", h: float | None = None,
                   spool_friction: str = "sliding"):
         """Jacobians of the state and output equations at ``(x, i, a_env)``.
@@ -515,6 +520,50 @@ class Plant:
         C = C[:, act]
         return control.ss(A, B, C, D, inputs=list(INPUT_NAMES), outputs=list(OUTPUT_NAMES),
                           states=[STATE_NAMES[s] for s in act], name=f"plant_{'extend' if op.direction > 0 else 'retract'}")
+
+
+def _newton(resid, z0: np.ndarray, max_iter: int = 200) -> np.ndarray:
+    """Root of the square system ``resid(z) = 0`` near ``z0`` (scaled unknowns of order one):
+    Newton's method with the complex-step Jacobian (``resid`` is complex-safe, as the plant
+    is) and a backtracking line search on ``|resid|²``. It stops when a step no longer lowers
+    the residual or changes ``z`` only by rounding; the caller judges the residual.
+
+    numpy only: scipy.optimize (its import alone takes a few tenths of a second) is not needed
+    for a square system with an exact Jacobian."""
+    z = np.asarray(z0, dtype=np.float64).copy()
+    r = resid(z)
+    f = float(r @ r)
+    if not np.isfinite(f):
+        return z
+    n = len(z)
+    J = np.empty((len(r), n))
+    for _ in range(max_iter):
+        for k in range(n):
+            h = 1e-30 * max(1.0, abs(z[k]))
+            zc = z.astype(np.complex128)
+            zc[k] += 1j * h
+            J[:, k] = resid(zc).imag / h
+        try:
+            dz = np.linalg.solve(J, -r)
+        except np.linalg.LinAlgError:
+            dz = np.linalg.lstsq(J, -r, rcond=None)[0]
+        if not np.all(np.isfinite(dz)):
+            break
+        t = 1.0
+        while t > 1e-8:
+            zn = z + t * dz
+            rn = resid(zn)
+            fn = float(rn @ rn)
+            if np.isfinite(fn) and fn < f:
+                break
+            t *= 0.5
+        else:
+            break  # no step lowers the residual: converged to rounding, or stuck (caller checks)
+        small = np.max(np.abs(zn - z)) <= 4 * np.finfo(float).eps * max(1.0, float(np.max(np.abs(z))))
+        z, r, f = zn, rn, fn
+        if small or f == 0.0:
+            break
+    return z
 
 
 #: States of the hydraulic (oil column + table) mode, by which it is told from the valve's modes.

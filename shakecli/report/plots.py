@@ -743,11 +743,26 @@ def plot_jobs(res) -> list[tuple[str, str, tuple]]:
             + [("frequency", "paths_figure", ()), ("frequency", "sensitivity_figure", ())]
             + [("step", "step_figure", (d,)) for d in DIRECTIONS]
             + [("sine", "sine_figure", (t,)) for t in sine_tests] + [("sine", "notch_figure", ())]
-            + [("valve", "valve_figure", ()), ("envelope", "envelope_figure", ())])
+            + [("valve", "valve_figure", ()), ("envelope", "envelope_figure", ())]
+            + [("frequency", "overlay_figure", (d,)) for d in DIRECTIONS if getattr(res, "frf_measured", None)]
+            + [("measured", "measured_figure", (i,)) for i in range(len(getattr(res, "measured", []) or []))])
 
 
 #: the sections of :func:`all_plots`, in report order
-SECTIONS = ("frequency", "step", "sine", "valve", "envelope")
+SECTIONS = ("frequency", "step", "sine", "valve", "envelope", "measured")
+
+#: figure functions of other report modules (they import this one, so they are found lazily)
+_ELSEWHERE = {"overlay_figure": "shakecli.report.frf_overlay", "measured_figure": "shakecli.report.measured_plots"}
+
+
+def _figure_function(name: str):
+    """The figure function ``name`` of :func:`plot_jobs`: of this module, or of the module of
+    :data:`_ELSEWHERE` that draws it."""
+    if name in _ELSEWHERE:
+        import importlib
+
+        return getattr(importlib.import_module(_ELSEWHERE[name]), name)
+    return globals()[name]
 
 
 def all_plots(res, keep_figures: bool = False) -> dict[str, list[Plot]]:
@@ -756,7 +771,7 @@ def all_plots(res, keep_figures: bool = False) -> dict[str, list[Plot]]:
     _OPTS["keep"] = keep_figures
     try:
         for section, fn, args in plot_jobs(res):
-            p = globals()[fn](res, *args)
+            p = _figure_function(fn)(res, *args)
             if p is not None:
                 out[section].append(p)
     finally:
@@ -773,7 +788,7 @@ def plot_stubs(res) -> list[tuple[tuple, Plot]]:
     try:
         out = []
         for job in plot_jobs(res):
-            p = globals()[job[1]](res, *job[2])
+            p = _figure_function(job[1])(res, *job[2])
             if p is not None:
                 out.append((job, p))
         return out
@@ -795,7 +810,7 @@ def _draw(res, fn: str, args: tuple, svg: bool, png_dpi) -> Plot:
     before = dict(_OPTS)
     _OPTS.update(svg=svg, png_dpi=png_dpi)
     try:
-        return globals()[fn](res, *args)
+        return _figure_function(fn)(res, *args)
     finally:
         _OPTS.update(before)
 

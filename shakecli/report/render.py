@@ -591,6 +591,34 @@ def valve_table_table(res, df) -> Table:
                          "figures they gave and the case's limits on them.")
 
 
+def measured_table(res, df) -> Table:
+    """Each ``[[measured]]`` log's figures against the simulation (one row per row of
+    ``tables/measured.csv``), in the units of :data:`shakecli.report.measured_plots.QUANTITY_LABEL`."""
+    from shakecli.report.measured_plots import QUANTITY_LABEL, _label
+
+    notes, rows = _Notes(), []
+    for m in res.measured:
+        log = _label(m)
+        for r in m.figures:
+            label, unit, k = QUANTITY_LABEL.get(r.quantity, (r.quantity, r.unit, 1.0))
+            cells = []
+            for what, v in (("measured", r.measured), ("simulated", r.simulated), ("difference", r.difference)):
+                if _isnan(v):
+                    why = m.reason or f"the {what} value could not be computed"
+                    cells.append(Cell("—", "num", ref=notes.mark(why[:1].upper() + why[1:])))
+                else:
+                    cells.append(Cell(fmt(v * k, 4), "num"))
+            rows.append(Row([Cell(log, "txt"), Cell(label)] + cells + [Cell(unit)]))
+    t = Table("table-measured", "Measured against simulated", ["Log", "Quantity", "Measured", "Simulated",
+                                                              "Difference", "Unit"], rows,
+              csv="tables/measured.csv", widths=(30, 20, 13, 13, 13, 11),
+              caption="Each [[measured]] log of the case against the simulation of the same path, direction and "
+                      "notch (docs/metrics.md, \u201cMeasured against simulated\u201d); difference = measured − "
+                      "simulated. The CSV is in SI.")
+    t.notes = notes.items
+    return t
+
+
 def generic_table(name: str, df) -> Table:
     """A results table this module has no layout for (one added to CaseResults.tables() later):
     its columns as they are, numbers formatted; so that every CSV still has its report table."""
@@ -617,7 +645,7 @@ KEEP_ROWS = 14  #: tables with at most this many rows are not split across pages
 TABLE_BUILDERS = {
     "parameters": parameters_table, "derived": derived_table, "frequency": frequency_table, "step": step_table,
     "sine": sine_table, "reference": reference_table, "criteria": criteria_table, "envelope": envelope_table,
-    "valve": valve_table, "valve_table": valve_table_table,
+    "valve": valve_table, "valve_table": valve_table_table, "measured": measured_table,
 }
 
 
@@ -652,6 +680,8 @@ def build_content(res, plots: dict) -> Content:
     summary += [Para(f"{w.key}: {w.message}.", "note adaptation") for w in res.warnings if w.kind == "adaptation"]
     sections = [_frequency_section(res, plots, num), _step_section(plots, num), _sine_section(res, plots, num)]
     sections += _valve_and_more_sections(plots, tables, num)
+    if res.measured:
+        sections.append(_measured_section(res, plots, num))
     sections.append(Section("reference", "Paper reproduction", _keep([num.T("reference"), num.T("derived")])))
     sections.append(Section("criteria", "Acceptance criteria", _keep([
         Para(verdict_text, "verdict-line " + ("pass" if v.passed else "fail")), num.T("criteria")]), major=False))
@@ -738,7 +768,8 @@ def _frequency_section(res, plots: dict, num: _Numbering) -> Section:
                                    f"unit circle: {poles}. Figures on: {f.path}.", "unstable"))
     blocks = [Para("Linearisation of the nonlinear plant at each direction's operating point, closed with the same "
                    "discrete controller, delay, notch and amplifier as the time-domain runs (paper Figure 12).")]
-    blocks += [F(fplots[k]) for k in ("fig-bode-extend", "fig-bode-retract") if k in fplots]
+    blocks += [F(fplots[k]) for k in ("fig-bode-extend", "fig-bode-retract", "fig-frf-measured-extend",
+                                      "fig-frf-measured-retract") if k in fplots]
     blocks.append(T("frequency"))
     if pole_items:
         blocks.append(Items("unstable-poles", pole_items))
@@ -771,6 +802,19 @@ def _valve_and_more_sections(plots: dict, tables: dict, num: _Numbering) -> list
     if others:
         out.append(Section("more", "More results", _keep([num.T(n) for n in others])))
     return out
+
+
+def _measured_section(res, plots: dict, num: _Numbering) -> Section:
+    """The ``[[measured]]`` logs over the simulation: the comparison table, the largest FRF
+    differences, one figure per log."""
+    paras = []
+    for m in res.measured:
+        if m.kind == "frf" and m.gain_error_max_db is not None:
+            paras.append(Para(f"{m.file}: largest |Δ gain| {fmt(m.gain_error_max_db, 3)} dB (RMS "
+                              f"{fmt(m.gain_error_rms_db, 3)} dB), largest |Δ phase| {fmt(m.phase_error_max_deg, 3)} "
+                              f"deg (RMS {fmt(m.phase_error_rms_deg, 3)} deg)."))
+    blocks = [num.T("measured")] + paras + [num.F(p) for p in plots.get("measured", [])]
+    return Section("measured", "Measured against simulated", _keep(blocks))
 
 
 def _warnings_section(res, plots: dict, tables: dict, num: _Numbering) -> Section:

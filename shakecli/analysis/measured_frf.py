@@ -1,0 +1,258 @@
+"""The closed-loop frequency response measured on the nonlinear engine (docs/metrics.md,
+"Frequency response measured on the nonlinear engine"): ``tests.frequency.method = "measured"``
+or ``"both"``.
+
+For each direction and for the notch off and fixed, the nonlinear closed loop
+(:class:`shakecli.sim.engine.Engine`, as the sine and step runs) is driven about the operating
+point of the direction's linearisation, and ``T`` (reference -> table displacement) is
+estimated with the H1 code of :mod:`shakecli.metrics.frf` (:func:`h1_estimate`,
+:func:`frf_figures`), the figures by the same code as those of a measured log.
+
+Operating point: the linearisation (:meth:`shakecli.model.plant.Plant.operating_point`) is
+the table moving at ``y' = ±v_op`` through ``y = 0`` with the spool open in that direction; at
+rest the spool sits on the side that holds the static load, whatever the direction. So the
+command is a ramp at ``±v_op`` centred on ``y = 0`` (reached after a smooth approach and a
+settling time), with the drive added: a seeded band-limited white noise (``amplitude`` its RMS)
+or a logarithmic chirp (``amplitude`` its peak). Only the analysed record is used; the ramp is
+removed by the per-segment linear detrending.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from shakecli.metrics.frequency import resonance
+from shakecli.metrics.frf import FRF_MIN_COHERENCE, frf_figures, h1_estimate
+from shakecli.results import MeasuredFrf
+from shakecli.results import WarningRecord as W
+from shakecli.sim import vibration
+from shakecli.sim.engine import Engine
+
+#: notch modes measured (the adaptive notch moves during the run: not a fixed system)
+MEASURED_MODES = ("off", "fixed")
+APPROACH_S = 0.5  #: smooth move from rest at y = 0 to the start of the ramp [s]
+SETTLE_S = 1.0  #: ramp (and drive) before the analysed record: the loop's transient dies out [s]
+#: the ramp, plus 3 drive amplitudes, must stay within this fraction of half the stroke
+STROKE_FRACTION = 0.9
+#: the comparison with the linearisation: coherent bins below this fraction of its f_r
+COMPARE_BELOW_FR = 0.8
+#: a local peak must stand out by this much from its surroundings (the local resonance rule) [dB]
+LOCAL_PROMINENCE_DB = 1.0
+
+
+def plan_nperseg(case, velocities, amplitude_reach: float) -> int | None:
+    """The Welch segment length: ``tests.frequency.nperseg`` if given, else the longest power of
+    two (at least 256, at most half the analysed samples) whose run, :data:`SETTLE_S` plus two
+    segments, keeps every direction's ramp (``velocities`` [m/s]) plus ``amplitude_reach`` [m]
+    within :data:`STROKE_FRACTION` of half the stroke. ``None`` when not even 256 fit."""
+    tf = case.tests.frequency
+    fs = case.controller.sample_rate
+    if tf.nperseg:
+        return int(tf.nperseg)
+    room = STROKE_FRACTION * case.cylinder.stroke / 2 - amplitude_reach
+    v = max(velocities)
+    p = 256
+    if v * (SETTLE_S + p / fs) > room:
+        return None
+    while 2 * p <= tf.duration * fs / 2 and v * (SETTLE_S + 2 * p / fs) <= room:
+        p *= 2
+    return p
+
+
+def drive_signal(case, n: int, start: int, fs: float, seed: int = 0) -> np.ndarray:
+    """The drive of ``tests.frequency`` over ``n`` samples: random from sample 0 (RMS
+    ``amplitude`` over the analysed record from ``start``, seed ``seed``), or a chirp
+    ``f_min -> f_max`` over the analysed record only (peak ``amplitude``, zero before). [m]"""
+    tf = case.tests.frequency
+    if tf.signal == "chirp":
+        u = np.zeros(n)
+        t = np.arange(n - start) / fs
+        u[start:] = vibration.swept_sine(t, tf.amplitude, tf.f_min, tf.f_max)
+        return u
+    rng = np.random.default_rng(seed)
+    X = np.fft.rfft(rng.standard_normal(n))
+    f = np.fft.rfftfreq(n, 1.0 / fs)
+    X[(f <= 0) | (f > tf.f_max)] = 0.0
+    u = np.fft.irfft(X, n)
+    rms = float(np.sqrt(np.mean(u[start:] ** 2)))
+    return u * (tf.amplitude / rms) if rms > 0 else u
+
+
+def ramp_profile(n: int, fs: float, sign: int, v: float, duration: float):
+    """Reference ramp at ``sign * v`` [m/s] crossing ``y = 0`` in the middle of the analysed
+    record; reached from rest at 0 by a raised-cosine move over :data:`APPROACH_S`. Returns
+    (base [m], index of the first analysed sample)."""
+    t = (np.arange(n) + 1) / fs
+    y0 = -sign * v * (SETTLE_S + duration / 2)
+    ramp = y0 + sign * v * (t - APPROACH_S)
+    approach = y0 * 0.5 * (1 - np.cos(np.pi * np.clip(t / APPROACH_S, 0.0, 1.0)))
+    base = np.where(t < APPROACH_S, approach, ramp)
+    return base, int(round((APPROACH_S + SETTLE_S) * fs))
+
+
+def local_resonance(f_hz, H, coherent) -> tuple[float, float]:
+    """Resonance of an estimate by the local rule: the largest local maximum of ``|H|`` on the
+    coherent bins standing out by :data:`LOCAL_PROMINENCE_DB`, refined by
+    :func:`shakecli.metrics.resonance` on the bins from the minimum below it. The linearised
+    figures take the peak next to a lightly damped pole even when it is below the DC gain;
+    :func:`frf_figures` (a plateau rule) does not. ``(nan, nan)`` when there is none."""
+    from scipy.signal import find_peaks
+
+    f, h = np.asarray(f_hz)[coherent], np.asarray(H)[coherent]
+    if f.size < 4:
+        return math.nan, math.nan
+    db = 20 * np.log10(np.abs(h))
+    peaks, _ = find_peaks(db, prominence=LOCAL_PROMINENCE_DB)
+    if peaks.size == 0:
+        return math.nan, math.nan
+    i = int(peaks[np.argmax(db[peaks])])
+    # least squares over the half-power region: 1/|H|^2 of a second-order resonance is a
+    # parabola in f^2 (shakecli.metrics.resonance refines on it through 7 bins; here every bin
+    # within 3 dB of the largest counts, which averages the estimate's scatter)
+    lo, hi = i, i
+    while lo > 0 and db[lo - 1] >= db[i] - 3.0:
+        lo -= 1
+    while hi < f.size - 1 and db[hi + 1] >= db[i] - 3.0:
+        hi += 1
+    if hi - lo + 1 >= 5:
+        u, g = f[lo:hi + 1] ** 2, 1.0 / np.abs(h[lo:hi + 1]) ** 2
+        a2, a1, a0 = np.polyfit(u, g, 2)
+        if a2 > 0:
+            us = -a1 / (2 * a2)
+            gs = a0 - a1 ** 2 / (4 * a2)
+            if u[0] <= us <= u[-1] and gs > 0:
+                return float(math.sqrt(us)), float(-10 * math.log10(gs))
+    i0 = int(np.argmin(db[: i + 1]))
+    return resonance(f[i0:], h[i0:])
+
+
+#: direction -> sign of the operating point (as shakecli.analysis.analyses)
+DIR_SIGN = {"extend": 1, "retract": -1}
+
+
+def _linear_T(case, plant, sign: int, mode: str, f_hz, loop):
+    """The linearised closed-loop T at ``f_hz``; ``loop``: the functions (linear_loop,
+    loop_responses, notch_design) of :mod:`shakecli.analysis.analyses` (passed in: that module
+    calls this one)."""
+    linear_loop, loop_responses, notch_design = loop
+    lin = plant.for_direction(sign).linearize(sign)
+    design = None if mode == "off" else notch_design(case, case.notch.fixed_frequency)
+    return loop_responses(case, linear_loop(case, lin, design), f_hz, loop_only=True)["T"]
+
+
+def compare(est_f, est_H, coherent, T_lin, f_r_lin) -> float:
+    """Largest |gain difference| [dB] between the estimate and the linearised ``T_lin`` (at the
+    estimate's bins) on the coherent bins below :data:`COMPARE_BELOW_FR` ``f_r_lin``; ``nan``
+    when there is none (or no linearised f_r)."""
+    if f_r_lin is None or not math.isfinite(f_r_lin):
+        return math.nan
+    sel = coherent & (np.asarray(est_f) < COMPARE_BELOW_FR * f_r_lin)
+    if not np.any(sel):
+        return math.nan
+    d = 20 * np.log10(np.abs(np.asarray(est_H)[sel])) - 20 * np.log10(np.abs(np.asarray(T_lin)[sel]))
+    return float(np.max(np.abs(d)))
+
+
+def measured_frf_analysis(case, plant, warnings: list, linear: dict | None = None, engine: Engine | None = None,
+                          loop=None):
+    """The measured closed-loop frequency responses of the case (the module docstring).
+
+    ``linear``: the linearised figures (direction -> mode -> FrequencyFigures) the estimates are
+    compared with (``max_gain_difference_db``, ``resonance_error_percent``); ``engine``: the
+    case's engine, reused when the direction's plant is its plant; ``loop``: (linear_loop,
+    loop_responses, notch_design) of :mod:`shakecli.analysis.analyses`, for the comparison
+    (none without them). Returns a list of
+    :class:`~shakecli.results.MeasuredFrf`; problems are added to ``warnings``.
+    """
+    tf = case.tests.frequency
+    fs = case.controller.sample_rate
+    half = case.cylinder.stroke / 2
+    a_reach = 3 * tf.amplitude
+    planes = {d: plant.for_direction(sg) for d, sg in DIR_SIGN.items()}
+    vel = {d: abs(float(planes[d].operating_point(sg).velocity)) for d, sg in DIR_SIGN.items()}
+    nps = plan_nperseg(case, list(vel.values()), a_reach)
+    out: list[MeasuredFrf] = []
+    if nps is None:
+        warnings.append(W("null", "frequency_measured",
+                          f"null, the ramp at the operating-point velocity ({max(vel.values()) * 1e3:.3g} mm/s) leaves "
+                          f"{100 * STROKE_FRACTION:g} % of half the stroke ({half * 1e3:.3g} mm) before a record of 2 x 256 "
+                          f"samples: no measured frequency response"))
+        return out
+    n_rec = 2 * nps  # one run: two segments, no overlap (the runs are concatenated at segment boundaries)
+    runs = max(1, int(round(tf.duration * fs / n_rec)))
+    k0 = int(round((APPROACH_S + SETTLE_S) * fs))
+    n = k0 + n_rec
+    t = (np.arange(n) + 1) / fs
+    a_env = vibration.environment(case, t) if tf.vibration else None
+    for dname, sign in DIR_SIGN.items():
+        pd = planes[dname]
+        eng = engine if (engine is not None and pd is engine.plant) else Engine(case, plant=pd)
+        v = vel[dname]
+        base, _ = ramp_profile(n, fs, sign, v, n_rec / fs)
+        drives = [drive_signal(case, n, k0, fs, tf.seed + j) for j in range(runs)]
+        reach = float(np.max(np.abs(base))) + (3 * tf.amplitude if tf.signal == "random" else tf.amplitude)
+        drive = {"signal": tf.signal, "amplitude": tf.amplitude,
+                 "amplitude_is": "peak" if tf.signal == "chirp" else "rms", "velocity": sign * v,
+                 "runs": runs, "run_record_s": n_rec / fs, "nperseg": nps, "vibration": bool(tf.vibration),
+                 "seed": tf.seed, "reach": reach}
+        if reach > STROKE_FRACTION * half:
+            warnings.append(W("null", f"frequency_measured.{dname}",
+                              f"null, the ramp at the operating-point velocity {v * 1e3:.3g} mm/s reaches "
+                              f"{reach * 1e3:.3g} mm, beyond {100 * STROKE_FRACTION:g} % of half the stroke "
+                              f"({half * 1e3:.3g} mm): shorten tests.frequency.nperseg or the amplitude"))
+            continue
+        for m in MEASURED_MODES:
+            where = f"frequency_measured.{dname}.{m}"
+            us, ys = [], []
+            for u in drives:
+                r = eng.simulate(base + u, notch=m, a_env=a_env)
+                if not r.ok:
+                    warnings.append(W("diverged", where, f"the simulation {r.message}"))
+                    break
+                if r.n_saturated:
+                    warnings.append(W("saturation", where, f"amplifier current limit hit in {r.n_saturated} samples"))
+                us.append(u[k0:])
+                ys.append(r.y[k0:] - base[k0:])
+            if len(ys) < runs:
+                continue
+            uu, yy = np.concatenate(us), np.concatenate(ys)
+            est = h1_estimate(uu, yy, fs, nperseg=nps, noverlap=0, detrend="linear")
+            band = (est.f_hz >= tf.f_min) & (est.f_hz <= tf.f_max)
+            est = replace(est, **{a: getattr(est, a)[band] for a in ("f_hz", "H", "gain_db", "phase_deg", "coherence")})
+            figs = frf_figures(est)
+            with np.errstate(invalid="ignore"):
+                coh = (est.coherence >= FRF_MIN_COHERENCE) & np.isfinite(est.H)
+            f_r, peak = local_resonance(est.f_hz, est.H, coh)
+            rule = "local"
+            if not math.isfinite(f_r):
+                f_r, peak = figs.resonance_hz, figs.peak_db
+                rule = "plateau"
+            lin = ((linear or {}).get(dname) or {}).get(m)
+            f_r_lin = getattr(lin, "resonance_hz", None)
+            dmax = math.nan
+            if loop is not None:
+                dmax = compare(est.f_hz, est.H, coh, _linear_T(case, plant, sign, m, est.f_hz, loop), f_r_lin)
+            err = (100 * (f_r / f_r_lin - 1) if (f_r_lin and math.isfinite(f_r) and math.isfinite(f_r_lin))
+                   else math.nan)
+            dv = np.concatenate([np.diff(y + base[k0:]) for y in ys]) * fs
+            figures = {
+                "resonance_hz": f_r, "peak_db": peak, "resonance_rule": rule,
+                "bandwidth_3db_hz": figs.bandwidth_3db_hz, "bandwidth_90deg_hz": figs.bandwidth_90deg_hz,
+                "coherent_from_hz": figs.coherent_from_hz, "coherent_to_hz": figs.coherent_to_hz,
+                "coherent_bins": figs.coherent_bins,
+                "coherent_fraction": figs.coherent_bins / est.f_hz.size if est.f_hz.size else math.nan,
+                "min_coherence": FRF_MIN_COHERENCE, "max_gain_difference_db": dmax,
+                "resonance_error_percent": err, "resolution_hz": est.resolution_hz,
+                "n_averages": est.n_averages,
+                # share of the analysed samples where the table moved against the operating point
+                "velocity_reversal_fraction": float(np.mean(np.sign(dv) != sign)) if dv.size else math.nan,
+            }
+            if math.isfinite(f_r_lin or math.nan) and not math.isfinite(f_r):
+                warnings.append(W("null", f"{where}.resonance_hz",
+                                  f"null, no coherent peak in the estimate (the linearisation has one at "
+                                  f"{f_r_lin:.4g} Hz)"))
+            out.append(MeasuredFrf(dname, m, np.array(est.f_hz), np.array(est.H), np.array(est.coherence), figures,
+                                   drive=drive | {"resolution_hz": est.resolution_hz}, min_coherence=FRF_MIN_COHERENCE))
+    return out
