@@ -131,7 +131,7 @@ def test_reference_target_fits_the_closed_forms(tmp_path):
     # the paper's K_h = 4.88e7 N/m with the case's A_1, V_e: beta_e follows (inferred 8.2e8 Pa); the
     # paper's kh_retract contradicts it (the case says so) and would pull beta_e to 3.8e8 Pa
     src = PAPER.read_text().replace('bulk_modulus = "8.2e8 Pa"', 'bulk_modulus = "1.0e9 Pa"')
-    src = "\n".join(ln for ln in src.splitlines() if not ln.startswith("kh_retract = ")) + "\n"
+    src = "\n".join(ln for ln in src.splitlines() if not ln.startswith(("kh_retract = ", "attenuation_"))) + "\n"
     (tmp_path / "c.toml").write_text(src)
     r = runner.invoke(app, ["calibrate", str(tmp_path / "c.toml"), "--free", "fluid.bulk_modulus=5e8:1.5e9",
                             "--target", "reference", "--json", "--quiet"])
@@ -139,7 +139,36 @@ def test_reference_target_fits_the_closed_forms(tmp_path):
     doc = json.loads(r.stdout)
     (f,) = doc["fitted"]
     assert 7.5e8 < f["value"] < 9e8 and f["ci95"][0] < f["value"] < f["ci95"][1]
-    assert any("skipped" in n for n in doc["notes"])  # the THD and attenuation rows need the runs
+    assert any("skipped" in n for n in doc["notes"])  # the THD rows need the sine runs
+
+
+def test_reference_target_fits_the_attenuations(tmp_path):
+    """The attenuation rows (exact frequency figures): the model's own values at kp = 0.85 A/m
+    written as the references, kp 20 % off recovered."""
+    import re
+
+    from test_run_cli import small_case_text
+
+    from shakecli.calibrate import targets as tg
+
+    src = small_case_text()
+    src = "\n".join(ln for ln in src.splitlines()
+                    if not re.match(r"(kc|ctc_|kce_|kh_|resonance_hz_)\w* = ", ln)) + "\n"
+    (tmp_path / "true.toml").write_text(src)
+    true = load_case(tmp_path / "true.toml")
+    names = [n for n in true.reference if n.startswith("attenuation_")]
+    assert len(names) == 2
+    (t,), notes = fit.build_targets(true, "reference")
+    assert t.names == tuple(names) and t.notch_hz is not None and any("adaptive notch at" in n for n in notes)
+    d = tg.reference_residuals(true, t)
+    for n, dn in zip(names, d):  # the model's values as the references
+        paper = true.reference[n][0]
+        src = re.sub(rf"(?m)^{n} = .*$", f"{n} = {paper * (1 + dn):.12g}", src, count=1)  # not the note
+    (tmp_path / "off.toml").write_text(src.replace('kp = "0.85 A/m"', 'kp = "0.68 A/m"'))
+    off = load_case(tmp_path / "off.toml")
+    res = fit.calibrate(off, fit.parse_free(off, ["controller.kp"]), "reference")
+    assert res.ok, res.problems
+    assert res.fitted[0].value == pytest.approx(0.85, rel=0.01)
 
 
 def test_out_writes_a_valid_copy_with_comments_and_provenance(fitted_folder, tmp_path):
@@ -186,3 +215,80 @@ def test_measured_entries_are_validated(fitted_folder):
     c = load_case(fitted_folder / "off.toml")
     (m,) = c.measured
     assert (m.kind, m.path, m.notch, m.coherence_min) == ("frf", "closed-loop", "off", 0.9)
+
+
+# ----------------------------------------------------------------------------------------------
+# step and sine logs: their figures against one simulated run per evaluation
+# ----------------------------------------------------------------------------------------------
+KP = 'kp = "0.85 A/m"'  # the small case's controller gain (the hidden value)
+
+
+@pytest.fixture(scope="module")
+def time_folder(tmp_path_factory) -> Path:
+    """step.csv (the small case's retract step without notch) and sine.csv (its 0.5 Hz sine
+    without notch), written from the simulation of true.toml."""
+    from test_measured import _write_log
+    from test_run_cli import small_case_text
+
+    from shakecli.analysis.analyses import PREROLL_S
+    from shakecli.run import run_case
+
+    d = tmp_path_factory.mktemp("cal_time")
+    src = small_case_text()
+    assert KP in src
+    (d / "true.toml").write_text(src)
+    res = run_case(load_case(d / "true.toml"))
+    tr = {(t.kind, t.name, t.mode): t for t in res.traces}
+    st = tr[("step", "retract", "off")]
+    _write_log(d / "step.csv", st.t - PREROLL_S, st.y)
+    sn = tr[("sine", "sin_half_hz", "off")]
+    _write_log(d / "sine.csv", sn.t, sn.y)
+    return d
+
+
+def _time_case(folder: Path, stem: str, measured: str, kp: str) -> Path:
+    from test_run_cli import small_case_text
+
+    src = small_case_text().replace(KP, kp)
+    (folder / f"{stem}.toml").write_text(src.replace("[table]  ", measured + "[table]  ", 1))
+    return folder / f"{stem}.toml"
+
+
+STEP_LOG = '[[measured]]\nkind = "step"\nfile = "step.csv"\ndirection = "retract"\nnotch = "off"\n\n'
+SINE_LOG = '[[measured]]\nkind = "sine"\nfile = "sine.csv"\nnotch = "off"\n\n'
+
+
+def test_the_step_residuals_act_on_the_gain(time_folder):
+    """Sensitivity first: the retract step's overshoot and rise time move with controller.kp."""
+    from shakecli.calibrate import targets as tg
+
+    case = load_case(_time_case(time_folder, "same", STEP_LOG, KP))
+    (t,), notes = fit.build_targets(case, "measured")
+    assert t.figures == ("overshoot_percent", "rise_time_s")  # the 0.3 s step does not settle
+    assert any("settling_time_s not fitted" in n for n in notes)
+    assert np.allclose(tg.time_residuals(case, t), 0, atol=1e-6)  # the log is this simulation (12 digits)
+    up = tg.time_residuals(case.with_values({"controller.kp": 0.85 * 1.2}), t)
+    assert up[0] > 3 and up[1] < -10  # more overshoot [points], a faster rise [%]
+
+
+def test_recovers_the_gain_from_a_step_log(time_folder):
+    case = _time_case(time_folder, "off_step", STEP_LOG, 'kp = "0.68 A/m"')  # 20 % off
+    r = runner.invoke(app, ["calibrate", str(case), "--free", "controller.kp", "--json"])
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads(r.stdout)
+    (f,) = doc["fitted"]
+    assert f["value"] == pytest.approx(0.85, rel=0.01), f
+    (res,) = doc["residuals"]
+    assert res["kind"] == "step" and res["rms"] < 0.1 and res["start"]["rms"] > 5
+    assert "calibrate: evaluation" in r.stderr  # progress per evaluation
+
+
+def test_recovers_the_gain_from_a_step_and_a_sine_log(time_folder):
+    case = load_case(_time_case(time_folder, "off_both", STEP_LOG + SINE_LOG, 'kp = "1.0 A/m"'))
+    res = fit.calibrate(case, fit.parse_free(case, ["controller.kp"]), "measured")
+    assert res.ok, res.problems
+    assert res.fitted[0].value == pytest.approx(0.85, rel=0.01)
+    kinds = [r["kind"] for r in res.residuals]
+    assert kinds == ["step", "sine"]
+    assert set(res.residuals[1]["figures"]) == {"thd_percent", "amplitude_ratio", "phase_lag_deg"}
+    assert res.residuals[1]["describe"].startswith("measured[1] (sine sin_half_hz")

@@ -222,3 +222,108 @@ def test_the_report_shows_each_log_over_the_simulation(frf_folder):
     assert "fig-measured-0" in ids and ids["fig-measured-0"].find(".//img") is not None
     figures = ["".join(a.itertext()) for a in ids["list-of-figures"].iter("a")]
     assert any("frf.csv" in f or "easured" in f for f in figures)
+
+
+# ----------------------------------------------------------------------------------------------
+# raw time logs of kind "frf": the FRF estimated with H1 from time, input and output columns
+# ----------------------------------------------------------------------------------------------
+RAW_BAND = 'f_min = "3 Hz"\nf_max = "34 Hz"'  # below 0.8 f_r (43 Hz) of the small case, above the lowest bins
+
+
+def raw_engine_log(case):
+    """(t, input, output) of the nonlinear closed loop (extend, no notch) driven about the
+    extending operating point as the measured frequency response of ``shakecli run`` drives it
+    (shakecli.analysis.measured_frf): the seeded random drive and the table's displacement about
+    the ramp, over the analysed record only."""
+    from shakecli.analysis import measured_frf as mf
+    from shakecli.model.plant import Plant
+    from shakecli.sim.engine import Engine
+
+    fs = case.controller.sample_rate
+    pd = Plant.from_case(case).for_direction(1)
+    v = abs(float(pd.operating_point(1).velocity))
+    nps = mf.plan_nperseg(case, [v], 3 * case.tests.frequency.amplitude)
+    k0 = int(round((mf.APPROACH_S + mf.SETTLE_S) * fs))
+    n = k0 + 2 * nps
+    base, _ = mf.ramp_profile(n, fs, 1, v, 2 * nps / fs)
+    u = mf.drive_signal(case, n, k0, fs, seed=0)
+    r = Engine(case, plant=pd).simulate(base + u, notch="off")
+    assert r.ok, r.message
+    return np.arange(n - k0) / fs, u[k0:], r.y[k0:] - base[k0:]
+
+
+@pytest.fixture(scope="module")
+def raw_folder(tmp_path_factory) -> Path:
+    """raw.csv (time, reference, displacement) and raw.mat (t, reference, displacement: the same)."""
+    from scipy.io import savemat
+
+    d = tmp_path_factory.mktemp("measured_raw")
+    (d / "true.toml").write_text(small_case_text())
+    t, u, y = raw_engine_log(load_case(d / "true.toml"))
+    with (d / "raw.csv").open("w", encoding="utf-8", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["time", "reference", "displacement"])
+        for row in zip(t, u, y):
+            w.writerow([f"{v:.12g}" for v in row])
+    savemat(d / "raw.mat", {"t": t.reshape(-1, 1), "reference": u, "displacement": y})
+    return d
+
+
+def test_a_raw_time_log_of_the_engine_matches_the_model_below_the_resonance(raw_folder):
+    raw = f'kind = "frf"\nfile = "raw.csv"\n{RAW_BAND}'
+    mat = f'kind = "frf"\nfile = "raw.mat"\n{RAW_BAND}'
+    case = load_case(case_with(raw_folder, "raw", measured_text(raw, mat), 'frf_gain_error_max_db = "1 dB"'))
+    res = run_case(case)
+    a, b = res.measured
+    assert a.points > 20 and a.dropped > 0  # the band and the coherence select
+    assert a.gain_error_max_db < 1.0 and a.gain_error_rms_db < 0.3, a.gain_error_max_db
+    assert a.phase_error_max_deg < 6.0  # 4.5 deg (seed 0)
+    assert np.all(a.coherence >= 0.9) and np.all(a.f_hz >= 3) and np.all(a.f_hz <= 34)
+    # the MAT-file holds the same samples: the same numbers
+    assert b.points == a.points and np.array_equal(a.f_hz, b.f_hz)
+    assert b.gain_error_max_db == pytest.approx(a.gain_error_max_db, abs=1e-9)
+    assert np.allclose(a.gain_measured_db, b.gain_measured_db, atol=1e-9)
+    assert np.allclose(a.phase_measured_deg, b.phase_measured_deg, atol=1e-9)
+    crit = {c.name: c for c in res.criteria}
+    assert crit["frf_gain_error_max_db[raw.csv]"].passed and crit["frf_gain_error_max_db[raw.mat]"].passed
+
+
+def test_the_fit_targets_read_the_raw_log_as_the_comparison_does(raw_folder):
+    from shakecli.calibrate.targets import read_frf_log
+
+    case = load_case(case_with(raw_folder, "raw_target", measured_text(f'kind = "frf"\nfile = "raw.mat"\n{RAW_BAND}')))
+    tgt = read_frf_log(case, 0)
+    assert tgt.raw and tgt.f_hz.size > 20 and np.all(tgt.coherence >= 0.9)
+
+
+@pytest.mark.parametrize("entry, key, text", [
+    ('input_column = "cmd"', "measured[0].input_column", "no input_column column 'cmd'"),
+    ('output_column = "reference"', "measured[0]", "are the same column 'reference'"),
+    ('time_column = "tt"', "measured[0].time_column", "no time column 'tt'"),
+])
+def test_a_raw_log_naming_a_missing_column_is_refused(raw_folder, tmp_path, entry, key, text):
+    from shakecli.case.case import CaseError
+
+    (tmp_path / "raw.csv").write_text((raw_folder / "raw.csv").read_text())
+    case = case_with(tmp_path, "bad", measured_text(f'kind = "frf"\nfile = "raw.csv"\n{entry}'))
+    with pytest.raises(CaseError) as exc:
+        load_case(case)
+    msg = str(exc.value)
+    assert key in msg and text in msg, msg
+
+
+def test_a_raw_log_with_a_non_uniform_time_is_refused(tmp_path):
+    t = np.arange(2000) / 1000.0
+    t[1000:] += 0.0005  # a jump of half a step
+    with (tmp_path / "raw.csv").open("w", encoding="utf-8", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["time", "reference", "displacement"])
+        for a in t:
+            w.writerow([f"{a:.9g}", f"{np.sin(a):.9g}", f"{np.cos(a):.9g}"])
+    case = case_with(tmp_path, "jitter", measured_text('kind = "frf"\nfile = "raw.csv"'))
+    from shakecli.case.case import CaseError
+
+    with pytest.raises(CaseError) as exc:
+        load_case(case)
+    msg = str(exc.value)
+    assert "measured[0].time_column" in msg and "not uniformly sampled" in msg, msg

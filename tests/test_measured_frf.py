@@ -105,6 +105,16 @@ def test_local_resonance_rule():
     assert math.isnan(mf.local_resonance(f, 1 / (1 + s), np.ones(f.size, bool))[0])
 
 
+def test_linear_resonance_moves_with_position(paper):
+    """The linearisation's f_r at y = 0 is the frequency analysis' (within the search grid); it
+    falls as the table extends (larger chamber 1, softer oil column)."""
+    plant = Plant.from_case(paper)
+    f0 = 43.0
+    at = {y: mf._linear_resonance_at(paper, plant, -1, "off", y, f0, LOOP) for y in (-0.01, 0.0, 0.01)}
+    assert at[0.0] == pytest.approx(42.99, abs=0.02)
+    assert at[-0.01] > at[0.0] * 1.03 and at[0.01] < at[0.0] * 0.98
+
+
 def test_ramp_crosses_zero_mid_record():
     fs, v = 1000.0, 0.004
     base, k0 = mf.ramp_profile(int((mf.APPROACH_S + mf.SETTLE_S + 2.0) * fs), fs, -1, v, 2.0)
@@ -125,9 +135,12 @@ def both(paper):
 @pytest.mark.slow
 def test_paper_both_agrees_with_linearisation(both):
     """On the paper case, "both": the estimate agrees with the linearised T within 1 dB on the
-    coherent bins below 0.8 f_r, and locates the extend resonance within 2 %. The retract
-    no-notch resonance (a spool barely open on the retract side at the operating point, a
-    35 dB-sharp peak) is not linear at any drive the stroke allows: it is reported, not matched."""
+    coherent bins below 0.8 f_r, and locates the extend resonance within 2 % (this seed; other
+    seeds scatter by -4 to +1.3 %). The retract no-notch resonance is not a fixed target for the
+    estimate: the ramp sweeps the table over about 26 mm during the record and the linearisation's
+    own f_r moves by more than 8 % over those positions (its closed-loop pole, damping 0.004, rings
+    for about 1 s, longer than the table stays near y = 0): the estimate is reported, and lies in
+    the span of the linearisation's f_r over the visited positions, not matched to 2 %."""
     case, a, _ = both
     by = {(c.direction, c.mode): c for c in a.frf_measured}
     for (d, m), c in by.items():
@@ -138,6 +151,11 @@ def test_paper_both_agrees_with_linearisation(both):
         diff = np.abs(20 * np.log10(np.abs(c.response[sel] / T[sel])))
         assert diff.max() < 1.0, (d, m, diff.max())
         assert c.figures["max_gain_difference_db"] == pytest.approx(diff.max())
+    ret = by["retract", "off"].figures
+    lo_hz, hi_hz = sorted(ret["resonance_span_hz"])
+    f_lin = a.frequency["retract"]["off"].resonance_hz
+    assert hi_hz / lo_hz - 1 > 0.08 and lo_hz < f_lin < hi_hz, ret
+    assert lo_hz * 0.99 <= ret["resonance_hz"] <= hi_hz * 1.01, ret
     ext = by["extend", "off"].figures
     assert abs(ext["resonance_error_percent"]) < 2.0, ext
     assert ext["resonance_hz"] == pytest.approx(a.frequency["extend"]["off"].resonance_hz, rel=0.02)

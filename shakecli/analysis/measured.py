@@ -1,7 +1,8 @@
 """Measured against simulated (docs/metrics.md): each ``[[measured]]`` log of a case compared
 with the matching simulation of ``shakecli run``.
 
-- ``kind = "frf"``: the model's response on the log's path, direction and notch
+- ``kind = "frf"`` (a table, or a raw time log of input and output whose FRF is estimated with
+  H1, :func:`shakecli.calibrate.logs.read_frf_points`): the model's response on the log's path, direction and notch
   (:func:`shakecli.calibrate.targets.model_response`, the linearised discrete loop of the
   frequency analysis) at the log's frequencies inside its band, where the coherence is at least
   ``coherence_min`` and below half the sample rate (:func:`shakecli.calibrate.targets.read_frf_log`,
@@ -28,16 +29,13 @@ Every difference is measured − simulated.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
+from shakecli.calibrate.logs import SINE_MATCH_REL  # noqa: F401  (the matching rule, documented here)
 from shakecli.errors import DataError
 from shakecli.results import MeasuredComparison, MeasuredFigure, WarningRecord
 
-#: a sine log matches a [[tests.sine]] test when its fundamental is within this fraction of the test's
-#: frequency (or half the log's frequency resolution 1/T, if that is more)
-SINE_MATCH_REL = 0.02
 #: the unit of |H| on each FRF path
 PATH_UNIT = {"closed-loop": "m/m", "plant": "m/A", "valve": "m/A"}
 FRF_FIGURES = (("resonance_hz", "Hz"), ("peak_db", "dB"), ("bandwidth_3db_hz", "Hz"), ("bandwidth_90deg_hz", "Hz"))
@@ -60,11 +58,6 @@ def _f(x) -> float | None:
 def _row(quantity: str, measured, simulated, unit: str) -> MeasuredFigure:
     m, s = _f(measured), _f(simulated)
     return MeasuredFigure(quantity, m, s, None if m is None or s is None else m - s, unit)
-
-
-def _log_path(case, file) -> Path:
-    base = Path(case.file).parent if case.file not in ("", "<memory>") else Path(".")
-    return base / file
 
 
 def _db(H) -> np.ndarray:
@@ -118,25 +111,6 @@ def frf_figures_of(f_hz, H) -> dict:
     return out
 
 
-def _coherence_of(file: Path, m, f_kept: np.ndarray) -> np.ndarray:
-    """The coherence of the kept FRF points (NaN without a coherence column)."""
-    from shakecli.calibrate.targets import _columns
-
-    nan = np.full(f_kept.size, np.nan)
-    header, rows = _columns(file)
-    low = [h.lower() for h in header]
-    if m.coherence_column is None or m.coherence_column.lower() not in low:
-        return nan
-    jf, jc = low.index(m.frequency_column.lower()), low.index(m.coherence_column.lower())
-    table = {}
-    for r in rows:
-        try:
-            table[float(r[jf])] = float(r[jc])
-        except (ValueError, IndexError):
-            continue
-    return np.array([table.get(float(f), np.nan) for f in f_kept])
-
-
 def compare_frf(case, index: int, cache: dict | None = None) -> MeasuredComparison:
     """``case.measured[index]`` (kind "frf") against the model's response at its points."""
     from shakecli.calibrate.targets import model_response, read_frf_log
@@ -162,20 +136,13 @@ def compare_frf(case, index: int, cache: dict | None = None) -> MeasuredComparis
         gain_error_rms_db=float(np.sqrt(np.mean(dg ** 2))), phase_error_rms_deg=float(np.sqrt(np.mean(dph ** 2))),
         reason=reason, points=int(tgt.f_hz.size), dropped=int(tgt.dropped),
         f_hz=tgt.f_hz, gain_measured_db=tgt.gain_db, phase_measured_deg=tgt.phase_deg, gain_simulated_db=g_s,
-        phase_simulated_deg=ph_s_plot, coherence=_coherence_of(_log_path(case, m.file), m, tgt.f_hz))
+        phase_simulated_deg=ph_s_plot, coherence=tgt.coherence)
 
 
 def _read_time_log(case, m):
-    from shakecli import metrics
+    from shakecli.calibrate.logs import read_time_log
 
-    path = _log_path(case, m.file)
-    try:
-        t, signals, _fs, _names = metrics.read_measured_columns(path, time_col=m.time_column,
-                                                                 signal_col=m.response_column,
-                                                                 signal_option="response_column")
-    except DataError as exc:
-        raise DataError(f"{m.file}: {exc}") from None
-    return np.asarray(t, float), np.asarray(signals[0], float)
+    return read_time_log(case.file, m)
 
 
 def _trace(res, kind: str, name: str, mode: str):
@@ -185,22 +152,12 @@ def _trace(res, kind: str, name: str, mode: str):
 def compare_step(case, index: int, res) -> MeasuredComparison:
     """``case.measured[index]`` (kind "step") against the simulated step of its direction and
     notch in ``res`` (a :class:`~shakecli.results.CaseResults` with ``step`` and ``traces``)."""
-    from shakecli import metrics
     from shakecli.analysis.analyses import PREROLL_S
-    from shakecli.calibrate.targets import DIR_SIGN
+    from shakecli.calibrate.logs import step_log_figures
 
     m = case.measured[index]
     t, y = _read_time_log(case, m)
-    step_time = 0.0 if t[0] <= 0.0 < t[-1] else float(t[0])
-    y0 = float(y[0])  # at rest before the step, as the simulated run starts
-    cmd = DIR_SIGN[m.direction] * case.tests.step.amplitude
-    try:
-        sm = metrics.step_metrics(t, y, y_initial=y0, y_final=y0 + cmd, reference=y0 + cmd, step_time=step_time)
-    except DataError as exc:
-        raise DataError(f"{m.file}: {exc}") from None
-    meas = {"rise_time_s": sm.rise_time_s, "overshoot_percent": sm.overshoot_percent,
-            "settling_time_s": sm.settling_time_s, "peak_time_s": sm.peak_time_s,
-            "steady_state_error": sm.steady_state_error, "final_value": sm.measured_final_value - y0}
+    meas, step_time, y0 = step_log_figures(case, m, t, y)
     sim = (res.step.get(m.direction) or {}).get(m.notch)
     simd = {} if sim is None else {k: getattr(sim, k, None) for k, _ in STEP_FIGURES}
     if sim is not None and _f(sim.final_value) is not None:
@@ -219,36 +176,16 @@ def compare_step(case, index: int, res) -> MeasuredComparison:
 def compare_sine(case, index: int, res) -> tuple[MeasuredComparison, list[WarningRecord]]:
     """``case.measured[index]`` (kind "sine") against the simulated sine test of its frequency and
     notch in ``res``; a log no test matches gives a record without figures and a note."""
-    from shakecli import metrics
+    from shakecli.calibrate.logs import match_sine_test, sine_log_figures
 
     m = case.measured[index]
     t, y = _read_time_log(case, m)
-    try:
-        f_log = metrics.estimate_fundamental(t, y)
-    except DataError as exc:
-        raise DataError(f"{m.file}: {exc}") from None
-    half_bin = 0.5 / (t[-1] - t[0])  # the spectral resolution of a short log
-    match = sorted(((abs(s.frequency - f_log), i) for i, s in enumerate(case.sine_tests)
-                    if abs(s.frequency - f_log) <= max(SINE_MATCH_REL * s.frequency, half_bin)))
-    if not match:
-        tests = ", ".join(f"{s.name} {s.frequency:g} Hz" for s in case.sine_tests) or "none"
-        why = (f"its fundamental {f_log:.5g} Hz matches no [[tests.sine]] test (within {SINE_MATCH_REL:.0%} or "
-               f"{half_bin:.3g} Hz, half the log's frequency resolution; the case's: {tests}); not compared")
+    s, _f_log, why = match_sine_test(case, m, t, y)
+    if s is None:
         return (MeasuredComparison("sine", str(m.file), m.direction, "", m.notch, (), reason=why, t_measured=t,
                                    y_measured=y),
                 [WarningRecord("note", f"measured[{index}]", f"{m.file}: {why}")])
-    s = case.sine_tests[match[0][1]]
-    settle = s.settle_cycles / s.frequency
-    if settle >= t[-1] - t[0] - 1.0 / s.frequency:
-        settle = 0.0
-    ref = s.amplitude * np.sin(2 * np.pi * s.frequency * t)
-    try:
-        sm = metrics.sine_metrics(t, y, s.frequency, reference=ref, settle_time=settle)
-    except DataError as exc:
-        raise DataError(f"{m.file}: {exc}") from None
-    meas = {"thd_percent": sm.thd_percent, "thd_matlab_percent": sm.thd5_percent,
-            "distortion_percent": sm.distortion_percent, "amplitude_ratio": sm.amplitude_ratio,
-            "phase_lag_deg": sm.phase_lag_deg}
+    meas = sine_log_figures(m, t, y, s)
     sim = (res.sine.get(s.name) or {}).get(m.notch)
     rows = tuple(_row(k, meas[k], None if sim is None else getattr(sim, k, None), u) for k, u in SINE_FIGURES)
     missing = [r.quantity for r in rows if r.difference is None]

@@ -15,6 +15,19 @@ command is a ramp at ``±v_op`` centred on ``y = 0`` (reached after a smooth app
 settling time), with the drive added: a seeded band-limited white noise (``amplitude`` its RMS)
 or a logarithmic chirp (``amplitude`` its peak). Only the analysed record is used; the ramp is
 removed by the per-segment linear detrending.
+
+What the comparison can and cannot show: the operating point's velocity, spool opening and
+chamber pressures are those of the runs (within 1 %), but the table position is not fixed — the
+ramp sweeps ``v_op`` times the record (paper case: about ±6.6 mm extending, ±13 mm retracting)
+and the hydraulic resonance moves with the chamber volumes, about −0.16 Hz per mm of extension
+(the linearisation's ``f_r`` at ±15 mm: 46.1 / 41.2 Hz extending, 45.8 / 41.0 Hz retracting, and
+the retract closed-loop peak grows from +10 to +22 dB over that span). A record long enough to
+resolve the retract peak (a closed-loop pole of damping 0.004, time constant about 1 s) therefore
+sees a resonance swept over several of its bandwidths, weighted towards its sharpest end; a
+linear time-varying twin of the linearisation along the ramp reproduces the engine's retract
+``f_r`` errors (−1 to −9 %), a time-invariant twin at ``y = 0`` through the same estimator does
+not (+0.4 to −3.5 %). The figures ``position_span_m`` and ``resonance_span_hz`` (the
+linearisation's ``f_r`` at the two ends of the positions the record visited) state this per run.
 """
 from __future__ import annotations
 
@@ -142,6 +155,24 @@ def _linear_T(case, plant, sign: int, mode: str, f_hz, loop):
     return loop_responses(case, linear_loop(case, lin, design), f_hz, loop_only=True)["T"]
 
 
+def _linear_resonance_at(case, plant, sign: int, mode: str, y: float, f_r_lin: float, loop) -> float:
+    """The peak of the linearised ``|T|`` [Hz] at the operating point of ``sign`` moved to table
+    position ``y`` [m] (the steady motion does not depend on ``y``; the chamber volumes do),
+    searched on a fine grid within ±20 % of ``f_r_lin``."""
+    from shakecli.model.plant import S_Y, OperatingPoint
+
+    linear_loop, loop_responses, notch_design = loop
+    pd = plant.for_direction(sign)
+    op = pd.operating_point(sign)
+    x = np.array(op.x, dtype=float)
+    x[S_Y] = y
+    lin = pd.linearize(sign, op=OperatingPoint(op.direction, x, op.i, op.velocity))
+    design = None if mode == "off" else notch_design(case, case.notch.fixed_frequency)
+    f = np.linspace(0.8 * f_r_lin, 1.2 * f_r_lin, 2001)
+    T = loop_responses(case, linear_loop(case, lin, design), f, loop_only=True)["T"]
+    return float(f[int(np.argmax(np.abs(T)))])
+
+
 def compare(est_f, est_H, coherent, T_lin, f_r_lin) -> float:
     """Largest |gain difference| [dB] between the estimate and the linearised ``T_lin`` (at the
     estimate's bins) on the coherent bins below :data:`COMPARE_BELOW_FR` ``f_r_lin``; ``nan``
@@ -237,6 +268,11 @@ def measured_frf_analysis(case, plant, warnings: list, linear: dict | None = Non
             err = (100 * (f_r / f_r_lin - 1) if (f_r_lin and math.isfinite(f_r) and math.isfinite(f_r_lin))
                    else math.nan)
             dv = np.concatenate([np.diff(y + base[k0:]) for y in ys]) * fs
+            pos = np.concatenate([y + base[k0:] for y in ys])
+            span = (float(np.min(pos)), float(np.max(pos)))
+            f_span = (math.nan, math.nan)
+            if loop is not None and f_r_lin and math.isfinite(f_r_lin):
+                f_span = tuple(_linear_resonance_at(case, plant, sign, m, yy_, f_r_lin, loop) for yy_ in span)
             figures = {
                 "resonance_hz": f_r, "peak_db": peak, "resonance_rule": rule,
                 "bandwidth_3db_hz": figs.bandwidth_3db_hz, "bandwidth_90deg_hz": figs.bandwidth_90deg_hz,
@@ -248,6 +284,10 @@ def measured_frf_analysis(case, plant, warnings: list, linear: dict | None = Non
                 "n_averages": est.n_averages,
                 # share of the analysed samples where the table moved against the operating point
                 "velocity_reversal_fraction": float(np.mean(np.sign(dv) != sign)) if dv.size else math.nan,
+                # lowest and highest table position of the analysed samples [m], and the
+                # linearisation's f_r there [Hz] (the module docstring: f_r moves with position;
+                # notched: the largest |T| within 20 % of the linearised f_r, a ripple peak)
+                "position_span_m": span, "resonance_span_hz": f_span,
             }
             if math.isfinite(f_r_lin or math.nan) and not math.isfinite(f_r):
                 warnings.append(W("null", f"{where}.resonance_hz",

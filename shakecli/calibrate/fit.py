@@ -136,23 +136,32 @@ def build_targets(case, target: str) -> tuple[list, list[str]]:
     Raises :class:`~shakecli.errors.OptionError` when there is nothing to fit."""
     notes: list[str] = []
     if target == "measured":
-        out = []
+        out: list = []
         for i, m in enumerate(case.measured):
-            if m.kind != "frf":
-                notes.append(f"measured[{i}] (kind = {m.kind!r}) skipped: calibrate fits frf logs only")
+            if m.kind == "frf":
+                out.append(tg.read_frf_log(case, i))
                 continue
-            out.append(tg.read_frf_log(case, i))
+            t, note = tg.read_time_target(case, i)
+            if note:
+                notes.append(note)
+            if t is not None:
+                out.append(t)
         if not out:
-            raise OptionError("--target measured: the case has no [[measured]] log with kind = \"frf\" to fit")
+            raise OptionError("--target measured: the case has no [[measured]] log to fit")
         return out, notes
     if target == "reference":
         names, skipped = tg.cheap_reference_names(case)
         if skipped:
             notes.append(f"[reference] {', '.join(skipped)} skipped: they need the time-domain runs")
         if not names:
-            raise OptionError("--target reference: the case has no [reference] figure that is a closed form or "
-                              "derived value (kc, ctc_*, kce_*, kh_*, resonance_hz_*)")
-        return [tg.ReferenceTarget(tuple(names), tuple(skipped))], notes
+            raise OptionError("--target reference: the case has no [reference] figure that is a closed form, "
+                              "derived value or attenuation (kc, ctc_*, kce_*, kh_*, resonance_hz_*, attenuation_*)")
+        f_n = None
+        if any(n.startswith("attenuation_") for n in names):
+            f_n = tg.adaptive_notch_hz(case)
+            notes.append(f"[reference] attenuation_*: the adaptive notch at {f_n:.5g} Hz, where it converges in the "
+                         "sine runs of the start values (held during the fit)")
+        return [tg.ReferenceTarget(tuple(names), tuple(skipped), f_n)], notes
     raise OptionError(f"--target: must be 'reference' or 'measured', got {target!r}")
 
 
@@ -184,7 +193,9 @@ class Problem:
         self.nfev += 1
         c = self.case_at(u)
         cache: dict = {}
-        return [tg.frf_residuals(c, t, cache) if isinstance(t, tg.FrfTarget) else tg.reference_residuals(c, t)
+        return [tg.frf_residuals(c, t, cache) if isinstance(t, tg.FrfTarget)
+                else tg.time_residuals(c, t, cache) if isinstance(t, tg.TimeTarget)
+                else tg.reference_residuals(c, t, cache)
                 for t in self.targets]
 
     def __call__(self, u) -> np.ndarray:
@@ -304,6 +315,8 @@ class CalibrationResult:
         for r in self.residuals:
             if "gain_rms_db" in r:
                 parts.append(f"{r['name']} gain rms {r['gain_rms_db']:.3g} dB, phase rms {r['phase_rms_deg']:.3g} deg")
+            elif r.get("kind") in ("step", "sine"):
+                parts.append(f"{r['name']} {r['kind']} rms residual {r['rms']:.3g}")
             else:
                 parts.append(f"{r['name']} rms relative difference {r['rms']:.3g}")
         return "; ".join(parts)
@@ -326,6 +339,11 @@ def _summaries(problem: Problem, parts: list[np.ndarray]) -> list[dict]:
         if isinstance(t, tg.FrfTarget):
             out.append({"name": t.name, "describe": t.describe(), "points": int(t.f_hz.size), "dropped": t.dropped,
                         **tg.frf_summary(r)})
+        elif isinstance(t, tg.TimeTarget):
+            out.append({"name": t.name, "kind": t.kind, "describe": t.describe(), "points": t.size,
+                        "rms": float(np.sqrt(np.mean(r ** 2))),
+                        "figures": {n: float(v) for n, v in zip(t.figures, r)},
+                        "measured": {n: float(v) for n, v in zip(t.figures, t.measured)}})
         else:
             out.append({"name": "reference", "describe": t.describe(), "points": t.size,
                         "rms": float(np.sqrt(np.mean(r ** 2))),

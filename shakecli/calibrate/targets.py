@@ -5,9 +5,11 @@
   coherence is at least ``coherence_min``, against the model's linearised discrete loop
   (:func:`model_response`: the same loop, notch, delay and amplifier as the frequency analysis of
   ``shakecli run``, :func:`shakecli.analysis.analyses.linear_loop`);
+- ``[[measured]]`` step and sine logs: their figures against one simulated run
+  (:func:`time_residuals`);
 - the case's ``[reference]`` figures that are closed forms or derived values of the model (the
-  ``derived.*`` rows of :data:`shakecli.case.schema.REFERENCE`): the relative difference of
-  :func:`shakecli.analysis.criteria.reference_table`.
+  ``derived.*`` rows of :data:`shakecli.case.schema.REFERENCE`) or attenuations (exact frequency
+  figures): the relative difference of :func:`shakecli.analysis.criteria.reference_table`.
 """
 from __future__ import annotations
 
@@ -32,14 +34,11 @@ def _loop(case, direction: str, notch: str, cache: dict):
     """The linearised discrete loop of ``case`` about ``direction``'s operating point, with the
     case's fixed notch or none (cached per evaluation in ``cache``)."""
     from shakecli.analysis.analyses import linear_loop, notch_design
-    from shakecli.model.plant import Plant
 
     key = (direction, notch)
     if key not in cache:
-        if "plant" not in cache:
-            cache["plant"] = Plant.from_case(case)
         sign = DIR_SIGN[direction]
-        lin = cache["plant"].for_direction(sign).linearize(sign)
+        lin = _plant(case, cache).for_direction(sign).linearize(sign)
         design = notch_design(case, case.notch.fixed_frequency) if notch == "fixed" else None
         cache[key] = linear_loop(case, lin, design)
     return cache[key]
@@ -77,6 +76,8 @@ class FrfTarget:
     phase_deg: np.ndarray
     dropped: int = 0  #: points outside the band or below the coherence limit
     file: str = ""
+    coherence: np.ndarray | None = None  #: of the fitted points (NaN: the table has none)
+    raw: bool = False  #: estimated from a raw time log (H1)
 
     @property
     def size(self) -> int:
@@ -86,59 +87,31 @@ class FrfTarget:
         return f"{self.name} ({self.path} {self.direction}, {self.f_hz.size} points)"
 
 
-def _columns(file: Path) -> tuple[list[str], list[list[str]]]:
-    with file.open(encoding="utf-8", errors="replace", newline="") as fh:
-        text = fh.read().removeprefix("\ufeff")
-    first = text.split("\n", 1)[0]
-    sep = max((",", ";", "\t"), key=first.count)
-    rows = [r for r in csv.reader(text.splitlines(), delimiter=sep) if r and any(c.strip() for c in r)]
-    if not rows:
-        raise DataError(f"{file}: empty file")
-    return [c.strip() for c in rows[0]], rows[1:]
-
-
 def read_frf_log(case, index: int) -> FrfTarget:
-    """The fitted points of ``case.measured[index]`` (kind "frf"). Raises
+    """The fitted points of ``case.measured[index]`` (kind "frf": a table or a raw time log,
+    :func:`shakecli.calibrate.logs.read_frf_points`). Raises
     :class:`~shakecli.errors.DataError` naming the file, the line and the column."""
+    from shakecli.calibrate.logs import read_frf_points
+
     m = case.measured[index]
-    base = Path(case.file).parent if case.file not in ("", "<memory>") else Path(".")
-    file = base / m.file
-    header, rows = _columns(file)
-    low = [h.lower() for h in header]
-
-    def col(name, required=True):
-        if name is None or name.lower() not in low:
-            if required:
-                raise DataError(f"{m.file}: no column {name!r} (its columns: {', '.join(header)})")
-            return None
-        j = low.index(name.lower())
-        out = np.empty(len(rows))
-        for i, r in enumerate(rows):
-            try:
-                out[i] = float(r[j])
-            except (ValueError, IndexError):
-                raise DataError(f"{m.file}: line {i + 2}, column {header[j]!r}: not a number "
-                                f"({r[j] if j < len(r) else 'missing'!r})") from None
-        return out
-
-    f, g, ph = col(m.frequency_column), col(m.gain_column), col(m.phase_column)
-    coh = col(m.coherence_column, required=False)
-    if not np.all(np.isfinite(f)) or np.any(f <= 0):
-        raise DataError(f"{m.file}: column {m.frequency_column!r}: every frequency must be positive and finite")
+    pts = read_frf_points(case.file, m)
+    f, g, ph, coh = pts.f_hz, pts.gain_db, pts.phase_deg, pts.coherence
     keep = np.isfinite(g) & np.isfinite(ph)
     if m.f_min is not None:
         keep &= f >= m.f_min
     if m.f_max is not None:
         keep &= f <= m.f_max
     if coh is not None:
-        keep &= coh >= m.coherence_min
+        with np.errstate(invalid="ignore"):
+            keep &= coh >= m.coherence_min
     nyq = case.controller.sample_rate / 2
     keep &= f < nyq
     if not np.any(keep):
         raise DataError(f"{m.file}: no point left to fit (band, coherence >= {m.coherence_min:g}, below half the "
                         f"sample rate {nyq:g} Hz)")
     return FrfTarget(f"measured[{index}]", m.direction, m.path, m.notch, f[keep], g[keep], ph[keep],
-                     int(np.sum(~keep)), str(m.file))
+                     int(np.sum(~keep)), str(m.file),
+                     np.full(int(np.sum(keep)), np.nan) if coh is None else coh[keep], pts.raw)
 
 
 def frf_residuals(case, target: FrfTarget, cache: dict | None = None) -> np.ndarray:
@@ -159,15 +132,184 @@ def frf_summary(r: np.ndarray) -> dict:
 
 
 # ----------------------------------------------------------------------------------------------
+# measured step and sine logs: their figures against one simulated run
+# ----------------------------------------------------------------------------------------------
+#: the step figures fitted: overshoot in percentage points, the times as relative differences in %
+STEP_FIGURES = ("overshoot_percent", "rise_time_s", "settling_time_s")
+#: the sine figures fitted: THD in percentage points, the amplitude ratio in dB, the phase lag in
+#: deg / :data:`PHASE_SCALE_DEG`
+SINE_FIGURES = ("thd_percent", "amplitude_ratio", "phase_lag_deg")
+#: the residual of a figure the simulation does not give (a run that diverges, a step that never
+#: settles) [its residual unit]
+MISSING_RESIDUAL = 100.0
+
+
+@dataclass(frozen=True)
+class TimeTarget:
+    """One ``[[measured]]`` step or sine log: the log's figures that are fitted."""
+
+    name: str  #: "measured[i]"
+    kind: str  #: "step" | "sine"
+    direction: str
+    notch: str
+    figures: tuple[str, ...]
+    measured: tuple[float, ...]
+    file: str = ""
+    test: str = ""  #: sine: the [[tests.sine]] test the log matches
+
+    @property
+    def size(self) -> int:
+        return len(self.figures)
+
+    def describe(self) -> str:
+        what = f"step {self.direction}" if self.kind == "step" else f"sine {self.test}"
+        return f"{self.name} ({what}, notch {self.notch}: {', '.join(self.figures)})"
+
+
+def read_time_target(case, index: int) -> tuple[TimeTarget | None, str]:
+    """The fitted figures of ``case.measured[index]`` (kind "step" or "sine") and a note: the
+    figures the log does not give, or (target None) a sine log that matches no test."""
+    from shakecli.calibrate import logs
+
+    m = case.measured[index]
+    t, y = logs.read_time_log(case.file, m)
+    name = f"measured[{index}]"
+    if m.kind == "step":
+        figs, _, _ = logs.step_log_figures(case, m, t, y)
+        wanted, test = STEP_FIGURES, ""
+    else:
+        s, _f, why = logs.match_sine_test(case, m, t, y)
+        if s is None:
+            return None, f"{name} ({m.file}) skipped: {why}"
+        figs, wanted, test = logs.sine_log_figures(m, t, y, s), SINE_FIGURES, s.name
+    # a time or an amplitude ratio is compared relatively: it must be positive
+    keep = [k for k in wanted if logs.finite(figs[k]) is not None
+            and (figs[k] > 0 or k in ("overshoot_percent", "thd_percent", "phase_lag_deg"))]
+    note = ""
+    if len(keep) < len(wanted):
+        note = (f"{name} ({m.file}): {', '.join(k for k in wanted if k not in keep)} not fitted (the log does not "
+                "determine them)")
+    if not keep:
+        return None, note.replace("not fitted", "not fitted, the log skipped")
+    return TimeTarget(name, m.kind, m.direction, m.notch, tuple(keep), tuple(float(figs[k]) for k in keep),
+                      str(m.file), test), note
+
+
+def _plant(case, cache: dict):
+    from shakecli.model.plant import Plant
+
+    if "plant" not in cache:
+        cache["plant"] = Plant.from_case(case)
+    return cache["plant"]
+
+
+def simulate_step(case, direction: str, notch: str, cache: dict | None = None) -> dict | None:
+    """The step figures of the one step run of ``direction`` with the notch ``notch`` (as
+    :func:`shakecli.analysis.analyses.step_analysis` runs and measures it); None when the run
+    diverges."""
+    from shakecli import metrics
+    from shakecli.analysis.analyses import PREROLL_S
+    from shakecli.sim import vibration
+    from shakecli.sim.engine import Engine
+
+    cache = {} if cache is None else cache
+    st = case.tests.step
+    fs = case.controller.sample_rate
+    sign = DIR_SIGN[direction]
+    n = int(round((PREROLL_S + st.duration) * fs))
+    t = (np.arange(n) + 1) / fs
+    ref = np.where(t > PREROLL_S + 0.5 / fs, sign * st.amplitude, 0.0)
+    eng = Engine(case, plant=_plant(case, cache).for_direction(sign))
+    r = eng.simulate(ref, notch=notch, a_env=vibration.environment(case, t))
+    if not r.ok:
+        return None
+    cmd = sign * st.amplitude
+    sm = metrics.step_metrics(r.t, r.y, y_initial=0.0, y_final=cmd, reference=cmd, step_time=PREROLL_S)
+    return {"rise_time_s": sm.rise_time_s, "overshoot_percent": sm.overshoot_percent,
+            "settling_time_s": sm.settling_time_s, "peak_time_s": sm.peak_time_s}
+
+
+def simulate_sine(case, test: str, notch: str, cache: dict | None = None) -> dict | None:
+    """The figures of the one run of the sine test ``test`` with the notch ``notch`` (as
+    :func:`shakecli.analysis.analyses.sine_analysis` runs and measures it); None when the run
+    diverges."""
+    from shakecli import metrics
+    from shakecli.case.schema import sine_record_samples
+    from shakecli.sim import vibration
+    from shakecli.sim.engine import Engine
+
+    cache = {} if cache is None else cache
+    s = next(x for x in case.sine_tests if x.name == test)
+    fs = case.controller.sample_rate
+    n = sine_record_samples(s.settle_cycles, s.cycles, s.frequency, fs)
+    t = (np.arange(n) + 1) / fs
+    ref = s.amplitude * np.sin(2 * np.pi * s.frequency * t)
+    r = Engine(case, plant=_plant(case, cache)).simulate(ref, notch=notch, a_env=vibration.environment(case, t))
+    if not r.ok:
+        return None
+    md = metrics.sine_metrics(r.t, r.y, s.frequency, reference=ref, settle_time=s.settle_cycles / s.frequency)
+    return {"thd_percent": md.thd_percent, "amplitude_ratio": md.amplitude_ratio, "phase_lag_deg": md.phase_lag_deg}
+
+
+def _figure_residual(name: str, sim, meas: float) -> float:
+    if sim is None or not math.isfinite(sim):
+        return MISSING_RESIDUAL
+    if name in ("overshoot_percent", "thd_percent"):
+        return float(sim - meas)
+    if name == "amplitude_ratio":
+        return float(20 * math.log10(sim / meas)) if sim > 0 and meas > 0 else MISSING_RESIDUAL
+    if name == "phase_lag_deg":
+        return float(((sim - meas + 180.0) % 360.0 - 180.0) / PHASE_SCALE_DEG)
+    return float(100 * (sim / meas - 1))  # times: relative, in %
+
+
+def time_residuals(case, target: TimeTarget, cache: dict | None = None) -> np.ndarray:
+    """Simulated − measured figures of a step or sine log (:data:`STEP_FIGURES`,
+    :data:`SINE_FIGURES`), each in its residual unit; a figure the run does not give weighs
+    :data:`MISSING_RESIDUAL`."""
+    if target.kind == "step":
+        sim = simulate_step(case, target.direction, target.notch, cache)
+    else:
+        sim = simulate_sine(case, target.test, target.notch, cache)
+    return np.array([_figure_residual(k, None if sim is None else sim.get(k), v)
+                     for k, v in zip(target.figures, target.measured)], float)
+
+
+# ----------------------------------------------------------------------------------------------
 # [reference] figures
 # ----------------------------------------------------------------------------------------------
 def cheap_reference_names(case) -> tuple[list[str], list[str]]:
-    """The case's ``[reference]`` names that are closed forms / derived values (fitted), and
-    the others (they need the time-domain runs; skipped)."""
+    """The case's ``[reference]`` names that are fitted: the closed forms / derived values and
+    the attenuations (exact frequency figures of the linearised loops), and the others (the THD
+    figures need the sine runs; skipped)."""
     from shakecli.case.schema import REFERENCE
 
-    fit = [n for n in case.reference if REFERENCE[n][0].startswith("derived.")]
+    fit = [n for n in case.reference if REFERENCE[n][0].startswith(("derived.", "frequency."))]
     return fit, [n for n in case.reference if n not in fit]
+
+
+def adaptive_notch_hz(case) -> float:
+    """The frequency the adaptive notch converges to in the case's adaptive sine runs (as
+    :func:`shakecli.analysis.analyses.converged_notch` takes it for the frequency analysis): the
+    mean over the ``[[tests.sine]]`` tests of each run's notch frequency over its analysed
+    cycles; the case's initial frequency without sine tests."""
+    from shakecli.analysis.analyses import converged_notch
+    from shakecli.case.schema import sine_record_samples
+    from shakecli.sim import vibration
+    from shakecli.sim.engine import Engine
+
+    conv: dict = {}
+    if not case.sine_tests:
+        return float(case.notch.initial_frequency)
+    fs = case.controller.sample_rate
+    eng = Engine(case)
+    for s in case.sine_tests:
+        n = sine_record_samples(s.settle_cycles, s.cycles, s.frequency, fs)
+        t = (np.arange(n) + 1) / fs
+        r = eng.simulate(s.amplitude * np.sin(2 * np.pi * s.frequency * t), notch="adaptive",
+                         a_env=vibration.environment(case, t))
+        conv[s.name] = float(np.mean(r.notch_hz[r.t >= s.settle_cycles / s.frequency])) if r.ok else None
+    return converged_notch(case, conv)
 
 
 @dataclass(frozen=True)
@@ -176,6 +318,8 @@ class ReferenceTarget:
 
     names: tuple[str, ...]
     skipped: tuple[str, ...] = field(default=())
+    #: the adaptive notch frequency of the attenuation figures [Hz] (the start values' converged one)
+    notch_hz: float | None = None
 
     @property
     def size(self) -> int:
@@ -185,12 +329,24 @@ class ReferenceTarget:
         return f"reference ({len(self.names)} figures)"
 
 
-def reference_residuals(case, target: ReferenceTarget) -> np.ndarray:
-    """(model − reference) / reference of each figure, as the report's reproduction table has it."""
+def reference_residuals(case, target: ReferenceTarget, cache: dict | None = None) -> np.ndarray:
+    """(model − reference) / reference of each figure, as the report's reproduction table has it
+    (the attenuations from :func:`shakecli.analysis.analyses.frequency_analysis` with the adaptive
+    notch at ``target.notch_hz``)."""
     from shakecli.analysis.criteria import reference_table
+    from shakecli.case.schema import REFERENCE
     from shakecli.model.derived import derived_quantities
 
-    rows = dict(zip(case.reference, reference_table(case, {"derived": derived_quantities(case)})))
+    doc: dict = {"derived": derived_quantities(case)}
+    if any(REFERENCE[n][0].startswith("frequency.") for n in target.names):
+        from shakecli.analysis.analyses import frequency_analysis
+
+        f_n = case.notch.initial_frequency if target.notch_hz is None else target.notch_hz
+        figs, _ = frequency_analysis(case, _plant(case, {} if cache is None else cache),
+                                     {"extend": f_n, "retract": f_n}, [])
+        doc["frequency"] = {d: {m: {"attenuation_at_resonance_db": f.attenuation_at_resonance_db}
+                                for m, f in modes.items()} for d, modes in figs.items()}
+    rows = dict(zip(case.reference, reference_table(case, doc)))
     out = []
     for n in target.names:
         d = rows[n].difference if n in rows else None

@@ -930,8 +930,12 @@ MEASURED_COLUMNS = {"frf": ("frequency_column", "gain_column", "phase_column"),
 
 
 def _check_measured(items, fname, problems, base_dir):
-    """``[[measured]]``: the file exists relative to the case's folder and its header names the
-    columns of its kind; the band is ordered."""
+    """``[[measured]]``: the file exists relative to the case's folder and names the columns of
+    its kind (an FRF log: a table, or a raw time log whose time, input and output columns exist
+    and whose time is uniform, :func:`shakecli.calibrate.logs.check_frf_file`); the band is
+    ordered."""
+    from shakecli.calibrate.logs import check_frf_file, csv_header
+
     for i, m in enumerate(items):
         p = f"measured[{i}]"
         if m["f_min"] is not None and m["f_max"] is not None and m["f_min"] >= m["f_max"]:
@@ -950,8 +954,15 @@ def _check_measured(items, fname, problems, base_dir):
         if not regular:
             problems.append((fname, f"{p}.file", f"not a regular file: {m['file']} (a CSV file is needed)"))
             continue
+        if m["kind"] == "frf":
+            problems.extend((fname, f"{p}.{key}", why) for key, why in check_frf_file(f, m))
+            continue
+        if f.suffix.lower() == ".mat":
+            problems.append((fname, f"{p}.file", f"{m['file']}: a .mat file is read for kind = \"frf\" only (a raw "
+                                                 "time log); give a step or sine log as CSV"))
+            continue
         try:
-            header = _csv_header(f)
+            header = csv_header(f)
         except OSError as exc:
             problems.append((fname, f"{p}.file", f"cannot read {m['file']}: {exc.strerror}"))
             continue

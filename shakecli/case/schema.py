@@ -364,10 +364,12 @@ ENV_KEYS: tuple[Key, ...] = (
 #: Items of ``[[measured]]``: logs measured on the real table, the targets of ``shakecli calibrate``
 #: (docs/calibrate.md)
 MEASURED_KEYS: tuple[Key, ...] = (
-    K("measured.kind", "enum", REQUIRED, "", "What the log holds: \"frf\" a frequency-response table (frequency, gain, "
-      "phase, optionally coherence), \"step\" or \"sine\" a time record (time, response).", choices=("frf", "step", "sine")),
+    K("measured.kind", "enum", REQUIRED, "", "What the log holds: \"frf\" a frequency response, either a table "
+      "(frequency, gain, phase, optionally coherence) or a raw time log (time, input and output; the FRF is estimated "
+      "with H1), \"step\" or \"sine\" a time record (time, response).", choices=("frf", "step", "sine")),
     K("measured.file", "str", REQUIRED, "", "CSV file of the log, with a header row (relative to the case's folder; an "
-      "absolute path is taken as it is); it must exist, be a regular file and hold the columns named below."),
+      "absolute path is taken as it is), or for a raw FRF time log also a MATLAB v4/v6/v7 .mat file of vectors; it "
+      "must exist, be a regular file and hold the columns named below."),
     K("measured.direction", "enum", "extend", "", "Operating point of the measurement: the direction the model is "
       "linearised about.", choices=("extend", "retract")),
     K("measured.path", "enum", "closed-loop", "", "kind = \"frf\": the transfer measured: \"closed-loop\" reference -> table "
@@ -381,7 +383,14 @@ MEASURED_KEYS: tuple[Key, ...] = (
     K("measured.coherence_column", "str", "coherence", "", "FRF column of the coherence (0 to 1); used when the file has it."),
     K("measured.coherence_min", "dimensionless", 0.9, "", "FRF points whose coherence is below this are not fitted.",
       0.0, 1.0, "nonneg"),
-    K("measured.time_column", "str", "time", "", "Step / sine column of the time [s]."),
+    K("measured.time_column", "str", "time", "", "Step / sine / raw FRF log column of the time [s] (uniformly "
+      "sampled)."),
+    K("measured.input_column", "str", None, "", "Raw FRF time log: column of the input (the reference on the "
+      "closed-loop path, the valve current on the plant and valve paths).",
+      note="if absent: the column named reference, command, cmd, ref, input, u, current or i"),
+    K("measured.output_column", "str", None, "", "Raw FRF time log: column of the output (the table or spool "
+      "displacement).", note="if absent: the one column left, else the column named like a response (response, "
+      "measured, y, output, displacement...)"),
     K("measured.response_column", "str", "response", "", "Step / sine column of the table displacement [m]."),
     K("measured.f_min", "frequency", None, "", "Lowest frequency of the log that is fitted.", 1e-3, 1e5, "positive",
       note="if absent: the lowest of the log"),

@@ -1084,13 +1084,41 @@ def write_pdf(html_text: str, path: Path) -> None:
         raise fetcher.errors[0]
 
 
+#: the collector's thresholds while a report is rendered (gc.set_threshold): WeasyPrint makes
+#: millions of short-lived objects, and each default collection of them costs
+REPORT_GC_THRESHOLD = (10_000, 20, 50)
+
+
+class _report_gc:
+    """While a report is rendered: the objects from before it (the simulation's results, every
+    module loaded) frozen (``gc.freeze``), so that the collections WeasyPrint's and matplotlib's
+    garbage triggers do not walk them — a third of the PDF's time in a ``shakecli run`` process —
+    and the forked plot workers do not copy their pages; and fewer collections
+    (:data:`REPORT_GC_THRESHOLD`). The collector's state is restored afterwards."""
+
+    def __enter__(self):
+        import gc
+
+        self.before = gc.get_threshold()
+        gc.freeze()
+        gc.set_threshold(*REPORT_GC_THRESHOLD)
+        return self
+
+    def __exit__(self, *exc):
+        import gc
+
+        gc.set_threshold(*self.before)
+        gc.unfreeze()
+        return False
+
+
 def render_report(res, folder, html: bool = True, pdf: bool = True) -> dict:
     """Write ``report.html`` and/or ``report.pdf`` of ``res`` into ``folder``.
 
     The figures are drawn by forked workers (:class:`shakecli.report.plots.PendingPlots`) while
     this process lays out the PDF with placeholders of the figures' sizes (:func:`pdf_figures`);
     WeasyPrint fetches each figure when it draws its page, as PNG (:data:`PDF_FIGURE_DPI`). The
-    HTML report has the SVG figures.
+    HTML report has the SVG figures. The garbage collector is tuned meanwhile (:class:`_report_gc`).
 
     Returns the wall time of each step in seconds, ``{"report_plots", "report_html",
     "report_pdf"}``, which add up to the time of this call: ``report_plots`` is what the figures
@@ -1105,7 +1133,7 @@ def render_report(res, folder, html: bool = True, pdf: bool = True) -> dict:
     t_start = time.perf_counter()
     t_html = t_pdf = 0.0
     png_dpi = PDF_FIGURE_DPI if pdf else None
-    with P.PendingPlots(res, svg=html or png_dpi is None, png_dpi=png_dpi) as figures:
+    with _report_gc(), P.PendingPlots(res, svg=html or png_dpi is None, png_dpi=png_dpi) as figures:
         if pdf:
             t0, w0 = time.perf_counter(), figures.waited
             deferred = _deferred_figures()

@@ -448,7 +448,7 @@ def _pool_context():
     if threading.active_count() == 1 and "fork" in mp.get_all_start_methods():
         return mp.get_context("fork")
     ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["shakecli.sweep.sweep", "shakecli.run"])
+    ctx.set_forkserver_preload(["numba", "shakecli.sweep.sweep", "shakecli.run"])  # numba: kernels load lazily
     return ctx
 
 
