@@ -315,6 +315,70 @@ def test_pdf_has_the_sections_and_page_numbers(report):
     assert 'esc <script>alert("name")</script>' in texts[1].replace("\n", " ")
 
 
+def _pdf_images(path) -> list:
+    """Every image of the PDF once (WeasyPrint gives each page the resources of all), in order."""
+    from pypdf import PdfReader
+
+    seen: dict = {}
+    for page in PdfReader(path).pages:
+        for img in page.images:
+            seen.setdefault(img.indirect_reference.idnum, img.image)
+    return list(seen.values())
+
+
+def test_pdf_has_every_figure_as_a_picture_of_at_least_150_dpi(report, res):
+    """The PDF's figures are the PNGs the plot workers drew (render.PDF_FIGURE_DPI), fetched while
+    WeasyPrint drew the pages: one picture per figure, of the figure's size, not the placeholder."""
+    dpi = render.PDF_FIGURE_DPI
+    assert dpi is not None and dpi >= 150
+    stubs = [p for _, p in P.plot_stubs(res)]
+    images = _pdf_images(report / "report.pdf")
+    assert len(images) == len(stubs)
+    for im, p in zip(images, stubs):
+        assert im.size == (int(p.width_in * dpi), pytest.approx(int(p.height_in * dpi), abs=1)), p.id
+        lo, hi = im.convert("L").getextrema()
+        assert lo < 80 and hi == 255, p.id  # dark lines and text on white: a drawn figure
+
+
+def test_plot_stubs_are_the_drawn_figures_without_the_pictures(res):
+    """The PDF is laid out with the stubs (id, title, caption, size) before the figures exist."""
+    key = lambda p: (p.id, p.title, p.caption, p.width_in, p.height_in)  # noqa: E731
+    stubs = P.plot_stubs(res)
+    assert all(p.uri == "" and p.png == b"" for _, p in stubs)
+    assert [key(p) for _, p in stubs] == [key(p) for ps in P.all_plots(res).values() for p in ps]
+
+
+def test_figures_drawn_here_or_by_workers_are_the_same_pngs(res):
+    with P.PendingPlots(res, svg=False, png_dpi=40, workers=1) as here, \
+            P.PendingPlots(res, svg=False, png_dpi=40, workers=2) as there:
+        a, b = here.all(), there.all()
+    assert [p.png for ps in a.values() for p in ps] == [p.png for ps in b.values() for p in ps]
+    assert all(p.png.startswith(b"\x89PNG") and p.uri == "" for ps in a.values() for p in ps)
+
+
+def test_a_figure_that_cannot_be_drawn_fails_the_pdf(res, tmp_path, monkeypatch):
+    """WeasyPrint only logs an image it cannot fetch: the report must not come out without it."""
+    draw = P._draw
+
+    def broken(res_, fn, args, svg, png_dpi):
+        if fn == "notch_figure":
+            raise RuntimeError("the notch figure exploded")
+        return draw(res_, fn, args, svg, png_dpi)
+
+    monkeypatch.setattr(P, "_draw", broken)
+    with pytest.raises(RuntimeError, match="the notch figure exploded"):
+        render.render_report(res, tmp_path, html=False, pdf=True)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_pdf_without_deferred_figures_has_them_inline(res, tmp_path, monkeypatch):
+    """A WeasyPrint without URL fetcher classes gets the PNGs inline in the HTML: the same PDF."""
+    monkeypatch.setattr(render, "_deferred_figures", lambda: False)
+    t = render.render_report(res, tmp_path, html=False, pdf=True)
+    assert set(t) == {"report_plots", "report_html", "report_pdf"}
+    assert len(_pdf_images(tmp_path / "report.pdf")) == len(P.plot_stubs(res))
+
+
 # ----------------------------------------------------------------------------------------------
 # figures
 # ----------------------------------------------------------------------------------------------

@@ -916,14 +916,6 @@ def _cross_check(v, sines, envs, fname, problems, base_dir, valve_present=True):
                 problems.append((fname, f"{p}.file", f"not a regular file: {e['file']} (a CSV file is needed)"))
 
 
-def _csv_header(f: Path) -> list[str]:
-    """The column names of the first line of a CSV file (comma, semicolon or tab separated)."""
-    with f.open(encoding="utf-8", errors="replace") as fh:
-        line = fh.readline().strip().removeprefix("\ufeff")
-    sep = max((",", ";", "\t"), key=line.count)
-    return [c.strip().strip('"') for c in line.split(sep)]
-
-
 #: ``[[measured]]`` columns each kind needs (the coherence column is used when present)
 MEASURED_COLUMNS = {"frf": ("frequency_column", "gain_column", "phase_column"),
                     "step": ("time_column", "response_column"), "sine": ("time_column", "response_column")}

@@ -40,6 +40,8 @@ def _print(res) -> None:
             s = x["start"]
             what = (f"gain rms {s['gain_rms_db']:.4g} → {x['gain_rms_db']:.4g} dB; phase rms {s['phase_rms_deg']:.4g} → "
                     f"{x['phase_rms_deg']:.4g} deg")
+        elif x.get("kind") in ("step", "sine"):  # weighted residuals: percentage points, %, dB, deg/10
+            what = f"rms weighted residual {x['start']['rms']:.4g} → {x['rms']:.4g}"
         else:
             what = f"rms relative difference {x['start']['rms']:.4g} → {x['rms']:.4g}"
         r.add_row(escape(x["describe"]), str(x["points"]), what)
