@@ -179,7 +179,7 @@ def test_validate_on_many_files_lists_every_file_in_a_real_process():
     good = root / "cases" / "catalog-symmetric.toml"
     vertical = root / "cases" / "vertical-catalog.toml"  # a valid vertical table beside the too heavy ones
     paths = [str(BAD / n) for n in FILES]
-    proc = subprocess.run([sys.executable, "-m", "shakecli", "validate", str(good), str(vertical), *paths],
+    proc = subprocess.run([sys.executable, "-P", "-m", "shakecli", "validate", str(good), str(vertical), *paths],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr
@@ -193,7 +193,7 @@ def test_validate_on_many_files_lists_every_file_in_a_real_process():
 
 def test_show_in_a_real_process_has_no_traceback():
     path = BAD / "several_problems.toml"
-    proc = subprocess.run([sys.executable, "-m", "shakecli", "show", "--json", str(path)],
+    proc = subprocess.run([sys.executable, "-P", "-m", "shakecli", "show", "--json", str(path)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stdout == ""

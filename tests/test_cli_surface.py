@@ -55,7 +55,7 @@ print(json.dumps({"exit_code": r.exit_code, "top": names, "scipy": scipy_subpack
 
 def _imported(*args: str) -> dict:
     """Run the command in a fresh interpreter; the top-level packages it imported."""
-    proc = subprocess.run([sys.executable, "-c", _PROBE, json.dumps(list(args))], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, "-P", "-c", _PROBE, json.dumps(list(args))], capture_output=True, text=True,
                           cwd=ROOT, timeout=300)
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])

@@ -218,7 +218,7 @@ def test_compiled_and_fallback_agree():
     res = {}
     for backend, flag in (("numba", "0"), ("python", "1")):
         env = dict(os.environ, SHAKECLI_NO_JIT=flag)
-        p = subprocess.run([sys.executable, "-c", _fallback_script(), here, backend], env=env,
+        p = subprocess.run([sys.executable, "-P", "-c", _fallback_script(), here, backend], env=env,
                            capture_output=True, text=True, timeout=600)
         assert p.returncode == 0, p.stderr[-3000:]
         res[backend] = json.loads(p.stdout.strip().splitlines()[-1])

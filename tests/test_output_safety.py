@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_run_cli import ROOT, leftovers, small_case_text
+from test_run_cli import leftovers, small_case_text
 from typer.testing import CliRunner
 
 from shakecli import outdir
@@ -373,7 +373,7 @@ def test_refusal_does_not_remove_stale_folders(tmp_path):
 
 
 def _dead_pid() -> int:
-    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p = subprocess.Popen([sys.executable, "-P", "-c", "pass"])
     p.wait()
     return p.pid
 
@@ -514,9 +514,8 @@ def test_sigkill_during_plotting_leaves_no_worker_and_the_rerun_cleans_up(tmp_pa
     (out / "mydata").mkdir(parents=True)
     (out / "mydata" / "keep.csv").write_text("1\n")
     (out / "notes.txt").write_text("mine\n")
-    env = {**os.environ, "SHAKECLI_REPORT_JOBS": "2", "PYTHONPATH": os.pathsep.join(
-        [str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])}
-    cmd = [sys.executable, "-m", "shakecli", "run", str(case), "--out", str(out), "--quiet"]
+    env = {**os.environ, "SHAKECLI_REPORT_JOBS": "2"}  # the installed shakecli (-P: not the checkout)
+    cmd = [sys.executable, "-P", "-m", "shakecli", "run", str(case), "--out", str(out), "--quiet"]
     proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
     try:
@@ -560,9 +559,9 @@ def test_two_runs_give_byte_identical_pdfs(tmp_path):
     case = _case(tmp_path)
     r = invoke("run", case, "--out", tmp_path / "a", "--format", "pdf", "--quiet")
     assert r.exit_code == 0, r.stderr
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = dict(os.environ)  # the installed shakecli (-P: not the checkout)
     env.pop("SOURCE_DATE_EPOCH", None)
-    p = subprocess.run([sys.executable, "-m", "shakecli", "run", str(case), "--out", str(tmp_path / "b"),
+    p = subprocess.run([sys.executable, "-P", "-m", "shakecli", "run", str(case), "--out", str(tmp_path / "b"),
                         "--format", "pdf", "--quiet"], env=env, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     a, b = ((tmp_path / d / "small" / "report.pdf").read_bytes() for d in "ab")

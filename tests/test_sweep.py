@@ -417,7 +417,8 @@ def test_real_dask_scheduler_and_two_worker_processes(grid, case_path, workdir):
             procs.append(subprocess.Popen([dask, "worker", addr, "--nworkers", "1", "--nthreads", "1", "--no-dashboard",
                                            "--memory-limit", "0"], stdout=subprocess.DEVNULL,
                                           stderr=open(logs / f"worker{k}.log", "wb"), start_new_session=True))
-        res = subprocess.run([sys.executable, "-m", "shakecli", "sweep", str(case_path), *sum((["--vary", v] for v in VARY), []),
+        varies = sum((["--vary", v] for v in VARY), [])
+        res = subprocess.run([sys.executable, "-P", "-m", "shakecli", "sweep", str(case_path), *varies,
                               "--scheduler", addr, "--out", str(workdir / "dask-tcp")], capture_output=True, text=True,
                              timeout=300)
         assert res.returncode == 1, res.stderr
@@ -434,7 +435,7 @@ def test_sigkill_then_resume_gives_the_uninterrupted_table(grid, case_path, work
     df, out = grid
     killed = workdir / "killed"
     journal = killed / "journal.jsonl"
-    cmd = [sys.executable, "-m", "shakecli", "sweep", str(case_path), *sum((["--vary", v] for v in VARY), []),
+    cmd = [sys.executable, "-P", "-m", "shakecli", "sweep", str(case_path), *sum((["--vary", v] for v in VARY), []),
            "--jobs", "1", "--out", str(killed)]
     proc = subprocess.Popen(cmd + ["--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:

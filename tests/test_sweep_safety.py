@@ -215,7 +215,7 @@ def test_an_empty_folder_is_taken_and_stale_partial_files_are_removed(mixed, wd,
 
 
 def _dead_pid() -> int:
-    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p = subprocess.Popen([sys.executable, "-P", "-c", "pass"])
     p.wait()
     return p.pid
 
@@ -276,7 +276,7 @@ def test_sigkill_leaves_no_worker_and_resume_gives_the_uninterrupted_table(wd):
     run_sweep(case, GRID6, jobs=2, out=ref, report=False)
     killed = wd / "grid6-killed"
     journal = killed / "journal.jsonl"
-    cmd = [sys.executable, "-m", "shakecli", "sweep", str(case), *_varies(GRID6), "--jobs", "2", "--out", str(killed),
+    cmd = [sys.executable, "-P", "-m", "shakecli", "sweep", str(case), *_varies(GRID6), "--jobs", "2", "--out", str(killed),
            "--quiet"]
     _kill_mid_grid(cmd, journal)
     before = journal.read_bytes()

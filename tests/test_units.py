@@ -216,3 +216,19 @@ def test_angles_on_a_degree_key_are_kept_in_degrees():
         to_si("45 %", "angle_deg")
     with pytest.raises(UnitError, match="dimension"):
         to_si("45 Hz", "angle_deg")
+
+
+def test_report_display_factors_are_pints():
+    """The report's engineering units (shakecli.report.units.FACTORS, written out for speed)
+    are pint's conversions, and every DISPLAY unit has its factor."""
+    from shakecli.case.units import _registry
+    from shakecli.report import units as ru
+
+    ureg = _registry()
+    for (si, target), f in ru.FACTORS.items():
+        assert f == pytest.approx(ureg.Quantity(1.0, si).to(target).magnitude, rel=1e-12), (si, target)
+    for si, target, _label in ru.DISPLAY.values():
+        assert (si, target) in ru.FACTORS
+    assert ru.display(2.1e7, "Pa") == (pytest.approx(21.0), "MPa")
+    assert ru.display(1e-3, "m³/s") == (pytest.approx(60.0), "L/min")
+    assert ru.display(1e-5, "m") == (pytest.approx(10.0), "µm")

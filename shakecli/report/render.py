@@ -26,9 +26,24 @@ from shakecli.outdir import _atomic_write
 from shakecli.report.units import display
 from shakecli.results import DIRECTIONS, MODES
 
+
+def _shipped_templates():
+    """``shakecli.templates`` through importlib.resources; when shakecli runs from a source
+    checkout that is not installed (``python -m shakecli`` in the repository, where the package
+    ``shakecli.templates`` exists only as the install's mapping of ``templates/``), the folder
+    ``templates/`` beside ``shakecli/``."""
+    try:
+        return importlib.resources.files("shakecli.templates")
+    except ModuleNotFoundError:
+        here = Path(__file__).resolve().parents[2] / "templates"
+        if (here / "report.html.j2").is_file():
+            return here
+        raise
+
+
 #: the shipped templates: the package data of ``shakecli.templates`` (the folder ``templates/``
 #: of the source tree); :func:`environment` loads them through importlib.resources
-TEMPLATES = importlib.resources.files("shakecli.templates")
+TEMPLATES = _shipped_templates()
 
 # ----------------------------------------------------------------------------------------------
 # content model (format-neutral)
@@ -988,10 +1003,10 @@ class _source_date_epoch:
 
 
 #: the resolution of the PDF's figures [dpi]: the plot workers draw each figure as PNG too, so
-#: that WeasyPrint only embeds a picture instead of drawing the SVG (a third of the PDF's time);
-#: None puts the SVG figures (vectors, text selectable) in the PDF as well
+#: that WeasyPrint only embeds a picture instead of drawing the SVG (a quarter of the PDF's time,
+#: in this process); None puts the SVG figures (vectors, text selectable) in the PDF as well
 PDF_FIGURE_DPI: int | None = 150
-#: URL scheme of a figure in the PDF's HTML (:func:`pdf_figures`), resolved by :class:`FigureFetcher`
+#: URL scheme of a figure in the PDF's HTML (:func:`pdf_figures`), resolved by :func:`figure_fetcher`
 FIGURE_URL = "shakecli-figure:"
 #: the figures being drawn for the PDF of this context (:class:`shakecli.report.plots.PendingPlots`)
 _PDF_FIGURES: contextvars.ContextVar = contextvars.ContextVar("shakecli_pdf_figures", default=None)
@@ -1001,7 +1016,7 @@ def pdf_figures(stubs: dict) -> dict:
     """The figures of the PDF's HTML from the stubs of the figures still being drawn (by section,
     as :func:`shakecli.report.plots.all_plots`): each image is a small SVG of the figure's size
     holding one ``<image>`` of URL ``shakecli-figure:<id>``. WeasyPrint lays the pages out with
-    these and fetches each figure (:class:`FigureFetcher`) only when it draws the page."""
+    these and fetches each figure (:func:`figure_fetcher`) only when it draws the page."""
     import base64
     import dataclasses
     from urllib.parse import quote
@@ -1027,8 +1042,8 @@ def _figure_body(p) -> tuple[bytes, str]:
 
 
 def _deferred_figures() -> bool:
-    """Whether this WeasyPrint takes a URL fetcher class (:class:`FigureFetcher`, WeasyPrint 68
-    and later); older ones get the figures inline in the HTML."""
+    """Whether this WeasyPrint has the URL fetcher class :func:`figure_fetcher` builds on
+    (``weasyprint.urls.URLFetcher``); one that takes a function gets the figures inline."""
     try:
         from weasyprint.urls import URLFetcher, URLFetcherResponse  # noqa: F401
     except ImportError:
@@ -1070,11 +1085,43 @@ def figure_fetcher(figures):
     return cls(figures)
 
 
+def import_weasyprint():
+    """``import weasyprint``, on Linux without the sixty-odd subprocesses it otherwise starts
+    (0.3 to 0.6 s): WeasyPrint tries several spellings of each library name (Windows', macOS',
+    then the Linux soname); cffi hands every one that dlopen does not take to
+    ``ctypes.util.find_library``, which runs ldconfig, gcc and ld for it. Linux opens the soname
+    directly, so find_library answers nothing while WeasyPrint loads its libraries; if that
+    leaves a library unfound, the import is done again the usual way."""
+    import sys
+
+    if "weasyprint" in sys.modules or not sys.platform.startswith("linux"):
+        import weasyprint
+
+        return weasyprint
+    import contextlib
+    import ctypes.util
+    import io
+
+    real = ctypes.util.find_library
+    ctypes.util.find_library = lambda name: None
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):  # WeasyPrint prints its advice before it raises
+            import weasyprint
+    except OSError:
+        ctypes.util.find_library = real
+        for name in [m for m in sys.modules if m == "weasyprint" or m.startswith("weasyprint.")]:
+            del sys.modules[name]
+        import weasyprint
+    finally:
+        ctypes.util.find_library = real
+    return weasyprint
+
+
 def write_pdf(html_text: str, path: Path) -> None:
     """HTML -> PDF through WeasyPrint (the print rules of ``report.css`` apply); deterministic
     bytes for the same HTML (:data:`PDF_SOURCE_DATE_EPOCH`). The ``shakecli-figure:`` images of
     :func:`pdf_figures` come from the figures :func:`render_report` is drawing meanwhile."""
-    import weasyprint
+    weasyprint = import_weasyprint()
 
     figures = _PDF_FIGURES.get()
     fetcher = None if figures is None else figure_fetcher(figures)
@@ -1092,7 +1139,7 @@ REPORT_GC_THRESHOLD = (10_000, 20, 50)
 class _report_gc:
     """While a report is rendered: the objects from before it (the simulation's results, every
     module loaded) frozen (``gc.freeze``), so that the collections WeasyPrint's and matplotlib's
-    garbage triggers do not walk them — a third of the PDF's time in a ``shakecli run`` process —
+    garbage triggers do not walk them (a quarter of the PDF's time in a ``shakecli run`` process),
     and the forked plot workers do not copy their pages; and fewer collections
     (:data:`REPORT_GC_THRESHOLD`). The collector's state is restored afterwards."""
 
@@ -1153,7 +1200,7 @@ def render_report(res, folder, html: bool = True, pdf: bool = True) -> dict:
                 _PDF_FIGURES.reset(token)
                 tmp.unlink(missing_ok=True)
             t_pdf = time.perf_counter() - t0 - (figures.waited - w0)
-        if html or not pdf:  # the HTML text is made without pdf as it always was (report_html)
+        if html or not pdf:  # with neither format, the HTML is still made (and timed), as it was
             t0, w0 = time.perf_counter(), figures.waited
             text = html_report(res, figures.all())
             if html:

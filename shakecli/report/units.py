@@ -3,11 +3,10 @@
 ``results.json`` and ``tables/*.csv`` stay in SI, with the unit in each column name or a unit
 column; the report shows each quantity in the unit a test engineer reads: MPa, mm, mm/s, L/min,
 mA, kN, cm³, mm². The conversion goes through the package's one pint registry
-(:mod:`shakecli.case.units`), so a display unit is checked against the SI unit's dimension.
+(:mod:`shakecli.case.units`) for the factors, written out in :data:`FACTORS` and checked against
+pint by the tests.
 """
 from __future__ import annotations
-
-from functools import cache
 
 #: SI unit as the tables write it -> (pint expression of it, pint expression of the display unit,
 #: the display unit as printed)
@@ -28,12 +27,23 @@ DISPLAY: dict[str, tuple[str, str, str]] = {
 MICRO_BELOW_M = 1e-4
 
 
-@cache
+#: SI -> display factors of :data:`DISPLAY` (and µm), written out: building pint's registry costs
+#: about 0.5 s per report process. ``tests/test_units.py`` checks each against pint.
+FACTORS: dict[tuple[str, str], float] = {
+    ("Pa", "MPa"): 1e-6, ("m", "mm"): 1e3, ("m", "um"): 1e6, ("m**2", "mm**2"): 1e6, ("m**3", "cm**3"): 1e6,
+    ("m**3/s", "L/min"): 6e4, ("m/s", "mm/s"): 1e3, ("N", "kN"): 1e-3, ("A", "mA"): 1e3,
+    ("m**3/s/A", "L/min/mA"): 60.0, ("Pa/A", "MPa/mA"): 1e-9,
+}
+
+
 def _factor(si: str, target: str) -> float:
+    """The factor from ``si`` to ``target`` (:data:`FACTORS`; pint for any other pair)."""
+    f = FACTORS.get((si, target))
+    if f is not None:
+        return f
     from shakecli.case.units import _registry
 
-    ureg = _registry()
-    return float(ureg.Quantity(1.0, si).to(target).magnitude)
+    return float(_registry().Quantity(1.0, si).to(target).magnitude)
 
 
 def display(value, si_unit: str) -> tuple[object, str]:

@@ -449,7 +449,32 @@ def _pool_context():
         return mp.get_context("fork")
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(["numba", "shakecli.sweep.sweep", "shakecli.run"])  # numba: kernels load lazily
+    _start_forkserver_on_this_shakecli()
     return ctx
+
+
+def _start_forkserver_on_this_shakecli() -> None:
+    """Start the fork server so that its workers import the shakecli this process runs. It is
+    started as ``python -c ...``, which puts the current folder first on ``sys.path`` (and
+    Python 3.11 ignores the parent's ``sys.path`` there): in a source checkout it would import
+    the checkout's ``shakecli`` instead of the installed one. ``PYTHONSAFEPATH`` drops the current
+    folder; ``PYTHONPATH`` leads with the folder of this process's ``shakecli``."""
+    import multiprocessing.forkserver as fsrv
+
+    import shakecli
+
+    home = str(Path(shakecli.__file__).resolve().parent.parent)
+    saved = {k: os.environ.get(k) for k in ("PYTHONSAFEPATH", "PYTHONPATH")}
+    os.environ["PYTHONSAFEPATH"] = "1"
+    os.environ["PYTHONPATH"] = os.pathsep.join([home] + [x for x in (saved["PYTHONPATH"] or "").split(os.pathsep) if x])
+    try:
+        fsrv.ensure_running()
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _process_backend(jobs: int) -> _Backend:
