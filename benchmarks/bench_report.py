@@ -26,6 +26,27 @@ Three parts, each with ratios against a peer doing the same job:
 
 Goal: report rendering (plots + HTML + PDF) under 25 % of the run. The machine's load is printed:
 a busy machine inflates every number, and the forked plot workers only gain with an idle CPU.
+
+Where WeasyPrint spends its time on the paper case's 19 pages (CPU seconds, fresh process, best of
+2-3; measured 2026-12-15 on this 2-CPU machine before the choices now in render.py):
+
+    variant                                        layout  write  total  pages  PDF
+    baseline (SVG figures)                          1.09    1.44   2.53   19    449 kB
+    figures removed                                 1.00    0.70   1.70   13     93 kB
+    parameter table removed                         0.61    1.24   1.85   13    408 kB
+    PNG figures 100 / 150 / 200 dpi                 1.15    0.88-1.16 2.04-2.30  19  0.7-1.5 MB
+    SVG decimated to 500 points per curve           1.17    1.42   2.59   19    366 kB
+    svg.fonttype = "path"                           1.19    2.46   3.68   19    507 kB
+    one font face / no mono / no bold-italic        1.08-1.10  1.13-1.34  2.24-2.42
+    table-layout: auto                              2.43    1.38   3.82
+    full_fonts, uncompressed_pdf, optimize_images, presentational_hints, cache={}: within 0.1 s
+    libharfbuzz-subset0 (the C subsetter)           0.90    0.90   1.81   (baseline 1.99 that batch)
+
+So the floor without figures is about 1.3-1.7 s of CPU, against 0.8-0.9 s of analyses: the 25 %
+goal is out of reach with WeasyPrint for this content. What render.py does: the PDF is laid out
+while the figures are drawn (placeholders of the right size, fetched when their page is drawn),
+PNG figures at 150 dpi in the PDF (SVG in the HTML), the garbage collector frozen while rendering,
+and WeasyPrint imported without its ~68 find_library subprocesses (0.3 s).
 """
 from __future__ import annotations
 
