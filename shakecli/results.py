@@ -176,7 +176,10 @@ class MeasuredFrf:
 #: keys of ``frequency_measured.<direction>.<mode>`` in results.json
 MEASURED_FRF_KEYS = ("resonance_hz", "peak_db", "bandwidth_3db_hz", "bandwidth_90deg_hz", "coherent_from_hz",
                      "coherent_to_hz", "coherent_bins", "coherent_fraction", "min_coherence",
-                     "max_gain_difference_db", "resonance_error_percent")
+                     "max_gain_difference_db", "resonance_error_percent",
+                     # the lowest and highest table position of the record [m] and the linearised
+                     # f_r at those two positions [Hz]: the resonance the record sweeps through
+                     "position_span_m", "resonance_span_hz")
 
 
 @dataclass(frozen=True)
@@ -514,12 +517,21 @@ class CaseResults:
         return out
 
 
+def _measured_value(v):
+    """A figure of ``frequency_measured``: ints and texts as they are, a pair as a list of
+    floats, other numbers through :func:`_jf` (NaN -> null)."""
+    if v is None or isinstance(v, (bool, int, str)):
+        return v
+    if isinstance(v, (list, tuple)):
+        return [_jf(x) for x in v]
+    return _jf(v)
+
+
 def measured_json(curves) -> dict:
     """``frequency_measured`` of results.json: direction -> mode -> :meth:`MeasuredFrf.to_dict`."""
     out: dict = {}
     for c in curves:
-        out.setdefault(c.direction, {})[c.mode] = {k: (v if isinstance(v, (int, str)) or v is None else _jf(v))
-                                                   for k, v in c.to_dict().items()}
+        out.setdefault(c.direction, {})[c.mode] = {k: _measured_value(v) for k, v in c.to_dict().items()}
     return out
 
 
