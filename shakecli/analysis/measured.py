@@ -34,7 +34,7 @@ import numpy as np
 
 from shakecli.calibrate.logs import SINE_MATCH_REL  # noqa: F401  (the matching rule, documented here)
 from shakecli.errors import DataError
-from shakecli.results import MeasuredComparison, MeasuredFigure, WarningRecord
+from shakecli.results import MeasuredComparison, MeasuredFigure, WarningRecord, _jf
 
 #: the unit of |H| on each FRF path
 PATH_UNIT = {"closed-loop": "m/m", "plant": "m/A", "valve": "m/A"}
@@ -46,13 +46,8 @@ SINE_FIGURES = (("thd_percent", "%"), ("thd_matlab_percent", "%"), ("distortion_
 
 
 def _f(x) -> float | None:
-    if x is None:
-        return None
-    try:
-        x = float(x)
-    except (TypeError, ValueError):
-        return None
-    return x if math.isfinite(x) else None
+    """A finite float, or None (:func:`shakecli.results._jf`)."""
+    return _jf(x)
 
 
 def _row(quantity: str, measured, simulated, unit: str) -> MeasuredFigure:

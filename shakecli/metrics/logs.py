@@ -156,25 +156,7 @@ def read_measured_columns(path, columns=(), *, time_col=None, signal_col=None, m
     p = Path(path)
     if not p.is_file():
         raise DataError(f"{p}: no such file")
-    sep = _sniff_sep(p)
-    try:
-        df = pd.read_csv(p, sep=sep, header=None, dtype=str, comment="#", skip_blank_lines=True,
-                         skipinitialspace=True, engine="c" if sep != r"\s+" else "python",
-                         encoding="utf-8-sig", keep_default_na=False)
-    except pd.errors.EmptyDataError:
-        raise DataError(f"{p}: the file is empty") from None
-    except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as exc:
-        msg = " ".join(str(exc).split())
-        raise DataError(f"{p}: cannot read as CSV: {msg}") from None
-    if df.shape[0] == 0:
-        raise DataError(f"{p}: the file is empty")
-    first = [str(v).strip() for v in df.iloc[0].tolist()]
-    has_header = not all(_is_number(v) for v in first if v != "")
-    if has_header:
-        names = [v if v else str(i) for i, v in enumerate(first)]
-        df = df.iloc[1:].reset_index(drop=True)
-    else:
-        names = [str(i) for i in range(df.shape[1])]
+    names, has_header, df = _read_csv_strings(p)
 
     it = _pick(names, time_col, 0, "time", p)
     extra = [_pick(names, c, -1, "reference", p) for c in columns]
