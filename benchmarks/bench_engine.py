@@ -1,4 +1,4 @@
-"""Engine benchmarks (issue 4). Run: ``python benchmarks/bench_engine.py``.
+"""Engine benchmarks. Run: ``python benchmarks/bench_engine.py``.
 
 1. The compiled engine against python-control's ``input_output_response`` on the same job: a
    2 s closed-loop 1 mm step at 5 kHz of the paper plant with the P controller, one-sample delay,

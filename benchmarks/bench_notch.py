@@ -11,8 +11,8 @@ For each algorithm (and the fixed notch through the same kernel) it times
 noise, best of ``--repeat`` runs, and prints ns/sample and the ratio to
 ``scipy.signal.lfilter`` running the fixed notch (b, a) over the same record in the same
 process. The fallback (``SHAKECLI_NO_JIT=1``) runs in a subprocess on a shorter record;
-per-sample costs do not depend on the length, so they are reported as measured. The goal
-(issue 3): adaptive Regalia within 10x of lfilter. This is a script, not a timed test.
+per-sample costs do not depend on the length, so they are reported as measured. The goal:
+adaptive Regalia within 10x of lfilter. This is a script, not a timed test.
 """
 from __future__ import annotations
 

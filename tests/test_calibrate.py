@@ -292,3 +292,19 @@ def test_recovers_the_gain_from_a_step_and_a_sine_log(time_folder):
     assert kinds == ["step", "sine"]
     assert set(res.residuals[1]["figures"]) == {"thd_percent", "amplitude_ratio", "phase_lag_deg"}
     assert res.residuals[1]["describe"].startswith("measured[1] (sine sin_half_hz")
+
+
+def test_covariance_with_one_group_is_the_textbook_one_and_weighs_groups_apart():
+    """fit.covariance: one residual group gives s² (JᵀJ)⁻¹ with s² = RSS/(m − n); two groups
+    of different noise (an FRF's gains and phases) each count with their own variance."""
+    rng = np.random.default_rng(1)
+    J = rng.standard_normal((40, 3))
+    r = rng.standard_normal(40)
+    one = fit.covariance(J, r, [np.arange(40)], 3)
+    assert np.allclose(one, float(r @ r) / 37 * np.linalg.inv(J.T @ J), rtol=1e-12)
+    r2 = r.copy()
+    r2[20:] *= 10.0  # the second half ten times noisier
+    two = fit.covariance(J, r2, [np.arange(20), np.arange(20, 40)], 3)
+    A = np.linalg.inv(J.T @ J)
+    w = np.r_[np.full(20, r2[:20] @ r2[:20] / (20 * (1 - 3 / 40))), np.full(20, r2[20:] @ r2[20:] / (20 * (1 - 3 / 40)))]
+    assert np.allclose(two, A @ J.T @ (w[:, None] * J) @ A, rtol=1e-12)

@@ -6,8 +6,10 @@ bound is positive (log scale: a relative change), else ``x = x_0 + s u`` with ``
 value's magnitude (or a quarter of the bound range when it is 0). The Jacobian is a forward
 difference in ``u``, its columns evaluated on a process pool with ``jobs > 1``.
 
-At the solution: ``cov_u = s² (JᵀJ)⁻¹`` with ``s² = RSS / (m − n)`` (m residuals, n keys), 95 %
-intervals from Student's t with m − n degrees of freedom, transformed back to the key's scale
+At the solution: ``cov_u = (JᵀJ)⁻¹ Jᵀ Σ J (JᵀJ)⁻¹`` with one variance per residual group (the
+gains and the phases of an FRF log apart, each other log, the reference figures:
+:func:`covariance`; with one group this is ``s² (JᵀJ)⁻¹``, ``s² = RSS / (m − n)``, m residuals,
+n keys), 95 % intervals from Student's t with m − n degrees of freedom, transformed back to the key's scale
 (``x exp(±t σ_u)`` for a log key), and the correlation matrix. The fit is unidentifiable when
 ``cond(JᵀJ) > COND_MAX``, a pair of keys correlates beyond ``CORR_MAX``, or a key does not act
 on the target at all; then no intervals are given and the unidentifiable keys are named.
@@ -351,6 +353,36 @@ def _summaries(problem: Problem, parts: list[np.ndarray]) -> list[dict]:
     return out
 
 
+def residual_groups(problem: Problem, parts: list[np.ndarray]) -> list[np.ndarray]:
+    """The residuals that share one noise level, as index arrays into the stacked residual
+    vector: the gains and the phases of each FRF log apart (their noises differ: 0.05 dB against
+    0.3 deg is not one variance), each step or sine log, the reference figures."""
+    groups, k = [], 0
+    for t, r in zip(problem.targets, parts):
+        if isinstance(t, tg.FrfTarget):
+            h = r.size // 2
+            groups += [np.arange(k, k + h), np.arange(k + h, k + r.size)]
+        else:
+            groups.append(np.arange(k, k + r.size))
+        k += r.size
+    return [g for g in groups if g.size]
+
+
+def covariance(J: np.ndarray, r: np.ndarray, groups: list[np.ndarray], n: int) -> np.ndarray:
+    """Covariance of the least-squares estimate in the normalised variables ``u``: the sandwich
+    ``(JᵀJ)⁻¹ Jᵀ Σ J (JᵀJ)⁻¹`` with ``Σ`` diagonal, one variance per residual group,
+    ``s_g² = RSS_g / (m_g − n m_g / m)`` (the degrees of freedom shared in proportion). With one
+    group it is ``s² (JᵀJ)⁻¹``, ``s² = RSS / (m − n)``. ``r``: the residuals at the solution."""
+    m = J.shape[0]
+    A = np.linalg.inv(J.T @ J)
+    w = np.empty(m)
+    for g in groups:
+        dof_g = g.size * (1.0 - n / m)
+        w[g] = float(r[g] @ r[g]) / dof_g if dof_g > 0 else np.nan
+    B = J.T @ (w[:, None] * J)
+    return A @ B @ A
+
+
 def identifiability(J: np.ndarray, free: list[FreeKey]) -> tuple[float, np.ndarray | None, list[str]]:
     """Condition number of ``JᵀJ``, the correlation of the free keys (from ``(JᵀJ)⁻¹``) and the
     problems: keys that do not act on the target, pairs correlated beyond :data:`CORR_MAX`
@@ -459,10 +491,8 @@ def calibrate(case, free: list[FreeKey], target: str = "measured", jobs: int = 1
     if dof <= 0:
         problems.append(f"{m} residuals for {n} keys: no degrees of freedom left for the confidence intervals")
     elif identifiable:
-        s2 = rss / dof
         try:
-            cov = s2 * np.linalg.inv(J.T @ J)
-            sig = np.sqrt(np.abs(np.diag(cov)))
+            sig = np.sqrt(np.abs(np.diag(covariance(J, r, residual_groups(problem, parts), n))))
         except np.linalg.LinAlgError:
             sig = None
     tq = float(stats.t.ppf(0.975, dof)) if dof > 0 else math.nan
