@@ -233,6 +233,7 @@ class ReferenceRow:
     shakecli: float | None
     difference: float | None  #: relative difference (shakecli − paper)/paper, or distance to a range
     note: str = ""
+    path: str = ""  #: the results.json path of the shakecli value (not written: the note names it)
 
     def to_dict(self):
         paper = list(self.paper) if isinstance(self.paper, tuple) and len(self.paper) > 1 else (
@@ -601,12 +602,6 @@ class WarningRecord:
         return w if isinstance(w, cls) else cls("note", "", str(w))
 
 
-def simulation_failed(res: CaseResults) -> list[str]:
-    """The texts of the warnings that say a time-domain run diverged and the case did not allow
-    it (exit code 3)."""
-    return [w.text() for w in res.warnings if w.kind == "diverged" and not w.allowed]
-
-
 #: the verdict of one case run: status -> exit code (the README's exit codes)
 STATUS_EXIT = {"passed": 0, "failed": 1, "diverged": 3, "error": 4}
 
@@ -674,10 +669,6 @@ def verdict(res: CaseResults | None, error: BaseException | str | None = None) -
     allowed = tuple(w for w in res.warnings if w.kind == "diverged" and w.allowed)
     status = "diverged" if div else ("failed" if failed else "passed")
     return Verdict(status, STATUS_EXIT[status], len(res.criteria), failed, div, allowed)
-
-
-#: sweep-row ``status`` (ok / unstable / failed / skipped) -> the verdict status of the point
-ROW_STATUS = {"unstable": "diverged", "failed": "error"}
 
 
 def exit_code(df: pd.DataFrame) -> int:

@@ -15,7 +15,7 @@ from shakecli import __version__
 from shakecli.analysis.analyses import analyse_case
 from shakecli.analysis.criteria import evaluate_criteria, reference_table
 from shakecli.case.case import Case, parameter_rows
-from shakecli.results import CaseResults, WarningRecord, dumps, simulation_failed, verdict  # noqa: F401  (re-exported)
+from shakecli.results import CaseResults, WarningRecord, dumps
 
 FORMATS = ("html", "pdf", "json", "csv", "traces")
 #: what ``shakecli run`` writes without ``--format``: ``traces`` (every run and response as CSV) is

@@ -156,5 +156,5 @@ def reference_table(case, doc: dict) -> list[ReferenceRow]:
         note = _NOTES.get(name, path)
         if name in case.reference_notes:
             note = f"{note}. {case.reference_notes[name]}"
-        rows.append(ReferenceRow(REFERENCE[name][1], paper, v, diff, note))
+        rows.append(ReferenceRow(REFERENCE[name][1], paper, v, diff, note, path))
     return rows

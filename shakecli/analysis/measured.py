@@ -45,13 +45,8 @@ SINE_FIGURES = (("thd_percent", "%"), ("thd_matlab_percent", "%"), ("distortion_
                 ("amplitude_ratio", "1"), ("phase_lag_deg", "deg"))
 
 
-def _f(x) -> float | None:
-    """A finite float, or None (:func:`shakecli.results._jf`)."""
-    return _jf(x)
-
-
 def _row(quantity: str, measured, simulated, unit: str) -> MeasuredFigure:
-    m, s = _f(measured), _f(simulated)
+    m, s = _jf(measured), _jf(simulated)
     return MeasuredFigure(quantity, m, s, None if m is None or s is None else m - s, unit)
 
 
@@ -155,8 +150,8 @@ def compare_step(case, index: int, res) -> MeasuredComparison:
     meas, step_time, y0 = step_log_figures(case, m, t, y)
     sim = (res.step.get(m.direction) or {}).get(m.notch)
     simd = {} if sim is None else {k: getattr(sim, k, None) for k, _ in STEP_FIGURES}
-    if sim is not None and _f(sim.final_value) is not None:
-        simd["final_value"] = sim.final_value - (_f(sim.initial_value) or 0.0)
+    if sim is not None and _jf(sim.final_value) is not None:
+        simd["final_value"] = sim.final_value - (_jf(sim.initial_value) or 0.0)
     rows = tuple(_row(k, meas[k], simd.get(k), u) for k, u in STEP_FIGURES)
     missing = [r.quantity for r in rows if r.difference is None]
     reason = f"not computed: {', '.join(missing)}" if missing else ""

@@ -85,19 +85,7 @@ def _pick_signal(names, it, taken, path, option, notes, has_header=True):
     left = [i for i in others if i not in taken]
     if len(left) == 1:
         return left[0]
-    bare = {i: _bare_name(names[i]) for i in left}
-    for want in SIGNAL_NAMES:
-        for i in left:
-            if bare[i] == want:
-                if notes is not None:
-                    notes.append(f"signal column '{names[i]}' picked by its name of the {len(names)} columns "
-                                 f"({', '.join(names)}); give {option} to choose another")
-                return i
-    if not has_header:
-        raise DataError(f"{path}: cannot tell the signal column: the {len(names)} columns have no names (no header "
-                        f"row; columns {', '.join(names)}, 0-based); give {option} (a 0-based column index)")
-    raise DataError(f"{path}: cannot tell the signal column: none of the {len(names)} columns ({', '.join(names)}) "
-                    f"is named {', '.join(SIGNAL_NAMES)}; give {option} (a column name or 0-based index)")
+    return _pick_by_name(names, left, SIGNAL_NAMES, "signal", path, option, notes, has_header)
 
 
 def read_measured_columns(path, columns=(), *, time_col=None, signal_col=None, min_samples=MIN_SAMPLES,

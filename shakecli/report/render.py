@@ -501,14 +501,14 @@ def criteria_table(res, df) -> Table:
 # ----------------------------------------------------------------------------------------------
 # the summary on page 1: the headline figures, the paper's values beside them, the criteria
 # ----------------------------------------------------------------------------------------------
-#: headline rows: (label, results section, figure key, per "direction" or "sine" test)
+#: headline rows: (label, results section, figure key), one row per direction or sine test
 SUMMARY_ROWS = (
-    ("Resonance f_r [Hz]", "frequency", "resonance_hz", "direction"),
-    ("Peak-gain reduction at f_r [dB]", "frequency", "attenuation_at_resonance_db", "direction"),
-    ("Reduction of the maximum [dB]", "frequency", "peak_reduction_db", "direction"),
-    ("THD [%]", "sine", "thd_percent", "sine"),
-    ("Step overshoot [%]", "step", "overshoot_percent", "direction"),
-    ("Step settling time 2 % [s]", "step", "settling_time_s", "direction"),
+    ("Resonance f_r [Hz]", "frequency", "resonance_hz"),
+    ("Peak-gain reduction at f_r [dB]", "frequency", "attenuation_at_resonance_db"),
+    ("Reduction of the maximum [dB]", "frequency", "peak_reduction_db"),
+    ("THD [%]", "sine", "thd_percent"),
+    ("Step overshoot [%]", "step", "overshoot_percent"),
+    ("Step settling time 2 % [s]", "step", "settling_time_s"),
 )
 _SUMMARY_GROUPS = {"frequency": "Frequency response (linearised closed loop, exact frequencies)",
                    "sine": "Sine response (nonlinear closed loop)", "step": "Step response (nonlinear closed loop)"}
@@ -516,13 +516,10 @@ _SUMMARY_GROUPS = {"frequency": "Frequency response (linearised closed loop, exa
 
 def _paper_values(res) -> dict:
     """results path -> (paper value text, cell class) of the case's ``[reference]`` figures."""
-    from shakecli.case.schema import REFERENCE
-
-    by_meaning = {meaning: path for path, meaning in REFERENCE.values()}
     out = {}
     for r in res.reference:
-        path = by_meaning.get(r.quantity)
-        if path is None:
+        path = r.path
+        if not path:
             continue
         paper = r.paper
         if isinstance(paper, tuple) and len(paper) > 1:
@@ -540,7 +537,7 @@ def summary_table(res) -> Table:
     under each figure the case has a ``[reference]`` for, then every criterion."""
     notes, paper = _Notes(), _paper_values(res)
     rows, group = [], None
-    for label, section, key, _per in SUMMARY_ROWS:
+    for label, section, key in SUMMARY_ROWS:
         data = getattr(res, section) or {}
         for where, modes in data.items():
             if group != section:
