@@ -69,6 +69,10 @@ def test_measured_short_run_fast(paper):
         assert c.figures["coherent_bins"] > 10
         # the table moves with the operating point (the ramp dominates the drive's motion)
         assert c.figures["velocity_reversal_fraction"] < 0.1
+        # the ramp is shifted by the loop's following error: the table, not its reference, is
+        # centred on the linearisation's y = 0 (about v_op x nperseg / (2 fs) either side)
+        lo, hi = c.figures["position_span_m"]
+        assert abs(lo + hi) < 0.1 * (hi - lo), (c.direction, lo, hi)
     res = CaseResults(shakecli_version="0", schema=1, case_name="x", case_file="x", sha256="", frequency=a.frequency,
                       bode=a.bode, frf_measured=list(a.frf_measured))
     doc = res.to_json()
@@ -135,14 +139,13 @@ def both(paper):
 @pytest.mark.slow
 def test_paper_both_agrees_with_linearisation(both):
     """On the paper case, "both": the estimate agrees with the linearised T within 1 dB on the
-    coherent bins below 0.8 f_r, and locates the extend resonance within 2 % (this seed; other
-    seeds scatter by -4 to +1.3 %). The retract no-notch resonance is not a fixed target for the
-    estimate: the ramp sweeps the table over about 26 mm during the record and the linearisation's
-    own f_r moves by more than 8 % over those positions (its closed-loop pole, damping 0.004, rings
-    for about 1 s, longer than the table stays near y = 0): the estimate is reported, and lies in
-    the span of the linearisation's f_r over the visited positions, not matched to 2 %."""
+    coherent bins below 0.8 f_r, and locates the resonance (notch off) within 2 % extending and
+    retracting. Each run is one Welch segment with the table centred on y = 0, so it visits
+    only v_op x nperseg / 2 either side (3.3 mm extending, 6.6 mm retracting) and the
+    linearisation's own f_r changes by less than 5 % over those positions."""
     case, a, _ = both
     by = {(c.direction, c.mode): c for c in a.frf_measured}
+    assert set(by) == {(d, m) for d in ("extend", "retract") for m in ("off", "fixed")}
     for (d, m), c in by.items():
         f_r_lin = a.frequency[d][m].resonance_hz
         T = mf._linear_T(case, Plant.from_case(case), 1 if d == "extend" else -1, m, c.f_hz, LOOP)
@@ -151,14 +154,26 @@ def test_paper_both_agrees_with_linearisation(both):
         diff = np.abs(20 * np.log10(np.abs(c.response[sel] / T[sel])))
         assert diff.max() < 1.0, (d, m, diff.max())
         assert c.figures["max_gain_difference_db"] == pytest.approx(diff.max())
-    ret = by["retract", "off"].figures
-    lo_hz, hi_hz = sorted(ret["resonance_span_hz"])
-    f_lin = a.frequency["retract"]["off"].resonance_hz
-    assert hi_hz / lo_hz - 1 > 0.08 and lo_hz < f_lin < hi_hz, ret
-    assert lo_hz * 0.99 <= ret["resonance_hz"] <= hi_hz * 1.01, ret
-    ext = by["extend", "off"].figures
-    assert abs(ext["resonance_error_percent"]) < 2.0, ext
-    assert ext["resonance_hz"] == pytest.approx(a.frequency["extend"]["off"].resonance_hz, rel=0.02)
+        lo, hi = c.figures["position_span_m"]
+        assert abs(lo + hi) < 0.1 * (hi - lo), (d, m, lo, hi)  # centred on the linearisation's y = 0
+    for d in ("extend", "retract"):
+        f = by[d, "off"].figures
+        assert abs(f["resonance_error_percent"]) < 2.0, (d, f)
+        assert f["resonance_hz"] == pytest.approx(a.frequency[d]["off"].resonance_hz, rel=0.02)
+        lo_hz, hi_hz = sorted(f["resonance_span_hz"])
+        assert hi_hz / lo_hz - 1 < 0.05, (d, f)
+
+
+@pytest.mark.slow
+def test_paper_both_resonance_over_seeds(paper):
+    """The 2 % is not one lucky seed: over 5 drive seeds the no-notch resonance stays within
+    1 % extending and retracting (10 seeds: -0.6 to +0.6 %, tests/data/README.md)."""
+    base = paper.with_values({"tests.frequency.method": "measured"})
+    for seed in range(1, 6):
+        a = analyse_case(base.with_values({"tests.frequency.seed": seed}))
+        for c in a.frf_measured:
+            if c.mode == "off":
+                assert abs(c.figures["resonance_error_percent"]) < 1.0, (seed, c.direction, c.figures)
 
 
 @pytest.mark.slow

@@ -11,23 +11,24 @@ estimated with the H1 code of :mod:`shakecli.metrics.frf` (:func:`h1_estimate`,
 Operating point: the linearisation (:meth:`shakecli.model.plant.Plant.operating_point`) is
 the table moving at ``y' = ±v_op`` through ``y = 0`` with the spool open in that direction; at
 rest the spool sits on the side that holds the static load, whatever the direction. So the
-command is a ramp at ``±v_op`` centred on ``y = 0`` (reached after a smooth approach and a
-settling time), with the drive added: a seeded band-limited white noise (``amplitude`` its RMS)
-or a logarithmic chirp (``amplitude`` its peak). Only the analysed record is used; the ramp is
-removed by the per-segment linear detrending.
+command is a ramp at ``±v_op`` (reached after a smooth approach and a settling time), with the
+drive added: a seeded band-limited white noise (``amplitude`` its RMS) or a logarithmic chirp
+(``amplitude`` its peak). The table lags the ramp by a constant following error; a first run
+measures it (:func:`centring_lag`) and the ramp is shifted so that the table crosses ``y = 0``
+mid-record. Only the analysed record is used; the ramp is removed by the per-segment linear
+detrending.
 
-What the comparison can and cannot show: the operating point's velocity, spool opening and
-chamber pressures are those of the runs (within 1 %), but the table position is not fixed — the
-ramp sweeps ``v_op`` times the record (paper case: about ±6.6 mm extending, ±13 mm retracting)
-and the hydraulic resonance moves with the chamber volumes, about −0.16 Hz per mm of extension
-(the linearisation's ``f_r`` at ±15 mm: 46.1 / 41.2 Hz extending, 45.8 / 41.0 Hz retracting, and
-the retract closed-loop peak grows from +10 to +22 dB over that span). A record long enough to
-resolve the retract peak (a closed-loop pole of damping 0.004, time constant about 1 s) therefore
-sees a resonance swept over several of its bandwidths, weighted towards its sharpest end; a
-linear time-varying twin of the linearisation along the ramp reproduces the engine's retract
-``f_r`` errors (−1 to −9 %), a time-invariant twin at ``y = 0`` through the same estimator does
-not (+0.4 to −3.5 %). The figures ``position_span_m`` and ``resonance_span_hz`` (the
-linearisation's ``f_r`` at the two ends of the positions the record visited) state this per run.
+Why one segment per run: the table position is not fixed — the hydraulic resonance moves with
+the chamber volumes, about −0.16 Hz per mm of extension on the paper case, and its retract
+closed-loop pole (damping 0.004) is the sharpest feature of ``T``. Each run's analysed record is
+therefore one Welch segment, centred on ``y = 0``, and the runs are averaged: the table visits
+``v_op × nperseg / (2 f_s)`` either side (paper case 3.3 mm extending, 6.6 mm retracting), where
+the linearised ``f_r`` changes by less than 5 %, and the estimate (the response smoothed by the
+window's kernel, symmetric about the peak) finds ``f_r`` within 0.6 % over drive seeds. A record of
+two segments, or a table left lagging the ramp, put the retract ``f_r`` 4–9 % low: the estimate
+is weighted towards the position where the peak is sharpest. The figures ``position_span_m`` and
+``resonance_span_hz`` (the linearisation's ``f_r`` at the two ends of the positions the records
+visited) state this per run.
 """
 from __future__ import annotations
 
@@ -36,7 +37,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from shakecli.metrics.frequency import resonance
 from shakecli.metrics.frf import FRF_MIN_COHERENCE, frf_figures, h1_estimate
 from shakecli.results import MeasuredFrf
 from shakecli.results import WarningRecord as W
@@ -51,15 +51,21 @@ SETTLE_S = 1.0  #: ramp (and drive) before the analysed record: the loop's trans
 STROKE_FRACTION = 0.9
 #: the comparison with the linearisation: coherent bins below this fraction of its f_r
 COMPARE_BELOW_FR = 0.8
+#: the resonance is searched on bins of at least this coherence: at the peak the coherence of
+#: the engine's estimate falls (paper case 0.6-0.95) as the resonance moves with the table
+#: position over a run, while the bins beside it stay near 1
+PEAK_MIN_COHERENCE = 0.5
 #: a local peak must stand out by this much from its surroundings (the local resonance rule) [dB]
 LOCAL_PROMINENCE_DB = 1.0
 
 
 def plan_nperseg(case, velocities, amplitude_reach: float) -> int | None:
-    """The Welch segment length: ``tests.frequency.nperseg`` if given, else the longest power of
-    two (at least 256, at most half the analysed samples) whose run, :data:`SETTLE_S` plus two
-    segments, keeps every direction's ramp (``velocities`` [m/s]) plus ``amplitude_reach`` [m]
-    within :data:`STROKE_FRACTION` of half the stroke. ``None`` when not even 256 fit."""
+    """The Welch segment length, which is also the length of one run's analysed record:
+    ``tests.frequency.nperseg`` if given, else the longest power of two (at least 256, at most
+    half the analysed samples, so that there are at least two runs to average) whose run,
+    :data:`SETTLE_S` plus one segment, keeps every direction's ramp (``velocities`` [m/s]) plus
+    ``amplitude_reach`` [m] within :data:`STROKE_FRACTION` of half the stroke. ``None`` when not
+    even 256 fit."""
     tf = case.tests.frequency
     fs = case.controller.sample_rate
     if tf.nperseg:
@@ -105,40 +111,44 @@ def ramp_profile(n: int, fs: float, sign: int, v: float, duration: float):
     return base, int(round((APPROACH_S + SETTLE_S) * fs))
 
 
-def local_resonance(f_hz, H, coherent) -> tuple[float, float]:
+def centring_lag(eng: Engine, base: np.ndarray, u: np.ndarray, k0: int, mode: str, a_env) -> float:
+    """The table's mean offset from the ramp ``base`` over the analysed record (from sample
+    ``k0``) [m], from one run with the drive ``u``: the following tracking error of the loop
+    (``v_op`` over its velocity gain, paper case about 1.5 mm retracting). The runs' ramp is
+    shifted by it so that the table itself, not its reference, crosses ``y = 0`` mid-record — the
+    linearisation's position. ``nan`` when the run diverged."""
+    r = eng.simulate(base + u, notch=mode, a_env=a_env)
+    if not r.ok:
+        return math.nan
+    return float(np.mean(r.y[k0:] - base[k0:] - u[k0:]))
+
+
+def local_resonance(f_hz, H, usable) -> tuple[float, float]:
     """Resonance of an estimate by the local rule: the largest local maximum of ``|H|`` on the
-    coherent bins standing out by :data:`LOCAL_PROMINENCE_DB`, refined by
-    :func:`shakecli.metrics.resonance` on the bins from the minimum below it. The linearised
+    ``usable`` bins standing out by :data:`LOCAL_PROMINENCE_DB`, refined by the parabola in
+    ``f^2`` through ``1/|H|^2`` at it and its two neighbours (exact for a second-order
+    resonance; the H1 estimate is the response smoothed by the window's kernel, symmetric about
+    the peak, so the three bins nearest it are used and not a wider fit). The linearised
     figures take the peak next to a lightly damped pole even when it is below the DC gain;
     :func:`frf_figures` (a plateau rule) does not. ``(nan, nan)`` when there is none."""
     from scipy.signal import find_peaks
 
-    f, h = np.asarray(f_hz)[coherent], np.asarray(H)[coherent]
+    f, h = np.asarray(f_hz)[usable], np.asarray(H)[usable]
     if f.size < 4:
         return math.nan, math.nan
     db = 20 * np.log10(np.abs(h))
     peaks, _ = find_peaks(db, prominence=LOCAL_PROMINENCE_DB)
     if peaks.size == 0:
         return math.nan, math.nan
-    i = int(peaks[np.argmax(db[peaks])])
-    # least squares over the half-power region: 1/|H|^2 of a second-order resonance is a
-    # parabola in f^2 (shakecli.metrics.resonance refines on it through 7 bins; here every bin
-    # within 3 dB of the largest counts, which averages the estimate's scatter)
-    lo, hi = i, i
-    while lo > 0 and db[lo - 1] >= db[i] - 3.0:
-        lo -= 1
-    while hi < f.size - 1 and db[hi + 1] >= db[i] - 3.0:
-        hi += 1
-    if hi - lo + 1 >= 5:
-        u, g = f[lo:hi + 1] ** 2, 1.0 / np.abs(h[lo:hi + 1]) ** 2
-        a2, a1, a0 = np.polyfit(u, g, 2)
-        if a2 > 0:
-            us = -a1 / (2 * a2)
-            gs = a0 - a1 ** 2 / (4 * a2)
-            if u[0] <= us <= u[-1] and gs > 0:
-                return float(math.sqrt(us)), float(-10 * math.log10(gs))
-    i0 = int(np.argmin(db[: i + 1]))
-    return resonance(f[i0:], h[i0:])
+    i = int(peaks[np.argmax(db[peaks])])  # find_peaks: an interior bin
+    u, g = f[i - 1:i + 2] ** 2, 1.0 / np.abs(h[i - 1:i + 2]) ** 2
+    a2, a1, a0 = np.polyfit(u, g, 2)
+    if a2 > 0:
+        us = -a1 / (2 * a2)
+        gs = a0 - a1 ** 2 / (4 * a2)
+        if u[0] <= us <= u[-1] and gs > 0:
+            return float(math.sqrt(us)), float(-10 * math.log10(gs))
+    return float(f[i]), float(db[i])
 
 
 #: direction -> sign of the operating point (as shakecli.analysis.analyses)
@@ -211,8 +221,10 @@ def measured_frf_analysis(case, plant, warnings: list, linear: dict | None = Non
                           f"{100 * STROKE_FRACTION:g} % of half the stroke ({half * 1e3:.3g} mm) before a record of 2 x 256 "
                           f"samples: no measured frequency response"))
         return out
-    n_rec = 2 * nps  # one run: two segments, no overlap (the runs are concatenated at segment boundaries)
-    runs = max(1, int(round(tf.duration * fs / n_rec)))
+    # one run: one segment (the table stays within v_op x nperseg / 2 of y = 0); the runs are
+    # concatenated at segment boundaries and averaged without overlap
+    n_rec = nps
+    runs = max(2, int(round(tf.duration * fs / n_rec)))
     k0 = int(round((APPROACH_S + SETTLE_S) * fs))
     n = k0 + n_rec
     t = (np.arange(n) + 1) / fs
@@ -237,15 +249,20 @@ def measured_frf_analysis(case, plant, warnings: list, linear: dict | None = Non
         for m in MEASURED_MODES:
             where = f"frequency_measured.{dname}.{m}"
             us, ys = [], []
+            lag = centring_lag(eng, base, drives[0], k0, m, a_env)
+            if not math.isfinite(lag):
+                warnings.append(W("diverged", where, "the simulation of the centring run diverged"))
+                continue
+            b = base - lag
             for u in drives:
-                r = eng.simulate(base + u, notch=m, a_env=a_env)
+                r = eng.simulate(b + u, notch=m, a_env=a_env)
                 if not r.ok:
                     warnings.append(W("diverged", where, f"the simulation {r.message}"))
                     break
                 if r.n_saturated:
                     warnings.append(W("saturation", where, f"amplifier current limit hit in {r.n_saturated} samples"))
                 us.append(u[k0:])
-                ys.append(r.y[k0:] - base[k0:])
+                ys.append(r.y[k0:] - b[k0:])
             if len(ys) < runs:
                 continue
             uu, yy = np.concatenate(us), np.concatenate(ys)
@@ -255,7 +272,9 @@ def measured_frf_analysis(case, plant, warnings: list, linear: dict | None = Non
             figs = frf_figures(est)
             with np.errstate(invalid="ignore"):
                 coh = (est.coherence >= FRF_MIN_COHERENCE) & np.isfinite(est.H)
-            f_r, peak = local_resonance(est.f_hz, est.H, coh)
+            with np.errstate(invalid="ignore"):
+                usable = (est.coherence >= PEAK_MIN_COHERENCE) & np.isfinite(est.H)
+            f_r, peak = local_resonance(est.f_hz, est.H, usable)
             rule = "local"
             if not math.isfinite(f_r):
                 f_r, peak = figs.resonance_hz, figs.peak_db
@@ -267,8 +286,8 @@ def measured_frf_analysis(case, plant, warnings: list, linear: dict | None = Non
                 dmax = compare(est.f_hz, est.H, coh, _linear_T(case, plant, sign, m, est.f_hz, loop), f_r_lin)
             err = (100 * (f_r / f_r_lin - 1) if (f_r_lin and math.isfinite(f_r) and math.isfinite(f_r_lin))
                    else math.nan)
-            dv = np.concatenate([np.diff(y + base[k0:]) for y in ys]) * fs
-            pos = np.concatenate([y + base[k0:] for y in ys])
+            dv = np.concatenate([np.diff(y + b[k0:]) for y in ys]) * fs
+            pos = np.concatenate([y + b[k0:] for y in ys])
             span = (float(np.min(pos)), float(np.max(pos)))
             f_span = (math.nan, math.nan)
             if loop is not None and f_r_lin and math.isfinite(f_r_lin):

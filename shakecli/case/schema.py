@@ -276,13 +276,15 @@ KEYS: tuple[Key, ...] = (
       "Measured method: drive amplitude, the RMS of the random drive or the peak of the chirp; small, so that the "
       "table velocity keeps the sign of the operating point's.", 1e-7, 0.1, "positive"),
     K("tests.frequency.duration", "time", 12.0, "",
-      "Measured method: analysed time in all, per direction and notch mode: runs of two segments each (the "
-      "operating point's ramp must stay within 90 % of half the stroke), with seeds seed, seed + 1, ...",
+      "Measured method: analysed time in all, per direction and notch mode: runs of one segment each, the table "
+      "centred on y = 0 (the operating point's ramp must stay within 90 % of half the stroke), with seeds seed, "
+      "seed + 1, ...",
       0.1, 100.0, "positive"),
     K("tests.frequency.seed", "int", 0, "", "Measured method: seed of the random drive.", 0, 2**31 - 1),
     K("tests.frequency.nperseg", "int", None, "",
       "Measured method: Welch segment length of the H1 estimate [samples].", 64, 2**22,
-      note="if absent: the longest power of two (at least 256) whose run of two segments fits the stroke"),
+      note="if absent: the longest power of two (at least 256, at most half the analysed samples) whose run fits "
+           "the stroke"),
     K("tests.frequency.vibration", "bool", False, "",
       "Measured method: apply the case's [[vibration.environment]] during the runs (as the sine runs do). Off by "
       "default: the vibration is a disturbance uncorrelated with the drive that costs coherence in its band."),
