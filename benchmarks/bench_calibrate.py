@@ -7,7 +7,7 @@ Run::
 
 The synthetic log is the paper case with a stiff specimen (load.stiffness = 3e7 N/m, where
 load.mass, fluid.bulk_modulus and load.viscous_damping are all identifiable from the closed
-loop), its extend closed-loop FRF at 100 log-spaced points with 0.05 dB / 0.3 deg noise; the fit
+loop), its extend closed-loop FRF at the 796 bins of a 0.25 Hz H1 estimate (1-200 Hz) with 0.05 dB / 0.3 deg noise; the fit
 starts 30 % off. Timed in this process, each once after a warm-up:
 
 - ``peer``: the same least_squares with scipy's own forward-difference Jacobian (``jac =
@@ -41,7 +41,8 @@ def _setup(folder: Path) -> Path:
     src = (ROOT / "cases" / "paper-14mpa.toml").read_text()
     src = src.replace('viscous_damping = "1000 N*s/m"', 'viscous_damping = "1000 N*s/m"\nstiffness = "3e7 N/m"')
     (folder / "true.toml").write_text(src)
-    synthetic_frf(load_case(folder / "true.toml"), folder / "frf.csv", np.logspace(0, np.log10(200), 100),
+    # the bins of an H1 estimate at 0.25 Hz from 1 to 200 Hz, as tests/test_calibrate.py
+    synthetic_frf(load_case(folder / "true.toml"), folder / "frf.csv", np.arange(1.0, 200.0, 0.25),
                   noise_db=0.05, noise_deg=0.3, seed=3)
     off = (src.replace('mass = "400 kg"  ', 'mass = "520 kg"  ')
            .replace('bulk_modulus = "8.2e8 Pa"', 'bulk_modulus = "5.74e8 Pa"')
@@ -77,7 +78,7 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(doc, indent=2))
     else:
-        print(f"calibrate 3 keys against a 100-point closed-loop FRF ({os.cpu_count()} CPUs)")
+        print(f"calibrate 3 keys against a 796-bin closed-loop FRF ({os.cpu_count()} CPUs)")
         for name, r in rows.items():
             vals = ", ".join(f"{k.split('.')[-1]} {v:.5g}" for k, v in r["values"].items())
             print(f"  {name:7s} {r['seconds']:7.2f} s  {r['evaluations']:4d} evaluations  {r['ratio_to_peer']:.2f} x peer  "

@@ -1,5 +1,5 @@
 """Coverage of calibrate's 95 % intervals (docs/calibrate.md): the synthetic FRF of
-tests/test_calibrate.py (three hidden keys, 100 points, 0.05 dB / 0.3 deg noise) redrawn with N
+tests/test_calibrate.py (three hidden keys, 796 bins at 0.25 Hz, 0.05 dB / 0.3 deg noise) redrawn with N
 noise seeds; prints per key how often the interval missed the true value, the worst and the RMS
 relative error and the mean relative half-width.
 
@@ -32,8 +32,7 @@ def main(n: int) -> None:
     err: dict[str, list[float]] = {k: [] for k in T.THREE}
     width: dict[str, list[float]] = {k: [] for k in T.THREE}
     for seed in range(n):
-        synthetic_frf(true, d / "frf.csv", np.logspace(0, np.log10(200), 100), noise_db=0.05, noise_deg=0.3,
-                      seed=seed)
+        synthetic_frf(true, d / "frf.csv", T.GRID_HZ, **T.NOISE, seed=seed)
         r = runner.invoke(app, ["calibrate", str(d / "off.toml"), *T._free(*T.THREE), "--json", "--quiet"])
         for f in json.loads(r.stdout)["fitted"]:
             t = T.TRUE[f["key"]]

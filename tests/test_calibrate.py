@@ -30,6 +30,12 @@ OFF = {  # 30 % off
     'bulk_modulus = "8.2e8 Pa"': 'bulk_modulus = "5.74e8 Pa"',
     'viscous_damping = "1000 N*s/m"': 'viscous_damping = "1300 N*s/m"',
 }
+#: the bins of an H1 estimate at 0.25 Hz resolution (4 s Welch segments) from 1 to 200 Hz: 796
+#: points, as `analyze --kind frf` writes them (a measured FRF is linearly spaced)
+GRID_HZ = np.arange(1.0, 200.0, 0.25)
+#: sensor noise of the synthetic FRF, per bin: about the H1 random error of 50 averages at
+#: coherence 0.997 (tests/data/README.md, "calibrate")
+NOISE = {"noise_db": 0.05, "noise_deg": 0.3}
 MEASURED = '[[measured]]\nkind = "frf"\nfile = "frf.csv"\ndirection = "extend"\n\n'
 
 
@@ -43,12 +49,12 @@ def _text(replace: dict, measured: str = MEASURED) -> str:
 
 @pytest.fixture(scope="module")
 def fitted_folder(tmp_path_factory) -> Path:
-    """true.toml (the hidden values), frf.csv (its closed loop, extend, 100 log-spaced points,
+    """true.toml (the hidden values), frf.csv (its closed loop, extend, at :data:`GRID_HZ`,
     0.05 dB / 0.3 deg noise) and off.toml (the three keys 30 % off, the log as [[measured]])."""
     d = tmp_path_factory.mktemp("cal")
     (d / "true.toml").write_text(PAPER.read_text().replace(*STIFF))
     true = load_case(d / "true.toml")
-    synthetic_frf(true, d / "frf.csv", np.logspace(0, np.log10(200), 100), noise_db=0.05, noise_deg=0.3, seed=3)
+    synthetic_frf(true, d / "frf.csv", GRID_HZ, **NOISE, seed=3)
     (d / "off.toml").write_text(_text(OFF))
     return d
 
