@@ -196,14 +196,11 @@ def test_out_writes_a_valid_copy_with_comments_and_provenance(fitted_folder, tmp
     assert again.exit_code == 2 and "exists" in again.stderr and "--force" in again.stderr
 
 
-@pytest.mark.slow
-def test_jobs_2_gives_the_same_fit(fitted_folder):
+def test_jobs_2_skips_the_pool_for_cheap_evaluations(fitted_folder):
+    """An FRF evaluation takes about 5 ms: --jobs 2 evaluates serially and says why."""
     c = load_case(fitted_folder / "off.toml")
-    keys = fit.parse_free(c, THREE)
-    a = fit.calibrate(c, keys, "measured", jobs=1)
-    b = fit.calibrate(c, keys, "measured", jobs=2)
-    for fa, fb in zip(a.fitted, b.fitted):
-        assert fa.value == pytest.approx(fb.value, rel=1e-9)
+    b = fit.calibrate(c, fit.parse_free(c, THREE), "measured", jobs=2)
+    assert b.ok and any("--jobs 2 not used: one evaluation takes" in n for n in b.notes), b.notes
 
 
 # ----------------------------------------------------------------------------------------------
@@ -314,3 +311,24 @@ def test_covariance_with_one_group_is_the_textbook_one_and_weighs_groups_apart()
     A = np.linalg.inv(J.T @ J)
     w = np.r_[np.full(20, r2[:20] @ r2[:20] / (20 * (1 - 3 / 40))), np.full(20, r2[20:] @ r2[20:] / (20 * (1 - 3 / 40)))]
     assert np.allclose(two, A @ J.T @ (w[:, None] * J) @ A, rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_jobs_2_runs_the_time_domain_fit_on_a_worker_with_the_same_result(time_folder):
+    """Step and sine logs (an evaluation is two simulations, about 45 ms): with --jobs 2 the
+    Jacobian's second column runs on a worker, and the fit is the serial one to 1e-9."""
+    path = _time_case(time_folder, "off_pool", STEP_LOG + SINE_LOG, 'kp = "1.0 A/m"')
+    damping = 'viscous_damping = "1000 N*s/m"'
+    assert damping in path.read_text()
+    path.write_text(path.read_text().replace(damping, 'viscous_damping = "1300 N*s/m"'))  # 30 % off
+    case = load_case(path)
+    keys = fit.parse_free(case, ["controller.kp", "load.viscous_damping"])
+    a = fit.calibrate(case, keys, "measured", jobs=1)
+    b = fit.calibrate(case, keys, "measured", jobs=2)
+    assert a.ok and b.ok, (a.problems, b.problems)
+    assert any("ran in this process and 1 worker" in n for n in b.notes), b.notes
+    assert a.nfev == b.nfev
+    for fa, fb in zip(a.fitted, b.fitted):
+        assert fa.value == pytest.approx(fb.value, rel=1e-9)
+    assert b.fitted[0].value == pytest.approx(0.85, rel=0.01)
+    assert b.fitted[1].value == pytest.approx(1000.0, rel=0.01)

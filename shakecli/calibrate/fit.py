@@ -16,6 +16,7 @@ on the target at all; then no intervals are given and the unidentifiable keys ar
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -208,19 +209,40 @@ class Problem:
 _WORKER: dict = {}
 
 
-def _worker_init(case_file: str, free: list[FreeKey], target: str) -> None:
-    from shakecli.case.case import load_case
+def _worker_init(case_file: str, free: list[FreeKey], target: str, parent_pid: int, direct: bool) -> None:
+    """Initializer of a pool worker: end with the calibrating process and run OpenBLAS with one
+    thread (as a sweep's workers: :func:`shakecli.sweep.sweep.worker_setup`; two workers of two
+    BLAS threads each on two cores made every evaluation 3x slower), then build the problem
+    from the case file unless it was inherited (``fork``)."""
+    from shakecli.sweep.sweep import worker_setup
 
-    _WORKER["problem"] = Problem(load_case(case_file), free, target)
+    worker_setup(parent_pid, direct)
+    if "problem" not in _WORKER:
+        from shakecli.case.case import load_case
+
+        _WORKER["problem"] = Problem(load_case(case_file), free, target)
 
 
 def _worker_eval(u) -> np.ndarray:
     return _WORKER["problem"](np.asarray(u, float))
 
 
+#: the pool is used only when one evaluation takes at least this long [s]: below it, starting
+#: the workers and passing the points cost more than they save (an FRF target: about 5 ms)
+POOL_MIN_EVAL_S = 0.02
+
+
 class Jacobian:
-    """Forward differences in the normalised variables (a step back at an upper bound), the
-    columns evaluated serially or on a process pool of ``jobs`` workers."""
+    """Forward differences in the normalised variables (a step back at an upper bound).
+
+    With ``jobs > 1``, ``jobs`` processes evaluate the columns: this one and a pool of
+    ``jobs − 1`` workers (forked when this process runs no other thread, so they inherit the
+    problem with its logs read and caches warm; else a fork server). The first Jacobian is
+    evaluated here and timed; the pool is started only when one evaluation takes at least
+    :data:`POOL_MIN_EVAL_S` (``pooled`` says whether it was). From then on this process runs
+    OpenBLAS on one thread, restored on exit (:func:`shakecli.sweep.sweep.blas_threads`): its
+    second BLAS thread, spinning after each call, took the core of the worker and made the
+    pooled Jacobian as slow as the serial one."""
 
     def __init__(self, problem: Problem, jobs: int = 1, hi=None):
         self.problem = problem
@@ -228,19 +250,36 @@ class Jacobian:
         self.hi = np.full(len(problem.free), np.inf) if hi is None else np.asarray(hi, float)
         self.pool: ProcessPoolExecutor | None = None
         self.nfev = 0
+        self.eval_s: float | None = None  #: mean time of one evaluation in the first Jacobian [s]
+        self.pooled = False
         self._last: tuple[np.ndarray, np.ndarray] | None = None
+        self._blas = contextlib.ExitStack()
 
     def __enter__(self):
-        if self.jobs > 1:
-            c = self.problem.case
-            self.pool = ProcessPoolExecutor(max_workers=self.jobs, initializer=_worker_init,
-                                            initargs=(c.file, self.problem.free, self.problem.target))
         return self
 
     def __exit__(self, *exc):
         if self.pool is not None:
             self.pool.shutdown(cancel_futures=True)
             self.pool = None
+            _WORKER.pop("problem", None)
+        self._blas.close()
+
+    def _start_pool(self) -> None:
+        import os
+
+        from shakecli.sweep.sweep import blas_threads, pool_context
+
+        self._blas.enter_context(blas_threads(1))
+
+        c = self.problem.case
+        ctx = pool_context()
+        direct = ctx.get_start_method() == "fork"
+        _WORKER["problem"] = self.problem  # fork: inherited by the workers
+        self.pool = ProcessPoolExecutor(max_workers=self.jobs - 1, mp_context=ctx, initializer=_worker_init,
+                                        initargs=(str(c.file), self.problem.free, self.problem.target,
+                                                  os.getpid(), direct))
+        self.pooled = True
 
     def fun(self, u) -> np.ndarray:
         u = np.asarray(u, float)
@@ -259,11 +298,19 @@ class Jacobian:
             uj = u.copy()
             uj[j] += h
             points.append(uj)
-        if self.pool is not None:
-            cols = list(self.pool.map(_worker_eval, points))
-            self.nfev += len(points)  # evaluations in the workers (the serial ones count in the problem)
+        if (self.pool is None and self.jobs > 1 and len(points) > 1 and self.eval_s is not None
+                and self.eval_s >= POOL_MIN_EVAL_S):
+            self._start_pool()
+        if self.pool is not None and len(points) > 1:
+            futures = [self.pool.submit(_worker_eval, p) for p in points[1:]]
+            first = self.problem(points[0])
+            cols = [first] + [f.result() for f in futures]
+            self.nfev += len(futures)  # evaluations in the workers (the others count in the problem)
         else:
+            t0 = time.perf_counter()
             cols = [self.problem(p) for p in points]
+            if self.eval_s is None:
+                self.eval_s = (time.perf_counter() - t0) / len(points)
         return np.column_stack([(c - f0) / h for c, h in zip(cols, steps)])
 
 
@@ -509,6 +556,16 @@ def calibrate(case, free: list[FreeKey], target: str = "measured", jobs: int = 1
         if at_bound:
             notes.append(f"{f.key} ends at its bound ({x:.6g} {f.unit}): widen --free {f.key}=LO:HI")
         fitted.append(Fitted(f.key, f.start, x, lo, hi, f.lo, f.hi, f.unit, at_bound))
+    if jobs > 1 and jac != "2-point":
+        ms = "?" if jacobian.eval_s is None else f"{1e3 * jacobian.eval_s:.3g} ms"
+        if jacobian.pooled:
+            notes.append(f"--jobs {jobs}: the Jacobian's columns ran in this process and {jobs - 1} worker"
+                         f"{'s' if jobs > 2 else ''} (one evaluation {ms})")
+        elif n < 2:
+            notes.append(f"--jobs {jobs} not used: one free key, one column per Jacobian")
+        else:
+            notes.append(f"--jobs {jobs} not used: one evaluation takes {ms}, under the "
+                         f"{1e3 * POOL_MIN_EVAL_S:g} ms below which workers cost more than they save")
     res = _summaries(problem, parts)
     start = _summaries(problem, r_start)
     for a, b in zip(res, start):

@@ -309,6 +309,48 @@ def single_thread_blas() -> bool:
     return done
 
 
+def _openblas_libs() -> list:
+    """The OpenBLAS libraries loaded in this process (numpy's and scipy's), as ctypes handles."""
+    import ctypes
+
+    try:
+        maps = Path("/proc/self/maps").read_text()
+    except OSError:
+        return []
+    libs = []
+    for path in sorted(set(re.findall(r"(/\S*openblas\S*\.so[.\d]*)", maps))):
+        try:
+            libs.append(ctypes.CDLL(path))
+        except OSError:
+            continue
+    return libs
+
+
+@contextlib.contextmanager
+def blas_threads(n: int):
+    """Run OpenBLAS with ``n`` threads inside the block and restore each library's count after
+    it (for a process that works beside its own pool workers: its idle BLAS threads would spin
+    on the cores the workers use). Does nothing where OpenBLAS is not found."""
+    saved = []
+    for lib in _openblas_libs():
+        for stem in ("scipy_openblas", "openblas"):
+            for suffix in ("64_", ""):
+                get = getattr(lib, f"{stem}_get_num_threads{suffix}", None)
+                put = getattr(lib, f"{stem}_set_num_threads{suffix}", None)
+                if get is not None and put is not None:
+                    saved.append((put, int(get())))
+                    put(n)
+                    break
+            else:
+                continue
+            break
+    try:
+        yield
+    finally:
+        for put, k in saved:
+            put(k)
+
+
 PR_SET_PDEATHSIG = 1  #: linux/prctl.h
 
 
@@ -370,6 +412,15 @@ def _worker_init(sweep_pid: int | None = None, direct: bool = True) -> None:
         if sweep_pid is not None:
             exit_with(sweep_pid)
     single_thread_blas()
+
+
+#: the worker set-up and start method of the local pool, for other process pools (calibrate's)
+worker_setup = _worker_init
+
+
+def pool_context():
+    """The start method of a local process pool (:func:`_pool_context`)."""
+    return _pool_context()
 
 
 def run_point(task: dict) -> dict:
