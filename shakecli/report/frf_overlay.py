@@ -62,7 +62,13 @@ def overlay_figure(res, direction: str) -> Plot | None:
     amp = d0.get("amplitude")
     amp_txt = f"{amp * 1e3:.3g} mm {d0.get('amplitude_is', '')}" if isinstance(amp, float) else ""
     fr = "; ".join(f"{MODE_LABEL[c.mode]} f_r = {_fmt_hz(c.figures.get('resonance_hz'))}" for c in meas)
+    span = meas[0].figures.get("position_span_m")
+    runs = d0.get("runs")
+    where = ""
+    if isinstance(span, (list, tuple)) and len(span) == 2 and all(isinstance(v, float) for v in span) and runs:
+        where = (f" ({runs} runs of {d0.get('run_record_s', float('nan')):.3g} s, the table between "
+                 f"{span[0] * 1e3:+.2g} and {span[1] * 1e3:+.2g} mm, about the linearisation's y = 0)")
     cap = (f"Closed-loop T estimated (H1) from a {sig} drive of {amp_txt} added to a ramp at the operating-point "
-           f"velocity, on the nonlinear engine (dots; grey: coherence below {meas[0].min_coherence:g}), over the "
-           f"linearised T (lines); {fr}.")
+           f"velocity{where}, on the nonlinear engine (dots; grey: coherence below {meas[0].min_coherence:g}), over "
+           f"the linearised T (lines); {fr}.")
     return _render(f"fig-frf-measured-{direction}", f"Measured frequency response, {direction}", cap, draw, 5.0)
