@@ -1,6 +1,7 @@
 """The bad-input corpus (tests/data/bad_cases/): every file is refused with exit 2 by
 ``shakecli validate`` and ``shakecli show`` with one-line messages ``file: dotted.key: reason``
-and no traceback (INTERFACE.md §1). tests/data/bad_cases/EXPECTED.toml says, for each file,
+and no traceback (README.md, "What it does": exit 2 is bad input, nothing simulated; every error
+is one line). tests/data/bad_cases/EXPECTED.toml says, for each file,
 which key its message must name and which phrases it must contain.
 
 Every file is the same small valid case (BASE below) with one deliberate fault, except
@@ -104,8 +105,8 @@ def test_show_refuses_with_a_one_line_message_naming_file_and_key(name, json_fla
 @pytest.mark.parametrize("name", sorted(n for n, spec in EXPECTED.items() if "all_keys" in spec))
 def test_files_with_all_keys_name_exactly_those(name):
     """Where EXPECTED.toml lists ``all_keys``, the message lines name those keys and no others
-    (issue 11: ``operating = 5`` is one "expected a table", not also every key of [operating]
-    as missing; a return pressure above supply is not also the pressures of an absent
+    (one problem is reported once: ``operating = 5`` is one "expected a table", not also every
+    key of [operating] as missing; a return pressure above supply is not also the pressures of an absent
     [tests.valve])."""
     path = BAD / name
     result = runner.invoke(app, ["validate", str(path)])
@@ -116,7 +117,7 @@ def test_files_with_all_keys_name_exactly_those(name):
 
 @pytest.mark.parametrize("name", FILES)
 def test_run_refuses_before_simulating(name, tmp_path):
-    """What validate refuses, run refuses too, before anything is simulated (issue 11): exit 2,
+    """What validate refuses, run refuses too, before anything is simulated: exit 2,
     the same one-line message, no "running" line and nothing written under --out."""
     path = BAD / name
     out = tmp_path / "out"

@@ -1,7 +1,7 @@
 """Case files: loading, defaults, derived values, provenance, and the paper's closed forms.
 
-Reference values: the paper's §3 numbers (Wang et al., Machines 2025, 13, 913; MODEL.md §3 table,
-P 23–30) and MODEL.md formulas; see tests/data/README.md ("Foundation").
+Reference values: the paper's §3 numbers (Wang et al., Machines 2025, 13, 913, P 23–30), its
+closed forms and the model of docs/model.md; see tests/data/README.md ("Foundation").
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ PAPER = ROOT / "cases" / "paper-14mpa.toml"
 CATALOG = ROOT / "cases" / "catalog-symmetric.toml"
 VERTICAL = ROOT / "cases" / "vertical-catalog.toml"
 
-#: The paper's published §3 values (MODEL.md §3 table).
+#: The paper's published §3 values (P 23–30; the [reference] rows of docs/case-file.md).
 PAPER_VALUES = {
     "kc": 5.41e-13,
     "ctc_extend": 5.5e-13,
@@ -100,7 +100,7 @@ def test_paper_derived_values_within_2_percent(paper_derived, name):
 
 
 def test_paper_closed_forms_recomputed_by_hand(paper, paper_derived):
-    """The derived block is the MODEL.md §3 formulas on the case's own values."""
+    """The derived block is the paper's §3 closed forms (K_c, C_tc, K_ce, K_h) on the case's own values."""
     c = paper
     n, C_ip, C_ep = c.cylinder.area_ratio, c.cylinder.internal_leakage, c.cylinder.external_leakage
     kc = math.pi * c.valve.spool.radial_clearance ** 2 * c.valve.spool.area_gradient / (32 * c.fluid.viscosity)
@@ -150,7 +150,8 @@ def test_a_plausible_origin_of_the_papers_retract_kh(paper):
 
 
 def test_area_ratio_fits_both_ctc_values(paper):
-    """MODEL.md §3: both C_tc values are met by n ≈ 0.5; the case's 0.49 is the best fit."""
+    """Both C_tc values are met by n ≈ 0.5; the case's 0.49 is the best fit (docs/model.md,
+    "Parameters the paper does not give")."""
     def err(n):
         e = (1 + n ** 2) / (1 + n ** 3) * 5e-13 / 5.5e-13 - 1
         r = n * (1 + n ** 2) / (1 + n ** 3) * 5e-13 / 2.7e-13 - 1
@@ -163,7 +164,8 @@ def test_area_ratio_fits_both_ctc_values(paper):
 
 
 def test_inferred_values_reproduce_what_they_were_inferred_from(paper):
-    """MODEL.md §8: A_1 from 40 kN at 14 MPa; β_e from K_h = 4.88e7; viscosity from K_c."""
+    """docs/model.md, "Parameters the paper does not give": A_1 from 40 kN at 14 MPa; β_e from
+    K_h = 4.88e7; viscosity from K_c."""
     assert paper.cylinder.piston_area * 14e6 == pytest.approx(40e3, rel=0.005)
     assert 4 * paper.fluid.bulk_modulus * paper.cylinder.piston_area ** 2 / 5.5e-4 == pytest.approx(4.88e7, rel=0.005)
     # rated flow from W: 40 L/min at 7 MPa with 0.35 mm stroke
@@ -180,7 +182,7 @@ KINDS = {"given", "default", "derived", "paper", "inferred", "typical", "calibra
 def test_paper_case_provenance(paper):
     src = paper.provenance
     assert set(src.values()) <= KINDS
-    # MODEL.md §8: what the paper does not give is marked inferred
+    # what the paper does not give is marked inferred (docs/model.md, "Parameters the paper does not give")
     for key in ("cylinder.area_ratio", "cylinder.piston_area", "fluid.bulk_modulus", "load.mass"):
         assert src[key] == "inferred", key
     for key in ("valve.torque_motor.armature_inertia", "valve.torque_motor.torque_constant", "valve.pilot.flow_gain",
@@ -235,7 +237,7 @@ def test_catalog_case_resolves_as_a_symmetric_catalog_table():
     assert c.valve.catalog.rated_flow == pytest.approx(63e-3 / 60)
     assert c.valve.catalog.natural_frequency == 100.0
     assert c.valve.catalog.damping_ratio == 0.7
-    # W derived from rated flow (MODEL.md §2.4): W x_v,max = Q_n / (C_d sqrt(dp_n / rho))
+    # W derived from rated flow (docs/case-file.md, valve.spool.area_gradient): W x_v,max = Q_n / (C_d sqrt(dp_n / rho))
     W = 63e-3 / 60 / (0.61 * math.sqrt(7e6 / 870) * 0.5e-3)
     assert c.valve.spool.area_gradient == pytest.approx(W, rel=1e-12)
     assert c.provenance["valve.spool.area_gradient"] == "derived"
@@ -329,7 +331,7 @@ def test_load_pressure_just_inside_the_limits_is_accepted():
 
 
 # ------------------------------------------------------------------------------------------
-# gravity: table.orientation, load.payload_mass (issue 10 item 6; MODEL.md §3)
+# gravity: table.orientation, load.payload_mass (docs/model.md, "Vertical tables")
 # ------------------------------------------------------------------------------------------
 G_N = 9.80665  # standard gravity [m/s²]
 
@@ -521,7 +523,7 @@ def test_provenance_kinds_mark_given_keys_only():
 
 
 # ------------------------------------------------------------------------------------------
-# issue 11: what validate accepts, run accepts
+# what validate accepts, run accepts
 # ------------------------------------------------------------------------------------------
 def keys_of(doc: dict) -> list[str]:
     return [k for _, k, _ in problems_of(doc)]

@@ -1,4 +1,4 @@
-"""`shakecli validate`, `show` and `keys` on the shipped cases (INTERFACE.md §1–§3)."""
+"""`shakecli validate`, `show` and `keys` on the shipped cases (README.md, "What it does"; docs/case-file.md)."""
 from __future__ import annotations
 
 import json
@@ -14,11 +14,12 @@ from shakecli.cli import app
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = sorted((ROOT / "cases").glob("*.toml"))
 
-#: INTERFACE.md §3, ``derived``
+#: the ``derived`` block: the paper's closed forms (docs/case-file.md, [reference]) and the hydraulic
+#: frequency and damping of the linearised plant in each direction
 DERIVED_KEYS = {"kc", "ctc_extend", "ctc_retract", "kce_extend", "kce_retract", "kh_extend", "kh_retract",
                 "hydraulic_frequency_hz_extend", "hydraulic_frequency_hz_retract",
                 "hydraulic_damping_extend", "hydraulic_damping_retract"}
-#: added (issue 10 item 6, README "Additions to INTERFACE.md"): the model's static load pressure
+#: added (README.md, "Additions to the original interface"): the model's static load pressure
 #: F_ext / A_1 [Pa], weight included on a vertical table (zero on an unloaded horizontal one)
 DERIVED_KEYS |= {"load_pressure_effective"}
 #: added: the stiffness the model has at each direction's operating point (docs/model.md)

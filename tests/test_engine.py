@@ -94,7 +94,7 @@ def test_open_loop_current_sine_matches_radau():
     assert err < 1e-4, err
 
 
-#: issue 10 item 4: a catalog valve on a symmetric cylinder holding a static load under P
+#: a catalog valve on a symmetric cylinder holding a static load under P
 #: control, fixed notch at 65 Hz; ``{catalog}`` adds valve.catalog keys
 STATIC_LOAD = """
 schema = 1
@@ -151,7 +151,8 @@ def _step_end(eng, notch, amp=1e-3, t_end=1.05):
 
 @pytest.mark.kernel
 def test_unity_dc_notch_does_not_move_the_static_load_steady_state():
-    """Issue 10 item 4. The null-bias trim i0/K_amp holding the static load is added after the
+    """The requirement: a unity-DC-gain notch does not move where the loop settles under a static
+    load. The null-bias trim i0/K_amp holding the static load is added after the
     notch (whose states start at rest, the steady state of its zero input), and the delay line
     and the hysteresis plays start at it: at rest the loop sits at y = 0 with i = i0 for every
     notch mode, and after a 1 mm step the fixed notch settles where the no-notch loop does."""
@@ -204,7 +205,7 @@ out = {}
 for mode in ("off", "fixed", "adaptive"):
     r = eng.simulate(ref, notch=mode)
     out[mode] = [r.y.tolist(), r.i.tolist()]
-# the catalog valve's two-play hysteresis with a threshold (issue 10)
+# the catalog valve's two-play hysteresis with a threshold (docs/case-file.md, valve.catalog.threshold)
 eng = Engine(static_load_case('hysteresis = "2 %"\nthreshold = "0.5 %"'))
 r = eng.simulate(ref, notch="fixed")
 out["catalog-threshold"] = [r.y.tolist(), r.i.tolist()]
@@ -275,8 +276,8 @@ def test_symmetric_cylinder_steps_alike_out_and_back():
 
 def test_divergence_is_reported_not_nan():
     """A valve mounted on the table the wrong way round (κ = −1) with a large armature
-    unbalance closes an unstable inertial loop (MODEL.md §4): the run stops with a status when
-    the table leaves the stroke, with finite samples up to there — not NaN plots."""
+    unbalance closes an unstable inertial loop (docs/model.md, "Vibration"): the run stops with a
+    status when the table leaves the stroke, with finite samples up to there — not NaN plots."""
     case = quiet_case(**{"vibration.coupling": -1.0, "valve.torque_motor.armature_unbalance": 2e-3})
     eng = Engine(case)
     r = eng.simulate(np.full(20000, 1e-3), notch="fixed")
@@ -303,8 +304,8 @@ def vertical_case(orientation="vertical", **over):
 @pytest.mark.kernel
 @pytest.mark.parametrize("extra", [0.0, 0.5e6], ids=["weight-only", "weight+0.5MPa"])
 def test_vertical_table_holds_its_weight_from_t0(extra):
-    """MODEL.md §3: on a vertical table ``F_ext`` includes the weight ``(m_t + m_payload) g``, so
-    the standstill the engine starts from (``Plant.standstill``) carries it: the chamber forces
+    """docs/model.md, "Vertical tables": on a vertical table ``F_ext`` includes the weight
+    ``(m_t + m_payload) g``, so the standstill the engine starts from (``Plant.standstill``) carries it: the chamber forces
     balance ``A_1 p_1 − A_2 p_2 = (m_t + m_payload) g + A_1 p_L,extra`` (to 1e-6; measured 4e-16)
     and, with a zero reference, the notch off and no sensor noise, the table does not sag
     (|y| < 1 nm over 0.2 s; measured 2.7e-18 m). Started instead from the horizontal twin's

@@ -1,4 +1,4 @@
-"""The table envelope (issue 6; MODEL.md §7.5, the paper's Table 2).
+"""The table envelope (the paper's Table 2; the [table] keys of docs/case-file.md).
 
 References (tests/data/README.md, "Valve bench and envelope"): the paper's Table 2 limits; the
 sine kinematics ``V = ωX``, ``A = ω²X``, ``F = m A`` (hand values below); the steady velocity of
@@ -31,7 +31,7 @@ def _doc(name="paper-14mpa.toml", **over):
         for s in sec:
             d = d.setdefault(s, {})
         d[last] = val
-    if "tests.sine" in over:  # a [reference] row of a sine test the case no longer runs is refused (issue 11)
+    if "tests.sine" in over:  # a [reference] row of a sine test the case no longer runs is refused
         from shakecli.case.schema import REFERENCE
 
         names = {t["name"] for t in over["tests.sine"]}
@@ -125,7 +125,8 @@ def vertical_limits():
 
 
 def test_vertical_force_demand_is_the_horizontal_one_plus_the_weight(vertical_limits):
-    """MODEL.md §3, §7.5: the weight W = (m_t + m_payload) g = 420 kg x 9.80665 m/s² = 4118.793 N
+    """docs/model.md, "Vertical tables", and docs/case-file.md, table.orientation: the weight
+    W = (m_t + m_payload) g = 420 kg x 9.80665 m/s² = 4118.793 N
     counts against table.force_max on a vertical table; for the same command the peak force is
     the horizontal one plus W exactly (the dynamic part m ω² X, B_p ω X + F_c with m = 420 kg,
     payload included, is the same). A step demands W."""

@@ -1,6 +1,7 @@
 """Run every ``kernel``-marked test again on the pure-Python fallback (``SHAKECLI_NO_JIT=1``).
 
-The same assertions hold for both paths (STYLE.md: one test suite for both paths).
+The same assertions hold for both paths: one test suite for the compiled and the pure-Python
+kernels (CONTRIBUTING.md, "Set up and test").
 """
 from __future__ import annotations
 

@@ -137,7 +137,7 @@ def test_steady_state_error_definitions():
 
 
 def test_figures_refer_to_the_commanded_final_value():
-    """Issue 10 (MATLAB stepinfo(y, t, yfinal) with yfinal the command): a lag that ends 1 %
+    """Figures against the command, as MATLAB stepinfo(y, t, yfinal) with yfinal the command: a lag that ends 1 %
     *above* a unit command, y = 1.01 (1 − e^(−t/τ)), has s = y/1 so its overshoot is the 1 %
     (less the unfinished e^(−12) tail), rise 10–90 % of the command
     τ ln((1.01 − 0.1)/(1.01 − 0.9)), and enters the ±2 % band at τ ln(1.01/0.03) — measured

@@ -3,7 +3,8 @@
 Reference values and where they come from: tests/data/README.md ("Foundation"). The plant is
 the one nonlinear model (shakecli.model.plant.plant_rhs); every linear figure here is its
 complex-step linearisation, checked against central differences of the same function and
-against the closed forms of MODEL.md §2.3 and §3.
+against the closed forms of the valve's static gain and of the hydraulic mode (docs/model.md,
+"Valve", "Cylinder, table and load" and "What is validated against what").
 """
 from __future__ import annotations
 
@@ -84,11 +85,12 @@ VALVE_VARIANTS = {
 
 
 # ------------------------------------------------------------------------------------------
-# valve static gain (MODEL.md §2.3)
+# valve static gain (docs/model.md, "Valve")
 # ------------------------------------------------------------------------------------------
 @pytest.mark.kernel
 def test_static_spool_gain_in_the_quasi_static_limit():
-    """MODEL.md §2.3: with V_0 = 0, K_f0 = 0 and K_q0/K_c0 → ∞ the steady spool gain is
+    """The steady state of the valve equations (docs/model.md, "Valve"): with V_0 = 0, K_f0 = 0
+    and K_q0/K_c0 → ∞ the steady spool gain is
     x_v/i = K_t / (K_f [(r + b) + r A_N/A_v]), a fraction of a percent from K_t/((r + b) K_f).
 
     The limit is taken as K_q0 = 100 m²/s, K_c0 = 1e-16 m⁵/(N·s) (ratio 1e18, the ends of the
@@ -251,7 +253,7 @@ def test_complex_step_is_insensitive_to_its_step():
 
 
 # ------------------------------------------------------------------------------------------
-# hydraulic mode: frequency and damping against the closed forms (MODEL.md §3)
+# hydraulic mode: frequency and damping against the closed forms (docs/model.md, "What is validated against what")
 # ------------------------------------------------------------------------------------------
 def _linearised_flow_pressure_coefficients(plant, op):
     """−∂q_1/∂p_1 and +∂q_2/∂p_2 of the main-stage flows at the operating point (complex step)."""
@@ -285,7 +287,8 @@ def _symmetric_fast_valve_case(**extra):
 @pytest.mark.parametrize("B_p, C_ip", [("5000 N*s/m", "2e-12 m^5/(N*s)"), ("0 N*s/m", "0 m^5/(N*s)")])
 def test_hydraulic_frequency_and_damping_match_the_closed_forms(direction, B_p, C_ip):
     """ω_h = sqrt(K_h/m_t), K_h = β_e (A_1²/V_1 + A_2²/V_2), and
-    ζ_h ≈ (K_ce/A) sqrt(β_e m_t/V_e) + (B_p/4A) sqrt(V_e/(β_e m_t)) (MODEL.md §3, Merritt §6).
+    ζ_h ≈ (K_ce/A) sqrt(β_e m_t/V_e) + (B_p/4A) sqrt(V_e/(β_e m_t)) (Merritt §6; K_h: docs/model.md,
+    "Hydraulic stiffness: two numbers").
 
     Assumptions under which the closed forms hold, and which this case satisfies:
     - symmetric cylinder (n = 1) at mid stroke (V_1 = V_2 = V_e/2), no static load, so the
@@ -465,7 +468,7 @@ def test_catalog_case_has_a_sensible_hydraulic_mode():
 
 @pytest.mark.kernel
 def test_vertical_case_moves_the_payload_and_carries_the_weight():
-    """cases/vertical-catalog.toml (MODEL.md §3, vertical table): the hydraulic mode is
+    """cases/vertical-catalog.toml (docs/model.md, "Vertical tables"): the hydraulic mode is
     sqrt(4 β_e A²/(V_e (m_t + m_payload)))/(2π) = 65.2 Hz — the payload moves with the table
     (the table alone, 220 kg, would put it at 90 Hz); in steady motion either way the chambers
     carry the weight plus the friction, A_1 p_1 − A_2 p_2 = m g + B_p v + F_c tanh(v/v_eps)
@@ -507,7 +510,7 @@ def test_orifice_flow_is_turbulent_far_from_zero_and_laminar_near_it():
 
 @pytest.mark.kernel
 def test_null_leakage_gives_the_papers_kc_and_blocked_port_leakage():
-    """At null on a symmetric cylinder −∂q_L/∂p_L = K_c (MODEL.md §2.4); with ports blocked
+    """At null on a symmetric cylinder −∂q_L/∂p_L = K_c (docs/model.md, "Valve", main stage); with ports blocked
     (p_1 = p_2 = (p_s + p_t)/2) the supply-to-return leakage is K_c (p_s − p_t) — the relation
     cases/catalog-symmetric.toml uses to infer K_c from a datasheet leakage."""
     K_c, p_s, p_t = 5.41e-13, 21e6, 0.3e6
@@ -604,8 +607,9 @@ def test_hydraulic_mode_with_a_catalog_valve_slower_than_the_cylinder():
 
 @pytest.mark.kernel
 def test_valve_on_the_table_sign_of_the_inertial_loop():
-    """MODEL.md §4: a valve mounted on the moving table (κ ≠ 0, armature unbalance 5e-5 kg·m)
-    closes an inertial loop — harmless with κ = +1, unstable with κ = −1 on the prototype. The
+    """docs/model.md, "Vibration": a valve mounted on the moving table (κ ≠ 0, armature unbalance
+    5e-5 kg·m) closes an inertial loop — harmless with κ = +1, unstable with κ = −1 on an earlier
+    prototype of the model. The
     linearised open-loop plant of the paper case shows the same: the hydraulic mode's damping
     rises with κ = +1 and turns negative with κ = −1."""
     z = {}
@@ -617,7 +621,7 @@ def test_valve_on_the_table_sign_of_the_inertial_loop():
 
 
 # ------------------------------------------------------------------------------------------------
-# catalog valve hysteresis and threshold (issue 10)
+# catalog valve hysteresis and threshold (docs/case-file.md, [valve.catalog])
 # ------------------------------------------------------------------------------------------------
 def _drive(i_seq, width, rho, thr):
     o_t = o_w = float(i_seq[0])

@@ -1,4 +1,4 @@
-"""Lattice notch filter: fixed design (MODEL.md section 6) and adaptive tracking (section 6.1).
+"""Lattice notch filter: fixed design and adaptive tracking (docs/model.md, "Controller and notch").
 
 Reference values and thresholds: tests/data/README.md, section "Notch filter".
 Tests marked ``kernel`` run again on the pure-Python fallback (tests/test_fallback.py).
@@ -85,7 +85,8 @@ def test_phase_lag_formula_matches_freqz():
     lag = d.phase_lag_deg(f)
     np.testing.assert_allclose(lag, -np.degrees(np.angle(h)), rtol=0, atol=1e-8)
     np.testing.assert_allclose(d.phase_deg(f), np.degrees(np.angle(h)), rtol=0, atol=1e-8)
-    # MODEL.md: phi = atan[(1 - alpha) sin w / ((1 + alpha)(cos w - beta))], a lag below f0
+    # the closed-form lag of H(z) (docs/model.md, "Controller and notch"):
+    # phi = atan[(1 - alpha) sin w / ((1 + alpha)(cos w - beta))], a lag below f0
     w = 2 * np.pi * f / FS
     model = np.degrees(np.arctan((1 - d.alpha) * np.sin(w) / ((1 + d.alpha) * (np.cos(w) - d.beta))))
     np.testing.assert_allclose(lag, model, rtol=0, atol=1e-8)

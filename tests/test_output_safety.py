@@ -1,4 +1,4 @@
-"""Issue 11, "Nothing lost, nothing falsely passed", for `shakecli run`, `valve`, `notch`,
+"""Nothing lost, nothing falsely passed: output safety of `shakecli run`, `valve`, `notch`,
 `analyze`, `validate` and `show` (the sweep has its own tests).
 
 The first half is a corpus of CLI reproductions (:data:`CORPUS`): each sets up a folder, runs one
@@ -110,7 +110,7 @@ def _mostly_nan(rows):
 # the corpus: (id, setup(tmp) -> (argv, needles), expected exit code)
 # ----------------------------------------------------------------------------------------------
 def s_user_folder(tmp):
-    """Issue 11's reproduction: OUT/<stem> is the user's folder (thesis.tex)."""
+    """A reproduction: OUT/<stem> is the user's folder (thesis.tex)."""
     (tmp / "v" / "important").mkdir(parents=True)
     (tmp / "v" / "important" / "thesis.tex").write_text("x\n")
     case = _case(tmp / "v", "important")

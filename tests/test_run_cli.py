@@ -62,7 +62,7 @@ def write_case(folder: Path, stem: str, **kw) -> Path:
     return p
 
 
-#: κ = −1 (MODEL.md §4: the valve body sees −y'', violently unstable) with a 100× armature
+#: κ = −1 (docs/model.md, "Vibration": the valve body sees −y''; violently unstable) with a 100× armature
 #: unbalance: the table runs away and leaves the cylinder stroke within 0.2 s
 DIVERGING = {
     "coupling = 0.0 ": "coupling = -1.0 ",
@@ -321,10 +321,10 @@ def test_allowed_divergence_is_reported_but_does_not_exit_3(tmp_path):
 
 
 # ----------------------------------------------------------------------------------------------
-# step figures against the command (issue 10)
+# step figures against the command (docs/metrics.md, "Step": yfinal is the commanded value)
 # ----------------------------------------------------------------------------------------------
 #: A catalog valve on a symmetric cylinder holding a static load (p_L = 1.96 MPa) under P control,
-#: with a fixed notch at 65 Hz (unity DC gain): the case of issue 10 item 4, steps only.
+#: with a fixed notch at 65 Hz (unity DC gain), steps only: the notch must not move where the loop settles.
 STATIC_LOAD_CASE = """
 schema = 1
 [case]
@@ -381,7 +381,8 @@ def _static_load_case(tmp_path, stem="static", catalog=""):
 
 
 def test_fixed_notch_step_has_the_no_notch_steady_state_error_under_a_static_load(tmp_path):
-    """Issue 10 item 4. The null-bias trim that holds the load is added after the notch (its
+    """The requirement: a unity-DC-gain notch leaves the steady-state error of the step as it is
+    without the notch. The null-bias trim that holds the load is added after the notch (its
     states start at the zero-input steady state) and the delay line and the hysteresis play
     start at the bias, so a unity-DC-gain notch cannot change where a P loop settles. The
     1.2e-4 m error seen before came from the torque motor's 2 % hysteresis that the catalog
@@ -437,7 +438,7 @@ def test_a_step_that_settles_off_its_command_shows_it_and_fails_steady_state_err
 
 
 def test_step_peak_time_from_run_equals_analyze_on_the_same_trace(tmp_path):
-    """Issue 10 item 3: results.json's peak_time_s counts from the step (metrics.step_metrics
+    """results.json's peak_time_s counts from the step (docs/metrics.md, "Step") (metrics.step_metrics
     with step_time = the pre-roll), not 0.05 s early; `shakecli analyze --kind step` on the run's
     own trace (time, y, reference) gives the same peak time, overshoot, settling time, error and
     final value."""

@@ -1,7 +1,8 @@
 """`shakecli sweep` and :mod:`shakecli.sweep.sweep`: parsing, grids, execution on a process pool and on
 Dask (in-process cluster and a real scheduler with two worker processes), the journal and
 --resume after SIGKILL, failed / unstable / skipped points, the report, and the physics trend of
-the valve flow gain and the hydraulic mode over the operating point (MODEL.md §2.4, §3).
+the valve flow gain and the hydraulic mode over the operating point (docs/model.md, "Valve" and
+"Cylinder, table and load").
 
 The simulations use a small variant of ``cases/paper-14mpa.toml`` (60 frequency points, 0.3 s
 steps, one 5 Hz sine test), about 0.5 s per point.
@@ -506,7 +507,8 @@ def test_sweep_table_seeds_exit_0_and_keep_traces(tmp_path):
 
 
 def test_load_pressure_sweep_follows_model_section_3(case_path):
-    """MODEL.md §2.4 / §3 over p_L = 0 … 0.8 p_s at p_s = 21 MPa, from the computed model."""
+    """The main-stage flow gain and the hydraulic mode (docs/model.md, "Valve", "Cylinder, table and
+    load") over p_L = 0 … 0.8 p_s at p_s = 21 MPa, from the computed model."""
     df = run_sweep(case_path, ["load=0:0.8*supply:5"], jobs=2)
     assert (df["status"] == "ok").all()
     ps = 21e6

@@ -1,4 +1,4 @@
-"""Safety of `shakecli sweep` (issue 11, the sweep items): the output folder is the sweep's own
+"""Safety of `shakecli sweep` (README.md, "What it does", the `sweep` item): the output folder is the sweep's own
 (marker, --resume / --force, files, stale partial files), workers die with a killed sweep, the
 journal is checked on --resume, integer grids, plans stream and large ones need --yes, the
 scheduler address is checked before anything is created, and the summary and the report count

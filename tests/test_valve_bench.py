@@ -1,4 +1,5 @@
-"""The virtual servo-valve bench (issue 6; MODEL.md §7.4, the paper's Table 1) and the spool
+"""The virtual servo-valve bench (the paper's Table 1, ISO 10770-1 items; docs/case-file.md,
+[tests.valve]) and the spool
 friction / torque-motor hysteresis it needs.
 
 References (tests/data/README.md, "Valve bench and envelope"):
@@ -160,7 +161,7 @@ def test_catalog_valve_rated_flow_is_the_datasheet_value():
     datasheet flow (within 1 %, measured far closer); with 2 % hysteresis the tip of the ascending
     branch sits half the loop width below the hysteresis-free curve, as on a real bench.
 
-    Issue 10: the catalog valve has its own hysteresis (``valve.catalog.hysteresis``, default 0);
+    The catalog valve has its own hysteresis (``valve.catalog.hysteresis``, default 0);
     it no longer inherits the torque motor's 2 % default, which cost it 1 % of its rated flow."""
     q_n = 63e-3 / 60
     f0 = vb.run_bench(case_with("catalog-symmetric.toml"), items=("flow",)).figures
@@ -178,8 +179,8 @@ def test_catalog_valve_rated_flow_is_the_datasheet_value():
 
 @pytest.mark.parametrize("thr", [0.0, 0.005, 0.02])
 def test_catalog_hysteresis_and_threshold_are_the_datasheet_figures(thr):
-    """The catalog valve's two-play operator (issue 10), ``i_eff = (P_t(i) + P_W(i))/2`` with
-    ``W = 2h − t``: the bench measures a loop ``h`` wide (plus the valve's own lag, the
+    """The catalog valve's two-play operator (docs/case-file.md, valve.catalog.threshold),
+    ``i_eff = (P_t(i) + P_W(i))/2`` with ``W = 2h − t``: the bench measures a loop ``h`` wide (plus the valve's own lag, the
     hysteresis-free figure) and a threshold of ``t`` (the dead band) plus the reversal the
     detection needs on the slope-1/2 branch, ``eps (1/rho − 1)`` with rho = 1/2, plus the
     hysteresis-free threshold; ``t = h`` is a pure play (threshold = hysteresis)."""
@@ -450,7 +451,7 @@ def _case_file(tmp_path, name="paper-limit-cycle.toml", **over):
 
 
 def test_cli_valve_json_and_out(tmp_path):
-    # the catalog valve's own 2 % hysteresis (issue 10; it used to inherit the torque motor's default)
+    # the catalog valve's own 2 % hysteresis (valve.catalog.hysteresis; it used to inherit the torque motor's default)
     path = _case_file(tmp_path, "catalog-symmetric.toml", **{"tests.valve.items": ["flow", "step"],
                                                              "valve.catalog.hysteresis": 0.02})
     r = runner.invoke(app, ["valve", str(path), "--json", "--out", str(tmp_path / "out")])
