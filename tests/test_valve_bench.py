@@ -514,3 +514,20 @@ def test_valve_tests_that_the_model_cannot_run_exit_2(tmp_path):
     assert r.exit_code == 2 and ": criteria.valve_threshold_max: " in r.output
     with pytest.raises(CaseError):
         vb.check_bench_case(resolve(tomllib.loads(p2.read_text()), "x"))
+
+
+def test_a_valve_criterion_on_a_null_figure_fails_with_its_reason():
+    """A valve figure that was not computed fails its criterion and says why (as every other
+    criterion: "not computable: ...")."""
+    from types import SimpleNamespace
+
+    from shakecli.analysis.criteria import valve_criteria
+
+    case = SimpleNamespace(criteria={"valve_hysteresis_max": 0.03})  # 3 % (a fraction in SI)
+    (none,) = valve_criteria(case, None)
+    assert not none.passed and none.value is None and "valve bench did not run" in none.reason
+    (null,) = valve_criteria(case, {"hysteresis_percent": None})
+    assert not null.passed and "valve.hysteresis_percent is null" in null.reason and "'flow'" in null.reason
+    assert null.to_dict()["reason"] == null.reason
+    (ok,) = valve_criteria(case, {"hysteresis_percent": 1.0})
+    assert ok.passed and ok.reason == ""

@@ -35,10 +35,16 @@ def valve_criteria(case, valve: dict | None) -> list[CriterionResult]:
     for name, limit in case.criteria.items():
         if name not in _VALVE_RULES:
             continue
-        key, scale, sense, unit, _item = _VALVE_RULES[name]
+        key, scale, sense, unit, item = _VALVE_RULES[name]
         v = (valve or {}).get(key)
         lim = limit * scale
-        out.append(CriterionResult(f"{name}[valve]", v, lim, _passes(v, lim, sense), unit))
+        why = ""
+        if valve is None:
+            why = "not computable: the valve bench did not run (the case has no [tests.valve] table)"
+        elif v is None:
+            why = (f"not computable: valve.{key} is null (its bench item {item!r} did not run or gave no figure; "
+                   f"see the warnings)")
+        out.append(CriterionResult(f"{name}[valve]", v, lim, _passes(v, lim, sense), unit, why))
     return out
 
 

@@ -297,7 +297,7 @@ KEYS: tuple[Key, ...] = (
       "before each step) at most 2e7 samples of the sample rate (about 320 bytes each in memory).",
       1e-3, 100.0, "positive"),
     K("tests.valve.items", "enum_list", None, "",
-      "Valve bench items to run (docs/metrics.md, the paper's Table 1).", choices=VALVE_ITEMS,
+      "Valve bench items to run (docs/metrics.md, \"Valve bench\": the paper's Table 1).", choices=VALVE_ITEMS,
       note="if absent: every item the valve model can run when a [tests.valve] table is given (two-stage: all; "
            "catalog: all but zero_drift), none otherwise; shakecli valve runs them all"),
     K("tests.valve.supply_pressure", "pressure", None, "p_s,b", "Bench supply pressure (no load; the valve drop of the "
