@@ -531,3 +531,17 @@ def test_a_valve_criterion_on_a_null_figure_fails_with_its_reason():
     assert null.to_dict()["reason"] == null.reason
     (ok,) = valve_criteria(case, {"hysteresis_percent": 1.0})
     assert ok.passed and ok.reason == ""
+
+
+def test_null_shift_is_zero_at_the_bench_pressure_with_or_without_the_flow_item():
+    """The zero-drift reference is the same 25 % triangle at p_s,b, not the flow item's ±100 %
+    loop: with friction and hysteresis the shift at p_s,b is exactly 0 and the figure does not
+    depend on whether `flow` ran."""
+    case = case_with(**{**TYPICAL, "valve.pilot.nozzle_area_mismatch": "1e-9 m^2"})
+    alone = vb.run_bench(case, items=("zero_drift",))
+    both = vb.run_bench(case, items=("flow", "zero_drift"))
+    ps = np.array(case.tests.valve.supply_pressures)
+    for res in (alone, both):
+        shift = [c for c in res.curves if c.item == "zero_drift" and c.name == "null shift"][0]
+        assert shift.y[int(np.flatnonzero(ps == case.tests.valve.supply_pressure)[0])] == 0.0
+    assert alone.figures["null_shift_percent"] == both.figures["null_shift_percent"]

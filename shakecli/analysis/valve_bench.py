@@ -13,8 +13,8 @@ the spool's dry friction solved implicitly at the end of each step). Why not ``s
 50 s triangle is 5e5 samples; Radau on the stiff regularised friction needs seconds per few
 hundred samples, the kernel 0.7 µs per sample. Against Radau on ``plant_rhs`` the kernel's spool
 position agrees to 3.5e-4 of the span of a stick-and-reverse ramp at 2e-5 s steps (4.3e-3 at
-1e-4 s), and the figures of the slow tests change by < 0.1 % between 10 and 200 kHz
-(``tests/test_valve_bench.py``). The port conditions of a test
+1e-4 s), and the hysteresis and threshold of the slow tests agree between 10 and 50 kHz to
+0.2 % (measured 0.03 % and 0.06 %, ``tests/test_valve_bench.py``). The port conditions of a test
 are algebraic in the spool position — the valve's dynamics do not see the ports in this model —
 so each test maps the simulated spool trajectory through the flow law of
 :func:`shakecli.model.cylinder.main_stage_flows`:
@@ -512,7 +512,7 @@ def _threshold_item(bench: ValveBench, case, o: _Out, center):
     for span_frac in (0.05, 0.2, 0.5):
         S = span_frac * I_n
         result = []
-        for sgn, name in ((1.0, "reversal from above"), (-1.0, "reversal from below")):
+        for sgn, name in ((1.0, "up to the centre, reversed down"), (-1.0, "down to the centre, reversed up")):
             # approach the point from one side, hold, then reverse slowly
             a = _ramp(center - sgn * S, center, rate, bench.f_b)
             cur = np.concatenate([[center - sgn * S], a, np.full(hold, center), _ramp(center, center - sgn * S, rate, bench.f_b)])
@@ -700,21 +700,25 @@ def _step_item(bench: ValveBench, case, o: _Out, center):
                            f"({kind}, current step of {100 * tv.step_amplitude:g} % of rated)"))
 
 
-def _zero_drift_item(case, o: _Out, ref_null):
+def _zero_drift_item(case, o: _Out):
+    """Null bias at each of ``tests.valve.supply_pressures`` and its shift from the null bias at
+    the bench pressure ``p_s,b``, every one from the same ±:data:`DRIFT_AMPLITUDE` triangle (a
+    reference from the flow item's ±100 % loop would mix in the amplitude dependence of the
+    hysteresis and friction, and the shift at ``p_s,b`` itself would not be zero)."""
     tv = case.tests.valve
     I_n = case.valve.rated_current
-    pts = []
-    for p in tv.supply_pressures:
+
+    def null_at(p):
         b = slow_bench(case, supply_pressure=p)
         loop = flow_loop(b, DRIFT_AMPLITUDE * I_n, tv.triangle_period)
         (i_dn, x_dn), (i_up, x_up) = loop["down"], loop["up"]
-        lf = loop_figures(i_dn, b.port("flow", x_dn), i_up, b.port("flow", x_up), I_n)
-        pts.append((p, lf["null"]))
+        return loop_figures(i_dn, b.port("flow", x_dn), i_up, b.port("flow", x_up), I_n)["null"]
+
+    pts = [(p, null_at(p)) for p in tv.supply_pressures]
+    ref = [n for p, n in pts if p == tv.supply_pressure]
+    ref_null = ref[0] if ref else null_at(tv.supply_pressure)
     if ref_null is None:
-        b = slow_bench(case)
-        loop = flow_loop(b, DRIFT_AMPLITUDE * I_n, tv.triangle_period)
-        (i_dn, x_dn), (i_up, x_up) = loop["down"], loop["up"]
-        ref_null = loop_figures(i_dn, b.port("flow", x_dn), i_up, b.port("flow", x_up), I_n)["null"]
+        ref_null = math.nan
     ps = np.array([p for p, _ in pts])
     nulls = np.array([np.nan if n is None else n for _, n in pts])
     shift = nulls - ref_null
@@ -775,7 +779,7 @@ def run_bench(case, items=None) -> ValveBenchResult:
     if "step" in items:
         _step_item(bench, case, o, center)
     if "zero_drift" in items:
-        _zero_drift_item(case, o, o.extra.get("null_current"))
+        _zero_drift_item(case, o)
     table = [ValveTableRow(it, *TABLE1[it][:3], par, "") for it, par in o.rows]
     order = {it: k for k, it in enumerate(VALVE_ITEMS)}
     table.sort(key=lambda r: order[r.item])
