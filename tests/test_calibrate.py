@@ -115,6 +115,11 @@ def test_gains_in_series_are_named_as_a_product(fitted_folder):
     (["--free", "load.mass=1 m:2 m"], "--free load.mass=1 m:2 m:"),
     (["--free", "load.mass", "--target", "bogus"], "--target"),
     ([], "--free: give at least one case key"),
+    (["--free", "load.mass", "--scheduler", "tcp://h:1", "--dask-local", "2"], "--scheduler and --dask-local: give one"),
+    (["--free", "load.mass", "--jobs", "2", "--dask-local", "2"], "--jobs: applies to the local process pool"),
+    (["--free", "load.mass", "--dask-local", "0"], "--dask-local: must be at least 1, got 0"),
+    (["--free", "load.mass", "--jobs", "0"], "--jobs: must be at least 1, got 0"),
+    (["--free", "load.mass", "--scheduler", "nohost"], "--scheduler nohost: not a scheduler address"),
 ])
 def test_bad_options_exit_2_naming_the_option(fitted_folder, args, needle):
     r = runner.invoke(app, ["calibrate", str(fitted_folder / "off.toml"), *args, "--quiet"])
@@ -332,3 +337,31 @@ def test_jobs_2_runs_the_time_domain_fit_on_a_worker_with_the_same_result(time_f
         assert fa.value == pytest.approx(fb.value, rel=1e-9)
     assert b.fitted[0].value == pytest.approx(0.85, rel=0.01)
     assert b.fitted[1].value == pytest.approx(1000.0, rel=0.01)
+
+
+def test_the_problem_pickles_with_its_logs_read(time_folder):
+    """A Dask worker gets the problem by pickle: the case by its parsed document (re-resolved),
+    the targets with the log data already read (the worker need not reach the logs)."""
+    import pickle
+
+    case = load_case(_time_case(time_folder, "pickled", STEP_LOG + SINE_LOG, 'kp = "1.0 A/m"'))
+    p = fit.Problem(case, fit.parse_free(case, ["controller.kp", "load.viscous_damping"]), "measured")
+    q = pickle.loads(pickle.dumps(p))
+    u = np.array([0.1, -0.2])
+    assert np.array_equal(p(u), q(u))
+    assert q.case.file == case.file and q.case.controller.kp == case.controller.kp
+
+
+@pytest.mark.slow
+def test_dask_local_gives_the_serial_fit(time_folder):
+    """--dask-local 1: the Jacobian's second column on a local Dask worker; the same fit."""
+    path = _time_case(time_folder, "off_dask", STEP_LOG + SINE_LOG, 'kp = "1.0 A/m"')
+    case = load_case(path)
+    keys = fit.parse_free(case, ["controller.kp", "load.viscous_damping"])
+    a = fit.calibrate(case, keys, "measured")
+    b = fit.calibrate(case, keys, "measured", dask_local=1)
+    assert b.ok and any("--dask-local: the Jacobian's columns ran in this process and a local Dask cluster" in n
+                        for n in b.notes), b.notes
+    assert a.nfev == b.nfev
+    for fa, fb in zip(a.fitted, b.fitted):
+        assert fa.value == pytest.approx(fb.value, rel=1e-9)

@@ -19,9 +19,10 @@ from __future__ import annotations
 import contextlib
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -168,15 +169,41 @@ def build_targets(case, target: str) -> tuple[list, list[str]]:
     raise OptionError(f"--target: must be 'reference' or 'measured', got {target!r}")
 
 
+def _plain(x):
+    """A parsed case document with its read-only mappings as dicts (picklable)."""
+    if isinstance(x, Mapping):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_plain(v) for v in x]
+    return x
+
+
 class Problem:
     """The residual function of a calibration: the free keys' normalised values → one vector
-    over every target. Picklable by its inputs (a worker process rebuilds it from the case file)."""
+    over every target. Picklable: by the case's parsed document, file name and hash, the free
+    keys and the targets with their log data already read (a worker re-resolves the case; the
+    logs need not be reachable from it, any other file the case reads must be, at the same
+    path, as for a sweep)."""
 
     def __init__(self, case, free: list[FreeKey], target: str, targets=None):
         self.case = case
         self.free = free
         self.target = target
         self.targets = targets if targets is not None else build_targets(case, target)[0]
+        self.nfev = 0
+
+    def __getstate__(self) -> dict:
+        c = self.case
+        return {"source": _plain(c.source), "file": c.file, "sha256": c.sha256, "free": self.free,
+                "target": self.target, "targets": self.targets}
+
+    def __setstate__(self, state: dict) -> None:
+        from shakecli.case.case import resolve
+
+        f = state["file"]
+        base = Path(f).parent if f not in ("", "<memory>") else None
+        self.case = resolve(state["source"], f, state["sha256"], base_dir=base)
+        self.free, self.target, self.targets = state["free"], state["target"], state["targets"]
         self.nfev = 0
 
     def values(self, u) -> dict[str, float]:
@@ -205,26 +232,36 @@ class Problem:
         return np.concatenate(self.parts(u))
 
 
-# worker processes: the problem, rebuilt once per process from the case file
+# worker processes: the problem, inherited (fork) or unpickled once per process
 _WORKER: dict = {}
 
 
-def _worker_init(case_file: str, free: list[FreeKey], target: str, parent_pid: int, direct: bool) -> None:
+def _worker_init(problem: Problem | None, parent_pid: int, direct: bool) -> None:
     """Initializer of a pool worker: end with the calibrating process and run OpenBLAS with one
     thread (as a sweep's workers: :func:`shakecli.sweep.sweep.worker_setup`; two workers of two
-    BLAS threads each on two cores made every evaluation 3x slower), then build the problem
-    from the case file unless it was inherited (``fork``)."""
+    BLAS threads each on two cores made every evaluation 3x slower); ``problem``: ``None`` when
+    inherited (``fork``)."""
     from shakecli.sweep.sweep import worker_setup
 
     worker_setup(parent_pid, direct)
-    if "problem" not in _WORKER:
-        from shakecli.case.case import load_case
-
-        _WORKER["problem"] = Problem(load_case(case_file), free, target)
+    if problem is not None:
+        _WORKER["problem"] = problem
 
 
 def _worker_eval(u) -> np.ndarray:
     return _WORKER["problem"](np.asarray(u, float))
+
+
+def _dask_eval(problem: Problem, u, parent_pid: int) -> np.ndarray:
+    """One evaluation on a Dask worker (``problem`` scattered to every worker once); OpenBLAS on
+    one thread there, not in a caller that hosts the workers in its own process."""
+    import os
+
+    if os.getpid() != parent_pid:
+        from shakecli.sweep.sweep import single_thread_blas
+
+        single_thread_blas()
+    return problem(np.asarray(u, float))
 
 
 #: the pool is used only when one evaluation takes at least this long [s]: below it, starting
@@ -244,9 +281,12 @@ class Jacobian:
     second BLAS thread, spinning after each call, took the core of the worker and made the
     pooled Jacobian as slow as the serial one."""
 
-    def __init__(self, problem: Problem, jobs: int = 1, hi=None):
+    def __init__(self, problem: Problem, jobs: int = 1, hi=None, dask: tuple | None = None):
         self.problem = problem
         self.jobs = jobs
+        self.dask = dask  #: (scheduler, dask_local) for a Dask cluster instead of the local pool
+        self._client = None  #: (client, scattered problem, close) once started
+        self.backend = "serial"  #: what evaluated the columns, for the notes
         self.hi = np.full(len(problem.free), np.inf) if hi is None else np.asarray(hi, float)
         self.pool: ProcessPoolExecutor | None = None
         self.nfev = 0
@@ -256,6 +296,12 @@ class Jacobian:
         self._blas = contextlib.ExitStack()
 
     def __enter__(self):
+        if self.dask is not None:  # an explicit cluster: connect now, so a bad address fails first
+            from shakecli.sweep.sweep import dask_client
+
+            client, name, close = dask_client(*self.dask)
+            self._client = (client, None, close)
+            self.backend = f"a {name}"
         return self
 
     def __exit__(self, *exc):
@@ -263,7 +309,15 @@ class Jacobian:
             self.pool.shutdown(cancel_futures=True)
             self.pool = None
             _WORKER.pop("problem", None)
+        if self._client is not None:
+            self._client[2]()
+            self._client = None
         self._blas.close()
+
+    @property
+    def parallel(self) -> bool:
+        """Whether more than this process may evaluate the columns."""
+        return self.jobs > 1 or self.dask is not None
 
     def _start_pool(self) -> None:
         import os
@@ -271,14 +325,17 @@ class Jacobian:
         from shakecli.sweep.sweep import blas_threads, pool_context
 
         self._blas.enter_context(blas_threads(1))
-
-        c = self.problem.case
+        if self._client is not None:
+            client, _, close = self._client
+            self._client = (client, client.scatter(self.problem, broadcast=True), close)
+            self.pooled = True
+            return
         ctx = pool_context()
         direct = ctx.get_start_method() == "fork"
         _WORKER["problem"] = self.problem  # fork: inherited by the workers
         self.pool = ProcessPoolExecutor(max_workers=self.jobs - 1, mp_context=ctx, initializer=_worker_init,
-                                        initargs=(str(c.file), self.problem.free, self.problem.target,
-                                                  os.getpid(), direct))
+                                        initargs=(None if direct else self.problem, os.getpid(), direct))
+        self.backend = f"{self.jobs - 1} worker{'s' if self.jobs > 2 else ''}"
         self.pooled = True
 
     def fun(self, u) -> np.ndarray:
@@ -298,10 +355,19 @@ class Jacobian:
             uj = u.copy()
             uj[j] += h
             points.append(uj)
-        if (self.pool is None and self.jobs > 1 and len(points) > 1 and self.eval_s is not None
+        if (not self.pooled and self.parallel and len(points) > 1 and self.eval_s is not None
                 and self.eval_s >= POOL_MIN_EVAL_S):
             self._start_pool()
-        if self.pool is not None and len(points) > 1:
+        if self._client is not None and self._client[1] is not None and len(points) > 1:
+            import os
+
+            client, scattered, _ = self._client
+            futures = client.map(_dask_eval, [scattered] * (len(points) - 1), points[1:],
+                                 [os.getpid()] * (len(points) - 1), pure=False)
+            first = self.problem(points[0])
+            cols = [first] + list(client.gather(futures))
+            self.nfev += len(futures)
+        elif self.pool is not None and len(points) > 1:
             futures = [self.pool.submit(_worker_eval, p) for p in points[1:]]
             first = self.problem(points[0])
             cols = [first] + [f.result() for f in futures]
@@ -488,8 +554,11 @@ def identifiability(J: np.ndarray, free: list[FreeKey]) -> tuple[float, np.ndarr
 
 def calibrate(case, free: list[FreeKey], target: str = "measured", jobs: int = 1,
               progress: Callable[[str], None] | None = None, max_nfev: int | None = None,
-              jac: str = "pool") -> CalibrationResult:
-    """Fit ``free`` to ``target`` (see the module docstring). ``jac``: "pool" the Jacobian of
+              jac: str = "pool", scheduler=None, dask_local: int | None = None) -> CalibrationResult:
+    """Fit ``free`` to ``target`` (see the module docstring). ``scheduler`` (a Dask scheduler
+    address, ``Client`` or ``LocalCluster``) or ``dask_local`` (workers of a new local Dask
+    cluster): the Jacobian's columns on that cluster instead of a local pool of ``jobs``
+    processes. ``jac``: "pool" the Jacobian of
     :class:`Jacobian` (``jobs`` processes), "2-point" scipy's own forward differences (serial;
     the benchmark's peer). Raises :class:`~shakecli.errors.OptionError` with nothing to fit."""
     from scipy import stats
@@ -508,7 +577,8 @@ def calibrate(case, free: list[FreeKey], target: str = "measured", jobs: int = 1
     r_start = problem.parts(u0)
     cost0 = 0.5 * float(sum(np.sum(r ** 2) for r in r_start))
     say(f"calibrate: start cost {cost0:.6g}")
-    jacobian = Jacobian(problem, jobs, ub)
+    dask = None if scheduler is None and dask_local is None else (scheduler, dask_local)
+    jacobian = Jacobian(problem, jobs, ub, dask=dask)
     calls = {"n": 0}
 
     def fun(u):
@@ -556,15 +626,16 @@ def calibrate(case, free: list[FreeKey], target: str = "measured", jobs: int = 1
         if at_bound:
             notes.append(f"{f.key} ends at its bound ({x:.6g} {f.unit}): widen --free {f.key}=LO:HI")
         fitted.append(Fitted(f.key, f.start, x, lo, hi, f.lo, f.hi, f.unit, at_bound))
-    if jobs > 1 and jac != "2-point":
+    if jacobian.parallel and jac != "2-point":
+        opt = f"--jobs {jobs}" if dask is None else ("--dask-local" if dask_local is not None else "--scheduler")
         ms = "?" if jacobian.eval_s is None else f"{1e3 * jacobian.eval_s:.3g} ms"
         if jacobian.pooled:
-            notes.append(f"--jobs {jobs}: the Jacobian's columns ran in this process and {jobs - 1} worker"
-                         f"{'s' if jobs > 2 else ''} (one evaluation {ms})")
+            notes.append(f"{opt}: the Jacobian's columns ran in this process and {jacobian.backend} (one "
+                         f"evaluation {ms})")
         elif n < 2:
-            notes.append(f"--jobs {jobs} not used: one free key, one column per Jacobian")
+            notes.append(f"{opt} not used: one free key, one column per Jacobian")
         else:
-            notes.append(f"--jobs {jobs} not used: one evaluation takes {ms}, under the "
+            notes.append(f"{opt} not used: one evaluation takes {ms}, under the "
                          f"{1e3 * POOL_MIN_EVAL_S:g} ms below which workers cost more than they save")
     res = _summaries(problem, parts)
     start = _summaries(problem, r_start)

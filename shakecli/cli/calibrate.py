@@ -67,17 +67,24 @@ def register(app: typer.Typer) -> None:
         free: List[str] = typer.Option([], "--free", help="Case key to fit, KEY or KEY=LO:HI (bounds as in a case file, "
                                                           "'0.5 GPa:1.5 GPa'; default the case's value ± 50 %); repeat "
                                                           "for each key."),
-        target: str = typer.Option("measured", "--target", help="What to fit: 'measured' (the case's [[measured]] FRF "
-                                                                 "logs) or 'reference' (its closed-form [reference] "
-                                                                 "figures)."),
+        target: str = typer.Option("measured", "--target", help="What to fit: 'measured' (the case's [[measured]] "
+                                                                 "logs: FRF, step, sine) or 'reference' (its "
+                                                                 "[reference] figures)."),
         out: Optional[Path] = typer.Option(None, "--out", help="Write a copy of the case with the fitted values and a "
                                                                "provenance note for each (keeps the comments)."),
         force: bool = typer.Option(False, "--force", help="Replace an existing --out file."),
-        jobs: int = typer.Option(1, "--jobs", help="Processes for the Jacobian's columns (1: serial)."),
+        jobs: Optional[int] = typer.Option(None, "--jobs", help="Processes for the Jacobian's columns, this one "
+                                                                "included (default 1: serial); used when one "
+                                                                "evaluation takes 20 ms or more."),
+        scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Evaluate the Jacobian's columns on a Dask "
+                                                                          "cluster: scheduler address, e.g. "
+                                                                          "tcp://10.0.0.5:8786."),
+        dask_local: Optional[int] = typer.Option(None, "--dask-local", help="Evaluate them on a local Dask cluster "
+                                                                            "of N worker processes."),
         as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
         quiet: bool = typer.Option(False, "--quiet", help="No progress on stderr."),
     ):
-        """Fit case keys to measured FRF logs or to the [reference] figures (docs/calibrate.md).
+        """Fit case keys to measured logs (FRF, step, sine) or to the [reference] figures (docs/calibrate.md).
 
         Bounded least squares over the --free keys; prints the fitted values with 95 %
         confidence intervals, the residual of each target and the correlation of the keys.
@@ -87,8 +94,18 @@ def register(app: typer.Typer) -> None:
         from shakecli.calibrate import fit
         from shakecli.calibrate.write import write_calibrated
 
-        if jobs < 1:
+        if scheduler is not None and dask_local is not None:
+            raise OptionError("--scheduler and --dask-local: give one of them")
+        if jobs is not None and (scheduler is not None or dask_local is not None):
+            raise OptionError("--jobs: applies to the local process pool; a Dask cluster's workers set the parallelism")
+        if jobs is not None and jobs < 1:
             raise OptionError(f"--jobs: must be at least 1, got {jobs}")
+        if dask_local is not None and dask_local < 1:
+            raise OptionError(f"--dask-local: must be at least 1, got {dask_local}")
+        if scheduler is not None:
+            from shakecli.sweep.sweep import check_scheduler_address
+
+            scheduler = check_scheduler_address(scheduler)
         if target not in ("measured", "reference"):
             raise OptionError(f"--target: must be 'reference' or 'measured', got {target!r}")
         if out is not None and (out.exists() or out.is_symlink()) and not force:
@@ -101,7 +118,8 @@ def register(app: typer.Typer) -> None:
             if not quiet:
                 err_console.print(term(msg), markup=False)
 
-        res = fit.calibrate(c, keys, target, jobs=jobs, progress=progress)
+        res = fit.calibrate(c, keys, target, jobs=jobs or 1, progress=progress, scheduler=scheduler,
+                            dask_local=dask_local)
         for n in res.notes:
             progress(f"calibrate: note: {n}")
         if as_json:

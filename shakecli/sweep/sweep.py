@@ -563,7 +563,12 @@ def check_scheduler_address(addr) -> str:
     return text
 
 
-def _dask_backend(scheduler=None, dask_local: int | None = None) -> _Backend:
+def dask_client(scheduler=None, dask_local: int | None = None):
+    """A Dask client with at least one worker: on a new local cluster of ``dask_local`` worker
+    processes (one thread each), on ``scheduler`` (an address, a ``Client`` or a
+    ``LocalCluster``). Returns ``(client, name, close)``; ``close()`` closes what was opened
+    here. Raises :class:`OptionError` naming the option when it cannot connect or no worker
+    joins within :data:`WORKER_WAIT_S`."""
     try:
         from distributed import Client, LocalCluster
     except ImportError as exc:  # pragma: no cover - distributed is a dependency
@@ -586,28 +591,31 @@ def _dask_backend(scheduler=None, dask_local: int | None = None) -> _Backend:
             why = " ".join(str(exc).split()) or exc.__class__.__name__
             raise OptionError(f"--scheduler {addr}: cannot connect to the Dask scheduler ({why})") from None
         name = f"Dask cluster at {addr}"
-    try:
-        client.wait_for_workers(1, timeout=WORKER_WAIT_S)
-    except (TimeoutError, OSError) as exc:
-        if own_client:
-            client.close()
-        if cluster is not None:
-            cluster.close()
-        where = "--dask-local" if dask_local is not None else f"--scheduler {name.removeprefix('Dask cluster at ')}"
-        why = " ".join(str(exc).split()) or exc.__class__.__name__
-        raise OptionError(f"{where}: no Dask worker joined within {WORKER_WAIT_S:g} s ({why})") from None
-
-    def parallelism():
-        try:
-            return max(1, sum(client.nthreads().values()))
-        except Exception:  # noqa: BLE001 - a transient scheduler hiccup keeps the old window
-            return 1
 
     def close():
         if own_client:
             client.close()
         if cluster is not None:
             cluster.close()
+
+    try:
+        client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+    except (TimeoutError, OSError) as exc:
+        close()
+        where = "--dask-local" if dask_local is not None else f"--scheduler {name.removeprefix('Dask cluster at ')}"
+        why = " ".join(str(exc).split()) or exc.__class__.__name__
+        raise OptionError(f"{where}: no Dask worker joined within {WORKER_WAIT_S:g} s ({why})") from None
+    return client, name, close
+
+
+def _dask_backend(scheduler=None, dask_local: int | None = None) -> _Backend:
+    client, name, close = dask_client(scheduler, dask_local)
+
+    def parallelism():
+        try:
+            return max(1, sum(client.nthreads().values()))
+        except Exception:  # noqa: BLE001 - a transient scheduler hiccup keeps the old window
+            return 1
 
     return _Backend(lambda: client.get_executor(pure=False), parallelism, name, close)
 
