@@ -58,38 +58,17 @@ def _setup(folder: Path) -> Path:
     return folder / "off.toml"
 
 
-SHORT_TESTS = '''[tests.frequency]
-f_min = "1 Hz"
-f_max = "200 Hz"
-points = 80
-
-[tests.step]
-amplitude = "1 mm"
-duration = "0.3 s"
-
-[[tests.sine]]
-name = "sin_half_hz"
-amplitude = "1 mm"
-frequency = "0.5 Hz"
-cycles = 2
-settle_cycles = 1
-
-'''
-
-
 def _setup_time(folder: Path) -> Path:
     """true.toml (the paper case with a 0.3 s step and a 0.5 Hz sine), its retract step and sine
     without notch written as logs, and off.toml (kp 1.0 A/m, damping 1300 N s/m) naming them."""
-    import re
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_run_cli import small_case_text  # the tests' short paper case (one 0.3 s step, one sine)
 
     from shakecli.analysis.analyses import PREROLL_S
     from shakecli.case.case import load_case
     from shakecli.run import run_case
 
-    src = (ROOT / "cases" / "paper-14mpa.toml").read_text()
-    src = re.sub(r"\[tests\.frequency\].*?\n(?=\[table\])", SHORT_TESTS, src, flags=re.S)
-    src = re.sub(r"\[criteria\].*?\n(?=\[reference\])", "[criteria]\n\n", src, flags=re.S)
-    src = re.sub(r"\nthd_sin_[^\n]*", "", src)
+    src = small_case_text(criteria="")
     (folder / "true.toml").write_text(src)
     res = run_case(load_case(folder / "true.toml"))
     tr = {(t.kind, t.name, t.mode): t for t in res.traces}
