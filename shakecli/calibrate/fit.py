@@ -291,7 +291,7 @@ class Jacobian:
         self.pool: ProcessPoolExecutor | None = None
         self.nfev = 0
         self.eval_s: float | None = None  #: mean time of one evaluation in the first Jacobian [s]
-        self.pooled = False
+        self.pooled = False  #: workers were started (kept after the pool is shut down, for the notes)
         self._last: tuple[np.ndarray, np.ndarray] | None = None
         self._blas = contextlib.ExitStack()
 
@@ -332,7 +332,8 @@ class Jacobian:
             return
         ctx = pool_context()
         direct = ctx.get_start_method() == "fork"
-        _WORKER["problem"] = self.problem  # fork: inherited by the workers
+        if direct:
+            _WORKER["problem"] = self.problem  # inherited by the forked workers
         self.pool = ProcessPoolExecutor(max_workers=self.jobs - 1, mp_context=ctx, initializer=_worker_init,
                                         initargs=(None if direct else self.problem, os.getpid(), direct))
         self.backend = f"{self.jobs - 1} worker{'s' if self.jobs > 2 else ''}"
@@ -358,7 +359,7 @@ class Jacobian:
         if (not self.pooled and self.parallel and len(points) > 1 and self.eval_s is not None
                 and self.eval_s >= POOL_MIN_EVAL_S):
             self._start_pool()
-        if self._client is not None and self._client[1] is not None and len(points) > 1:
+        if self._client is not None and self.pooled and len(points) > 1:
             import os
 
             client, scattered, _ = self._client

@@ -93,19 +93,9 @@ def register(app: typer.Typer) -> None:
         """
         from shakecli.calibrate import fit
         from shakecli.calibrate.write import write_calibrated
+        from shakecli.sweep.sweep import check_cluster_options
 
-        if scheduler is not None and dask_local is not None:
-            raise OptionError("--scheduler and --dask-local: give one of them")
-        if jobs is not None and (scheduler is not None or dask_local is not None):
-            raise OptionError("--jobs: applies to the local process pool; a Dask cluster's workers set the parallelism")
-        if jobs is not None and jobs < 1:
-            raise OptionError(f"--jobs: must be at least 1, got {jobs}")
-        if dask_local is not None and dask_local < 1:
-            raise OptionError(f"--dask-local: must be at least 1, got {dask_local}")
-        if scheduler is not None:
-            from shakecli.sweep.sweep import check_scheduler_address
-
-            scheduler = check_scheduler_address(scheduler)
+        scheduler = check_cluster_options(jobs, scheduler, dask_local)
         if target not in ("measured", "reference"):
             raise OptionError(f"--target: must be 'reference' or 'measured', got {target!r}")
         if out is not None and (out.exists() or out.is_symlink()) and not force:

@@ -275,40 +275,6 @@ def _trace_arrays(res) -> dict[str, np.ndarray]:
 _BLAS_LIMITED = [False]
 
 
-def single_thread_blas() -> bool:
-    """Limit OpenBLAS (numpy's and scipy's) to one thread in this process; True if it could.
-
-    The analyses make many small LAPACK calls (eigenvalues, matrix exponentials, solves), on
-    which OpenBLAS's threads only add synchronisation: one thread per worker process leaves the
-    cores to the other workers (paper case on 2 cores: 2 % faster per point on idle cores, about
-    30 % on cores shared with other jobs, where the extra BLAS threads compete; same numbers).
-    Called once per worker (it is a no-op afterwards); Linux only (reads ``/proc/self/maps``).
-    """
-    if _BLAS_LIMITED[0]:
-        return True
-    import ctypes
-
-    try:
-        maps = Path("/proc/self/maps").read_text()
-    except OSError:
-        return False
-    done = False
-    for path in sorted(set(re.findall(r"(/\S*openblas\S*\.so[.\d]*)", maps))):
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for sym in ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
-                    "openblas_set_num_threads64_", "openblas_set_num_threads"):
-            fn = getattr(lib, sym, None)
-            if fn is not None:
-                fn(1)
-                done = True
-                break
-    _BLAS_LIMITED[0] = done
-    return done
-
-
 def _openblas_libs() -> list:
     """The OpenBLAS libraries loaded in this process (numpy's and scipy's), as ctypes handles."""
     import ctypes
@@ -324,6 +290,30 @@ def _openblas_libs() -> list:
         except OSError:
             continue
     return libs
+
+
+def single_thread_blas() -> bool:
+    """Limit OpenBLAS (numpy's and scipy's) to one thread in this process; True if it could.
+
+    The analyses make many small LAPACK calls (eigenvalues, matrix exponentials, solves), on
+    which OpenBLAS's threads only add synchronisation: one thread per worker process leaves the
+    cores to the other workers (paper case on 2 cores: 2 % faster per point on idle cores, about
+    30 % on cores shared with other jobs, where the extra BLAS threads compete; same numbers).
+    Called once per worker (it is a no-op afterwards); Linux only (reads ``/proc/self/maps``).
+    """
+    if _BLAS_LIMITED[0]:
+        return True
+    done = False
+    for lib in _openblas_libs():
+        for sym in ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+                    "openblas_set_num_threads64_", "openblas_set_num_threads"):
+            fn = getattr(lib, sym, None)
+            if fn is not None:
+                fn(1)
+                done = True
+                break
+    _BLAS_LIMITED[0] = done
+    return done
 
 
 @contextlib.contextmanager
@@ -962,7 +952,19 @@ def _plan_check(plan: Plan):
 def _check_options(jobs, scheduler, dask_local, resume: bool, force: bool, out):
     """The option combinations :func:`run_sweep` refuses (before anything is read); returns the
     scheduler, an address checked."""
-    if sum(x is not None for x in (scheduler, dask_local)) > 1:
+    scheduler = check_cluster_options(jobs, scheduler, dask_local)
+    if resume and out is None:
+        raise OptionError("--resume: needs --out (the folder that holds the journal)")
+    if force and out is None:
+        raise OptionError("--force: needs --out (the folder to write into)")
+    return scheduler
+
+
+def check_cluster_options(jobs, scheduler, dask_local):
+    """``--jobs``, ``--scheduler`` and ``--dask-local`` as a sweep and calibrate take them: one
+    of the two Dask options, neither with ``--jobs``, counts of at least 1. Returns the
+    scheduler, an address checked (:func:`check_scheduler_address`)."""
+    if scheduler is not None and dask_local is not None:
         raise OptionError("--scheduler and --dask-local: give one of them")
     if jobs is not None and (scheduler is not None or dask_local is not None):
         raise OptionError("--jobs: applies to the local process pool; a Dask cluster's workers set the parallelism")
@@ -970,10 +972,6 @@ def _check_options(jobs, scheduler, dask_local, resume: bool, force: bool, out):
         raise OptionError(f"--jobs: must be at least 1, got {jobs}")
     if dask_local is not None and dask_local < 1:
         raise OptionError(f"--dask-local: must be at least 1, got {dask_local}")
-    if resume and out is None:
-        raise OptionError("--resume: needs --out (the folder that holds the journal)")
-    if force and out is None:
-        raise OptionError("--force: needs --out (the folder to write into)")
     if isinstance(scheduler, (str, os.PathLike)):
         scheduler = check_scheduler_address(scheduler)
     return scheduler
