@@ -150,6 +150,11 @@ KEYS: tuple[Key, ...] = (
     K("valve.pilot.nozzle_area_mismatch", "area", 0.0, "dA_N",
       "Nozzle-area difference A_N1 - A_N2: adds dA_N p_s / 2 to the flapper force (null shift with supply pressure).",
       -1e-5, 1e-5),
+    K("valve.pilot.nozzle_contact_stiffness", "stiffness", 1e8, "K_N",
+      "Stiffness of the flapper's stop on a nozzle: past the null gap (x_f beyond +-x_f0) the flapper meets the "
+      "contact force K_N (x_f - x_f0) and the nozzle on that side is closed (docs/model.md, \"The pilot's limits\"). The "
+      "default passes a 40 um gap by 0.07 % under 2.85 N (K_t I_n / r of the paper's torque motor).", 1e4, 1e12,
+      "positive"),
     K("valve.spool.mass", "mass", 5e-3, "m_v", "Spool mass.", 1e-5, 1.0, "positive"),
     K("valve.spool.end_area", "area", 1.6e-5, "A_v", "Spool end area.", 1e-8, 1e-2, "positive"),
     K("valve.spool.viscous_damping", "damping", 3.4e-4, "B_v", "Spool viscous damping.", 0.0, 1e3, "nonneg"),
