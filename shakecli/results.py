@@ -20,13 +20,13 @@ MODES = ("off", "fixed", "adaptive")
 
 FREQ_KEYS = ("resonance_hz", "peak_db", "bandwidth_3db_hz", "bandwidth_90deg_hz", "gain_margin_db",
              "phase_margin_deg", "attenuation_at_resonance_db", "peak_reduction_db", "notch_frequency_hz",
-             "loop_notch_depth_db", "plant_resonance_hz")
+             "loop_notch_depth_db", "plant_resonance_hz", "peak_above_dc_db", "band_max_hz")
 # step ``final_value`` (the measured final value beside the figures, which refer to the
 # command) and sine ``thd_matlab_percent`` (harmonics 2..6, MATLAB thd parity)
 STEP_KEYS = ("rise_time_s", "overshoot_percent", "settling_time_s", "peak_time_s", "steady_state_error",
-             "final_value")
-SINE_KEYS = ("thd_percent", "distortion_percent", "distortion_accel_percent", "amplitude_ratio", "phase_lag_deg",
-             "notch_frequency_hz", "thd_matlab_percent")
+             "final_value", "vibration_peak", "vibration_rms", "settling_time_vibration_s")
+SINE_KEYS = ("thd_percent", "thdn_percent", "distortion_percent", "distortion_accel_percent", "amplitude_ratio",
+             "phase_lag_deg", "notch_frequency_hz", "thd_matlab_percent")
 VALVE_KEYS = ("rated_flow", "flow_gain", "linearity_percent", "hysteresis_percent", "symmetry_percent",
               "null_bias_percent", "null_leakage", "pressure_gain", "threshold_percent", "bandwidth_3db_hz",
               "bandwidth_90deg_hz", "step_time_s",
@@ -90,6 +90,8 @@ class FrequencyFigures:
     closed_loop_poles_hz: tuple = ()  #: unstable closed-loop poles as (frequency Hz, growth 1/s)
     loop_notch_depth_db: float | None = None  #: |L_off|/|L_notch| at the plant resonance (the filter's depth)
     plant_resonance_hz: float | None = None  #: hydraulic resonance of the plant path (current -> velocity peak)
+    peak_above_dc_db: float | None = None  #: max |T| over the band above the DC gain |T(z -> 1)| [dB]
+    band_max_hz: float | None = None  #: where max |T| over the band lies [Hz]
 
     def to_dict(self):
         return {k: _jf(getattr(self, k)) for k in FREQ_KEYS}
@@ -98,7 +100,9 @@ class FrequencyFigures:
 @dataclass(frozen=True)
 class StepFigures:
     """Step figures of one direction and notch mode (docs/metrics.md): MATLAB ``stepinfo`` with the
-    initial value 0 and the *commanded* final value ``amplitude``; times from the step.
+    initial value 0 and the *commanded* final value ``amplitude``, of the step run without the
+    vibration environment and the sensor noise (the table's deterministic response); times from
+    the step. The vibration is reported beside them: ``vibration_peak`` / ``vibration_rms``.
     ``steady_state_error`` = command − ``final_value``, the measured final value (mean of the
     last 5 % of the record) [m]."""
 
@@ -110,6 +114,11 @@ class StepFigures:
     initial_value: float | None = None
     final_value: float | None = None  #: measured final value [m]
     amplitude: float | None = None  #: the command (the final value the figures refer to) [m]
+    #: peak and RMS of (response with vibration and noise) - (the same step without) once settled [m]
+    vibration_peak: float | None = None
+    vibration_rms: float | None = None
+    #: settling of the vibrating response into command +- max(2 %, vibration_peak) [s]
+    settling_time_vibration_s: float | None = None
 
     def to_dict(self):
         return {k: _jf(getattr(self, k)) for k in STEP_KEYS}
@@ -117,6 +126,11 @@ class StepFigures:
 
 @dataclass(frozen=True)
 class SineFigures:
+    """Sine figures of one test and notch mode (docs/metrics.md, "Three distortion figures"):
+    ``thd_percent`` harmonic THD (orders 2..``harmonics_used``), ``thdn_percent`` THD+N (all but
+    DC and the fundamental up to ``thdn_band_hz``), ``distortion_percent`` /
+    ``distortion_accel_percent`` IEC 60068-2-6 on displacement / acceleration."""
+
     thd_percent: float | None
     distortion_percent: float | None
     distortion_accel_percent: float | None
@@ -127,6 +141,8 @@ class SineFigures:
     harmonics_used: int | None = None
     fundamental_hz: float | None = None
     amplitude: float | None = None
+    thdn_percent: float | None = None
+    thdn_band_hz: float | None = None
 
     @property
     def thd_matlab_percent(self):
@@ -208,6 +224,12 @@ class Trace:
     i: np.ndarray
     notch_hz: np.ndarray
     status: str = "ok"
+    #: step runs: the same step without the vibration environment and sensor noise [m] (the
+    #: step figures are its figures), up to the same failure
+    y_clean: np.ndarray | None = None
+    #: how ``run`` analysed this record (``kind``, fundamental, settling, THD settings, step time,
+    #: command): ``run --format traces`` writes it beside the trace for ``analyze``
+    settings: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -217,12 +239,31 @@ class CriterionResult:
     limit: float
     passed: bool
     unit: str = ""
-    reason: str = ""  #: why the value is null ("not computable: ...") or empty
+    reason: str = ""  #: why the value is null ("not computable: ...", "not applicable: ...") or empty
+    #: False when the criterion does not apply to this table (``attenuation_min`` on a loop with no
+    #: resonance): neither passed nor failed (JUnit ``skipped``); ``passed`` is then False
+    applicable: bool = True
+    definition: str = ""  #: the definition of the figure judged, as page 1 states it ("harmonic THD, ...")
+
+    @property
+    def status(self) -> str:
+        """``passed``, ``failed`` or ``not_applicable``."""
+        if not self.applicable:
+            return "not_applicable"
+        return "passed" if self.passed else "failed"
+
+    @property
+    def failed(self) -> bool:
+        """The criterion applies and is not met (a null figure that applies fails)."""
+        return self.applicable and not self.passed
 
     def to_dict(self):
-        d = {"name": self.name, "value": _jf(self.value), "limit": _jf(self.limit), "passed": bool(self.passed)}
+        d = {"name": self.name, "value": _jf(self.value), "limit": _jf(self.limit),
+             "passed": bool(self.passed) if self.applicable else None, "status": self.status}
         if self.reason:
             d["reason"] = self.reason
+        if self.definition:
+            d["definition"] = self.definition
         return d
 
 
@@ -392,6 +433,57 @@ class MeasuredComparison:
         return d
 
 
+#: the step trace column of the run without vibration and noise, whose figures the step reports
+CLEAN_COLUMN = "displacement_without_vibration_m"
+
+MODE_LABEL = {"off": "no notch", "fixed": "fixed notch", "adaptive": "adaptive notch"}
+
+
+@dataclass(frozen=True)
+class LoopStability:
+    """An unstable linearised closed loop (one direction and notch mode), with what it would
+    take to stabilise it: the gain margin of the loop transfer L and the critical gain
+    ``kp_critical = kp 10^(GM/20)`` at which the loop crosses the stability limit (the loop gain
+    is proportional to ``kp``; docs/metrics.md, "Margins")."""
+
+    direction: str
+    mode: str
+    gain_margin_db: float | None  #: [dB], negative for a loop unstable through its gain
+    kp: float  #: the case's controller.kp [A/m]
+    kp_critical: float | None  #: [A/m], None when the margin does not exist
+    poles: tuple = ()  #: unstable closed-loop poles as (frequency Hz, growth 1/s)
+
+    def text(self) -> str:
+        """``retract, no notch: closed loop unstable (gain margin −3.1 dB); critical kp 13.9 A/m,
+        this case 20 A/m``."""
+        head = f"{self.direction}, {MODE_LABEL.get(self.mode, self.mode)}: closed loop unstable"
+        poles = ", ".join(f"{f:.3g} Hz" for f, _g in self.poles)
+        if self.gain_margin_db is None or self.kp_critical is None:
+            return f"{head} (poles at {poles}; no gain margin to scale kp by)" if poles else head
+        return (f"{head} (gain margin {self.gain_margin_db:.3g} dB{'; poles at ' + poles if poles else ''}); "
+                f"critical kp {self.kp_critical:.3g} A/m, this case {self.kp:.3g} A/m")
+
+    def to_dict(self) -> dict:
+        return {"direction": self.direction, "mode": self.mode, "gain_margin_db": _jf(self.gain_margin_db),
+                "kp": _jf(self.kp), "kp_critical": _jf(self.kp_critical),
+                "unstable_poles_hz": [_jf(f) for f, _g in self.poles]}
+
+
+def unstable_loops(frequency: dict, kp: float) -> list[LoopStability]:
+    """The unstable linearised closed loops of a run's frequency figures (direction -> mode ->
+    :class:`FrequencyFigures`), each with its critical kp."""
+    out = []
+    for d, modes in frequency.items():
+        for m, f in modes.items():
+            if getattr(f, "stable", True):
+                continue
+            gm = f.gain_margin_db
+            crit = kp * 10 ** (gm / 20.0) if gm is not None and math.isfinite(gm) else None
+            out.append(LoopStability(d, m, gm if gm is not None and math.isfinite(gm) else None, kp, crit,
+                                     tuple(f.closed_loop_poles_hz)))
+    return out
+
+
 @dataclass(frozen=True)
 class CaseResults:
     """Everything ``shakecli run`` computed for one case."""
@@ -424,6 +516,8 @@ class CaseResults:
     timings: dict = field(default_factory=dict)  #: analysis -> wall seconds (not in results.json)
     #: MeasuredFrf of tests.frequency.method = "measured" / "both" (results.json frequency_measured)
     frf_measured: list = field(default_factory=list)
+    stability: list = field(default_factory=list)  #: LoopStability of each unstable linearised loop
+    identity: dict = field(default_factory=dict)  #: the test identity (test id, operator, DUT, date, ...)
 
     def __post_init__(self):
         object.__setattr__(self, "warnings", [WarningRecord.coerce(w) for w in self.warnings])
@@ -445,11 +539,13 @@ class CaseResults:
             "shakecli_version": self.shakecli_version,
             "schema": self.schema,
             "case": {"name": self.case_name, "file": self.case_file, "sha256": self.sha256},
+            "identity": dict(self.identity),
             "passed": self.passed,
             "verdict": self.verdict.to_dict(),
             "warnings": [w.text() for w in self.warnings],
             "warning_records": [w.to_dict() for w in self.warnings],
             "derived": {k: _jf(v) for k, v in self.derived.items()},
+            "stability": [u.to_dict() for u in self.stability],
             "frequency": {d: {m: f.to_dict() for m, f in modes.items()} for d, modes in self.frequency.items()},
             "step": {d: {m: s.to_dict() for m, s in modes.items()} for d, modes in self.step.items()},
             "sine": {n: {m: s.to_dict() for m, s in modes.items()} for n, modes in self.sine.items()},
@@ -472,9 +568,11 @@ class CaseResults:
 
         out = {}
         for tr in self.traces:
-            out[f"traces/{tr.kind}-{_slug(tr.name)}-{tr.mode}"] = pd.DataFrame({
-                "time_s": tr.t, "reference_m": tr.ref, "displacement_m": tr.y, "acceleration_m_s2": tr.acc,
-                "current_a": tr.i, "notch_frequency_hz": tr.notch_hz})
+            cols = {"time_s": tr.t, "reference_m": tr.ref, "displacement_m": tr.y, "acceleration_m_s2": tr.acc,
+                    "current_a": tr.i, "notch_frequency_hz": tr.notch_hz}
+            if tr.y_clean is not None and len(tr.y_clean) == len(tr.t):
+                cols[CLEAN_COLUMN] = tr.y_clean
+            out[f"traces/{tr.kind}-{_slug(tr.name)}-{tr.mode}"] = pd.DataFrame(cols)
         for b in self.bode:
             h = np.asarray(b.response, dtype=complex)
             with np.errstate(divide="ignore"):
@@ -483,6 +581,30 @@ class CaseResults:
                 "frequency_hz": b.f_hz, "gain_db": np.where(np.isfinite(gain), gain, np.nan),
                 "phase_deg": np.degrees(np.unwrap(np.angle(h))), "real": h.real, "imag": h.imag,
                 "unit": b.unit})
+        return out
+
+    def trace_sidecars(self) -> dict[str, dict]:
+        """The analysis settings of each trace of :meth:`trace_tables` (``run --format traces``
+        writes ``traces/<name>.json`` beside ``traces/<name>.csv``): which columns ``run``
+        analysed and how, and the figures it got, so that ``shakecli analyze`` on the CSV repeats
+        the analysis (docs/metrics.md, "Traces and analyze")."""
+        out = {}
+        for tr in self.traces:
+            name = f"traces/{tr.kind}-{_slug(tr.name)}-{tr.mode}"
+            st = dict(tr.settings)
+            doc: dict = {"generator": "shakecli", "shakecli_version": self.shakecli_version, "trace": name,
+                         "kind": tr.kind, "direction_or_test": tr.name, "notch": tr.mode, "time_column": "time_s",
+                         "reference_column": "reference_m"}
+            if tr.kind == "sine":
+                doc |= {"signal_column": "displacement_m", "acceleration_column": "acceleration_m_s2",
+                        "quantity": "displacement"} | st
+                figs = (self.sine.get(tr.name) or {}).get(tr.mode)
+                doc["figures"] = figs.to_dict() if figs is not None else None
+            else:
+                doc |= {"signal_column": CLEAN_COLUMN if tr.y_clean is not None else "displacement_m"} | st
+                figs = (self.step.get(tr.name) or {}).get(tr.mode)
+                doc["figures"] = figs.to_dict() if figs is not None else None
+            out[name] = doc
         return out
 
     def tables(self) -> dict[str, pd.DataFrame]:
@@ -499,7 +621,8 @@ class CaseResults:
         out["frequency"] = pd.DataFrame(rows)
         rows = [{"direction": d, "notch": m, **s.to_dict()} for d, modes in self.step.items() for m, s in modes.items()]
         out["step"] = pd.DataFrame(rows)
-        rows = [{"test": n, "notch": m, **s.to_dict(), "thd5_percent": s.thd5_percent, "harmonics_used": s.harmonics_used}
+        rows = [{"test": n, "notch": m, **s.to_dict(), "thd5_percent": s.thd5_percent, "harmonics_used": s.harmonics_used,
+                 "thdn_band_hz": s.thdn_band_hz}
                 for n, modes in self.sine.items() for m, s in modes.items()]
         out["sine"] = pd.DataFrame(rows)
         out["reference"] = pd.DataFrame([r.to_dict() | {"note": r.note} for r in self.reference])
@@ -621,6 +744,7 @@ class Verdict:
     diverged: tuple = ()  #: WarningRecord of the not-allowed diverged runs
     allowed_divergence: tuple = ()  #: WarningRecord of the diverged runs the case allowed
     reason: str = ""
+    n_not_applicable: int = 0  #: criteria that do not apply to this table (not in n_criteria)
 
     @property
     def passed(self) -> bool:
@@ -643,6 +767,9 @@ class Verdict:
             text = f"{n_fail} of {self.n_criteria} acceptance criteria failed: {names}."
         else:
             text = f"All {self.n_criteria} acceptance criteria passed."
+        if self.n_not_applicable:
+            n = self.n_not_applicable
+            text += f" {n} criteri{'a do' if n != 1 else 'on does'} not apply to this table."
         if self.diverged:
             n = len(self.diverged)
             text += f" {n} time-domain run{'s' if n != 1 else ''} diverged."
@@ -664,11 +791,12 @@ def verdict(res: CaseResults | None, error: BaseException | str | None = None) -
     raised ``error``), else ``diverged`` > ``failed`` > ``passed``."""
     if res is None:
         return Verdict("error", STATUS_EXIT["error"], reason=str(error or "no result"))
-    failed = tuple(c for c in res.criteria if not c.passed)
+    failed = tuple(c for c in res.criteria if c.failed)
     div = tuple(w for w in res.warnings if w.kind == "diverged" and not w.allowed)
     allowed = tuple(w for w in res.warnings if w.kind == "diverged" and w.allowed)
     status = "diverged" if div else ("failed" if failed else "passed")
-    return Verdict(status, STATUS_EXIT[status], len(res.criteria), failed, div, allowed)
+    n_na = sum(1 for c in res.criteria if not c.applicable)
+    return Verdict(status, STATUS_EXIT[status], len(res.criteria) - n_na, failed, div, allowed, n_not_applicable=n_na)
 
 
 def exit_code(df: pd.DataFrame) -> int:

@@ -15,7 +15,7 @@ from shakecli import __version__
 from shakecli.analysis.analyses import analyse_case
 from shakecli.analysis.criteria import evaluate_criteria, reference_table
 from shakecli.case.case import Case, parameter_rows
-from shakecli.results import CaseResults, WarningRecord, dumps
+from shakecli.results import CaseResults, WarningRecord, dumps, unstable_loops
 
 FORMATS = ("html", "pdf", "json", "csv", "traces")
 #: what ``shakecli run`` writes without ``--format``: ``traces`` (every run and response as CSV) is
@@ -79,7 +79,8 @@ def run_case(case: Case, progress=None) -> CaseResults:
         from shakecli.analysis.valve_bench import with_limits
 
         extra["valve_table"] = with_limits(a.valve.table, criteria)
-    return replace(base, criteria=criteria, reference=reference, timings=timings, **extra)
+    stability = unstable_loops(a.frequency, float(case.controller.kp))
+    return replace(base, criteria=criteria, reference=reference, timings=timings, stability=stability, **extra)
 
 
 def write_outputs(res: CaseResults, out_dir: Path, stem: str, formats=DEFAULT_FORMATS, *,
@@ -125,7 +126,10 @@ def write_outputs_timed(res: CaseResults, out_dir: Path, stem: str, formats=DEFA
             for name, df in res.trace_tables().items():
                 path = tmp / "tables" / f"{name}.csv"
                 path.parent.mkdir(parents=True, exist_ok=True)
-                df.to_csv(path, index=False, float_format="%.10g")
+                # 17 significant digits: analyze on the trace repeats run's figures (docs/metrics.md)
+                df.to_csv(path, index=False, float_format="%.17g")
+            for name, doc in res.trace_sidecars().items():  # the analysis settings beside each trace
+                (tmp / "tables" / f"{name}.json").write_text(dumps(doc) + "\n")
             timings["write_traces"] = time.perf_counter() - t0
         if "html" in formats or "pdf" in formats:
             from shakecli.report.render import render_report

@@ -87,7 +87,7 @@ def test_paper_case_values_are_si(paper):
     assert paper.valve.spool.mass == pytest.approx(5e-3)  # "5 g" on a mass key is gram
     assert paper.tests.step.duration == pytest.approx(2.0)
     assert paper.sine_tests[0].frequency == pytest.approx(1 / (2 * math.pi))  # sin(t)
-    assert paper.criteria["thd_max"] == pytest.approx(0.03)  # "3 %"
+    assert paper.criteria["thdn_max"] == pytest.approx(0.03)  # "3 %"
     assert paper.criteria["attenuation_min"] == pytest.approx(30.0)  # dB kept in dB
     assert paper.reference["kh_retract"] == (3e7,)
     assert paper.reference["resonance_hz_min"] == (40.0,)

@@ -110,17 +110,19 @@ def trace_results(tmp_path_factory):
     from shakecli.analysis.analyses import PREROLL_S
 
     d = tmp_path_factory.mktemp("measured_traces")
-    first = run_case(load_case(case_with(d, "first", "")))
+    # a step long enough for the 0.5 s rise of the step without vibration (its figures are the step's)
+    longer = {'duration = "0.3 s"': 'duration = "1.5 s"'}
+    first = run_case(load_case(case_with(d, "first", "", extra=longer)))
     tr = {(t.kind, t.name, t.mode): t for t in first.traces}
     st = tr[("step", "retract", "fixed")]
-    _write_log(d / "step.csv", st.t - PREROLL_S, st.y)  # time from the step
+    _write_log(d / "step.csv", st.t - PREROLL_S, st.y_clean)  # time from the step; the step figures' run
     sn = tr[("sine", "sin_half_hz", "off")]
     _write_log(d / "sine.csv", sn.t, sn.y)
     _write_log(d / "sine_fast.csv", sn.t / 1.4, sn.y)  # 0.7 Hz
     measured = measured_text('kind = "step"\nfile = "step.csv"\ndirection = "retract"\nnotch = "fixed"',
                              'kind = "sine"\nfile = "sine.csv"\nnotch = "off"',
                              'kind = "sine"\nfile = "sine_fast.csv"\nnotch = "off"')
-    case = case_with(d, "traces", measured, 'step_overshoot_error_max = "0.1 %"\nthd_error_max = "0.1 %"')
+    case = case_with(d, "traces", measured, 'step_overshoot_error_max = "0.1 %"\nthd_error_max = "0.1 %"', extra=longer)
     return first, run_case(load_case(case))
 
 
@@ -133,13 +135,15 @@ def test_a_step_and_a_sine_log_of_the_simulation_compare_with_no_difference(trac
     assert set(got) == {"rise_time_s", "overshoot_percent", "settling_time_s", "peak_time_s", "steady_state_error",
                         "final_value"}
     for q, r in got.items():
-        if r.simulated is None:  # the 0.3 s step of the small case does not settle: null on both sides
+        if r.simulated is None:  # a figure the step does not reach: null on both sides
             assert r.measured is None and r.difference is None and q in step.reason, (q, r)
             continue
         assert abs(r.difference) <= 1e-6 * max(1e-3, abs(r.simulated)), (q, r)
-    for q in ("rise_time_s", "overshoot_percent", "peak_time_s", "steady_state_error"):
+    for q in ("rise_time_s", "overshoot_percent", "settling_time_s", "peak_time_s", "steady_state_error"):
         assert got[q].difference is not None, q
-    assert got["overshoot_percent"].simulated == pytest.approx(sim.overshoot_percent) and sim.overshoot_percent > 10
+    # the paper-case loop without vibration is overdamped: no overshoot, a 0.5 s rise
+    assert got["overshoot_percent"].simulated == pytest.approx(sim.overshoot_percent) == 0.0
+    assert 0.3 < sim.rise_time_s < 0.8
     assert (sine.kind, sine.test, sine.reason) == ("sine", "sin_half_hz", "")
     for r in sine.figures:
         assert r.difference is not None and abs(r.difference) <= 1e-6 * max(1.0, abs(r.simulated)), r

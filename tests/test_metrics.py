@@ -274,23 +274,72 @@ def test_iec_distortion_with_non_harmonic_tones(fs, f1, cycles):
     assert m.iec_distortion(x, fs, f1) == pytest.approx(r.distortion_percent, rel=1e-9)
 
 
-def test_thd5_versus_full_band():
+def test_thd5_versus_harmonic_order():
     fs, f1 = 1000.0, 10.0
     t = np.arange(2000) / fs
     w = 2 * np.pi * f1
     x = np.sin(w * t) + 0.1 * np.sin(3 * w * t) + 0.05 * np.sin(7 * w * t)
     r = m.sine_metrics(t, x, f1)
-    assert r.harmonics_used == 49  # every harmonic below 500 Hz
+    assert r.harmonics_used == m.THD_HARMONICS == 40  # IEC 61000-4-7: H = 40
     assert r.thd_percent == pytest.approx(THD_REF, abs=1e-6)  # sees the 7th
     assert r.thd5_percent == pytest.approx(10.0, abs=1e-6)  # orders 2..6 only
-    # an analysis bandwidth of 60 Hz stops at the 6th harmonic: the same as thd5
-    assert m.sine_metrics(t, x, f1, max_harmonic_hz=60.0).thd_percent == pytest.approx(10.0, abs=1e-6)
+    # H = 6 stops at the 6th harmonic: the same as thd5
+    assert m.sine_metrics(t, x, f1, thd_harmonics=6).thd_percent == pytest.approx(10.0, abs=1e-6)
     # MATLAB thd default: six components *including* the fundamental -> the 6th counts
     x6 = np.sin(w * t) + 0.1 * np.sin(3 * w * t) + 0.03 * np.sin(6 * w * t)
     r6 = m.sine_metrics(t, x6, f1)
     assert r6.thd5_percent == pytest.approx(100 * math.hypot(0.1, 0.03), abs=1e-6)
-    assert m.sine_metrics(t, x6, f1, n_harmonics=5).thd_percent == pytest.approx(10.0, abs=1e-6)
+    assert m.sine_metrics(t, x6, f1, thd_harmonics=5).thd_percent == pytest.approx(10.0, abs=1e-6)
     assert m.thd(x6, fs, f1, n_harmonics=m.MATLAB_THD_NHARM) == pytest.approx(r6.thd5_percent, rel=1e-12)
+    # harmonics above H are not counted
+    assert m.sine_metrics(t, x, f1, thd_harmonics=2).thd_percent == pytest.approx(0.0, abs=1e-9)
+
+
+def _three_figures_signal(n_cycles=4):
+    """1 V at 2 Hz, a 3rd harmonic of 0.05 V, a 0.02 V tone at 47 Hz between harmonics (the
+    "vibration") and a 0.03 V tone at 613 Hz above the 500 Hz THD+N band, on a coherent record
+    (2 kHz sampling, 2 s: every tone on an FFT bin)."""
+    fs, f1 = 2000.0, 2.0
+    t = np.arange(int(n_cycles * fs / f1)) / fs
+    x = (0.3 + np.sin(2 * np.pi * f1 * t) + 0.05 * np.sin(2 * np.pi * 3 * f1 * t + 0.4)
+         + 0.02 * np.sin(2 * np.pi * 47.0 * t + 1.1) + 0.03 * np.sin(2 * np.pi * 613.0 * t))
+    return t, x, f1, fs
+
+
+def test_three_distortion_figures_each_measure_their_own():
+    """docs/metrics.md, "Three distortion figures": on a signal with a known harmonic, a known
+    tone between harmonics inside the band and one above it, each figure takes what its
+    definition says and nothing else (exact on a coherent record)."""
+    t, x, f1, fs = _three_figures_signal()
+    r = m.sine_metrics(t, x, f1)
+    # harmonic THD: only harmonic 3 (47 Hz is not a harmonic of 2 Hz; 613 Hz is order 306.5)
+    assert r.thd_percent == pytest.approx(5.0, abs=1e-9)
+    # THD+N: harmonic 3 and the 47 Hz tone, not the 613 Hz one (above the 500 Hz band)
+    assert r.thdn_percent == pytest.approx(100 * math.sqrt(0.05**2 + 0.02**2), abs=1e-9)
+    assert r.thdn_band_hz == 500.0
+    # IEC 60068-2-6: everything but DC and the fundamental, at every frequency
+    assert r.distortion_percent == pytest.approx(100 * math.sqrt(0.05**2 + 0.02**2 + 0.03**2), abs=1e-9)
+    # the band at Nyquist makes THD+N the IEC distortion; a band of 20 Hz keeps only the harmonic
+    assert m.sine_metrics(t, x, f1, thdn_band_hz=1e6).thdn_percent == pytest.approx(r.distortion_percent, rel=1e-12)
+    assert m.thdn(x, fs, f1, band_hz=20.0) == pytest.approx(5.0, abs=1e-9)
+
+
+def test_thdn_of_a_noise_floor_non_coherent():
+    """THD+N of a sine plus a flat floor of 200 tones of known total RMS, 2.3 Hz apart (well
+    outside the Hann main lobe of 4 / 4.6 s = 0.87 Hz, so their cross terms are sidelobe-small), on
+    a record that is not coherent (a Hann window)."""
+    fs, f1 = 5000.0, 1.37
+    t = np.arange(int(6.3 / f1 * fs)) / fs
+    rng = np.random.default_rng(4)
+    f_noise = 20.0 + 2.3 * np.arange(200) + 0.1 * rng.uniform(size=200)
+    a_noise = np.full(200, 0.002)
+    x = np.sin(2 * np.pi * f1 * t) + sum(a * np.sin(2 * np.pi * f * t + p)
+                                         for a, f, p in zip(a_noise, f_noise, rng.uniform(0, 6.3, 200)))
+    r = m.sine_metrics(t, x, f1)
+    exact = 100 * math.sqrt(np.sum(a_noise**2))  # every tone in the 500 Hz band, RMS over RMS
+    assert r.window == "hann"
+    assert r.thdn_percent == pytest.approx(exact, rel=0.005)
+    assert r.thd_percent < 0.2 * exact  # the floor is not harmonic distortion
 
 
 @pytest.mark.parametrize("case", ["coherent", "non-coherent"])

@@ -5,7 +5,8 @@ vibration on (the paper's mechanism). ``cases/paper-limit-cycle.toml``: the gain
 no-notch critical gain, no vibration. The calibration is in the case files and marked
 ``calibrated`` there; these tests pin what it gives, row by row, against the paper (resonance
 40–50 Hz; peak gain reduction 39.5 / 40.4 dB; THD 12–13 % → 2–2.5 % (sin t) and 14–15 % →
-2.5–3 % (sin 2πt)), including the rows that the measured map shows this model cannot reach.
+2.5–3 % (sin 2πt), compared as THD+N), including the rows that the measured map shows this model
+cannot reach.
 """
 from __future__ import annotations
 
@@ -57,18 +58,30 @@ def test_paper_case_reproduction_rows(paper):
     r = rows(doc)
     # reached: within 10 % (a range: inside or within 10 % of the nearer edge)
     for q in ("Null flow-pressure coefficient K_c [m^5/(N s)]", "Hydraulic stiffness K_h extending [N/m]",
-              "Peak gain reduction retracting [dB]", "THD of sin(t) without notch [%]",
-              "THD of sin(2 pi t) without notch [%]"):
+              "Peak gain reduction retracting [dB]", "THD of sin(2 pi t) without notch, as THD+N [%]"):
         assert abs(r[q]["difference"]) <= 0.10, (q, r[q])
+    # the paper's THD rows are compared as THD+N (docs/metrics.md, "Three distortion figures")
+    for name in ("sin_t", "sin_2pi_t"):
+        for m in ("off", "adaptive"):
+            label = f"THD of {'sin(t)' if name == 'sin_t' else 'sin(2 pi t)'} " + (
+                "without notch" if m == "off" else "with the adaptive notch") + ", as THD+N [%]"
+            assert r[label]["shakecli"] == doc["sine"][name][m]["thdn_percent"]
+    # not reached: the same vibration over the smaller 1 Hz fundamental (amplitude ratio 0.63) puts
+    # sin(t) no notch 24 % below the paper's 12-13 % once sin(2 pi t) is fitted (the paper's two
+    # rows imply an amplitude ratio near 0.85 at 1 Hz)
+    assert -0.35 < r["THD of sin(t) without notch, as THD+N [%]"]["difference"] < -0.15
     # not reached, as the measured map in docs/model.md shows: at a gain stable retracting the
     # extend loop is well damped (its attenuation 33 dB, -16 %), and the notch removes only
     # about 15 % of the vibration THD (the paper: about 80 %)
     assert -0.25 < r["Peak gain reduction extending [dB]"]["difference"] < -0.10
-    for q in ("THD of sin(t) with the adaptive notch [%]", "THD of sin(2 pi t) with the adaptive notch [%]"):
+    for q in ("THD of sin(t) with the adaptive notch, as THD+N [%]",
+              "THD of sin(2 pi t) with the adaptive notch, as THD+N [%]"):
         assert r[q]["difference"] > 1.0
     for name in ("sin_t", "sin_2pi_t"):
         s = doc["sine"][name]
-        assert s["adaptive"]["thd_percent"] < s["off"]["thd_percent"]  # the notch does help, a little
+        assert s["adaptive"]["thdn_percent"] < s["off"]["thdn_percent"]  # the notch does help, a little
+        # the broadband vibration is not harmonic distortion: the harmonic THD is a fraction of THD+N
+        assert s["off"]["thd_percent"] < 0.3 * s["off"]["thdn_percent"]
     # K_h retract: the paper's own contradiction, reported not fitted
     assert r["Hydraulic stiffness K_h retracting [N/m]"]["difference"] > 1.0
     # the model's own stiffness is reported beside the paper formula: sqrt(K/m) = 43.76 Hz
@@ -80,7 +93,8 @@ def test_paper_case_reproduction_rows(paper):
 def test_paper_case_fails_the_paper_acceptance_honestly(paper):
     _, _, doc = paper
     crit = {c["name"]: c for c in doc["criteria"]}
-    assert not crit["thd_max[sin_t.adaptive]"]["passed"]
+    assert not crit["thdn_max[sin_t.adaptive]"]["passed"]
+    assert not crit["thdn_max[sin_2pi_t.adaptive]"]["passed"]
     assert crit["attenuation_min[retract.adaptive]"]["passed"]
     assert crit["attenuation_min[extend.adaptive]"]["passed"]
     assert doc["passed"] is False
@@ -94,8 +108,9 @@ def test_limit_cycle_case(limit_cycle):
     assert r["Peak gain reduction retracting [dB]"]["shakecli"] is None
     for name in ("sin_t", "sin_2pi_t"):
         s = doc["sine"][name]
-        assert s["off"]["thd_percent"] >= 10.0, name
-        assert s["adaptive"]["thd_percent"] <= 3.0, name
+        assert s["off"]["thdn_percent"] >= 10.0, name  # the limit cycle at the resonance: THD+N, not harmonic
+        assert s["off"]["thd_percent"] <= 4.0, name
+        assert s["adaptive"]["thdn_percent"] <= 3.0, name
         assert s["adaptive"]["amplitude_ratio"] == pytest.approx(1.0, abs=0.1)
     crit = {c["name"]: c for c in doc["criteria"]}
     for d in ("extend", "retract"):

@@ -213,7 +213,10 @@ def test_step_sine_reference_and_criteria_tables(doc, res):
     for r, c in zip(crit, res.criteria):
         cells = [text_of(x) for x in r.findall("td")]
         assert cells[-1] == ("pass" if c.passed else "FAIL")
-        assert c.name.startswith(cells[0])
+        base = c.name.split("[", 1)[0]
+        assert cells[0].startswith(base)
+        if base == "thd_max":  # page 1 names the definition each distortion row judges
+            assert "harmonic THD, harmonics 2–40" in cells[0]
 
 
 def test_warnings_listed(doc, res):

@@ -459,7 +459,8 @@ def test_step_peak_time_from_run_equals_analyze_on_the_same_trace(tmp_path):
         # the trace's time is the end of each controller period; the command at sample k acts
         # from k Ts on, so the step is at PREROLL_S
         csv = tmp_path / f"{tr.name}-{tr.mode}.csv"
-        np.savetxt(csv, np.column_stack([tr.t, tr.y, tr.ref]), delimiter=",", header="t,y,ref", comments="",
+        # the step figures are those of the run without vibration and noise (docs/metrics.md, "Step")
+        np.savetxt(csv, np.column_stack([tr.t, tr.y_clean, tr.ref]), delimiter=",", header="t,y,ref", comments="",
                    fmt="%.17g")
         r = runner.invoke(app, ["analyze", str(csv), "--kind", "step", "--initial", "0", "--reference-column", "ref",
                                 "--step-time", repr(PREROLL_S), "--json"])
@@ -525,7 +526,7 @@ def test_format_traces_writes_every_run_and_response_as_data(tmp_path):
     assert traces == sorted(want)
     st = pd.read_csv(folder / "tables" / "traces" / "step-extend-off.csv")
     assert list(st.columns) == ["time_s", "reference_m", "displacement_m", "acceleration_m_s2", "current_a",
-                                "notch_frequency_hz"]
+                                "notch_frequency_hz", "displacement_without_vibration_m"]
     dt = st["time_s"].diff().dropna()
     assert abs(dt.max() - dt.min()) < 1e-9  # the controller rate
     assert abs(st["reference_m"].iloc[-1] - 1e-3) < 1e-12  # the 1 mm extending step, in metres

@@ -289,6 +289,8 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
       closed-loop resonance ``f_r`` (the paper's peak gain reduction);
     - ``peak_reduction_db``: ``max|T_off| − max|T_notch|`` over the band (the new maximum may be
       elsewhere, at low frequency for a notched loop);
+    - ``peak_above_dc_db``: ``max|T| / |T(z → 1)|`` over the band, at ``band_max_hz`` (0 dB when
+      the maximum is the DC gain): the closed-loop peak of any table, resonant or not;
     - ``bandwidth_3db_hz``: first frequency 3 dB below the DC gain ``|T(z → 1)|``;
       ``bandwidth_90deg_hz``: first −90° of ``T``; margins on ``L``;
     - ``loop_notch_depth_db``: ``|L_off| / |L_notch|`` at the plant's hydraulic resonance (the
@@ -354,6 +356,9 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
         if math.isfinite(f_h[dname]):
             jobs.append((lp, xf.values_search("L", [f_h[dname]])))
             names.append((dname, m, "L(f_h)"))
+        if lp.stable:  # the true DC gain |T(z -> 1)|, the reference of peak_above_dc_db
+            jobs.append((lp, xf.values_search("T", [F_DC_HZ])))
+            names.append((dname, m, "T(0)"))
     got |= {k: complex(v[0]) for k, v in zip(names, xf.drive(evaluate, jobs))}
 
     figs, curves = {}, []
@@ -398,6 +403,12 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
                 desc = ", ".join(f"{fp:.1f} Hz" for fp, _g in _unstable_poles(lp))
                 warnings.append(W("unstable", where, f"null closed-loop figures, the linearised closed loop is unstable "
                                                       f"(poles at {desc})"))
+            band_hz = above_dc = None
+            if stable:
+                fbm, bm = got[dname, m, "band_max"]
+                dc_db = _db1(got[dname, m, "T(0)"])
+                if math.isfinite(fbm) and math.isfinite(bm) and math.isfinite(dc_db):
+                    band_hz, above_dc = fbm, max(bm - dc_db, 0.0)
             mg = got[dname, m, "margins"]
             # attenuation and peak reduction: closed-loop figures against the no-notch loop
             if m == "off":
@@ -432,7 +443,8 @@ def frequency_analysis(case, plant: Plant, notch_hz: dict, warnings: list):
                 attenuation_at_resonance_db=att, peak_reduction_db=pred,
                 notch_frequency_hz=f_notch[dname][m], path=path, stable=stable,
                 closed_loop_poles_hz=_unstable_poles(lp) if not stable else (),
-                loop_notch_depth_db=depth, plant_resonance_hz=f_h[dname] if math.isfinite(f_h[dname]) else None)
+                loop_notch_depth_db=depth, plant_resonance_hz=f_h[dname] if math.isfinite(f_h[dname]) else None,
+                peak_above_dc_db=above_dc, band_max_hz=band_hz)
             curves.append(BodeCurve(dname, m, "closed loop", f, R["T"], "m/m"))
             curves.append(BodeCurve(dname, m, "loop", f, R["L"], "A/A"))
         curves.append(BodeCurve(dname, "off", "plant", f, resp[dname, "off"]["G_y"], "m/A"))
@@ -468,7 +480,9 @@ def _check_run(r: SimResult, what: str, warnings: list) -> bool:
 
 
 def step_analysis(case, engine: Engine, warnings: list, adaptive_f0: float | None = None):
-    """Step runs (docs/metrics.md): +amplitude extending, −amplitude retracting, each notch mode.
+    """Step runs (docs/metrics.md): +amplitude extending, −amplitude retracting, each notch mode;
+    each run twice, with the vibration environment and sensor noise (the trace, and the
+    vibration band) and without (the step figures, :func:`_step_figures`).
 
     ``adaptive_f0``: the adaptive notch starts where the sine runs left it (a controller in
     service keeps its adapted frequency from test to test); default the case's initial one.
@@ -487,40 +501,83 @@ def step_analysis(case, engine: Engine, warnings: list, adaptive_f0: float | Non
         pd = engine.plant.for_direction(sign)
         eng = engine if pd is engine.plant else Engine(case, plant=pd)
         for m in MODES:
-            r = eng.simulate(ref, notch=m, a_env=a_env, f0=adaptive_f0 if m == "adaptive" else None)
+            f0 = adaptive_f0 if m == "adaptive" else None
+            r = eng.simulate(ref, notch=m, a_env=a_env, f0=f0)
             ok = _check_run(r, f"step.{dname}.{m}", warnings)
+            # the deterministic figures: the same step without the environment and the sensor noise
+            rc = eng.simulate(ref, notch=m, a_env=None, f0=f0, noise=False) if ok else r
+            if ok and not rc.ok:
+                warnings.append(W("diverged", f"step.{dname}.{m}", f"the simulation without vibration {rc.message}"))
+                ok = False
             if ok:
-                # MATLAB stepinfo(y, t, yfinal, yinit) with the command as yfinal: the figures refer
-                # to the command, so a response that settles off it shows that
-                cmd = sign * st.amplitude
-                sm = metrics.step_metrics(r.t, r.y, y_initial=0.0, y_final=cmd, reference=cmd, step_time=PREROLL_S)
-                if not math.isfinite(sm.settling_time_s):
-                    if abs(sm.steady_state_error) > 0.02 * st.amplitude:
-                        why = (f"it settles at {sm.measured_final_value * 1e3:.4g} mm against the "
-                               f"{cmd * 1e3:.4g} mm command")
-                    else:
-                        why = "it keeps oscillating"
-                    warnings.append(W("null", f"step.{dname}.{m}.settling_time_s", f"null, the response never stays within the "
-                                      f"2 % band of the command in {st.duration:g} s ({why})"))
-                # peak_time_s counts from the step already (step_time = PREROLL_S)
-                figs[dname][m] = StepFigures(sm.rise_time_s, sm.overshoot_percent, sm.settling_time_s,
-                                             sm.peak_time_s, sm.steady_state_error, sm.initial_value,
-                                             sm.measured_final_value, cmd)
+                figs[dname][m] = _step_figures(rc, r, sign * st.amplitude, st, f"step.{dname}.{m}", warnings)
             else:
                 figs[dname][m] = StepFigures(None, None, None, None, None)
             rr = r.trimmed()
-            traces.append(Trace("step", dname, m, rr.t, rr.ref, rr.y, rr.acc, rr.i, rr.notch_hz, r.message))
+            yc = rc.trimmed().y if (ok and rc is not r) else None
+            yc = yc[: rr.t.size] if yc is not None and yc.size >= rr.t.size else None
+            traces.append(Trace("step", dname, m, rr.t, rr.ref, rr.y, rr.acc, rr.i, rr.notch_hz, r.message,
+                                y_clean=yc, settings={"step_time_s": PREROLL_S, "initial": 0.0,
+                                                      "final": sign * st.amplitude}))
     return figs, traces
 
 
+def _step_figures(rc: SimResult, r: SimResult, cmd: float, st, where: str, warnings: list) -> StepFigures:
+    """The step figures of docs/metrics.md ("Step"): MATLAB ``stepinfo(y, t, yfinal, yinit)``
+    with the command as ``yfinal`` on the run without vibration and noise ``rc`` (the figures
+    refer to the command, so a response that settles off it shows that); beside them the
+    vibration band of the run ``r`` with them, ``y - y_clean`` once ``rc`` has settled (the last
+    half of the record if it never does), and the settling of ``r`` into ``cmd +- max(2 %,
+    vibration_peak)``."""
+    sm = metrics.step_metrics(rc.t, rc.y, y_initial=0.0, y_final=cmd, reference=cmd, step_time=PREROLL_S)
+    amp = abs(cmd)
+    if not math.isfinite(sm.settling_time_s):
+        if abs(sm.steady_state_error) > 0.02 * amp:
+            why = f"it settles at {sm.measured_final_value * 1e3:.4g} mm against the {cmd * 1e3:.4g} mm command"
+        else:
+            why = "it keeps oscillating"
+        warnings.append(W("null", f"{where}.settling_time_s", f"null, the response without vibration never stays "
+                          f"within the 2 % band of the command in {st.duration:g} s ({why})"))
+    t_settled = (PREROLL_S + sm.settling_time_s if math.isfinite(sm.settling_time_s)
+                 else PREROLL_S + st.duration / 2)
+    peak, rms = metrics.vibration_band(r.t, r.y, rc.y, t_from=t_settled)
+    settle_vib = None
+    band = max(0.02, peak / amp) if (amp > 0 and math.isfinite(peak)) else math.nan
+    if math.isfinite(band) and band >= 1.0:
+        warnings.append(W("null", f"{where}.settling_time_vibration_s",
+                          f"null, the vibration band ({peak * 1e3:.3g} mm) is not smaller than the "
+                          f"{amp * 1e3:.3g} mm step"))
+    elif math.isfinite(band):
+        sv = metrics.step_metrics(r.t, r.y, y_initial=0.0, y_final=cmd, reference=cmd, step_time=PREROLL_S,
+                                  settling_band=band).settling_time_s
+        settle_vib = sv if math.isfinite(sv) else None
+        if settle_vib is None:
+            warnings.append(W("null", f"{where}.settling_time_vibration_s",
+                              f"null, the response with vibration never stays within the command +- "
+                              f"{100 * band:.3g} % (max of 2 % and the vibration band)"))
+    # peak_time_s counts from the step already (step_time = PREROLL_S)
+    return StepFigures(sm.rise_time_s, sm.overshoot_percent, sm.settling_time_s, sm.peak_time_s,
+                       sm.steady_state_error, sm.initial_value, sm.measured_final_value, cmd,
+                       vibration_peak=peak if math.isfinite(peak) else None,
+                       vibration_rms=rms if math.isfinite(rms) else None, settling_time_vibration_s=settle_vib)
+
+
+def sine_analysis_options(case) -> dict:
+    """The distortion settings of the case's sine analyses (``tests.thd_harmonics``,
+    ``tests.thdn_band``), as :func:`shakecli.metrics.sine_metrics` keywords; ``run --format
+    traces`` writes them beside each sine trace so that ``analyze`` repeats the analysis."""
+    return {"thd_harmonics": int(case.tests.thd_harmonics), "thdn_band_hz": float(case.tests.thdn_band)}
+
+
 def sine_analysis(case, engine: Engine, warnings: list):
-    """Sine runs (docs/metrics.md): each ``[[tests.sine]]`` command, each notch mode; THD of the
-    table displacement (harmonics up to 500 Hz; ``thd5_percent``, ``thd_matlab_percent`` in
-    results.json: harmonics 2–6, MATLAB ``thd`` parity), IEC 60068-2-6
-    distortion on displacement and acceleration, amplitude ratio and phase lag (coherent,
-    integer number of cycles after ``settle_cycles``)."""
+    """Sine runs (docs/metrics.md): each ``[[tests.sine]]`` command, each notch mode; of the
+    table displacement the harmonic THD (orders 2..``tests.thd_harmonics``), THD+N (up to
+    ``tests.thdn_band``), the MATLAB ``thd`` figure (orders 2..6, ``thd_matlab_percent``), the
+    IEC 60068-2-6 distortion on displacement and acceleration, amplitude ratio and phase lag
+    (coherent, integer number of cycles after ``settle_cycles``)."""
     fs = engine.fs
     figs, traces, conv = {}, [], {}
+    opts = sine_analysis_options(case)
     for s in case.sine_tests:
         n = sine_record_samples(s.settle_cycles, s.cycles, s.frequency, fs)
         t = (np.arange(n) + 1) / fs
@@ -534,8 +591,8 @@ def sine_analysis(case, engine: Engine, warnings: list):
             # the notch frequency of the run: its mean over the analysed cycles
             fn = None if m == "off" else (float(np.mean(r.notch_hz[r.t >= settle])) if r.ok else None)
             if ok:
-                md = metrics.sine_metrics(r.t, r.y, s.frequency, reference=ref, settle_time=settle)
-                ma = metrics.sine_metrics(r.t, r.acc, s.frequency, settle_time=settle)
+                md = metrics.sine_metrics(r.t, r.y, s.frequency, reference=ref, settle_time=settle, **opts)
+                ma = metrics.sine_metrics(r.t, r.acc, s.frequency, settle_time=settle, **opts)
                 d_acc = ma.distortion_percent
                 share = fundamental_share(d_acc)
                 if share < FUNDAMENTAL_SHARE_MIN:
@@ -554,13 +611,18 @@ def sine_analysis(case, engine: Engine, warnings: list):
                                           f"{f0:g} Hz"))
                 figs[s.name][m] = SineFigures(md.thd_percent, md.distortion_percent, d_acc,
                                               md.amplitude_ratio, md.phase_lag_deg, fn, md.thd5_percent,
-                                              md.harmonics_used, s.frequency, s.amplitude)
+                                              md.harmonics_used, s.frequency, s.amplitude,
+                                              thdn_percent=md.thdn_percent, thdn_band_hz=md.thdn_band_hz)
                 if m == "adaptive":
                     conv[s.name] = fn
             else:
                 figs[s.name][m] = SineFigures(None, None, None, None, None, fn)
             rr = r.trimmed()
-            traces.append(Trace("sine", s.name, m, rr.t, rr.ref, rr.y, rr.acc, rr.i, rr.notch_hz, r.message))
+            settings = {"fundamental_hz": s.frequency, "settle_time_s": settle,
+                        "thd_definition": f"harmonic THD, harmonics 2..{opts['thd_harmonics']}; THD+N up to "
+                                          f"{opts['thdn_band_hz']:g} Hz; IEC 60068-2-6 distortion"} | opts
+            traces.append(Trace("sine", s.name, m, rr.t, rr.ref, rr.y, rr.acc, rr.i, rr.notch_hz, r.message,
+                                settings=settings))
     return figs, traces, conv
 
 

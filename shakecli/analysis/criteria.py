@@ -20,6 +20,21 @@ from shakecli.results import CriterionResult, ReferenceRow
 VALVE_ITEM_OF = {name: rule[4] for name, rule in _VALVE_RULES.items()}
 
 
+def figure_definition(case, name: str) -> str:
+    """What the figure a criterion judges is, in the few words page 1 gives it beside the
+    criterion (docs/metrics.md, "Three distortion figures", has the full definitions), with the
+    case's own harmonic order and band; "" when the name says it all."""
+    h, band = int(case.tests.thd_harmonics), float(case.tests.thdn_band)
+    return {
+        "thd_max": f"harmonic THD, harmonics 2–{h}",
+        "thdn_max": f"THD+N, 0–{band:g} Hz",
+        "distortion_max": "IEC 60068-2-6, displacement",
+        "distortion_accel_max": "IEC 60068-2-6, acceleration",
+        "thd_error_max": f"harmonic THD 2–{h}, measured − simulated",
+        "peak_max": "max |T| over |T(0)|",
+    }.get(name, "")
+
+
 def _passes(v, lim, sense):
     if v is None or not math.isfinite(v):
         return False
@@ -110,12 +125,48 @@ def evaluate_criteria(case, doc: dict, mode: str = "adaptive") -> list[Criterion
         lim = limit * scale
         for group, modes in (doc.get(section) or {}).items():
             v = (modes.get(mode) or {}).get(key)
-            why = "" if v is not None else f"not computable: {section}.{group}.{mode}.{key} is null (see the warnings)"
-            out.append(CriterionResult(f"{name}[{group}.{mode}]", v, lim, _passes(v, lim, sense), unit, why))
+            cname = f"{name}[{group}.{mode}]"
+            na = _not_applicable(name, modes) if v is None else ""
+            dfn = figure_definition(case, name)
+            if na:
+                out.append(CriterionResult(cname, None, lim, False, unit, na, applicable=False, definition=dfn))
+                continue
+            why = "" if v is not None else (f"not computable: {section}.{group}.{mode}.{key} is null, "
+                                            f"{_null_cause(doc, section, group, mode, key)}")
+            out.append(CriterionResult(cname, v, lim, _passes(v, lim, sense), unit, why, definition=dfn))
     out += valve_criteria(case, doc.get("valve"))
     out += measured_criteria(case, doc)
     out += envelope_criteria(case, doc)
     return out
+
+
+def _not_applicable(name: str, modes: dict) -> str:
+    """Why a criterion does not apply to this table, or "": ``attenuation_min`` when the stable
+    no-notch closed loop has no lightly damped peak (its attenuation at "the resonance" has
+    nothing to refer to), with the largest peak and where it lies."""
+    if name != "attenuation_min":
+        return ""
+    off = modes.get("off") or {}
+    if off.get("resonance_hz") is None and off.get("band_max_hz") is not None:
+        pk = off.get("peak_above_dc_db")
+        return (f"not applicable: the no-notch closed loop has no lightly damped peak (its largest gain, "
+                f"{pk:.3g} dB above the DC gain, lies at {off['band_max_hz']:.4g} Hz); peak_max qualifies such a table")
+    return ""
+
+
+def _null_cause(doc: dict, section: str, group: str, mode: str, key: str) -> str:
+    """The one-line cause of a null figure, from the run's warnings on that figure (the most
+    specific key first), else a pointer to the warnings."""
+    recs = doc.get("warning_records") or []
+    wanted = [f"{section}.{group}.{mode}.{key}", f"{section}.{group}.{mode}", f"{section}.{group}"]
+    for w in wanted:
+        for r in recs:
+            keys = [k.strip() for k in str(r.get("key", "")).split(",")]
+            full = [keys[0]] + [k if "." in k else keys[0].rsplit(".", 1)[0] + "." + k for k in keys[1:]]
+            if w in full:
+                msg = str(r.get("message", ""))
+                return msg[len("null, "):] if msg.startswith("null, ") else msg
+    return "not computable (see the warnings)"
 
 
 def _get(doc, path):

@@ -24,7 +24,7 @@ from types import MappingProxyType
 from typing import Any
 
 from shakecli.case import schema
-from shakecli.case.schema import CRITERIA, ENV_KEYS, KEYS, MEASURED_KEYS, REFERENCE, SINE_KEYS, Key
+from shakecli.case.schema import CRITERIA, CRITERION_RANGE, ENV_KEYS, KEYS, MEASURED_KEYS, REFERENCE, SINE_KEYS, Key
 from shakecli.case.units import si_unit, to_si
 from shakecli.errors import CaseError, UnitError
 
@@ -602,9 +602,27 @@ def _read_criteria(doc, fname, problems):
             continue
         k = Key(f"criteria.{name}", CRITERIA[name][0], None, "", CRITERIA[name][1], check="nonneg")
         v = _check_value(k, val, problems, fname)
-        if v is not None:
-            out[name] = v
+        if v is None:
+            continue
+        lo, hi = CRITERION_RANGE[name]
+        if not lo <= v <= hi:
+            problems.append((fname, f"criteria.{name}", _criterion_range_reason(name, k.dim, val, v, lo, hi)))
+            continue
+        out[name] = v
     return out
+
+
+def _criterion_range_reason(name, dim, raw, v, lo, hi):
+    """Why a criterion limit of the wrong magnitude is refused: a bare number for a percent limit
+    is a fraction, so ``thd_max = 5`` is 500 %, and the suggestion says how to write 5 %."""
+    unit = si_unit(dim)
+    if dim == "fraction":
+        rng = f"[{100 * lo:g} %, {100 * hi:g} %]"
+        if isinstance(raw, (int, float)) and not isinstance(raw, bool):
+            return (f"{name} = {raw!r} is {100 * v:g} %, outside the plausible {rng}; a bare number is a fraction: "
+                    f"write \"{raw:g} %\" for {raw:g} percent")
+        return f"{raw!r} = {100 * v:g} % is outside the plausible {rng}"
+    return f"{raw!r} = {v:.4g} {unit} is outside the plausible range [{lo:g}, {hi:g}] {unit}; check the unit"
 
 
 def _read_reference(doc, fname, problems):

@@ -2,7 +2,7 @@
 is built from :mod:`shakecli.case.schema`, the same definitions the validator uses."""
 from __future__ import annotations
 
-from shakecli.case.schema import CRITERIA, ENV_KEYS, KEYS, MEASURED_KEYS, REFERENCE, REQUIRED, SINE_KEYS
+from shakecli.case.schema import CRITERIA, CRITERION_RANGE, ENV_KEYS, KEYS, MEASURED_KEYS, REFERENCE, REQUIRED, SINE_KEYS
 from shakecli.case.units import DIMENSIONS, si_unit
 
 
@@ -62,8 +62,11 @@ def case_file_reference() -> str:
     out += ["## `[[vibration.environment]]` (one table per vibration source)", ""] + _table(ENV_KEYS) + [""]
     out += ["## `[[measured]]` (one table per measured log; the targets of `shakecli calibrate`, docs/calibrate.md)",
             ""] + _table(MEASURED_KEYS) + [""]
-    out += ["## `[criteria]`", "", "| criterion | unit | meaning |", "|---|---|---|"]
-    out += [f"| `{n}` | {_unit(d)} | {m} |" for n, (d, m) in CRITERIA.items()] + [""]
+    out += ["## `[criteria]`", "",
+            "A limit outside the criterion's plausible range is refused. A bare number for a percent limit is a",
+            'fraction: `thd_max = 0.03` or `thd_max = "3 %"`; `thd_max = 3` would be 300 % and is refused.', "",
+            "| criterion | unit | plausible range | meaning |", "|---|---|---|---|"]
+    out += [f"| `{n}` | {_unit(d)} | {_range(d, *CRITERION_RANGE[n])} | {m} |" for n, (d, m) in CRITERIA.items()] + [""]
     out += ["## `[reference]`", "", "The paper's published figures; a number or a `[low, high]` range.", "",
             "| name | compared with (results.json) | meaning |", "|---|---|---|"]
     out += [f"| `{n}` | `{p}` | {m} |" for n, (p, m) in REFERENCE.items()] + [""]
@@ -74,3 +77,10 @@ def case_file_reference() -> str:
             'Optional: `"dotted.key" = "kind: note"` with kind one of `paper`, `inferred`, `typical`,',
             "`calibrated`. `shakecli show` and the report mark those keys with the kind.", ""]
     return "\n".join(out)
+
+
+def _range(dim: str, lo: float, hi: float) -> str:
+    """A criterion's plausible range as the docs show it (fractions in %)."""
+    if dim == "fraction":
+        return f"{100 * lo:g}–{100 * hi:g} %"
+    return f"{lo:g}–{hi:g} {_unit(dim)}".rstrip()

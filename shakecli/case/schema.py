@@ -293,6 +293,11 @@ KEYS: tuple[Key, ...] = (
     K("tests.frequency.vibration", "bool", False, "",
       "Measured method: apply the case's [[vibration.environment]] during the runs (as the sine runs do). Off by "
       "default: the vibration is a disturbance uncorrelated with the drive that costs coherence in its band."),
+    K("tests.thd_harmonics", "int", 40, "H", "Highest harmonic order of the harmonic THD thd_percent (harmonics "
+      "2..H of the commanded fundamental; docs/metrics.md, \"Three distortion figures\"). 40 is the H of IEC "
+      "61000-4-7; 6 gives MATLAB thd (thd_matlab_percent is always 2..6).", 2, 1000),
+    K("tests.thdn_band", "frequency", 500.0, "", "Upper edge of the THD+N band (thdn_percent: everything but DC and "
+      "the fundamental up to this frequency, capped at half the sample rate; docs/metrics.md).", 1e-3, 1e6, "positive"),
     K("tests.allow_divergence", "bool", False, "",
       "A diverging run is expected (e.g. a study of an unstable mounting): report it, exit 0/1 instead of 3."),
     K("tests.step.amplitude", "length", 1e-3, "", "Step amplitude (positive extend, negative retract); below half the "
@@ -409,9 +414,12 @@ MEASURED_KEYS: tuple[Key, ...] = (
 #: criterion -> (results section, metric key, scale from case value to metric unit, sense, unit)
 CRITERION_RULES = {
     "thd_max": ("sine", "thd_percent", 100.0, "max", "%"),
+    "thdn_max": ("sine", "thdn_percent", 100.0, "max", "%"),
     "distortion_max": ("sine", "distortion_percent", 100.0, "max", "%"),
     "distortion_accel_max": ("sine", "distortion_accel_percent", 100.0, "max", "%"),
     "attenuation_min": ("frequency", "attenuation_at_resonance_db", 1.0, "min", "dB"),
+    # the closed-loop peak above the DC gain with the notch (any table, resonant or not)
+    "peak_max": ("frequency", "peak_above_dc_db", 1.0, "max", "dB"),
     # the notch's own depth on the loop transfer L at the plant resonance (a filter property)
     "loop_notch_depth_min": ("frequency", "loop_notch_depth_db", 1.0, "min", "dB"),
     "overshoot_max": ("step", "overshoot_percent", 100.0, "max", "%"),
@@ -453,15 +461,21 @@ VALVE_CRITERION_RULES = {
 
 #: Acceptance criteria: name -> (dimension, meaning, applies-to)
 CRITERIA: dict[str, tuple[str, str]] = {
-    "thd_max": ("fraction", "Largest THD of the table displacement, adaptive notch, every sine test (the case needs "
+    "thd_max": ("fraction", "Largest harmonic THD (harmonics 2..tests.thd_harmonics of the command frequency, IEC "
+                            "61000-4-7) of the table displacement, adaptive notch, every sine test (the case needs "
                             "a [[tests.sine]] test)."),
+    "thdn_max": ("fraction", "Largest THD+N (everything but DC and the fundamental up to tests.thdn_band, vibration "
+                             "and noise included) of the table displacement, adaptive notch, every sine test."),
     "distortion_max": ("fraction", "Largest IEC 60068-2-6 distortion (displacement), adaptive notch, every sine test "
                                    "(needs a [[tests.sine]] test)."),
     "distortion_accel_max": ("fraction", "Largest IEC 60068-2-6 distortion on acceleration, adaptive notch, every sine "
                                          "test (needs a [[tests.sine]] test)."),
     "attenuation_min": ("db", "Smallest attenuation |T_off(f_r)|/|T_notch(f_r)| of the closed loop at the no-notch "
-                               "resonance, adaptive notch, each direction; fails as not computable when the no-notch "
-                               "closed loop is unstable."),
+                               "resonance, adaptive notch, each direction; not applicable (neither pass nor fail) when "
+                               "the stable no-notch closed loop has no lightly damped peak; fails as not computable when "
+                               "the no-notch closed loop is unstable."),
+    "peak_max": ("db", "Largest closed-loop peak above the DC gain, max |T(f)| / |T(0)| over the analysis band, adaptive "
+                       "notch, each direction: qualifies resonance suppression on any table, resonant or not."),
     "loop_notch_depth_min": ("db", "Smallest depth of the adaptive notch on the loop transfer L at the plant's "
                                    "hydraulic resonance, each direction (a property of the filter and its placement)."),
     "overshoot_max": ("fraction", "Largest step overshoot, adaptive notch, each direction."),
@@ -499,13 +513,29 @@ CRITERIA: dict[str, tuple[str, str]] = {
     "valve_step_time_max": ("time", "Largest time to 90 % of the valve step response."),
 }
 
+#: Plausible range of each criterion's limit, inclusive, in SI (fractions as fractions): a limit
+#: outside it is refused by the validator ("thd_max = 5 is 500 %; write \"5 %\""), since it
+#: is almost always a wrong magnitude (a percent written as a bare number).
+CRITERION_RANGE: dict[str, tuple[float, float]] = {
+    "thd_max": (0.0, 1.0), "thdn_max": (0.0, 1.0), "distortion_max": (0.0, 1.0), "distortion_accel_max": (0.0, 1.0),
+    "attenuation_min": (0.0, 120.0), "peak_max": (0.0, 60.0), "loop_notch_depth_min": (0.0, 120.0),
+    "overshoot_max": (0.0, 2.0), "settling_max": (0.0, 100.0), "steady_state_error_max": (0.0, 0.1),
+    "bandwidth_min": (0.0, 1e4), "gain_margin_min": (0.0, 60.0), "phase_margin_min": (0.0, 180.0),
+    "frf_gain_error_max_db": (0.0, 60.0), "frf_phase_error_max_deg": (0.0, 180.0),
+    "frf_resonance_error_max": (0.0, 1e3), "step_overshoot_error_max": (0.0, 1.0), "thd_error_max": (0.0, 1.0),
+    "valve_hysteresis_max": (0.0, 0.5), "valve_threshold_max": (0.0, 0.5), "valve_linearity_max": (0.0, 0.5),
+    "valve_symmetry_max": (0.0, 0.5), "valve_null_bias_max": (0.0, 0.5), "valve_null_shift_max": (0.0, 0.5),
+    "valve_rated_flow_min": (0.0, 1.0), "valve_bandwidth_min": (0.0, 1e4), "valve_phase_bandwidth_min": (0.0, 1e4),
+    "valve_step_time_max": (0.0, 10.0),
+}
+
 #: The test each criterion is evaluated on: "sine" (every [[tests.sine]] test), "step" and
 #: "frequency" (always run: [tests.step] and [tests.frequency] have defaults), or the valve-bench
 #: item (run only with a [tests.valve] table that lists it). A criterion whose test the case does
 #: not run is bad input, not a pass over nothing. shakecli.analysis.criteria evaluates them.
 CRITERION_TEST: dict[str, str] = {
-    "thd_max": "sine", "distortion_max": "sine", "distortion_accel_max": "sine",
-    "attenuation_min": "frequency", "loop_notch_depth_min": "frequency", "bandwidth_min": "frequency",
+    "thd_max": "sine", "thdn_max": "sine", "distortion_max": "sine", "distortion_accel_max": "sine",
+    "attenuation_min": "frequency", "peak_max": "frequency", "loop_notch_depth_min": "frequency", "bandwidth_min": "frequency",
     "gain_margin_min": "frequency", "phase_margin_min": "frequency",
     "overshoot_max": "step", "settling_max": "step", "steady_state_error_max": "step",
     "frf_gain_error_max_db": "measured", "frf_phase_error_max_deg": "measured", "frf_resonance_error_max": "measured",
@@ -532,10 +562,10 @@ REFERENCE: dict[str, tuple[str, str]] = {
     "resonance_hz_max": ("derived.hydraulic_frequency_hz_extend", "Upper edge of the resonance band [Hz]"),
     "attenuation_extend_db": ("frequency.extend.adaptive.attenuation_at_resonance_db", "Peak gain reduction extending [dB]"),
     "attenuation_retract_db": ("frequency.retract.adaptive.attenuation_at_resonance_db", "Peak gain reduction retracting [dB]"),
-    "thd_sin_t_off_percent": ("sine.sin_t.off.thd_percent", "THD of sin(t) without notch [%]"),
-    "thd_sin_t_adaptive_percent": ("sine.sin_t.adaptive.thd_percent", "THD of sin(t) with the adaptive notch [%]"),
-    "thd_sin_2pi_t_off_percent": ("sine.sin_2pi_t.off.thd_percent", "THD of sin(2 pi t) without notch [%]"),
-    "thd_sin_2pi_t_adaptive_percent": ("sine.sin_2pi_t.adaptive.thd_percent", "THD of sin(2 pi t) with the adaptive notch [%]"),
+    "thd_sin_t_off_percent": ("sine.sin_t.off.thdn_percent", "THD of sin(t) without notch, as THD+N [%]"),
+    "thd_sin_t_adaptive_percent": ("sine.sin_t.adaptive.thdn_percent", "THD of sin(t) with the adaptive notch, as THD+N [%]"),
+    "thd_sin_2pi_t_off_percent": ("sine.sin_2pi_t.off.thdn_percent", "THD of sin(2 pi t) without notch, as THD+N [%]"),
+    "thd_sin_2pi_t_adaptive_percent": ("sine.sin_2pi_t.adaptive.thdn_percent", "THD of sin(2 pi t) with the adaptive notch, as THD+N [%]"),
 }
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import StrEnum
+from pathlib import Path
 from typing import Optional
 
 import typer
@@ -174,8 +175,13 @@ def analyze(
         None, "--step-time", help="Step: time of the step (s). Default: from the reference column, else the first sample."
     ),
     settle_time: Optional[str] = typer.Option(None, "--settle-time", help="Sine: leading time skipped as transient (s)."),
-    max_harmonic_hz: Optional[str] = typer.Option(
-        None, "--max-harmonic-hz", help="Sine: THD analysis bandwidth (Hz) (default 500 Hz)."
+    thd_harmonics: Optional[str] = typer.Option(
+        None, "--thd-harmonics", help="Sine: highest harmonic order H of the harmonic THD, harmonics 2..H "
+        "(default 40, IEC 61000-4-7; docs/metrics.md)."
+    ),
+    thdn_band: Optional[str] = typer.Option(
+        None, "--thdn-band", help="Sine: upper edge of the THD+N band, and of the acceleration distortion computed "
+        "from a displacement (Hz) (default 500 Hz)."
     ),
     quantity: Optional[str] = typer.Option(
         None,
@@ -233,7 +239,8 @@ def analyze(
         {
             "--fundamental": fundamental,
             "--settle-time": settle_time,
-            "--max-harmonic-hz": max_harmonic_hz,
+            "--thd-harmonics": thd_harmonics,
+            "--thdn-band": thdn_band,
             "--quantity": quantity,
             "--initial": initial,
             "--final": final,
@@ -258,12 +265,66 @@ def analyze(
     if data.lower().endswith(".mat"):
         raise DataError(f"{data}: a MAT-file log is read by --kind frf only; save the columns as CSV for "
                         f"--kind {kind_.value}")
+    side = _sidecar(data, kind_.value)
+    if side:  # a trace of shakecli run: its columns and settings, unless an option says otherwise
+        time_column = time_column if time_column is not None else side.get("time_column")
+        signal_column = signal_column if signal_column is not None else side.get("signal_column")
+        reference_column = reference_column if reference_column is not None else side.get("reference_column")
+        if kind_ is Kind.SINE:
+            fundamental = fundamental if fundamental is not None else repr(side["fundamental_hz"])
+            settle_time = settle_time if settle_time is not None else repr(side["settle_time_s"])
+            thd_harmonics = thd_harmonics if thd_harmonics is not None else str(side["thd_harmonics"])
+            thdn_band = thdn_band if thdn_band is not None else repr(side["thdn_band_hz"])
+        else:
+            step_time = step_time if step_time is not None else repr(side["step_time_s"])
+            initial = initial if initial is not None else repr(side["initial"])
+            final = final if final is not None else repr(side["final"])
+        _note(f"using the analysis settings that shakecli run wrote beside the trace ({side['_path']}); "
+              "an option given here overrides its setting")
     extra = (reference_column,) if reference_column is not None else ()
+    accel_col = side.get("acceleration_column") if (side and kind_ is Kind.SINE and quantity is None) else None
+    if accel_col is not None:
+        extra = extra + (accel_col,)
     columns = _Columns(data, extra, time_column, signal_column, reference_column)
     if kind_ is Kind.STEP:
         _analyze_step(columns, initial, final, step_time, json_out)
     else:
-        _analyze_sine(columns, fundamental, settle_time, max_harmonic_hz, quantity, json_out)
+        _analyze_sine(columns, fundamental, settle_time, thd_harmonics, thdn_band, quantity, json_out,
+                      accel_index=len(extra) if accel_col is not None else None)
+
+
+#: largest sidecar (``traces/<name>.json``) analyze reads [bytes]
+SIDECAR_MAX_BYTES = 1_000_000
+
+
+def _sidecar(data: str, kind: str) -> dict:
+    """The analysis settings ``run --format traces`` wrote beside a trace (``X.json`` beside
+    ``X.csv``), when there is one, it is a regular file shakecli wrote for this kind of trace;
+    else ``{}``. A sidecar that is not shakecli's (no ``"generator": "shakecli"``) is ignored."""
+    import json
+    import stat
+
+    p = Path(data)
+    if p.suffix.lower() != ".csv":
+        return {}
+    side = p.with_suffix(".json")
+    try:
+        st = side.lstat()
+    except OSError:
+        return {}
+    if not stat.S_ISREG(st.st_mode) or st.st_size > SIDECAR_MAX_BYTES:
+        return {}
+    try:
+        doc = json.loads(side.read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError):
+        return {}
+    if not isinstance(doc, dict) or doc.get("generator") != "shakecli" or doc.get("kind") != kind:
+        return {}
+    need = ("fundamental_hz", "settle_time_s", "thd_harmonics", "thdn_band_hz") if kind == "sine" else (
+        "step_time_s", "initial", "final")
+    if not all(isinstance(doc.get(k), (int, float)) and not isinstance(doc.get(k), bool) for k in need):
+        return {}
+    return doc | {"_path": str(side)}
 
 
 def _parse_kind(kind: Optional[str]) -> Kind:
@@ -360,24 +421,27 @@ def _analyze_step(columns: _Columns, initial, final, step_time, json_out: bool) 
         _note("steady-state error needs a target: give --reference-column or --final")
 
 
-def _sine_options(fundamental, settle_time, max_harmonic_hz, quantity):
+def _sine_options(fundamental, settle_time, thd_harmonics, thdn_band, quantity):
     """The sine options parsed and checked on their own: (f1 or None, settle time or None,
-    f_max, quantity)."""
+    H, THD+N band, quantity)."""
+    from shakecli.metrics.sine import THD_HARMONICS, THDN_BAND_HZ
+
     f1 = _number("--fundamental", fundamental, "frequency")
     if f1 is not None and not f1 > 0:
         raise OptionError(f"--fundamental: must be > 0 Hz, got {fundamental!r}")
     t_settle = _number("--settle-time", settle_time, "time")
     if t_settle is not None and t_settle < 0:
         raise OptionError(f"--settle-time: must be >= 0 s, got {settle_time!r}")
-    f_max = _number("--max-harmonic-hz", max_harmonic_hz, "frequency")
-    if f_max is None:
-        f_max = 500.0
-    elif not f_max > 0:
-        raise OptionError(f"--max-harmonic-hz: must be > 0 Hz, got {max_harmonic_hz!r}")
-    return f1, t_settle, f_max, _parse_quantity(quantity)
+    h = THD_HARMONICS if thd_harmonics is None else _whole("--thd-harmonics", thd_harmonics, 2)
+    band = _number("--thdn-band", thdn_band, "frequency")
+    if band is None:
+        band = THDN_BAND_HZ
+    elif not band > 0:
+        raise OptionError(f"--thdn-band: must be > 0 Hz, got {thdn_band!r}")
+    return f1, t_settle, h, band, _parse_quantity(quantity)
 
 
-def _sine_fundamental(data, t, y, fs, names, f1, f_max, t_settle) -> float:
+def _sine_fundamental(data, t, y, fs, names, f1, band, t_settle) -> float:
     """The fundamental [Hz] (given, or estimated from the spectrum), checked against the record."""
     from shakecli import metrics
 
@@ -391,8 +455,8 @@ def _sine_fundamental(data, t, y, fs, names, f1, f_max, t_settle) -> float:
         _note(f"no --fundamental given: estimated {f1:.7g} Hz from the spectrum of column '{names[1]}'")
     elif f1 >= fs / 2:
         raise OptionError(f"--fundamental: {f1:.6g} Hz is not below the Nyquist frequency {fs / 2:.6g} Hz of {data}")
-    if f_max < 2 * f1:
-        raise OptionError(f"--max-harmonic-hz: {f_max:.6g} Hz is below the second harmonic ({2 * f1:.6g} Hz)")
+    if band < 2 * f1:
+        raise OptionError(f"--thdn-band: {band:.6g} Hz is below the second harmonic ({2 * f1:.6g} Hz)")
     if t_settle is not None:
         i0 = metrics._settle_index(t, f1, t_settle, None, fs)
         if (t.size - i0) * f1 / fs < 1.0 - 1e-9:
@@ -401,24 +465,49 @@ def _sine_fundamental(data, t, y, fs, names, f1, f_max, t_settle) -> float:
     return f1
 
 
-def _analyze_sine(columns: _Columns, fundamental, settle_time, max_harmonic_hz, quantity, json_out: bool) -> None:
-    """``--kind sine``: the sine figures of the signal, printed as JSON or a table."""
+def _accel_distortion(d_acc, what: str):
+    """The "—" rule of ``run`` for the acceleration distortion (docs/metrics.md): ``None`` with a
+    note when the fundamental carries less than :data:`FUNDAMENTAL_SHARE_MIN` of the RMS
+    acceleration (a vibration-dominated record, whose d is no meaningful percentage)."""
+    from shakecli.metrics.sine import FUNDAMENTAL_SHARE_MIN, fundamental_share
+
+    if d_acc is None or not math.isfinite(d_acc):
+        return None
+    share = fundamental_share(d_acc)
+    if share < FUNDAMENTAL_SHARE_MIN:
+        _note(f"distortion_accel_percent: null, the fundamental is {100 * share:.2g} % of the RMS acceleration ({what}; "
+              f"below {100 * FUNDAMENTAL_SHARE_MIN:g} %): the vibration dominates and the IEC distortion is not a "
+              "meaningful percentage")
+        return None
+    return d_acc
+
+
+def _analyze_sine(columns: _Columns, fundamental, settle_time, thd_harmonics, thdn_band, quantity, json_out: bool,
+                  accel_index: Optional[int] = None) -> None:
+    """``--kind sine``: the sine figures of the signal, printed as JSON or a table. ``accel_index``:
+    the position in the signals read of a measured acceleration column (a shakecli trace's), whose
+    IEC distortion is then ``distortion_accel_percent`` as ``run`` reports it."""
     from shakecli import metrics
 
     data = columns.data
-    f1, t_settle, f_max, qty = _sine_options(fundamental, settle_time, max_harmonic_hz, quantity)
+    f1, t_settle, h, band, qty = _sine_options(fundamental, settle_time, thd_harmonics, thdn_band, quantity)
     t, signals, fs, names, notes = columns.read()
     y = signals[0]
     reference = signals[1] if columns.reference_column is not None else None
-    f1 = _sine_fundamental(data, t, y, fs, names, f1, f_max, t_settle)
+    f1 = _sine_fundamental(data, t, y, fs, names, f1, band, t_settle)
+    opts = {"thd_harmonics": h, "thdn_band_hz": band}
     try:
-        res = metrics.sine_metrics(t, y, f1, reference=reference, settle_time=t_settle, max_harmonic_hz=f_max)
+        res = metrics.sine_metrics(t, y, f1, reference=reference, settle_time=t_settle, **opts)
         accel = None
         distortion = res.distortion_percent
-        if qty is Quantity.DISPLACEMENT:
-            accel = metrics.acceleration_distortion(t, y, f1, settle_time=t_settle, max_frequency_hz=f_max)
+        if accel_index is not None:
+            accel = metrics.sine_metrics(t, signals[accel_index], f1, settle_time=t_settle, **opts).distortion_percent
+            accel = _accel_distortion(accel, f"column '{names[accel_index + 1]}'")
+        elif qty is Quantity.DISPLACEMENT:
+            accel = metrics.acceleration_distortion(t, y, f1, settle_time=t_settle, max_frequency_hz=band)
+            accel = _accel_distortion(accel, "from the displacement")
         elif qty is Quantity.ACCELERATION:
-            accel, distortion = res.distortion_percent, None
+            accel, distortion = _accel_distortion(res.distortion_percent, f"column '{names[1]}'"), None
     except DataError as exc:
         raise DataError(f"{data}: {exc}") from None
     out = res.to_dict(distortion_accel_percent=accel)
@@ -428,12 +517,14 @@ def _analyze_sine(columns: _Columns, fundamental, settle_time, max_harmonic_hz, 
     _note(
         f"analysed the last {res.cycles_used} whole cycle(s) of {f1:.6g} Hz, "
         f"{'coherent, rectangular' if res.coherent else res.window} window; "
-        f"thd_percent sums harmonics 2..{res.harmonics_used} (up to {f_max:.6g} Hz), "
-        f"thd_matlab_percent harmonics 2..6 (MATLAB thd)"
+        f"thd_percent: harmonics 2..{res.harmonics_used}; thdn_percent: all but DC and the fundamental up to "
+        f"{res.thdn_band_hz:.6g} Hz; thd_matlab_percent: harmonics 2..6 (MATLAB thd)"
     )
-    if qty is Quantity.DISPLACEMENT:
+    if accel_index is not None:
+        _note(f"distortion_accel_percent: the IEC distortion of column '{names[accel_index + 1]}'")
+    elif qty is Quantity.DISPLACEMENT:
         _note(f"distortion_accel_percent: the acceleration's IEC distortion from the displacement "
-              f"(f^4 weighting up to {f_max:.6g} Hz)")
+              f"(f^4 weighting up to {band:.6g} Hz)")
     elif qty is Quantity.ACCELERATION:
         _note("--quantity acceleration: thd and distortion_accel_percent are of the acceleration; "
               "distortion_percent (displacement) is null")
@@ -445,7 +536,8 @@ def _analyze_sine(columns: _Columns, fundamental, settle_time, max_harmonic_hz, 
             f"sine: {data} (column '{names[1]}', {fs:.6g} Hz)",
             [
                 ("fundamental", f1, "Hz"),
-                (f"THD, harmonics 2..{res.harmonics_used}", res.thd_percent, "%"),
+                (f"harmonic THD, harmonics 2..{res.harmonics_used}", res.thd_percent, "%"),
+                (f"THD+N, up to {res.thdn_band_hz:.6g} Hz", res.thdn_percent, "%"),
                 ("THD, harmonics 2..6 (MATLAB thd)", res.thd5_percent, "%"),
                 ("IEC 60068-2-6 distortion", out["distortion_percent"], "%"),
                 ("acceleration distortion", out["distortion_accel_percent"], "%"),

@@ -151,11 +151,43 @@ def _failed_criterion_text(c) -> str:
     limit = f"{c.limit:.4g}{unit}"
     head = f"criterion {term(c.name)} failed:"
     if c.value is None or not math.isfinite(c.value):
-        why = term(c.reason) if c.reason else "see the warnings"
-        return f"{head} {quantity} could not be computed ({why}); limit {'>=' if sense == 'min' else '<='} {limit}"
+        why = term(c.reason.removeprefix("not computable: ")) if c.reason else "see the warnings"
+        return f"{head} {quantity} not computed: {why}; limit {'>=' if sense == 'min' else '<='} {limit}"
     if sense == "maxabs":
         return f"{head} |{quantity}| {abs(c.value):.4g}{unit} > {limit}"
     return f"{head} {quantity} {c.value:.4g}{unit} {'<' if sense == 'min' else '>'} {limit}"
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
+def case_summary(res, folder, seconds: float, verbose: bool = False) -> list[str]:
+    """The terminal lines of one finished case: the verdict, then the causes: each unstable
+    linearised loop with its critical gain, each failing criterion with its figure, limit and
+    cause, each diverged run, and the warnings (every one with ``verbose``, else their number
+    and kinds)."""
+    v = res.verdict
+    n_fail = len(v.failed_criteria)
+    verdict = {"passed": "PASS", "failed": f"FAIL ({n_fail} of {v.n_criteria} criteria)",
+               "diverged": "DIVERGED"}[v.status]
+    if v.n_not_applicable:
+        verdict += f", {v.n_not_applicable} not applicable"
+    lines = [f"  {term(res.case_name)}: {verdict}; {_plural(len(res.warnings), 'warning')}; {seconds:.1f} s "
+             f"-> {term(folder)}"]
+    lines += [f"  unstable: {term(u.text())}" for u in res.stability]
+    lines += [f"  {_failed_criterion_text(c)}" for c in v.failed_criteria]
+    lines += [f"  error: {term(w.text())}" for w in v.diverged]
+    if res.warnings:
+        if verbose:
+            lines += [f"  warning [{w.kind}]: {term(w.text())}" for w in res.warnings]
+        else:
+            kinds: dict[str, int] = {}
+            for w in res.warnings:
+                kinds[w.kind] = kinds.get(w.kind, 0) + 1
+            lines.append(f"  {_plural(len(res.warnings), 'warning')} ("
+                         + ", ".join(f"{k} {n}" for k, n in kinds.items()) + "); --verbose lists them")
+    return lines
 
 
 def register(app: typer.Typer) -> None:
@@ -175,6 +207,8 @@ def register(app: typer.Typer) -> None:
         templates: Optional[Path] = typer.Option(None, "--templates", help="A folder of report templates: each "
                                                  "file in it (e.g. header.html.j2) replaces the shipped one of the "
                                                  "same name (docs/templates.md)."),
+        verbose: bool = typer.Option(False, "--verbose", "-v", help="List every warning of each case on stderr "
+                                     "(default: their number and kinds)."),
     ):
         """Run every test of the case(s): frequency, step and sine; extend and retract; notch off,
         fixed and adaptive. Writes OUT/<case-stem>/report.html, report.pdf, results.json and
@@ -256,15 +290,8 @@ def register(app: typer.Typer) -> None:
                 v = res.verdict
                 worst = max(worst, v.exit_code)
                 if not quiet:
-                    n_fail = len(v.failed_criteria)
-                    verdict = {"passed": "PASS", "failed": f"FAIL ({n_fail} of {v.n_criteria} criteria)",
-                               "diverged": "DIVERGED"}[v.status]
-                    err_console.print(f"  {term(case.name)}: {verdict}; {len(res.warnings)} warnings; "
-                                      f"{time.perf_counter() - t0:.1f} s -> {term(folder)}", markup=False)
-                    for c in v.failed_criteria:
-                        err_console.print(f"  {_failed_criterion_text(c)}", markup=False)
-                    for w in v.diverged:
-                        err_console.print(f"  error: {term(w.text())}", markup=False)
+                    for line in case_summary(res, folder, time.perf_counter() - t0, verbose):
+                        err_console.print(line, markup=False)
         if len(results) > 1 and ("html" in formats or "pdf" in formats):
             from shakecli.report.render import render_index
 

@@ -4,8 +4,8 @@ This package implements the figures of docs/metrics.md-7.3 as plain functions of
 
 - step response: :func:`step_metrics` (MATLAB ``stepinfo`` semantics with explicit initial and
   final values, linear interpolation between samples) -> :class:`StepMetrics`;
-- sine response: :func:`sine_metrics` (THD over an analysis bandwidth, MATLAB-``thd``-parity THD,
-  IEC 60068-2-6 distortion, amplitude ratio and phase lag) -> :class:`SineMetrics`, plus the
+- sine response: :func:`sine_metrics` (harmonic THD 2..40, THD+N over an analysis band,
+  MATLAB-``thd``-parity THD, IEC 60068-2-6 distortion, amplitude ratio and phase lag) -> :class:`SineMetrics`, plus the
   stand-alone :func:`thd`, :func:`iec_distortion`, :func:`acceleration_distortion` and
   :func:`estimate_fundamental`;
 - frequency response data (frequency [Hz] and complex response): :func:`resonance`,
@@ -60,6 +60,8 @@ from shakecli.metrics.logs import (
     read_measured_csv,
 )
 from shakecli.metrics.sine import (
+    THD_HARMONICS,
+    THDN_BAND_HZ,
     SineMetrics,
     _analyse,
     _harmonic_dft,
@@ -75,8 +77,9 @@ from shakecli.metrics.sine import (
     iec_distortion,
     sine_metrics,
     thd,
+    thdn,
 )
-from shakecli.metrics.step import StepMetrics, _crossing_up, step_metrics
+from shakecli.metrics.step import StepMetrics, _crossing_up, step_metrics, vibration_band
 
 __all__ = [
     "STEP_KEYS",
@@ -85,9 +88,13 @@ __all__ = [
     "MATLAB_THD_NHARM",
     "StepMetrics",
     "step_metrics",
+    "vibration_band",
     "SineMetrics",
     "sine_metrics",
     "thd",
+    "thdn",
+    "THD_HARMONICS",
+    "THDN_BAND_HZ",
     "iec_distortion",
     "acceleration_distortion",
     "estimate_fundamental",

@@ -10,7 +10,9 @@ from shakecli.errors import DataError
 
 #: ``results.json`` keys of one step result (docs/metrics.md, ``step``).
 #: ``final_value`` is the *measured* final value, the mean of the tail of the
-#: record; the figures refer to the commanded final value (see :func:`step_metrics`).
+#: record; the figures refer to the commanded final value (see :func:`step_metrics`). The
+#: results.json step record adds the vibration band of the run (results.STEP_KEYS), which is not
+#: a figure of one record.
 STEP_KEYS = ("rise_time_s", "overshoot_percent", "settling_time_s", "peak_time_s", "steady_state_error",
              "final_value")
 
@@ -19,6 +21,7 @@ STEP_KEYS = ("rise_time_s", "overshoot_percent", "settling_time_s", "peak_time_s
 #: is :attr:`SineMetrics.thd5_percent`, harmonics 2..6 as MATLAB ``thd``.
 SINE_KEYS = (
     "thd_percent",
+    "thdn_percent",
     "distortion_percent",
     "distortion_accel_percent",
     "amplitude_ratio",

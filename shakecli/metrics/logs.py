@@ -66,10 +66,16 @@ SIGNAL_NAMES = ("signal", "response", "measured", "measurement", "y", "output", 
 _UNIT_SUFFIX = re.compile(r"\s*(\[[^\[\]]*\]|\([^()]*\))\s*$")
 
 
+#: the SI-unit suffix of shakecli's own trace columns (``displacement_m``, ``acceleration_m_s2``,
+#: ``reference_m``, ``current_a``, ``time_s``): run --format traces writes them
+_SI_SUFFIX = re.compile(r"_(m_s2|m_s|mm|um|ma|hz|m|a|s)$")
+
+
 def _bare_name(name: str) -> str:
     """A column name as :data:`SIGNAL_NAMES` are compared: lower case, a trailing unit in
-    brackets or parentheses removed (``"Response [mm]"`` -> ``"response"``)."""
-    return _UNIT_SUFFIX.sub("", str(name)).strip().lower()
+    brackets or parentheses removed (``"Response [mm]"`` -> ``"response"``), and the SI suffix of
+    shakecli's own trace columns (``"displacement_m"`` -> ``"displacement"``)."""
+    return _SI_SUFFIX.sub("", _UNIT_SUFFIX.sub("", str(name)).strip().lower())
 
 
 def _pick_signal(names, it, taken, path, option, notes, has_header=True):

@@ -21,9 +21,17 @@ class SineMetrics(_Frame):
     Attributes
     ----------
     thd_percent : float
-        THD over the analysis bandwidth: harmonics 2..``harmonics_used`` (every harmonic up to
-        ``max_harmonic_hz``, default 500 Hz, as Simulink's FFT analysis with a maximum
-        frequency), RMS over the fundamental. This is the ``thd_percent`` of ``results.json``. [%]
+        Harmonic THD: harmonics 2..``harmonics_used`` of the fundamental, RMS over the
+        fundamental (IEC 61000-4-7 / IEC 61000-2-2 THD with H = :data:`THD_HARMONICS` = 40 by
+        default; only the harmonic lines, so broadband content between them is not counted).
+        The ``thd_percent`` of ``results.json``. [%]
+    thdn_percent : float
+        THD+N: everything but the fundamental and DC in ``0 < f <= thdn_band_hz`` (default
+        :data:`THDN_BAND_HZ` = 500 Hz), RMS over the fundamental's RMS: what Simulink's FFT
+        analysis reports as "THD" with a maximum frequency, noise and vibration included.
+        ``thdn_percent`` of ``results.json``. [%]
+    thdn_band_hz : float
+        Upper edge of the band of ``thdn_percent`` actually used (at most Nyquist). [Hz]
     thd5_percent : float
         THD of the first five harmonics above the fundamental only (orders 2..6), the
         MATLAB ``thd(x, fs)`` default (``nharm = 6`` components including the fundamental); the
@@ -78,6 +86,9 @@ class SineMetrics(_Frame):
     method: str = "dft"
     window: str = "rectangular"
     harmonic_amplitudes: tuple = ()
+    thdn_percent: float = math.nan
+    thdn_band_hz: float = math.nan
+    settle_time_s: float = 0.0
 
     def to_dict(self, *, distortion_accel_percent=None, notch_frequency_hz=None) -> dict:
         """The ``sine`` keys of ``results.json`` (docs/metrics.md); ``nan`` -> ``None``.
@@ -88,6 +99,7 @@ class SineMetrics(_Frame):
         """
         return {
             "thd_percent": _jf(self.thd_percent),
+            "thdn_percent": _jf(self.thdn_percent),
             "distortion_percent": _jf(self.distortion_percent),
             "distortion_accel_percent": _jf(distortion_accel_percent),
             "amplitude_ratio": _jf(self.amplitude_ratio),
@@ -277,15 +289,48 @@ def _post_settle(t, y, f1, settle_time, settle_cycles, fs):
 
 
 
-def _n_thd(max_harmonic_hz, n_harmonics, f1):
-    if n_harmonics is not None:
-        h = int(n_harmonics)
-        if h < 2:
-            raise DataError(f"n_harmonics must be >= 2, got {n_harmonics}")
-        return h
-    h = int(math.floor(float(max_harmonic_hz) / f1 + 1e-9))
-    return max(h, 2)
+#: Default highest harmonic order of the harmonic THD (``thd_percent``): H = 40, as the THD of
+#: IEC 61000-4-7 (the measurement standard) and IEC 61000-2-2 / IEEE 519 that use it. MATLAB's
+#: ``thd`` default, orders 2..6, is ``thd5_percent`` (``thd_matlab_percent``) beside it. [1]
+THD_HARMONICS = 40
 
+#: Default upper edge of the THD+N band (``thdn_percent``): 500 Hz, five times the table's
+#: 100 Hz frequency range, the maximum frequency of a Simulink FFT analysis of such a test. [Hz]
+THDN_BAND_HZ = 500.0
+
+
+def _n_thd(n_harmonics):
+    h = int(n_harmonics)
+    if h < 2:
+        raise DataError(f"the harmonic THD needs at least harmonic 2, got {n_harmonics} harmonics")
+    return h
+
+
+def _thdn(res: dict, f1: float, band_hz: float) -> tuple[float, float]:
+    """THD+N [%] and the band edge used [Hz] from an :func:`_analyse` result: the power of the
+    record with its DC and fundamental removed, in ``0 < f <= band_hz``, over the fundamental's
+    power; ``100 sqrt(P_band) / (A_1 / sqrt 2)``.
+
+    The residual ``r = y - c_0 - Re(c_1 exp(j 2 pi f1 t))`` is windowed as the analysis was
+    (rectangular over whole cycles when coherent, where Parseval makes the band sum exact, else
+    the same Hann window) and its one-sided periodogram ``P_k = 2 |R_k|^2 / (M sum w^2)``
+    (``P_0``, and ``P_{M/2}`` for even ``M``, not doubled) summed over the band. With the band at
+    Nyquist THD+N is the IEC 60068-2-6 distortion of the same record."""
+    c, ts, ys, fs, w = res["c"], res["ts"], res["ys"], res["fs"], res["w"]
+    a1 = abs(c[1])
+    if not a1 > 0:
+        raise DataError("the fundamental has zero amplitude")
+    r = ys - c[0].real - (c[1] * np.exp(2j * np.pi * f1 * ts)).real
+    m = r.size
+    spec = np.fft.rfft(w * r)
+    p = 2.0 * np.abs(spec) ** 2 / (m * float(np.sum(w * w)))
+    p[0] /= 2.0
+    if m % 2 == 0:
+        p[-1] /= 2.0
+    f = np.fft.rfftfreq(m, 1.0 / fs)
+    edge = min(float(band_hz), fs / 2.0)
+    sel = (f > 0) & (f <= edge * (1 + 1e-12))
+    return 100.0 * math.sqrt(float(np.sum(p[sel])) / (a1 * a1 / 2.0)), edge
 
 
 def _thd_from(amps, h):
@@ -304,8 +349,8 @@ def sine_metrics(
     reference=None,
     settle_time=None,
     settle_cycles=None,
-    max_harmonic_hz=500.0,
-    n_harmonics=None,
+    thd_harmonics=THD_HARMONICS,
+    thdn_band_hz=THDN_BAND_HZ,
     method="dft",
 ) -> SineMetrics:
     """THD, IEC 60068-2-6 distortion, amplitude and phase of a sine response.
@@ -329,11 +374,11 @@ def sine_metrics(
     settle_cycles : float, optional
         The same in cycles of the fundamental (the larger of the two is used). Default: nothing
         skipped. [1]
-    max_harmonic_hz : float, optional
-        Analysis bandwidth of ``thd_percent``: every harmonic ``k f1 <= max_harmonic_hz`` (and
-        below Nyquist) is included. [Hz]
-    n_harmonics : int, optional
-        Highest harmonic order of ``thd_percent``; overrides ``max_harmonic_hz``. [1]
+    thd_harmonics : int, optional
+        Highest harmonic order ``H`` of ``thd_percent`` (default 40, IEC 61000-4-7), capped
+        below Nyquist. [1]
+    thdn_band_hz : float, optional
+        Upper edge of the THD+N band (default 500 Hz), capped at Nyquist. [Hz]
     method : {"dft", "bands"}, optional
         How the harmonic amplitudes of ``thd_percent`` and ``thd5_percent`` are estimated.
         ``"dft"`` (default): see Notes. ``"bands"``: Hann window over the whole post-settling
@@ -373,9 +418,10 @@ def sine_metrics(
     With the complex amplitudes ``c_k`` (``y ~ c_0 + sum Re(c_k exp(j 2 pi k f1 t))``) and
     ``A_k = |c_k|``:
 
-    - ``thd_percent = 100 sqrt(sum_{k=2..H} A_k^2) / A_1`` with ``H`` set by
-      ``max_harmonic_hz`` (docs/metrics.md; Simulink "FFT Analysis" with a maximum
-      frequency);
+    - ``thd_percent = 100 sqrt(sum_{k=2..H} A_k^2) / A_1``, the harmonic THD with ``H =
+      thd_harmonics`` (docs/metrics.md, "Three distortion figures"; IEC 61000-4-7);
+    - ``thdn_percent``: THD+N, everything but DC and the fundamental up to ``thdn_band_hz``
+      (:func:`_thdn`; Simulink "FFT Analysis" with a maximum frequency);
     - ``thd5_percent``: the same with ``k = 2..6`` (MATLAB ``thd`` default of six components
       including the fundamental, "the fundamental frequency and the first five harmonics");
     - ``distortion_percent = 100 sqrt(a_tot^2 - a_1^2) / a_1`` (IEC 60068-2-6, "acceleration
@@ -389,7 +435,7 @@ def sine_metrics(
     A DC offset changes none of the figures except ``dc``.
     """
     f1 = float(fundamental_hz)
-    h = _n_thd(max_harmonic_hz, n_harmonics, f1) if math.isfinite(f1) and f1 > 0 else 2
+    h = _n_thd(thd_harmonics)
     k_max = max(h, MATLAB_THD_NHARM)
     res = _analyse(t, y, f1, settle_time=settle_time, settle_cycles=settle_cycles, k_max=k_max, method="dft")
     amps = res["amps"]
@@ -405,6 +451,7 @@ def sine_metrics(
     thd5 = _thd_from(amps_thd, min(MATLAB_THD_NHARM, res["k_max"]))
     a1_rms2 = amps[0] ** 2 / 2.0
     dist = 100.0 * math.sqrt(max(res["power"] - a1_rms2, 0.0) / a1_rms2)
+    thdn, band_used = _thdn(res, f1, thdn_band_hz)
     c1 = res["c"][1]
     phase = _wrap_deg(math.degrees(np.angle(c1)) + 90.0)
 
@@ -434,12 +481,15 @@ def sine_metrics(
         method=method,
         window=res["window"] if method == "dft" else "hann",
         harmonic_amplitudes=tuple(float(a) for a in amps_thd),
+        thdn_percent=thdn,
+        thdn_band_hz=band_used,
+        settle_time_s=float(res["ts"][0] - np.asarray(t, dtype=float)[0]) if np.size(t) else 0.0,
     )
 
 
 
-def thd(x, fs, f1, *, max_harmonic_hz=500.0, n_harmonics=None, settle_cycles=None) -> float:
-    """Total harmonic distortion of a uniformly sampled signal, in percent.
+def thd(x, fs, f1, *, n_harmonics=THD_HARMONICS, settle_cycles=None) -> float:
+    """Harmonic THD (orders 2..``n_harmonics``) of a uniformly sampled signal, in percent.
 
     Parameters
     ----------
@@ -449,10 +499,9 @@ def thd(x, fs, f1, *, max_harmonic_hz=500.0, n_harmonics=None, settle_cycles=Non
         Sample rate. [Hz]
     f1 : float
         Fundamental frequency. [Hz]
-    max_harmonic_hz : float, optional
-        Harmonics up to this frequency are summed (default 500 Hz). [Hz]
     n_harmonics : int, optional
-        Highest harmonic order instead (``n_harmonics=6`` gives MATLAB ``thd`` parity). [1]
+        Highest harmonic order (default 40, IEC 61000-4-7; ``n_harmonics=6`` gives MATLAB
+        ``thd`` parity). [1]
     settle_cycles : float, optional
         Leading cycles skipped. [1]
 
@@ -467,9 +516,33 @@ def thd(x, fs, f1, *, max_harmonic_hz=500.0, n_harmonics=None, settle_cycles=Non
     """
     x = np.asarray(x, dtype=float)
     t = np.arange(x.size) / float(fs)
-    return sine_metrics(
-        t, x, f1, max_harmonic_hz=max_harmonic_hz, n_harmonics=n_harmonics, settle_cycles=settle_cycles
-    ).thd_percent
+    return sine_metrics(t, x, f1, thd_harmonics=n_harmonics, settle_cycles=settle_cycles).thd_percent
+
+
+def thdn(x, fs, f1, *, band_hz=THDN_BAND_HZ, settle_cycles=None) -> float:
+    """THD+N of a uniformly sampled signal, in percent: everything but DC and the fundamental
+    in ``0 < f <= band_hz`` (default 500 Hz), RMS over the fundamental's RMS.
+
+    Parameters
+    ----------
+    x : array_like
+        Signal samples, the first at ``t = 0``. [signal unit]
+    fs : float
+        Sample rate. [Hz]
+    f1 : float
+        Fundamental frequency. [Hz]
+    band_hz : float, optional
+        Upper edge of the band, capped at Nyquist. [Hz]
+    settle_cycles : float, optional
+        Leading cycles skipped. [1]
+
+    Notes
+    -----
+    See :func:`sine_metrics` (``thdn_percent``) and :func:`_thdn`.
+    """
+    x = np.asarray(x, dtype=float)
+    t = np.arange(x.size) / float(fs)
+    return sine_metrics(t, x, f1, thdn_band_hz=band_hz, settle_cycles=settle_cycles).thdn_percent
 
 
 
@@ -500,7 +573,7 @@ def iec_distortion(x, fs, f1, *, settle_cycles=None) -> float:
     """
     x = np.asarray(x, dtype=float)
     t = np.arange(x.size) / float(fs)
-    return sine_metrics(t, x, f1, settle_cycles=settle_cycles, n_harmonics=2).distortion_percent
+    return sine_metrics(t, x, f1, settle_cycles=settle_cycles, thd_harmonics=2).distortion_percent
 
 
 

@@ -246,3 +246,32 @@ def step_metrics(
         step_time_s=step_time,
         measured_final_value=y_end,
     )
+
+
+def vibration_band(t, y, y_clean, *, t_from: float) -> tuple[float, float]:
+    """The vibration band of a step response: peak and RMS of ``y - y_clean`` from ``t_from``
+    to the end of the record, where ``y`` is the response with the vibration environment and
+    sensor noise and ``y_clean`` the same step without them (docs/metrics.md, "Step").
+
+    Parameters
+    ----------
+    t : array_like
+        Sample times. [s]
+    y, y_clean : array_like
+        The response with and without the vibration, on ``t``. [signal unit]
+    t_from : float
+        Start of the settled part. [s]
+
+    Returns
+    -------
+    (peak, rms) : tuple of float
+        ``max |y - y_clean|`` and ``sqrt(mean((y - y_clean)^2))`` over ``t >= t_from``;
+        ``nan`` when no sample lies there. [signal unit]
+    """
+    t = np.asarray(t, dtype=float)
+    d = np.asarray(y, dtype=float) - np.asarray(y_clean, dtype=float)
+    sel = t >= t_from
+    if not np.any(sel) or not np.all(np.isfinite(d[sel])):
+        return math.nan, math.nan
+    d = d[sel]
+    return float(np.max(np.abs(d))), float(np.sqrt(np.mean(d * d)))

@@ -36,7 +36,7 @@ def _sense(name: str) -> str:
 def junit_tree(pairs) -> ET.ElementTree:
     """The JUnit document of ``pairs`` = ``[(case_path, CaseResults), ...]``."""
     root = ET.Element("testsuites", name="shakecli run")
-    totals = {"tests": 0, "failures": 0, "errors": 0}
+    totals = {"tests": 0, "failures": 0, "errors": 0, "skipped": 0}
     t_all = 0.0
     for path, res in pairs:
         stem = Path(path).stem
@@ -46,17 +46,20 @@ def junit_tree(pairs) -> ET.ElementTree:
         props = ET.SubElement(suite, "properties")
         for k, v in (("case_file", str(path)), ("sha256", res.sha256), ("shakecli_version", res.shakecli_version)):
             ET.SubElement(props, "property", name=k, value=str(v))
-        n = fails = errors = 0
+        n = fails = errors = skipped = 0
         classname = f"shakecli.{stem}"
         for c in res.criteria:
             n += 1
             tc = ET.SubElement(suite, "testcase", classname=classname, name=c.name, time="0")
             unit = f" {c.unit}" if c.unit else ""
-            if not c.passed:
+            if not c.applicable:
+                skipped += 1
+                ET.SubElement(tc, "skipped", message=f"{c.name}: {c.reason}")
+            elif not c.passed:
                 fails += 1
                 msg = f"{c.name} = {_fmt(c.value)}{unit}, limit {_sense(c.name)} {_fmt(c.limit)}{unit}"
                 if c.value is None:
-                    msg += " (the value could not be computed; see the warnings)"
+                    msg += f" ({c.reason or 'the value could not be computed; see the warnings'})"
                 f = ET.SubElement(tc, "failure", message=msg, type="criterion")
                 f.text = msg
             else:
@@ -75,11 +78,12 @@ def junit_tree(pairs) -> ET.ElementTree:
         suite.set("tests", str(n))
         suite.set("failures", str(fails))
         suite.set("errors", str(errors))
-        suite.set("skipped", "0")
+        suite.set("skipped", str(skipped))
         suite.set("time", f"{t_case:.3f}")
         totals["tests"] += n
         totals["failures"] += fails
         totals["errors"] += errors
+        totals["skipped"] += skipped
     for k, v in totals.items():
         root.set(k, str(v))
     root.set("time", f"{t_all:.3f}")

@@ -388,9 +388,11 @@ def frequency_table(res, df) -> Table:
 
 STEP_COLS = [("rise_time_s", "Rise 10–90 % [s]"), ("overshoot_percent", "Overshoot [%]"),
              ("settling_time_s", "Settling 2 % [s]"), ("peak_time_s", "Peak time [s]"),
-             ("steady_state_error", "Steady-state error [mm]"), ("final_value", "Final value [mm]")]
+             ("steady_state_error", "Steady-state error [mm]"), ("final_value", "Final value [mm]"),
+             ("vibration_peak", "Vibration peak [mm]"), ("vibration_rms", "Vibration RMS [mm]"),
+             ("settling_time_vibration_s", "Settling with vibration [s]")]
 #: SI unit of the step columns shown in a display unit
-_STEP_UNITS = {"steady_state_error": "m", "final_value": "m"}
+_STEP_UNITS = {"steady_state_error": "m", "final_value": "m", "vibration_peak": "m", "vibration_rms": "m"}
 
 
 def step_table(res, df) -> Table:
@@ -400,17 +402,21 @@ def step_table(res, df) -> Table:
                                unit=_STEP_UNITS.get(k, "")) for k, _ in STEP_COLS])
             for r in df.to_dict("records")]
     t = Table("table-step", "Step-response figures", ["Direction", "Notch"] + [lab for _, lab in STEP_COLS], rows,
-                 csv="tables/step.csv", widths=(12, 16) + (12,) * 6,
-                 caption="MATLAB stepinfo semantics with explicit initial (0) and final (the command) values, "
-                         "interpolated between samples; times from the step instant: rise, overshoot and the 2 % "
-                         "settling band all refer to the command, so a response that settles off its command has "
-                         "no settling time (—). Steady-state error: command minus the final value, the measured "
-                         "mean of the last 5 % of the record. Positive steps extend, negative steps retract.")
+                 csv="tables/step.csv", cls="wide", widths=(10, 13) + (8.6,) * 9,
+                 caption="The table's step: MATLAB stepinfo semantics with explicit initial (0) and final (the "
+                         "command) values, interpolated between samples, on the same step run without the vibration "
+                         "environment and the sensor noise (docs/metrics.md, \"Step\"); times from the step "
+                         "instant: rise, overshoot and the 2 % settling band all refer to the command, so a response "
+                         "that settles off its command has no settling time (—). Steady-state error: command minus "
+                         "the final value, the measured mean of the last 5 % of the record. Vibration peak / RMS: "
+                         "of the run with the vibration and noise minus the run without, once settled. Settling "
+                         "with vibration: into the command ± max(2 %, the vibration peak). Positive steps extend, "
+                         "negative steps retract.")
     t.notes = notes.items
     return t
 
 
-SINE_COLS = [("thd_percent", "THD [%]"), ("harmonics_used", "H"),
+SINE_COLS = [("thd_percent", "THD₂₋H [%]"), ("harmonics_used", "H"), ("thdn_percent", "THD+N [%]"),
              ("thd_matlab_percent", "THD₂₋₆ [%]"), ("distortion_percent", "d (disp.) [%]"),
              ("distortion_accel_percent", "d (acc.) [%]"), ("amplitude_ratio", "Amp. ratio [1]"),
              ("phase_lag_deg", "Phase lag [deg]"), ("notch_frequency_hz", "Notch [Hz]")]
@@ -422,10 +428,13 @@ def sine_table(res, df) -> Table:
                 + [_value_cell(res, notes, f"sine.{r['test']}.{r['notch']}.{k}", r.get(k)) for k, _ in SINE_COLS])
             for r in df.to_dict("records")]
     t = Table("table-sine", "Sine-response figures: THD and distortion", ["Test", "Notch"] + [lab for _, lab in SINE_COLS],
-                 rows, csv="tables/sine.csv", cls="wide", widths=(11, 13, 9, 6) + (8.71,) * 7,
-                 caption="THD: RMS of every harmonic 2…H up to 500 Hz over the fundamental (as Simulink's FFT "
-                         "analysis with a maximum frequency; it reaches past the 40–50 Hz resonance); H: the highest "
-                         "harmonic used. THD₂₋₆: harmonics 2 to 6 only, for MATLAB thd parity. d: IEC 60068-2-6 "
+                 rows, csv="tables/sine.csv", cls="wide", widths=(10, 12, 8, 5) + (8.1,) * 8,
+                 caption="Three distortion figures (docs/metrics.md): THD₂₋H, the harmonic THD, RMS of harmonics "
+                         "2…H of the command frequency over the fundamental (H = tests.thd_harmonics, 40 as IEC "
+                         "61000-4-7); THD+N, everything but DC and the fundamental up to tests.thdn_band (500 Hz by "
+                         "default) over the fundamental, vibration and noise included (as Simulink's FFT analysis "
+                         "with a maximum frequency; the paper's THD rows are compared with it). THD₂₋₆: harmonics 2 "
+                         "to 6 only, for MATLAB thd parity. d: IEC 60068-2-6 "
                          "distortion √(a_tot² − a₁²)/a₁ with DC removed, on the displacement and on the acceleration "
                          "(IEC's 25 % limit applies to the latter). Amp. ratio and phase lag: fundamental of the "
                          "displacement against the command. Notch: the final adaptive frequency, or the fixed one.")
@@ -478,22 +487,32 @@ def criterion_cells(c, notes: _Notes) -> list:
     if base in ("steady_state_error_max", "valve_null_bias_max"):  # compared on |value|
         sense = "|value| ≤"
     where = c.name[len(base):].strip("[]")
-    if _isnan(c.value):
+    if not getattr(c, "applicable", True):
+        reason = (c.reason or "not applicable").removeprefix("not applicable: ")
+        value = Cell("—", "num", ref=notes.mark(reason[:1].upper() + reason[1:] + "; neither pass nor fail"))
+    elif _isnan(c.value):
         reason = (c.reason or "not computable").removeprefix("not computable: ")
         value = Cell("—", "num", ref=notes.mark(reason[:1].upper() + reason[1:] + "; the criterion fails"))
     else:
         value = Cell(f"{fmt(c.value)} {c.unit}".strip(), "num")
-    return [Cell(base, "key"), Cell(where), value, Cell(f"{sense} {fmt(c.limit)} {c.unit}".strip(), "num"),
-            Cell("pass" if c.passed else "FAIL", "pass" if c.passed else "fail")]
+    if not getattr(c, "applicable", True):
+        result = Cell("n/a", "na")
+    else:
+        result = Cell("pass" if c.passed else "FAIL", "pass" if c.passed else "fail")
+    dfn = getattr(c, "definition", "")
+    return [Cell(base, "key", sub=dfn), Cell(where), value,
+            Cell(f"{sense} {fmt(c.limit)} {c.unit}".strip(), "num"), result]
 
 
 def criteria_table(res, df) -> Table:
     notes = _Notes()
-    rows = [Row(criterion_cells(c, notes), cls="" if c.passed else "failed") for c in res.criteria]
+    rows = [Row(criterion_cells(c, notes), cls="failed" if c.failed else "") for c in res.criteria]
     t = Table("table-criteria", "Acceptance criteria", ["Criterion", "Evaluated on", "Value", "Limit", "Result"], rows,
                  csv="tables/criteria.csv", widths=(22, 26, 18, 18, 16),
                  caption="Each criterion of the case, per direction or sine test, on the adaptive notch (the "
-                         "configuration under qualification). A value that could not be computed fails.")
+                         "configuration under qualification), with the definition of the figure it judges. A value that "
+                         "could not be computed fails; a criterion that does not apply to this table (n/a) neither "
+                         "passes nor fails.")
     t.notes = notes.items
     return t
 
@@ -505,8 +524,8 @@ def criteria_table(res, df) -> Table:
 SUMMARY_ROWS = (
     ("Resonance f_r [Hz]", "frequency", "resonance_hz"),
     ("Peak-gain reduction at f_r [dB]", "frequency", "attenuation_at_resonance_db"),
-    ("Reduction of the maximum [dB]", "frequency", "peak_reduction_db"),
-    ("THD [%]", "sine", "thd_percent"),
+    ("Harmonic THD [%]", "sine", "thd_percent"),
+    ("THD+N [%]", "sine", "thdn_percent"),
     ("Step overshoot [%]", "step", "overshoot_percent"),
     ("Step settling time 2 % [s]", "step", "settling_time_s"),
 )
@@ -557,16 +576,35 @@ def summary_table(res) -> Table:
     if res.criteria:
         rows.append(Row([], group="Acceptance criteria"))
         rows.append(Row([Cell(h) for h in ("Criterion", "Evaluated on", "Value", "Limit", "Result")], head=True))
-        rows += [Row(criterion_cells(c, notes), cls="" if c.passed else "failed") for c in res.criteria]
+        rows += [Row(criterion_cells(c, notes), cls="failed" if c.failed else "") for c in res.criteria]
     t = Table("table-summary", "Headline figures", ["Figure", "Direction / test", "Without notch", "Fixed notch",
                                                     "Adaptive notch"], rows, cls="summary keep",
               widths=(30, 16, 18, 18, 18),
               caption="The figures the qualification rests on; the sections after this page give the rest and how "
-                      "each is computed (docs/metrics.md). “paper” is the published value of the case's [reference] "
-                      "(green within 10 % or inside the published range, red otherwise; the Paper reproduction "
-                      "table gives the differences).")
+                      "each is computed (docs/metrics.md). " + _definitions_text(res) + ("“paper” is the published "
+                      "value of the case's [reference] (green within 10 % or inside the published range, red "
+                      "otherwise; the Paper reproduction table gives the differences)." if res.reference else ""))
     t.notes = notes.items
     return t
+
+
+def _definitions_text(res) -> str:
+    """Page 1's statement of what each distortion and step figure is (docs/metrics.md, "Three
+    distortion figures" and "Step"), with the harmonic order and band the run used."""
+    figs = [f for modes in (res.sine or {}).values() for f in modes.values() if f is not None]
+    out = []
+    if figs:
+        h = next((f.harmonics_used for f in figs if f.harmonics_used), None)
+        band = next((f.thdn_band_hz for f in figs if f.thdn_band_hz), None)
+        out.append(f"Harmonic THD: harmonics 2–{h if h else 'H'} of the command frequency over the fundamental "
+                   f"(IEC 61000-4-7 form); THD+N: everything but DC and the fundamental up to "
+                   f"{fmt(band, 4) if band else 'the band'} Hz, vibration and noise included (Simulink's FFT "
+                   "analysis with a maximum frequency)" + ("; the paper's THD rows are compared with THD+N"
+                                                           if res.reference else "") + ". ")
+    if res.step:
+        out.append("Step figures: the step without the vibration environment and sensor noise; its vibration "
+                   "band is in the step table. ")
+    return "".join(out)
 
 
 def envelope_table(res, df) -> Table:

@@ -247,7 +247,7 @@ class Engine:
 
     # -- one run ------------------------------------------------------------------------------
     def simulate(self, ref, *, notch: str = "off", a_env=None, open_loop: bool = False, seed: int | None = None,
-                 f0: float | None = None, x0=None) -> SimResult:
+                 f0: float | None = None, x0=None, noise: bool = True) -> SimResult:
         """Run the loop over the reference ``ref`` (one value per controller sample).
 
         Parameters
@@ -257,6 +257,8 @@ class Engine:
         a_env : environmental body acceleration per sample [m/s²] (default zero)
         seed : sensor-noise seed (default the case's ``sensors.seed``)
         f0 : notch initial/fixed frequency [Hz] (default the case's)
+        noise : add the case's sensor noise (``False``: the deterministic response, as the step
+            figures are taken; docs/metrics.md, "Step")
         """
         from shakecli.notch.design import tracker_arrays
 
@@ -268,8 +270,8 @@ class Engine:
         a_env = np.zeros(n) if a_env is None else np.ascontiguousarray(a_env, dtype=np.float64)
         rng = np.random.default_rng(case.sensors.seed if seed is None else seed)
         s = case.sensors
-        noise_y = rng.standard_normal(n) * s.displacement_noise if s.displacement_noise > 0 else np.zeros(n)
-        noise_a = rng.standard_normal(n) * s.acceleration_noise if s.acceleration_noise > 0 else np.zeros(n)
+        noise_y = rng.standard_normal(n) * s.displacement_noise if noise and s.displacement_noise > 0 else np.zeros(n)
+        noise_a = rng.standard_normal(n) * s.acceleration_noise if noise and s.acceleration_noise > 0 else np.zeros(n)
         if x0 is None:
             x, i0 = self.equilibrium()
         else:
