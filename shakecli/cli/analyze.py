@@ -146,8 +146,9 @@ def _note(text: str) -> None:
 def analyze(
     data: str = typer.Argument(..., metavar="DATA.csv", help="Measured log: a time column (s) and a signal column; "
                                "with --kind frf also a MATLAB .mat file (v4, v6, v7), its vectors the columns."),
-    kind: Optional[str] = typer.Option(None, "--kind", help="Which test the log is: sine, step, or frf (a frequency "
-                                       "response estimated from an input and an output column, H1 with coherence)."),
+    kind: Optional[str] = typer.Option(None, "--kind", metavar="sine|step|frf",
+                                       help="Required: which test the log is, sine, step or frf (a frequency response "
+                                       "estimated from an input and an output column, H1 with coherence); no default."),
     fundamental: Optional[str] = typer.Option(
         None, "--fundamental", help="Sine: fundamental frequency, e.g. 1 or '1 Hz'. Estimated from the spectrum if left out."
     ),
