@@ -9,7 +9,8 @@ history held over the samples of the bench rate ``f_b`` (``tests.valve.sample_ra
 triangle and threshold tests at ``min(f_b, 10 kHz)``, :func:`slow_bench`), through the
 torque-motor hysteresis, and advances the valve with the engine's own valve step
 (:func:`shakecli.sim.kernels.valve_open_loop`: exact matrix exponential of the linear valve block,
-the spool's dry friction solved implicitly at the end of each step). Why not ``solve_ivp``: a
+the spool's dry friction and the pilot's limits, the flapper's stop on the nozzles and the nozzle
+flow saturation, solved implicitly at the end of each step). Why not ``solve_ivp``: a
 50 s triangle is 5e5 samples; Radau on the stiff regularised friction needs seconds per few
 hundred samples, the kernel 0.7 µs per sample. Against Radau on ``plant_rhs`` the kernel's spool
 position agrees to 3.5e-4 of the span of a stick-and-reverse ramp at 2e-5 s steps (4.3e-3 at
@@ -43,7 +44,10 @@ Figures (definitions of SAE ARP490 / ISO 10770-1, "% of rated current" = of ``I_
 - *frequency response*: sines of the given amplitudes about the null; amplitude ratio and phase of
   the output fundamental against the current fundamental, relative to the lowest frequency; the
   −3 dB and −90° frequencies interpolated in log frequency; the linearised valve (sliding
-  friction) on the same grid for comparison;
+  friction) on the same grid for comparison; for the two-stage valve, how close each amplitude
+  came to the pilot's limits (docs/model.md, "The pilot's limits"): the largest flapper travel
+  ``max |x_f| / x_f0`` and the largest spool velocity over the pilot's rate limit
+  ``max |x_v'| / v_s`` (:meth:`ValveBench.pilot_limits`) over the frequency grid;
 - *step response*: time to 90 % of the final value, overshoot;
 - *null shift* (zero drift): the null bias at each supply pressure less the null bias at ``p_s,b``.
 
@@ -61,6 +65,7 @@ from shakecli.case.schema import VALVE_ITEMS
 from shakecli.errors import CaseError, SimulationError
 from shakecli.model import cylinder as cyl
 from shakecli.model import plant as pl
+from shakecli.model import valve as vlv
 from shakecli.model.plant import Plant, plant_params
 from shakecli.results import ValveCurve, ValveTableRow
 from shakecli.sim import kernels as K
@@ -171,9 +176,10 @@ class ValveBench:
         x[self.vidx] = np.linalg.solve(self.A, -(self.b * i + self.d))
         return x
 
-    def run(self, cur, x0=None, play: float | None = None):
+    def run(self, cur, x0=None, play: float | None = None, theta: bool = False):
         """Drive the valve with the held current ``cur`` [A per sample] from rest at ``cur[0]``
-        (or state ``x0``). Returns ``(t, x_v, v_v, i_eff)``, sampled at the end of each sample."""
+        (or state ``x0``). Returns ``(t, x_v, v_v, i_eff)``, sampled at the end of each sample,
+        and the armature angle ``θ`` [rad] as a fifth array if ``theta``."""
         cur = np.ascontiguousarray(cur, dtype=np.float64)
         x = self.static_state(cur[0]) if x0 is None else np.array(x0, dtype=np.float64)
         rec = np.empty((len(cur), 4))
@@ -182,7 +188,25 @@ class ValveBench:
         if not np.all(np.isfinite(rec)):
             raise SimulationError("valve bench: the valve simulation diverged (non-finite spool state)")
         t = (np.arange(len(cur)) + 1) * self.h
+        if theta:
+            return t, rec[:, 0], rec[:, 1], rec[:, 3], rec[:, 2]
         return t, rec[:, 0], rec[:, 1], rec[:, 3]
+
+    def pilot_limits(self) -> dict | None:
+        """The pilot's limits of the two-stage valve at the bench pressure (docs/model.md, "The
+        pilot's limits"), or None for a valve model without a pilot: ``x_f0`` (the null gap, where
+        the flapper meets a nozzle) and ``x_fs`` (where the pilot flow saturates) [m], ``Q_f`` (the
+        nozzle orifice flow, :func:`shakecli.model.valve.nozzle_flow_limit`) and ``q_s = K_q0 x_fs``
+        (the largest pilot flow at zero pilot pressure, ``<= Q_f``) [m³/s], ``v_s = q_s / A_v``
+        (the spool's rate limit at zero pilot pressure) [m/s]."""
+        if int(self.plant.p[pl.P_MODEL]) != vlv.MODEL_TWO_STAGE:
+            return None
+        g = self.plant.param
+        x_fs = float(pl.pilot_flow_saturation_travel(self.plant.p))
+        q_s = g("K_q0") * x_fs
+        return {"x_f0": g("x_f0"), "x_fs": x_fs, "Q_f": float(vlv.nozzle_flow_limit(g("C_df"), g("A_N"), g("x_f0"), self.p_s,
+                                                                                     g("rho"))),
+                "q_s": q_s, "v_s": q_s / g("A_v"), "r": g("r")}
 
     # -- port conditions ----------------------------------------------------------------------
     def _flows(self, x, p_1, p_2, p_t=None):
@@ -552,14 +576,19 @@ def coherent_frequencies(f_min, f_max, points, f_b, cycles=FR_CYCLES):
     return cycles * f_b / m, m.astype(int)
 
 
-def sine_response(bench: ValveBench, amplitude, f_hz, m_win, center, kind):
+def sine_response(bench: ValveBench, amplitude, f_hz, m_win, center, kind, pilot: dict | None = None):
     """Complex gain (output fundamental / current fundamental) of the valve at each frequency.
 
     The current is held over each sample, so its fundamental over the window is
     ``(2/T) Σ i_k ∫_{t_k−h}^{t_k} e^{−jωt} dt`` exactly; the output is sampled at ``t_k``. Each
-    frequency starts from rest at the centre and discards ``FR_SETTLE_CYCLES`` periods."""
+    frequency starts from rest at the centre and discards ``FR_SETTLE_CYCLES`` periods.
+
+    ``pilot``: a dict that collects, for the two-stage valve, the largest flapper travel
+    ``max |r θ| / x_f0`` (key ``"flapper_travel"``) and spool velocity ``max |x_v'| / v_s``
+    (``"spool_velocity"``, :meth:`ValveBench.pilot_limits`) over the analysed windows."""
     H = np.empty(len(f_hz), complex)
     h = bench.h
+    lim = bench.pilot_limits() if pilot is not None else None
     for k, (f, m) in enumerate(zip(f_hz, m_win)):
         n_settle = int(math.ceil(FR_SETTLE_CYCLES * m / FR_CYCLES))
         n = n_settle + m
@@ -568,9 +597,14 @@ def sine_response(bench: ValveBench, amplitude, f_hz, m_win, center, kind):
         # current held over [t_k - h, t_k): its value at the start of the sample
         cur = center + amplitude * np.sin(w * (t_k - h))
         cur = np.concatenate([[center], cur])
-        _, x_v, _, _ = bench.run(cur)
+        _, x_v, v_v, _, th = bench.run(cur, theta=True)
         y = bench.output(kind, x_v[1:])
         tw, yw, iw = t_k[n_settle:], y[n_settle:], cur[1:][n_settle:]
+        if lim is not None and pilot is not None:
+            w_x = lim["r"] * np.max(np.abs(th[1 + n_settle:])) / lim["x_f0"]
+            w_v = np.max(np.abs(v_v[1 + n_settle:])) / lim["v_s"]
+            pilot["flapper_travel"] = max(pilot.get("flapper_travel", 0.0), float(w_x))
+            pilot["spool_velocity"] = max(pilot.get("spool_velocity", 0.0), float(w_v))
         e = np.exp(-1j * w * tw)
         Y = 2.0 / m * np.sum(yw * e)
         I_w = 2.0 / (m * h) * np.sum(iw * e) * (np.exp(1j * w * h) - 1.0) / (1j * w)
@@ -630,14 +664,16 @@ def _frequency_item(bench: ValveBench, case, o: _Out, center):
     o.curves.append(ValveCurve("frequency", "linearised: phase", f_dense, np.degrees(np.unwrap(np.angle(Hd))), "frequency",
                                "phase", "Hz", "deg"))
     per_amp = []
+    lim = bench.pilot_limits()
     for a in tv.frequency_amplitudes:
-        H = sine_response(bench, a * I_n, f, m, center, kind)
+        use: dict = {}
+        H = sine_response(bench, a * I_n, f, m, center, kind, pilot=use)
         Hr = H / H[0]
         db = 20 * np.log10(np.abs(Hr))
         ph = np.degrees(np.unwrap(np.angle(Hr)))
         b3 = _refined(bench, a * I_n, center, kind, H[0], f, db, -3.0, lambda z: 20 * math.log10(abs(z)))
         b90 = _refined(bench, a * I_n, center, kind, H[0], f, ph, -90.0, lambda z: math.degrees(np.angle(z)))
-        per_amp.append((a, b3, b90))
+        per_amp.append((a, b3, b90, use.get("flapper_travel"), use.get("spool_velocity")))
         o.curves.append(ValveCurve("frequency", f"amplitude {100 * a:g} %: gain", f, db, "frequency",
                                    f"{kind} / current, relative to {f[0]:.3g} Hz", "Hz", "dB"))
         o.curves.append(ValveCurve("frequency", f"amplitude {100 * a:g} %: phase", f, ph, "frequency", "phase", "Hz", "deg"))
@@ -646,14 +682,27 @@ def _frequency_item(bench: ValveBench, case, o: _Out, center):
             if val is None:
                 o.warnings.append(f"valve.frequency: amplitude {100 * a:g} %: the {what} frequency is above "
                                   f"tests.valve.f_max = {tv.f_max:g} Hz (null)")
-    a0, b3, b90 = per_amp[0]
+    a0, b3, b90, _, _ = per_amp[0]
     o.figures["bandwidth_3db_hz"] = b3
     o.figures["bandwidth_90deg_hz"] = b90
-    o.extra["frequency_by_amplitude"] = [{"amplitude": a, "bandwidth_3db_hz": x3, "bandwidth_90deg_hz": x9}
-                                         for a, x3, x9 in per_amp]
-    txt = "; ".join(f"+-{100 * a:g} %: -3 dB {_fmt(x3, 1, '.4g')} Hz, -90 deg {_fmt(x9, 1, '.4g')} Hz" for a, x3, x9 in per_amp)
+    o.extra["frequency_by_amplitude"] = [{"amplitude": a, "bandwidth_3db_hz": x3, "bandwidth_90deg_hz": x9,
+                                          "flapper_travel_fraction": wx, "spool_velocity_fraction": wv}
+                                         for a, x3, x9, wx, wv in per_amp]
+    if lim is not None:  # (docs/model.md, "The pilot's limits")
+        o.extra["pilot_null_gap"] = lim["x_f0"]
+        o.extra["pilot_flow_saturation_travel"] = lim["x_fs"]
+        o.extra["pilot_nozzle_flow"] = lim["Q_f"]
+        o.extra["pilot_flow_max"] = lim["q_s"]
+        o.extra["pilot_spool_velocity_max"] = lim["v_s"]
+    txt = "; ".join(f"+-{100 * a:g} %: -3 dB {_fmt(x3, 1, '.4g')} Hz, -90 deg {_fmt(x9, 1, '.4g')} Hz"
+                    for a, x3, x9, _, _ in per_amp)
+    pil = "" if lim is None else (
+        "; pilot (largest over the grid; spool velocity against the pilot's rate limit): " + ", ".join(
+            f"+-{100 * a:g} %: flapper {_fmt(wx, 100, '.3g')} % of the null gap, spool velocity "
+            f"{_fmt(wv, 100, '.3g')} %" for a, _, _, wx, wv in per_amp)
+        + f" (q_s / A_v = {lim['v_s'] * 1e3:.4g} mm/s, q_s = {lim['q_s'] * 6e4:.3g} L/min)")
     o.rows.append(("frequency", f"{txt} ({kind}/current, relative to {f[0]:.3g} Hz); linearised valve: -3 dB "
-                                f"{_fmt(lin3, 1, '.4g')} Hz, -90 deg {_fmt(lin90, 1, '.4g')} Hz"))
+                                f"{_fmt(lin3, 1, '.4g')} Hz, -90 deg {_fmt(lin90, 1, '.4g')} Hz{pil}"))
 
 
 def _refined(bench, amplitude, center, kind, H0, f, y, target, value):

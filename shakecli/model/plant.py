@@ -28,7 +28,12 @@ Spool–sleeve dry friction (:func:`shakecli.model.valve.spool_friction`, parame
 ``F_sv``, ``v_sv``, ``v_epsv``) is part of :func:`plant_rhs`, smoothed and complex-safe. The
 torque motor's magnetic hysteresis (``hyst_w``, ``hyst_rev``) is an operator with memory on the
 coil current (:func:`shakecli.model.valve.hysteretic_current`): the drivers (engine, valve
-bench, references) apply it to the current once per sample, before ``plant_rhs``.
+bench, references) apply it to the current once per sample, before ``plant_rhs``. The pilot's
+limits of the two-stage valve, the flapper's stop on the nozzles (contact stiffness ``K_N``) and
+the nozzle flow saturation (at ``x_fs``, :func:`pilot_flow_saturation_travel`), are dead zones of
+``x_f = r θ`` in :func:`plant_rhs` (docs/model.md, "The pilot's limits"): zero at the operating
+points, so the linearisations do not see them; the engine solves them implicitly
+(:func:`shakecli.sim.kernels.pilot_limit_coefficients`).
 """
 from __future__ import annotations
 
@@ -70,6 +75,8 @@ PARAM_NAMES = (
     # load sense: 0 a static force F_ext resisting extension; 1 a load opposing each direction's
     # motion (F_ext = A_1 p_L extending, -F_ret = -A_2 p_L retracting; Plant.for_direction)
     "load_sense", "F_ret",
+    # the pilot's stop: contact stiffness of the flapper on a nozzle at |x_f| = x_f0 [N/m]
+    "K_N",
 )
 N_PARAMS = len(PARAM_NAMES)
 P_MODEL = 0
@@ -77,7 +84,7 @@ P_MODEL = 0
  P_M_V, P_A_V, P_B_V, P_K_F, P_B_F0, P_K_F0, P_W, P_C_D, P_K_C, P_X_VMAX, P_DP_LAM, P_OMEGA_V,
  P_ZETA_V, P_K_I, P_S_A, P_P_S, P_P_T, P_RHO, P_BETA_E, P_A_1, P_A_2, P_C_IP, P_C_EP, P_V_10, P_V_20,
  P_V_MIN, P_M_T, P_B_P, P_K, P_F_C, P_F_S, P_V_S, P_V_EPS, P_F_EXT, P_KAPPA, P_C_S, P_C_A,
- P_F_CV, P_F_SV, P_V_SV, P_V_EPSV, P_DA_N, P_HYST_W, P_HYST_REV, P_HYST_THR, P_LOAD_SENSE, P_F_RET) = range(1, N_PARAMS)
+ P_F_CV, P_F_SV, P_V_SV, P_V_EPSV, P_DA_N, P_HYST_W, P_HYST_REV, P_HYST_THR, P_LOAD_SENSE, P_F_RET, P_K_N) = range(1, N_PARAMS)
 #: load-sense codes of ``operating.load_sense``
 LOAD_SENSE_CODES = {"extension": 0, "opposing": 1}
 #: parameters of the spool-sleeve dry friction (zeroed for the linear "sliding" view)
@@ -110,6 +117,13 @@ def hydraulic_rhs(p, x, dx):
 
 
 @njit
+def pilot_flow_saturation_travel(p):
+    """``x_fs`` of the parameter vector ``p`` [m]: the flapper displacement at which the pilot's
+    flow saturates (:func:`shakecli.model.valve.flow_saturation_travel`, at ``p_s`` and ``ρ`` of ``p``)."""
+    return vlv.flow_saturation_travel(p[P_K_Q0], p[P_C_DF], p[P_A_N], p[P_X_F0], p[P_P_S], p[P_RHO])
+
+
+@njit
 def valve_rhs(p, x, i, a_b, dx):
     """Valve part of :func:`plant_rhs`: writes ``dx[S_THETA:S_VV+1]`` for coil current ``i`` [A]
     and valve body acceleration ``a_b`` [m/s²] (projected on the spool axis and the armature
@@ -126,7 +140,8 @@ def valve_rhs(p, x, i, a_b, dx):
             x[S_THETA], x[S_OMEGA], x[S_PLP], x_v, x[S_VV], i, a_par, a_perp,
             p[P_J_A], p[P_B_A], p[P_K_A], p[P_K_T], p[P_R], p[P_B], p[P_MA_LA],
             p[P_K_Q0], p[P_K_C0], p[P_A_N], p[P_X_F0], p[P_C_DF], p[P_V_0], p[P_BETA_E], p[P_P_S],
-            p[P_M_V], p[P_A_V], p[P_B_V], p[P_K_F], p[P_B_F0], p[P_K_F0], F_sf, p[P_DA_N])
+            p[P_M_V], p[P_A_V], p[P_B_V], p[P_K_F], p[P_B_F0], p[P_K_F0], F_sf, p[P_DA_N],
+            pilot_flow_saturation_travel(p), p[P_K_N])
         dx[S_THETA] = d0
         dx[S_OMEGA] = d1
         dx[S_PLP] = d2
@@ -244,6 +259,7 @@ def plant_params(case, supply_pressure=None, load_pressure=None, spring_tube_sti
         # area A_2 pushes back; a vertical table's weight W still resists extension
         F_ret=(case.cylinder.area_ratio * case.cylinder.piston_area * (p_L - ld.weight(case) / case.cylinder.piston_area)
                - ld.weight(case)),
+        K_N=pl.nozzle_contact_stiffness,
     )
     return np.array([float(vals[n]) for n in PARAM_NAMES], dtype=np.float64)
 

@@ -49,6 +49,55 @@ def flapper_force(p_Lp, x_f, A_N, C_df, p_s, x_f0):
 
 
 @njit
+def dead_zone(x, w):
+    """Part of ``x`` beyond ``±w``: ``x − clamp(x, −w, w)`` (``w >= 0``; complex-safe, the
+    branches look at ``x.real``). The penetration of the flapper past a limit of the pilot."""
+    if x.real > w:
+        return x - w
+    if x.real < -w:
+        return x + w
+    return 0.0 * x
+
+
+@njit
+def nozzle_flow_limit(C_df, A_N, x_f0, p_s, rho):
+    """Largest pilot flow at zero pilot pressure ``Q_f`` [m³/s] (nozzle flow saturation).
+
+    Parameters
+    ----------
+    C_df : nozzle discharge coefficient [-]; A_N : nozzle area [m²]; x_f0 : null gap [m]
+    p_s : supply pressure [Pa]; rho : oil density [kg/m³]
+
+    Notes
+    -----
+    ``Q_f = C_df π d_n x_f0 sqrt(2 (p_s/2) / ρ) = C_df π d_n x_f0 sqrt(p_s/ρ)``, ``d_n = sqrt(4 A_N/π)``:
+    the flow of one nozzle orifice (curtain area ``π d_n x_f0``) at the null nozzle pressure
+    ``p_s/2``. In a double-nozzle bridge with matched fixed orifices (``C_d0 A_0 = C_df π d_n x_f0``)
+    and equal spool-end pressures, the nozzle pressures stay at ``p_s/2`` whatever the flapper
+    position and the control flow is ``Q_f x_f/x_f0``: linear up to the stop, where one nozzle is
+    closed and the flow into that end is the fixed orifice's ``Q_f`` (Merritt, §5.4).
+    """
+    d_n = math.sqrt(4.0 * A_N / math.pi)
+    return C_df * math.pi * d_n * x_f0 * math.sqrt(p_s / rho)
+
+
+@njit
+def flow_saturation_travel(K_q0, C_df, A_N, x_f0, p_s, rho):
+    """Flapper displacement ``x_fs`` [m] beyond which the pilot's flow term stops growing.
+
+    ``x_fs = min(x_f0, Q_f / K_q0)`` with ``Q_f`` of :func:`nozzle_flow_limit`: the linearised
+    pilot flow ``K_q0 x_f`` saturates at ``K_q0 x_fs``, which is ``Q_f`` when the case's ``K_q0``
+    would pass more than the nozzle orifice does at the stop, else the flow at the stop
+    ``K_q0 x_f0`` (the nozzle on that side closed). ``A_N = 0`` (no nozzle data): ``x_f0``.
+    Parameters as in :func:`nozzle_flow_limit`; ``K_q0`` [m²/s].
+    """
+    if A_N <= 0.0:
+        return x_f0
+    x_fs = nozzle_flow_limit(C_df, A_N, x_f0, p_s, rho) / K_q0
+    return x_fs if x_fs < x_f0 else x_f0
+
+
+@njit
 def feedback_force(theta, x_v, K_f, r, b):
     """Feedback-rod force (P 8): ``F_i = K_f [(r + b) θ + x_v]`` [N].
 
@@ -240,8 +289,8 @@ def threshold_hysteretic_current(i, out_t, out_w, width, reversible, threshold):
 def two_stage_derivatives(theta, omega, p_Lp, x_v, v_v, i, a_par, a_perp,
                           J_a, B_a, K_a, K_t, r, b, ma_la,
                           K_q0, K_c0, A_N, x_f0, C_df, V_0, beta_e, p_s,
-                          m_v, A_v, B_v, K_f, B_f0, K_f0, F_sf=0.0, dA_N=0.0):
-    """Right-hand side of the two-stage valve, equations (2.1)–(2.3).
+                          m_v, A_v, B_v, K_f, B_f0, K_f0, F_sf=0.0, dA_N=0.0, x_fs=math.inf, K_N=0.0):
+    """Right-hand side of the two-stage valve, equations (2.1)–(2.3), with the pilot's limits.
 
     Parameters
     ----------
@@ -255,6 +304,9 @@ def two_stage_derivatives(theta, omega, p_Lp, x_v, v_v, i, a_par, a_perp,
     m_v [kg], A_v [m²], B_v [N·s/m], K_f [N/m], B_f0 [N·s/m], K_f0 [N/m]
     F_sf : spool–sleeve dry friction force [N] (:func:`spool_friction` of ``v_v``)
     dA_N : nozzle-area mismatch ``A_N1 − A_N2`` [m²]
+    x_fs : flapper displacement at which the pilot flow saturates [m]
+        (:func:`flow_saturation_travel`; ``inf``: no flow limit)
+    K_N : nozzle contact stiffness [N/m] of the flapper's stop at ``|x_f| = x_f0`` (0: no stop)
 
     Returns
     -------
@@ -263,23 +315,37 @@ def two_stage_derivatives(theta, omega, p_Lp, x_v, v_v, i, a_par, a_perp,
 
     Notes
     -----
-    (2.1) ``J_a θ'' + B_a θ' + K_a θ = K_t i − r F_d − (r + b) F_i − m_a l_a a_⊥``
-    (2.2) ``K_q0 x_f − K_c0 p_Lp = A_v x_v' + (V_0 / 2β_e) p_Lp'``
+    (2.1) ``J_a θ'' + B_a θ' + K_a θ = K_t i − r (F_d + K_N δ_N) − (r + b) F_i − m_a l_a a_⊥``
+    (2.2) ``K_q0 (x_f − δ_s) − K_c0 p_Lp = A_v x_v' + (V_0 / 2β_e) p_Lp'``
     (2.3) ``A_v p_Lp = m_v x_v'' + (B_v + B_f0) x_v' + K_f0 x_v + F_i + F_sf + m_v a_∥``
+
+    with ``x_f = r θ`` and the pilot's limits (docs/model.md, "The pilot's limits"), both
+    :func:`dead_zone` penetrations of ``x_f``, zero inside the limits (where the valve is the linear
+    model of P 1–10):
+
+    - the stop: ``δ_N = x_f − clamp(x_f, ±x_f0)``, the flapper's travel past the null gap, is
+      resisted by the contact stiffness ``K_N``; the nozzle on that side is closed, so the gap
+      term of the flapper force stops there, ``F_d = A_N p_Lp − 8π C_df² p_s x_f0 (x_f − δ_N)``;
+    - the flow saturation: ``δ_s = x_f − clamp(x_f, ±x_fs)``; the pilot flow's flapper term
+      ``K_q0 (x_f − δ_s)`` never exceeds ``K_q0 x_fs <= Q_f`` (:func:`nozzle_flow_limit`), so the
+      spool velocity is rate-limited: ``A_v x_v' <= K_q0 x_fs − K_c0 p_Lp`` (``V_0 = 0``).
 
     With nozzles of unequal areas ``A_N ± dA_N/2`` and the mean nozzle pressure ``p_s/2`` on
     each, the flapper force gains ``dA_N p_s / 2`` (P 3 extended): a torque proportional to the
     supply pressure that the current must balance at null — the mechanism of the null shift
-    with supply pressure (ISO 10770-1 "null shift"). ``F_sf = dA_N = 0`` is the model of P 1–10.
+    with supply pressure (ISO 10770-1 "null shift"). ``F_sf = dA_N = K_N = 0`` and ``x_fs = ∞`` give
+    the model of P 1–10.
     """
     x_f = r * theta
-    q_p = K_q0 * x_f
+    d_s = dead_zone(x_f, x_fs)
+    d_N = dead_zone(x_f, x_f0) if K_N > 0.0 else 0.0 * x_f
+    q_p = K_q0 * (x_f - d_s)
     if V_0 > 0.0:
         dp_Lp = (2.0 * beta_e / V_0) * (q_p - K_c0 * p_Lp - A_v * v_v)
     else:
         p_Lp = (q_p - A_v * v_v) / K_c0
         dp_Lp = 0.0 * p_Lp
-    F_d = flapper_force(p_Lp, x_f, A_N, C_df, p_s, x_f0) + 0.5 * dA_N * p_s
+    F_d = flapper_force(p_Lp, x_f - d_N, A_N, C_df, p_s, x_f0) + 0.5 * dA_N * p_s + K_N * d_N
     F_i = feedback_force(theta, x_v, K_f, r, b)
     domega = (K_t * i - B_a * omega - K_a * theta - r * F_d - (r + b) * F_i - ma_la * a_perp) / J_a
     dv_v = (A_v * p_Lp - (B_v + B_f0) * v_v - K_f0 * x_v - F_i - F_sf) / m_v - a_par

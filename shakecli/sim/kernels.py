@@ -37,23 +37,35 @@ from shakecli._jit import njit
 from shakecli.model.plant import (
     N_STATES,
     P_A,
+    P_A_N,
+    P_A_V,
+    P_C_DF,
     P_F_CV,
     P_F_SV,
     P_HYST_REV,
     P_HYST_THR,
     P_HYST_W,
+    P_K_C0,
+    P_K_N,
+    P_K_Q0,
+    P_K_T,
     P_KAPPA,
     P_MODEL,
+    P_P_S,
+    P_R,
     P_V_EPSV,
     P_V_SV,
+    P_X_F0,
     S_P1,
     S_P2,
+    S_PLP,
     S_THETA,
     S_V,
     S_VV,
     S_XV,
     S_Y,
     hydraulic_rhs,
+    pilot_flow_saturation_travel,
 )
 from shakecli.model.valve import spool_friction, spool_friction_slope, threshold_hysteretic_current
 from shakecli.notch.design import notch_frequency_hz, notch_step
@@ -119,13 +131,133 @@ def _friction_force_implicit(c, g, F_c, F_s, v_s, v_eps):
     return spool_friction(v, F_c, F_s, v_s, v_eps)
 
 
+#: layout of the pilot-limit coefficients (:func:`pilot_limit_coefficients`)
+L_X_FS, L_X_F0, L_R, L_A_S, L_F_S, L_A_N, L_W_S = range(7)
+N_LIM = 7
+
+
 @njit
-def _valve_advance(p, x, i, a_b, vidx, nv, iv, Phi_h, Gam_h, Phi_2, Gam_2, z0, zh, zf):
+def pilot_limit_index(p, vidx):
+    """Positions of θ and p_Lp in ``vidx`` for the pilot's limits of the two-stage valve:
+    ``(i_θ, i_p)``; ``i_θ = −1`` for the valve models without a pilot (catalog, paper-reduced),
+    ``i_p = −1`` for the quasi-static pilot (``V_0 = 0``, p_Lp algebraic)."""
+    if int(p[P_MODEL]) != 0:
+        return -1, -1
+    ith = -1
+    ipl = -1
+    for m in range(vidx.shape[0]):
+        if vidx[m] == S_THETA:
+            ith = m
+        elif vidx[m] == S_PLP:
+            ipl = m
+    return ith, ipl
+
+
+@njit
+def pilot_limit_coefficients(p, lim):
+    """Fill ``lim`` (layout ``L_*``) with the pilot's limits of the two-stage valve as inputs of
+    the valve propagator (:func:`shakecli.model.valve.two_stage_derivatives`, docs/model.md).
+
+    Both limits are dead zones of ``x_f = r θ``: the flow saturation ``δ_s`` past ``x_fs``
+    (``L_X_FS``, :func:`shakecli.model.plant.pilot_flow_saturation_travel`) and the stop ``δ_N``
+    past ``x_f0`` (``L_X_F0``). Held over a sub-step, they enter the linear valve block through
+    the columns it already has, the coil current (a torque ``K_t i`` on the armature) and the
+    spool force (``−F/m_v``):
+
+    - ``δ_s`` takes ``K_q0 δ_s`` from the pilot flow, i.e. ``(K_q0/K_c0) δ_s`` (``L_W_S`` [Pa/m])
+      from ``p_Lp``: a torque ``r A_N (K_q0/K_c0) δ_s`` = current ``L_A_S`` [A/m] × δ_s and a
+      spool force ``−A_v (K_q0/K_c0) δ_s`` = ``F`` of ``L_F_S`` [N/m] × δ_s. With ``V_0 > 0`` the
+      same holds for ``p̃_Lp = p_Lp + (K_q0/K_c0) δ_s``, which obeys the free pilot equation;
+    - ``δ_N``: a torque ``−r (K_N + 8π C_df² p_s x_f0) δ_N`` (contact force, and the gap term of
+      the flapper force frozen at the closed nozzle) = current ``L_A_N`` [A/m] × δ_N.
+    """
+    r = p[P_R]
+    K_t = p[P_K_T]
+    kq = p[P_K_Q0] / p[P_K_C0]
+    lim[L_X_FS] = pilot_flow_saturation_travel(p)
+    lim[L_X_F0] = p[P_X_F0]
+    lim[L_R] = r
+    lim[L_A_S] = r * p[P_A_N] * kq / K_t
+    lim[L_F_S] = p[P_A_V] * kq
+    k_fd = 8.0 * math.pi * p[P_C_DF] * p[P_C_DF] * p[P_P_S] * p[P_X_F0]
+    lim[L_A_N] = -r * (p[P_K_N] + k_fd) / K_t if p[P_K_N] > 0.0 else 0.0
+    lim[L_W_S] = kq
+
+
+@njit
+def _limit_response(Phi, Gam, m, ipl, lim):
+    """Valve state ``m`` at the end of a step per unit ``δ_s`` and per unit ``δ_N`` held over it
+    (:func:`pilot_limit_coefficients`): ``(G_s, G_N)``."""
+    g_s = Gam[m, 0] * lim[L_A_S] + Gam[m, 3] * lim[L_F_S]
+    if ipl >= 0:  # p̃_Lp = p_Lp + (K_q0/K_c0) δ_s propagates freely; p_Lp is shifted back at the end
+        g_s += Phi[m, ipl] * lim[L_W_S]
+        if m == ipl:
+            g_s -= lim[L_W_S]
+    return g_s, Gam[m, 0] * lim[L_A_N]
+
+
+@njit
+def _pilot_limit_penetrations(c, g_s, g_N, x_fs, x_f0):
+    """Penetrations ``(δ_s, δ_N)`` [m] at the end of a sub-step, from the root of
+    ``x = c + g_s dz(x; x_fs) + g_N dz(x; x_f0)`` (``x`` the end flapper displacement, ``c`` its
+    value without the limits, ``g_s``, ``g_N`` its change per unit penetration held over the step,
+    ``dz`` :func:`shakecli.model.valve.dead_zone`).
+
+    The right-hand side is piecewise linear in ``x``; the root is found segment by segment, in
+    closed form. It is unique while ``1 − g_s > 0`` and ``1 − g_s − g_N > 0`` (the stop and the
+    lost pilot pressure act against the flapper's travel: ``g_N < 0``, ``|g_s| ≪ 1``): the
+    limits are implicit in the step, stable for any contact stiffness (the stop is then a clamp
+    at the end of each step).
+    """
+    sg = 1.0 if c > 0.0 else -1.0
+    a = sg * c
+    if a <= x_fs:
+        return 0.0, 0.0
+    if x_fs < x_f0 and 1.0 - g_s > 0.0:
+        y = (a - g_s * x_fs) / (1.0 - g_s)
+        if y <= x_f0:
+            return sg * (y - x_fs), 0.0
+    y = (a - g_s * x_fs - g_N * x_f0) / (1.0 - g_s - g_N)
+    if y <= x_f0:  # only by rounding at the corner
+        y = x_f0
+    return sg * (y - x_fs), sg * (y - x_f0)
+
+
+@njit
+def _pilot_limits_implicit(p, zf, iv, ith, ipl, lim, Phi_h, Gam_h, F):
+    """Penetrations ``(δ_s, δ_N)`` and the spool friction force ``F`` of a sub-step in which a
+    pilot limit is reached: the limits (:func:`_pilot_limit_penetrations`) and the friction
+    (:func:`_friction_force_implicit`) are each solved exactly given the other, in turn, until
+    the friction force no longer changes (the cross-coupling over one step is weak). ``zf`` is the
+    end state without either; ``F`` the friction force solved without the limits."""
+    r = lim[L_R]
+    gxs, gxN = _limit_response(Phi_h, Gam_h, ith, ipl, lim)
+    d_s, d_N = _pilot_limit_penetrations(r * (zf[ith] + Gam_h[ith, 3] * F), r * gxs, r * gxN, lim[L_X_FS], lim[L_X_F0])
+    if iv < 0:
+        return d_s, d_N, F
+    gvs, gvN = _limit_response(Phi_h, Gam_h, iv, ipl, lim)
+    tol = 1e-12 * max(p[P_F_CV], p[P_F_SV])
+    for _it in range(100):
+        F_new = _friction_force_implicit(zf[iv] + gvs * d_s + gvN * d_N, Gam_h[iv, 3], p[P_F_CV], p[P_F_SV],
+                                         p[P_V_SV], p[P_V_EPSV])
+        d_s, d_N = _pilot_limit_penetrations(r * (zf[ith] + Gam_h[ith, 3] * F_new), r * gxs, r * gxN,
+                                             lim[L_X_FS], lim[L_X_F0])
+        done = abs(F_new - F) <= tol
+        F = F_new
+        if done:
+            break
+    return d_s, d_N, F
+
+
+@njit
+def _valve_advance(p, x, i, a_b, vidx, nv, iv, ith, ipl, lim, Phi_h, Gam_h, Phi_2, Gam_2, z0, zh, zf):
     """Valve states at the half (``zh``) and the end (``zf``) of a sub-step from ``x``.
 
-    ``z(τ) = Φ(τ) z_0 + Γ_i(τ) i + Γ_a(τ) a_b + Γ_d(τ) + Γ_F(τ) F`` with the friction force held
-    at its end-of-step value (``iv`` = position of the spool velocity in ``vidx``; ``iv < 0``:
-    no friction). Returns ``F`` [N].
+    ``z(τ) = Φ(τ) z_0 + Γ_i(τ) i + Γ_a(τ) a_b + Γ_d(τ) + Γ_F(τ) F + G_s(τ) δ_s + G_N(τ) δ_N`` with
+    the friction force and the pilot's penetrations held at their end-of-step values (``iv`` =
+    position of the spool velocity in ``vidx``, ``iv < 0``: no friction; ``ith``, ``ipl``, ``lim``:
+    :func:`pilot_limit_index`, :func:`pilot_limit_coefficients`, ``ith < 0``: no pilot limits).
+    While the flapper stays within ``x_fs`` the limits cost one comparison. Returns ``F`` [N].
     """
     for m in range(nv):
         z0[m] = x[vidx[m]]
@@ -140,9 +272,20 @@ def _valve_advance(p, x, i, a_b, vidx, nv, iv, Phi_h, Gam_h, Phi_2, Gam_2, z0, z
     F = 0.0
     if iv >= 0:
         F = _friction_force_implicit(zf[iv], Gam_h[iv, 3], p[P_F_CV], p[P_F_SV], p[P_V_SV], p[P_V_EPSV])
+    d_s = 0.0
+    d_N = 0.0
+    if ith >= 0 and abs(lim[L_R] * (zf[ith] + Gam_h[ith, 3] * F)) > lim[L_X_FS]:
+        d_s, d_N, F = _pilot_limits_implicit(p, zf, iv, ith, ipl, lim, Phi_h, Gam_h, F)
+    if iv >= 0:
         for m in range(nv):
             zh[m] += Gam_2[m, 3] * F
             zf[m] += Gam_h[m, 3] * F
+    if d_s != 0.0 or d_N != 0.0:
+        for m in range(nv):
+            gs2, gN2 = _limit_response(Phi_2, Gam_2, m, ipl, lim)
+            gsh, gNh = _limit_response(Phi_h, Gam_h, m, ipl, lim)
+            zh[m] += gs2 * d_s + gN2 * d_N
+            zf[m] += gsh * d_s + gNh * d_N
     return F
 
 
@@ -158,10 +301,11 @@ def friction_index(p, vidx):
 
 
 @njit
-def _substep(p, x, i, a_env, a_b, h, vidx, nv, iv, Phi_h, Gam_h, Phi_2, Gam_2, xs, dx, k1, k2, k3, k4, z0, zh, zf):
+def _substep(p, x, i, a_env, a_b, h, vidx, nv, iv, ith, ipl, lim, Phi_h, Gam_h, Phi_2, Gam_2, xs, dx, k1, k2, k3, k4,
+             z0, zh, zf):
     """Advance ``x`` by one sub-step ``h`` in place. On entry ``k1`` holds the hydraulic part of
     ``f(x)`` (the caller evaluated it, and with it the table acceleration)."""
-    _valve_advance(p, x, i, a_b, vidx, nv, iv, Phi_h, Gam_h, Phi_2, Gam_2, z0, zh, zf)
+    _valve_advance(p, x, i, a_b, vidx, nv, iv, ith, ipl, lim, Phi_h, Gam_h, Phi_2, Gam_2, z0, zh, zf)
     # RK4 over the hydraulic states (p_1, p_2, y, y') with the exact spool trajectory
     for q in range(N_STATES):
         xs[q] = x[q]
@@ -249,6 +393,9 @@ def run_loop(p, c, vidx, Phi_h, Gam_h, Phi_2, Gam_2, Phi_f, Gam_f, Phi_f2, Gam_f
     for q in range(ubuf.shape[0]):
         ubuf[q] = u_bias
     iv = friction_index(p, vidx)
+    ith, ipl = pilot_limit_index(p, vidx)
+    lim = np.empty(N_LIM)
+    pilot_limit_coefficients(p, lim)
     hyst_w = p[P_HYST_W]
     hyst_rev = p[P_HYST_REV]
     hyst_thr = p[P_HYST_THR]
@@ -309,11 +456,11 @@ def run_loop(p, c, vidx, Phi_h, Gam_h, Phi_2, Gam_2, Phi_f, Gam_f, Phi_f2, Gam_f
                     if _f > 0:
                         acc = _derivative(p, x, i_coil, a_env[k], dx, k1)
                     a_b = p[P_KAPPA] * acc + a_env[k]
-                    _substep(p, x, i_coil, a_env[k], a_b, hf, vidx, nv, iv, Phi_f, Gam_f, Phi_f2, Gam_f2,
-                             xs, dx, k1, k2, k3, k4, z0, zh, zf)
+                    _substep(p, x, i_coil, a_env[k], a_b, hf, vidx, nv, iv, ith, ipl, lim, Phi_f, Gam_f, Phi_f2,
+                             Gam_f2, xs, dx, k1, k2, k3, k4, z0, zh, zf)
             else:
                 a_b = p[P_KAPPA] * acc + a_env[k]  # the valve sees κ y'' (held over the sub-step)
-                _substep(p, x, i_coil, a_env[k], a_b, h, vidx, nv, iv, Phi_h, Gam_h, Phi_2, Gam_2,
+                _substep(p, x, i_coil, a_env[k], a_b, h, vidx, nv, iv, ith, ipl, lim, Phi_h, Gam_h, Phi_2, Gam_2,
                          xs, dx, k1, k2, k3, k4, z0, zh, zf)
         acc = _derivative(p, x, i_coil, a_env[k], dx, k1)
         rec[k, R_Y] = x[S_Y]
@@ -365,6 +512,9 @@ def valve_open_loop(p, vidx, Phi_h, Gam_h, Phi_2, Gam_2, x, cur, n_sub, play, re
     """
     nv = vidx.shape[0]
     iv = friction_index(p, vidx)
+    ith, ipl = pilot_limit_index(p, vidx)
+    lim = np.empty(N_LIM)
+    pilot_limit_coefficients(p, lim)
     z0 = np.empty(nv)
     zh = np.empty(nv)
     zf = np.empty(nv)
@@ -373,7 +523,7 @@ def valve_open_loop(p, vidx, Phi_h, Gam_h, Phi_2, Gam_2, x, cur, n_sub, play, re
         i_coil, play_t, play = threshold_hysteretic_current(cur[k], play_t, play, p[P_HYST_W], p[P_HYST_REV],
                                                             p[P_HYST_THR])
         for _s in range(n_sub):
-            _valve_advance(p, x, i_coil, 0.0, vidx, nv, iv, Phi_h, Gam_h, Phi_2, Gam_2, z0, zh, zf)
+            _valve_advance(p, x, i_coil, 0.0, vidx, nv, iv, ith, ipl, lim, Phi_h, Gam_h, Phi_2, Gam_2, z0, zh, zf)
             for m in range(nv):
                 x[vidx[m]] = zf[m]
         rec[k, 0] = x[S_XV]
