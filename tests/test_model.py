@@ -46,6 +46,7 @@ from shakecli.model.plant import (
     Plant,
     active_states,
     hydraulic_mode,
+    pilot_flow_saturation_travel,
 )
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -753,3 +754,79 @@ def test_opposing_load_on_a_vertical_table_keeps_the_weight_down():
     pl = Plant.from_case(case)
     assert pl.load_force_of(1) == pytest.approx(W + A1 * 2e6)
     assert pl.load_force_of(-1) == pytest.approx(W - n * A1 * 2e6)
+
+
+# ------------------------------------------------------------------------------------------
+# the pilot's limits (docs/model.md, "The pilot's limits")
+# ------------------------------------------------------------------------------------------
+def _flapper_state(plant: Plant, x_f: float) -> np.ndarray:
+    """The valve at rest (x_v = x_v' = 0, θ' = 0) with the flapper at ``x_f`` [m]."""
+    x = np.zeros(N_STATES)
+    x[S_THETA] = x_f / plant.param("r")
+    x[S_P1] = x[S_P2] = 0.5 * plant.param("p_s")
+    return x
+
+
+def _pilot_flow_at_rest(plant: Plant, x_f: float) -> float:
+    """Pilot flow K_q0 (x_f − δ_s) of (2.2) with the spool at rest (V_0 = 0): K_c0 p_Lp, the pilot
+    pressure read off the spool equation (2.3), A_v p_Lp = m_v x_v'' + F_i at x_v = x_v' = 0."""
+    g = plant.param
+    dx = plant.rhs(_flapper_state(plant, x_f), 0.0)
+    F_i = g("K_f") * (g("r") + g("b")) * x_f / g("r")
+    p_Lp = (g("m_v") * dx[S_VV] + F_i) / g("A_v")
+    return g("K_c0") * p_Lp
+
+
+@pytest.mark.kernel
+def test_pilot_flow_saturates_at_the_nozzle_orifice_flow():
+    """The paper pilot at 21 MPa: Q_f = C_df π d_n x_f0 sqrt(p_s/ρ) = 4.7468e-6 m³/s (d_n =
+    sqrt(4 A_N/π) = 0.4005 mm; the nozzle orifice at the null gap with the null nozzle pressure
+    p_s/2 across it) is below K_q0 x_f0 = 6.0e-6 m³/s, so the pilot's flow term saturates at
+    x_fs = Q_f/K_q0 = 31.65 µm = 0.791 x_f0: the pilot flow is K_q0 x_f below x_fs and exactly
+    ±Q_f at and beyond it, the stop included (a closed nozzle passes no more)."""
+    plant = Plant.from_case(load_case(PAPER))
+    g = plant.param
+    d_n = math.sqrt(4.0 * g("A_N") / math.pi)
+    Q_f = g("C_df") * math.pi * d_n * g("x_f0") * math.sqrt(g("p_s") / g("rho"))
+    assert d_n == pytest.approx(0.4005e-3, rel=1e-4)
+    assert Q_f == pytest.approx(4.7468e-6, rel=1e-4)
+    assert vlv.nozzle_flow_limit(g("C_df"), g("A_N"), g("x_f0"), g("p_s"), g("rho")) == pytest.approx(Q_f, rel=1e-14)
+    x_fs = pilot_flow_saturation_travel(plant.p)
+    assert x_fs == pytest.approx(Q_f / g("K_q0"), rel=1e-14)
+    assert x_fs / g("x_f0") == pytest.approx(0.7911, rel=1e-4)
+    for frac in (0.3, 0.999):
+        x_f = frac * x_fs
+        assert _pilot_flow_at_rest(plant, x_f) == pytest.approx(g("K_q0") * x_f, rel=1e-9)
+    for x_f in (1.001 * x_fs, g("x_f0"), 1.5 * g("x_f0")):
+        for sgn in (1.0, -1.0):
+            assert _pilot_flow_at_rest(plant, sgn * x_f) == pytest.approx(sgn * Q_f, rel=1e-9)
+    # a pilot whose K_q0 x_f0 stays below Q_f saturates only at the stop, at K_q0 x_f0
+    weak = Plant.from_case(case_with(**{"valve.pilot.flow_gain": 0.05}))
+    assert pilot_flow_saturation_travel(weak.p) == weak.param("x_f0")
+    assert _pilot_flow_at_rest(weak, 1.5 * weak.param("x_f0")) == pytest.approx(0.05 * weak.param("x_f0"), rel=1e-9)
+
+
+@pytest.mark.kernel
+def test_flapper_stop_is_a_stiff_contact_that_the_linearisation_sees_only_past_the_gap():
+    """Past x_f0 the armature meets the contact torque −r K_N (x_f − x_f0), and the gap term of the
+    flapper force, −8π C_df² p_s x_f0 x_f (a negative stiffness), stops at the closed nozzle: the
+    complex-step Jacobian ∂θ''/∂θ inside the contact exceeds the one between x_fs and x_f0 (both
+    with the pilot flow saturated) by −r² (K_N + 8π C_df² p_s x_f0) / J_a, and equals central
+    differences there. At the operating points (the flapper inside the gap) the linear model does
+    not depend on K_N at all."""
+    plant = Plant.from_case(load_case(PAPER))
+    g = plant.param
+    k_fd = 8.0 * math.pi * g("C_df") ** 2 * g("p_s") * g("x_f0")
+    x_fs = pilot_flow_saturation_travel(plant.p)
+    A_in, *_ = plant.jacobians(_flapper_state(plant, 0.5 * (x_fs + g("x_f0"))), 0.0)
+    A_on, *_ = plant.jacobians(_flapper_state(plant, 1.2 * g("x_f0")), 0.0)
+    A_c, *_ = plant.jacobians(_flapper_state(plant, 1.2 * g("x_f0")), 0.0, method="central")
+    jump = A_on[S_OMEGA, S_THETA] - A_in[S_OMEGA, S_THETA]
+    assert jump == pytest.approx(-g("r") ** 2 * (g("K_N") + k_fd) / g("J_a"), rel=1e-9)
+    assert A_on[S_OMEGA, S_THETA] == pytest.approx(A_c[S_OMEGA, S_THETA], rel=1e-6)
+    assert g("K_N") == 1e8  # the schema default
+    lin = {}
+    for K_N in ("1e4 N/m", "1e12 N/m"):
+        p = Plant.from_case(case_with(**{"valve.pilot.nozzle_contact_stiffness": K_N}))
+        lin[K_N] = [p.jacobians(op.x, op.i)[0] for op in (p.operating_point(1), p.operating_point(-1))]
+    assert all(np.array_equal(a, b) for a, b in zip(lin["1e4 N/m"], lin["1e12 N/m"]))

@@ -545,3 +545,183 @@ def test_null_shift_is_zero_at_the_bench_pressure_with_or_without_the_flow_item(
         shift = [c for c in res.curves if c.item == "zero_drift" and c.name == "null shift"][0]
         assert shift.y[int(np.flatnonzero(ps == case.tests.valve.supply_pressure)[0])] == 0.0
     assert alone.figures["null_shift_percent"] == both.figures["null_shift_percent"]
+
+
+# ------------------------------------------------------------------------------------------------
+# the pilot's limits: the flapper's stop on the nozzles and the nozzle flow saturation
+# (docs/model.md, "The pilot's limits")
+# ------------------------------------------------------------------------------------------------
+@pytest.mark.kernel
+def test_the_flapper_never_passes_the_null_gap():
+    """Current steps of ±1, 3, 5 and 10 × the rated current on the paper valve: the flapper reaches
+    the stop from 3.5 × rated current on (statically 0.28 x_f0 per rated current), and passes the null
+    gap x_f0 by no more than the contact's compression under the coil torque at the nozzle,
+    K_t i / (r K_N) (0.29 µm = 0.7 % of x_f0 at 10 × rated current): the implicit contact of the
+    kernel is a stop at any step length."""
+    case = case_with("paper-14mpa.toml")
+    b = vb.ValveBench(case)
+    lim = b.pilot_limits()
+    g = b.plant.param
+    for k in (1, 3, 5, 10):
+        i = k * b.I_n
+        cur = np.concatenate([np.zeros(10), np.full(2000, i), np.full(2000, -i)])
+        _, x_v, v_v, _, th = b.run(cur, theta=True)
+        x_f = lim["r"] * np.max(np.abs(th))
+        squeeze = g("K_t") * i / (g("r") * g("K_N"))
+        print(f"\n{k} x rated current: max |x_f| / x_f0 = {x_f / lim['x_f0']:.5f} (coil torque on the contact "
+              f"{squeeze * 1e6:.3f} um), max |x_v'| / v_s = {np.max(np.abs(v_v)) / lim['v_s']:.3f}")
+        assert x_f <= lim["x_f0"] + 1.5 * squeeze
+        if k >= 5:
+            assert x_f > lim["x_f0"]
+        else:
+            assert x_f < lim["x_f0"]
+
+
+def _limits_radau(case, amplitude, f_hz, periods):
+    """Bench kernel and Radau on plant_rhs (the hydraulic states frozen, as in
+    test_bench_valve_step_with_stick_slip_matches_radau) for a sine of ``amplitude`` × rated current:
+    the spool error over its span, the flapper error over x_f0 and the largest flapper travel."""
+    b = vb.ValveBench(case)
+    g = b.plant.param
+    n = int(round(periods * b.f_b / f_hz))
+    t = (np.arange(n) + 1) * b.h
+    cur = np.concatenate([[0.0], amplitude * b.I_n * np.sin(2 * math.pi * f_hz * (t - b.h))])
+    _, x_v, _, _, th = b.run(cur, theta=True)
+    x = b.static_state(0.0)
+    atol = np.array([1e-12, 1e-9, 1e-3, 1e-13, 1e-12, 1, 1, 1, 1])
+
+    def f(_t, z, i):
+        dz = b.plant.rhs(z, i)
+        dz[pl.S_P1:] = 0.0
+        return dz
+
+    ref = np.empty((len(cur), 2))
+    for k, i in enumerate(cur):
+        x = solve_ivp(f, (0.0, b.h), x, method="Radau", rtol=1e-9, atol=atol, args=(i,)).y[:, -1]
+        ref[k] = x[pl.S_XV], x[pl.S_THETA]
+    r, x_f0 = g("r"), g("x_f0")
+    return (float(np.max(np.abs(x_v - ref[:, 0])) / np.ptp(ref[:, 0])), float(r * np.max(np.abs(th - ref[:, 1])) / x_f0),
+            float(r * np.max(np.abs(th)) / x_f0), float(r * np.max(np.abs(ref[:, 1])) / x_f0))
+
+
+@pytest.mark.kernel
+@pytest.mark.parametrize("over", [
+    {},
+    {"valve.pilot.end_chamber_volume": 1e-7},
+    pytest.param({"valve.spool.coulomb_friction": 0.2, "valve.spool.friction_smoothing_velocity": "1e-5 m/s"},
+                 marks=pytest.mark.slow),
+    pytest.param({"valve.pilot.end_chamber_volume": 1e-7, "valve.spool.coulomb_friction": 0.2,
+                  "valve.spool.friction_smoothing_velocity": "1e-5 m/s"}, marks=pytest.mark.slow),
+], ids=["V0=0", "V0>0", "friction", "V0>0+friction"])
+def test_bench_valve_into_the_pilot_limits_matches_radau(over):
+    """Half a period of a 50 Hz sine of 5 × rated current (the flapper through the flow saturation
+    at x_fs into the stop and back) at 1e-4 s steps: the bench kernel (the penetrations held at
+    their end-of-step values, implicit) against Radau on plant_rhs (the stiff contact integrated):
+    spool within 1e-2 of its span, flapper within 2e-3 of x_f0 (measured 6.1e-3 to 6.2e-3 and
+    5.3e-4 to 6.4e-4 for every variant: quasi-static pilot, pilot chambers of 0.1 cm³, spool
+    friction; first order in the step while a limit binds: 1.3e-3 of the span at 2e-5 s)."""
+    case = case_with("paper-14mpa.toml", **{**IDEAL, "tests.valve.sample_rate": "10 kHz", **over})
+    e_x, e_f, m_k, m_r = _limits_radau(case, 5.0, 50.0, 0.5)
+    print(f"\n{over}: bench kernel vs Radau into the stop: spool {e_x:.2e} of the span, flapper {e_f:.2e} of x_f0; "
+          f"largest flapper travel {m_k:.5f} / {m_r:.5f} x_f0")
+    assert m_r > 1.0 and m_k > 1.0
+    assert e_x < 1e-2 and e_f < 2e-3
+
+
+@pytest.mark.kernel
+def test_closed_loop_into_the_flapper_stop_matches_radau():
+    """The paper loop at k_p = 200 A/m with a 200 mA (5 × rated) current limit: a 1 mm step drives
+    the coil into the limit and the flapper onto a nozzle (x_f to 1.003 x_f0). The engine (5 kHz,
+    the pilot's limits implicit in each 2e-4 s step) against Radau on plant_rhs with the same
+    controller, delay and current limit: table position within 1 % and spool within 2 % of their
+    peaks (measured 0.42 % and 0.71 %: first order in the step while the flapper is on the stop)."""
+    doc = _doc("paper-limit-cycle.toml", **{"sensors.displacement_noise": 0.0, "sensors.acceleration_noise": 0.0,
+                                            "controller.kp": "200 A/m", "controller.current_limit": "200 mA",
+                                            "valve.torque_motor.hysteresis": 0.0})
+    case = resolve(doc, "<stop>")
+    eng = Engine(case)
+    n = 100
+    ref = np.full(n, 1e-3)
+    ref[:3] = 0.0
+    r = eng.simulate(ref)
+    assert r.ok and r.n_saturated > 0
+    x, i0 = eng.equilibrium()
+    ct = case.controller
+    bias = i0 / ct.amplifier_gain
+    buf = [bias] * (ct.computation_delay + 1)
+    atol = 1e-12 * np.array([1, 1e3, 1e9, 1, 1e3, 1e9, 1e9, 1, 1])
+    ys, xs, th = [], [], []
+    for k in range(n):
+        buf = [ct.kp * (ref[k] - x[pl.S_Y]) + bias] + buf[:-1]
+        i = min(max(buf[ct.computation_delay] * ct.amplifier_gain, -ct.current_limit), ct.current_limit)
+        x = solve_ivp(lambda t, z: eng.plant.rhs(z, i), (0.0, eng.Ts), x, method="Radau", rtol=1e-9, atol=atol).y[:, -1]  # noqa: B023
+        ys.append(x[pl.S_Y])
+        xs.append(x[pl.S_XV])
+        th.append(x[pl.S_THETA])
+    ys, xs = np.array(ys), np.array(xs)
+    g = eng.plant.param
+    travel = g("r") * np.max(np.abs(th)) / g("x_f0")
+    ey = np.max(np.abs(r.y - ys)) / np.max(np.abs(ys))
+    ex = np.max(np.abs(r.x_v - xs)) / np.max(np.abs(xs))
+    print(f"\nengine vs Radau onto the flapper stop (flapper {travel:.4f} x_f0): y {ey:.2e}, x_v {ex:.2e}")
+    assert travel > 1.0
+    assert ey < 1e-2 and ex < 2e-2
+
+
+def test_shipped_valves_keep_their_bandwidth_at_90_percent_the_pilot_limits_are_not_reached():
+    """``shakecli valve`` on cases/paper-14mpa.toml at 5 and 90 % of rated current: the same −3 dB
+    (62.92 Hz) and −90° (71.60 Hz) frequencies to 1e-9, because the pilot's limits are not reached
+    (docs/model.md, "The pilot's limits"): at 90 % the flapper travels at most 25.4 % of the null gap
+    (x_fs, where the pilot flow saturates, is 79.1 %; the static travel at rated current is 28.2 %)
+    and the spool at most 14.8 % of the pilot's rate limit q_s / A_v = 296.7 mm/s. The catalog valve
+    of cases/catalog-symmetric.toml has no pilot: a linear lag, the same 101.07 Hz at any amplitude."""
+    case = case_with("paper-14mpa.toml", **{"tests.valve.frequency_amplitudes": [0.05, 0.9]})
+    res = vb.run_bench(case, items=("frequency",))
+    lo, hi = res.extra["frequency_by_amplitude"]
+    print(f"\npaper valve: {lo}\n{hi}\n" + str({k: v for k, v in res.extra.items() if k.startswith("pilot")}))
+    for k in ("bandwidth_3db_hz", "bandwidth_90deg_hz"):
+        assert hi[k] == pytest.approx(lo[k], rel=1e-9)
+    assert lo["bandwidth_3db_hz"] == pytest.approx(62.92, rel=1e-3)
+    assert lo["bandwidth_90deg_hz"] == pytest.approx(71.60, rel=1e-3)
+    assert hi["flapper_travel_fraction"] == pytest.approx(0.2540, rel=2e-3)
+    assert hi["spool_velocity_fraction"] == pytest.approx(0.1482, rel=2e-3)
+    assert lo["flapper_travel_fraction"] == pytest.approx(hi["flapper_travel_fraction"] * 0.05 / 0.9, rel=1e-6)
+    assert res.extra["pilot_flow_saturation_travel"] / res.extra["pilot_null_gap"] == pytest.approx(0.7911, rel=1e-4)
+    assert res.extra["pilot_flow_max"] == res.extra["pilot_nozzle_flow"] == pytest.approx(4.7468e-6, rel=1e-4)
+    assert res.extra["pilot_spool_velocity_max"] == pytest.approx(0.2967, rel=1e-3)
+    bench = vb.ValveBench(case)
+    static = bench.plant.param("r") * bench.static_state(bench.I_n)[pl.S_THETA] / bench.plant.param("x_f0")
+    assert static == pytest.approx(0.2821, rel=1e-3)
+    cat = vb.run_bench(case_with("catalog-symmetric.toml", **{"tests.valve.frequency_amplitudes": [0.05, 0.9]}),
+                       items=("frequency",))
+    lo, hi = cat.extra["frequency_by_amplitude"]
+    assert hi["bandwidth_3db_hz"] == pytest.approx(lo["bandwidth_3db_hz"], rel=1e-9)
+    assert lo["bandwidth_3db_hz"] == pytest.approx(101.07, rel=1e-3)
+    assert lo["flapper_travel_fraction"] is None and "pilot_null_gap" not in cat.extra
+
+
+def test_a_rate_limited_pilot_loses_bandwidth_at_large_amplitude():
+    """The paper valve with twice the spool end area (3.2e-5 m², a 6.4 mm spool), half the null gap
+    (20 µm) and 80 mA rated current (spool ±0.39 mm at 90 %, stroke 0.45 mm): its pilot passes
+    Q_f = 2.37e-6 m³/s, a rate limit q_s / A_v = 74.2 mm/s, against the 2π f x_v the 90 % sine
+    asks near the bandwidth. At 5 and 25 % (flapper within 41 % of the gap) the valve is linear,
+    −3 dB at 60.69 Hz; at 90 % the flapper reaches the stop, the spool runs at its rate limit
+    and the −3 dB frequency falls to 44.22 Hz (−27 %), the −90° one from 45.26 to 42.96 Hz: the
+    datasheets' ±100 % curve below the ±40 % one (Moog 760, G761)."""
+    case = case_with("paper-14mpa.toml", **{"valve.spool.end_area": "3.2e-5 m^2", "valve.pilot.null_gap": "20 um",
+                                            "valve.rated_current": "80 mA", "valve.max_spool_stroke": "0.45 mm",
+                                            "tests.valve.frequency_amplitudes": [0.05, 0.25, 0.9]})
+    res = vb.run_bench(case, items=("frequency",))
+    a5, a25, a90 = res.extra["frequency_by_amplitude"]
+    print("\n" + "\n".join(str(d) for d in (a5, a25, a90)) + f"\nrate limit {res.extra['pilot_spool_velocity_max']:.4g} m/s")
+    assert res.extra["pilot_spool_velocity_max"] == pytest.approx(0.07417, rel=1e-3)
+    for k in ("bandwidth_3db_hz", "bandwidth_90deg_hz"):
+        assert a25[k] == pytest.approx(a5[k], rel=1e-9)  # inside the limits: linear
+    assert a25["flapper_travel_fraction"] < 0.5 and a25["spool_velocity_fraction"] < 0.5
+    assert a5["bandwidth_3db_hz"] == pytest.approx(60.69, rel=2e-3)
+    assert a90["bandwidth_3db_hz"] == pytest.approx(44.22, rel=1e-2)
+    assert a90["bandwidth_3db_hz"] < 0.8 * a5["bandwidth_3db_hz"]
+    assert a90["bandwidth_90deg_hz"] == pytest.approx(42.96, rel=1e-2)
+    assert a90["bandwidth_90deg_hz"] < a5["bandwidth_90deg_hz"]
+    assert 1.0 < a90["flapper_travel_fraction"] < 1.005  # on the stop, never past it
+    assert a90["spool_velocity_fraction"] > 1.0  # at the rate limit (beyond it by K_c0 |p_Lp| / A_v while decelerating)
