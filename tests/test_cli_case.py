@@ -128,10 +128,79 @@ def test_show_table_goes_to_stdout_in_full():
     assert result.exit_code == 0, result.stderr
     assert result.stderr == ""
     # not a terminal: printed in full, no width cut, so whole keys and meanings are on one line
-    for text in ("catalog-symmetric: resolved parameters (SI)", "source", "symbol", "typical", "inferred",
-                 "derived", "default", "p_s", "beta_e", "76.3055", "2.1e+07", "operating.supply_pressure"):
+    for text in ("catalog-symmetric: resolved parameters, SI and engineering units", "source", "symbol", "typical",
+                 "inferred", "derived", "default", "p_s", "beta_e", "76.3055", "2.1e+07 Pa", "21 MPa",
+                 "operating.supply_pressure"):
         assert text in result.stdout, text
     assert "\x1b[" not in result.stdout  # no colour codes
+
+
+def _show_on_a_terminal(monkeypatch, path, width):
+    """``show`` as a terminal of ``width`` columns prints it (rich's own width handling)."""
+    import sys
+
+    from rich.console import Console
+
+    import shakecli.cli.case as cli_case
+
+    monkeypatch.setattr(cli_case, "data_console", lambda: Console(file=sys.stdout, width=width, color_system=None,
+                                                                  highlight=False))
+    result = runner.invoke(app, ["show", str(path)])
+    assert result.exit_code == 0, result.stderr
+    return result.stdout
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
+def test_show_on_a_100_column_terminal_cuts_no_key(monkeypatch, path):
+    out = _show_on_a_terminal(monkeypatch, path, 100)
+    lines = out.splitlines()
+    assert max(map(len, lines)) <= 100
+    assert "…" not in out  # nothing is cut with an ellipsis
+    starts = {ln.split(" ", 1)[0] for ln in lines}
+    assert {k.path for k in schema.KEYS} <= starts  # every key whole, at the start of its row
+    sp = next(ln for ln in lines if ln.startswith("operating.supply_pressure "))
+    si, unit, eng, eng_unit = sp.split()[1:5]  # SI, then engineering units beside it: 2.1e+07 Pa  21 MPa
+    assert (unit, eng_unit) == ("Pa", "MPa") and float(si) == pytest.approx(float(eng) * 1e6, rel=1e-6)
+
+
+def test_show_prints_si_without_float_noise(monkeypatch):
+    """23.1 MPa computed as 1.1 x 21 MPa is 23100000.000000004 in binary; show prints 2.31e+07."""
+    out = _show_on_a_terminal(monkeypatch, ROOT / "cases" / "paper-14mpa.toml", 200)
+    row = next(ln for ln in out.splitlines() if ln.startswith("tests.valve.supply_pressures "))
+    assert "[1.26e+07, 1.68e+07, 2.1e+07, 2.31e+07] Pa" in row and "[12.6, 16.8, 21, 23.1] MPa" in row
+    assert "0000000" not in out
+    for key, si, eng in [("valve.max_spool_stroke", "0.00035 m", "0.35 mm"), ("valve.pilot.null_gap", "4e-05 m", "40 µm"),
+                         ("fluid.density", "850 kg/m³", None), ("valve.rated_current", "0.04 A", "40 mA")]:
+        row = next(ln for ln in out.splitlines() if ln.startswith(key + " "))
+        assert si in row, row
+        if eng:
+            assert eng in row, row
+
+
+@pytest.mark.parametrize("x, text", [(2.1e7, "2.1e+07"), (23100000.000000004, "2.31e+07"), (850.0, "850"),
+                                     (100000.0, "100000"), (1e6, "1e+06"), (0.00035, "0.00035"), (4e-5, "4e-05"),
+                                     (0.1 + 0.2, "0.3"), (123456.789, "123456.789"), (-7.0, "-7"), (0.0, "0"),
+                                     (5.41e-13, "5.41e-13"), (float("inf"), "inf")])
+def test_short_number(x, text):
+    from shakecli.cli.case import short_number
+
+    assert short_number(x) == text
+
+
+def test_keys_on_a_100_column_terminal_cuts_no_key(monkeypatch):
+    import sys
+
+    from rich.console import Console
+
+    import shakecli.cli.case as cli_case
+
+    monkeypatch.setattr(cli_case, "data_console", lambda: Console(file=sys.stdout, width=100, color_system=None,
+                                                                  highlight=False))
+    result = runner.invoke(app, ["keys"])
+    assert result.exit_code == 0
+    assert "…" not in result.stdout
+    starts = {ln.split(" ", 1)[0] for ln in result.stdout.splitlines()}
+    assert {k.path for k in schema.KEYS} <= starts
 
 
 def test_keys_lists_every_key():
