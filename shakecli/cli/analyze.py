@@ -153,10 +153,11 @@ def analyze(
         None, "--fundamental", help="Sine: fundamental frequency, e.g. 1 or '1 Hz'. Estimated from the spectrum if left out."
     ),
     time_column: Optional[str] = typer.Option(
-        None, "--time-column", help="Time column (seconds): name or 0-based index. Default: the first column."
+        None, "--time-column", metavar="COLUMN", help="Time column (seconds): name or 0-based index. Default: the first column."
     ),
     signal_column: Optional[str] = typer.Option(
-        None, "--signal-column", help="Signal column: name or 0-based index. Default: the second column of a two-column "
+        None, "--signal-column", metavar="COLUMN",
+        help="Signal column: name or 0-based index. Default: the second column of a two-column "
         "log; of more columns the one left besides the time and --reference-column, else the first column named "
         f"{SIGNAL_NAMES_HELP} (case and a trailing unit such as [mm] ignored); otherwise exit 2 asking for "
         "this option."
@@ -164,6 +165,7 @@ def analyze(
     reference_column: Optional[str] = typer.Option(
         None,
         "--reference-column",
+        metavar="COLUMN",
         help="The command. Sine: amplitude ratio and phase lag against it. Step: the step time and the commanded value "
         "(the target of the steady-state error and, without --final, the final value of the figures).",
     ),
@@ -190,12 +192,14 @@ def analyze(
         help="Sine: what the signal is, displacement (default), acceleration or other; sets distortion_accel_percent.",
     ),
     input_col: Optional[str] = typer.Option(
-        None, "--input", help="Frf: the input column (the command or reference, or the coil current): name or 0-based "
+        None, "--input", metavar="COLUMN",
+        help="Frf: the input column (the command or reference, or the coil current): name or 0-based "
         "index. Default: the first column named reference, command, cmd, ref, input, u, current, i (case and a "
         "trailing unit such as [mA] ignored); otherwise exit 2 listing the columns."
     ),
     output_col: Optional[str] = typer.Option(
-        None, "--output", help="Frf: the output column (the response): name or 0-based index. Default: the one column "
+        None, "--output", metavar="COLUMN",
+        help="Frf: the output column (the response): name or 0-based index. Default: the one column "
         f"left besides the time and the input, else the first column named {SIGNAL_NAMES_HELP}."
     ),
     window: Optional[str] = typer.Option(
@@ -216,7 +220,7 @@ def analyze(
         None, "--min-coherence", help="Frf: coherence a frequency bin needs to count for the figures [1] (default 0.9)."
     ),
     out: Optional[str] = typer.Option(
-        None, "--out", help="Frf: write DIR/frf.csv (frequency_hz, gain_db, phase_deg, coherence) and DIR/frf.svg "
+        None, "--out", metavar="DIR", help="Frf: write DIR/frf.csv (frequency_hz, gain_db, phase_deg, coherence) and DIR/frf.svg "
         "(Bode plot and coherence); DIR must not exist or be a folder analyze --kind frf wrote."
     ),
     force: bool = typer.Option(
