@@ -461,10 +461,13 @@ def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path
     reference_notes = _read_reference_notes(doc, reference, fname, problems)
     notes = _read_provenance(doc, fname, problems)
 
+    _check_conditionally_required(doc, values, envs, fname, problems)
+
     tv, valve_present = _lookup(doc, "tests.valve")
     valve_present = valve_present and isinstance(tv, dict)
     if not problems:
         _derive(values, source, fname, problems)
+    if not problems:  # every derived value is there: the checks below compare them
         _derive_valve_tests(values, source, valve_present, criteria, fname, problems)
         _check_criteria_tests(criteria, sines, fname, problems)
         _cross_check(values, sines, envs, fname, problems, base_dir, valve_present)
@@ -718,11 +721,50 @@ def _read_provenance(doc, fname, problems):
     return out
 
 
+#: ``[[vibration.environment]]`` item keys each kind needs (no default; the schema's keys are optional)
+ENV_KIND_KEYS = {"sine": ("amplitude", "frequency"), "swept-sine": ("amplitude", "f_start", "f_stop"),
+                 "random": ("psd",), "csv": ("file",)}
+
+
+def _check_conditionally_required(doc, v, envs, fname, problems):
+    """Keys required only when another key is absent or a mode is chosen, checked on every file,
+    whatever else is wrong with it, so that one run of validate names them beside the other
+    problems (they were checked only once the rest was valid, and a two-stage valve without
+    either flow key reached the cross-checks with the derived values unset: exit 4, "'<=' not
+    supported between 'NoneType' and 'float'"):
+
+    - the main-orifice area gradient ``valve.spool.area_gradient`` (W) or the rated flow
+      ``valve.catalog.rated_flow`` (Q_n) it is derived from, for every valve model; a catalog
+      valve's message names the rated flow (its datasheet value), the others' the area gradient;
+    - the ``[[vibration.environment]]`` item keys of its kind (:data:`ENV_KIND_KEYS`).
+
+    A key counts as given when it is written at all: a value that was refused has its own
+    message, and a section written as a value is reported once, by :func:`_walk_unknown`.
+    """
+    w_key, q_key = "valve.spool.area_gradient", "valve.catalog.rated_flow"
+    if not any(_lookup(doc, p)[1] or _not_a_table(doc, p) for p in (w_key, q_key)):
+        model = v.get("valve.model")
+        if model == "catalog":
+            problems.append((fname, q_key, "missing: required for valve.model = 'catalog' (the datasheet rated flow, "
+                                           f"from which {w_key} is derived), unless {w_key} is given"))
+        else:
+            what = f"valve.model = {model!r}" if model is not None else "the valve"
+            problems.append((fname, w_key, f"missing: {what} needs {w_key} or {q_key} (W is derived from the rated "
+                                           "flow); give one of them"))
+    raw, _ = _lookup(doc, "vibration.environment")
+    for i, (e, item) in enumerate(zip(envs, raw if isinstance(raw, list) else ())):
+        kind = e["kind"]
+        for name in ENV_KIND_KEYS.get(kind, ()):
+            if name not in item:
+                problems.append((fname, f"vibration.environment[{i}].{name}", f"required for kind = {kind!r}"))
+
+
 def _derive(v, source, fname, problems):
-    """Fill derived values (docs/model.md) where the case leaves them out."""
+    """Fill derived values (docs/model.md) where the case leaves them out. Expects the
+    conditionally required keys to be there (:func:`_check_conditionally_required`)."""
     if v["valve.spool.area_gradient"] is None:
         q_n = v["valve.catalog.rated_flow"]
-        if q_n is None:
+        if q_n is None:  # not reached after _check_conditionally_required; the caller stops here
             problems.append((fname, "valve.spool.area_gradient", "missing: give area_gradient or valve.catalog.rated_flow"))
             return
         v["valve.spool.area_gradient"] = q_n / (
@@ -911,12 +953,7 @@ def _cross_check(v, sines, envs, fname, problems, base_dir, valve_present=True):
                                                       "would leave the stroke"))
     for i, e in enumerate(envs):
         p = f"vibration.environment[{i}]"
-        kind = e["kind"]
-        need = {"sine": ("amplitude", "frequency"), "swept-sine": ("amplitude", "f_start", "f_stop"),
-                "random": ("psd",), "csv": ("file",)}.get(kind, ())
-        for name in need:
-            if e[name] is None:
-                problems.append((fname, f"{p}.{name}", f"required for kind = {kind!r}"))
+        kind = e["kind"]  # the keys its kind needs: _check_conditionally_required
         if kind == "random" and e["f_low"] >= e["f_high"]:
             problems.append((fname, f"{p}.f_low", "must be below f_high"))
         if kind == "random" and e["f_high"] >= fs / 2:
