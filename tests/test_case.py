@@ -718,3 +718,82 @@ def test_a_csv_vibration_file_must_be_a_regular_file(tmp_path):
                 resolve(doc, str(tmp_path / "c.toml"), base_dir=tmp_path)
             (_, k, r), = info.value.problems
             assert k == "vibration.environment[0].file" and phrase in r
+
+
+# ------------------------------------------------------------------------------------------
+# criterion limits of the wrong magnitude (issue 19, item 5): _read_criteria, CRITERION_RANGE
+# ------------------------------------------------------------------------------------------
+#: how a test writes a criterion limit of each dimension (fractions as percent)
+_CRITERION_UNIT = {"db": "dB", "angle_deg": "deg", "flow": "m^3/s", "frequency": "Hz", "length": "m", "time": "s"}
+
+
+def _limit_text(name: str, si: float) -> str:
+    dim = schema.CRITERIA[name][0]
+    return f"{si * 100:.10g} %" if dim == "fraction" else f"{si:.10g} {_CRITERION_UNIT[dim]}"
+
+
+def _paper_with_criteria(tmp_path: Path, lines: str) -> Path:
+    """The paper case's file with its [criteria] table replaced by ``lines``."""
+    text, n = re.subn(r"(?ms)^\[criteria\][^\n]*\n.*?(?=^\[)", "[criteria]\n" + lines + "\n\n",
+                      PAPER.read_text(encoding="utf-8"))
+    assert n == 1
+    path = tmp_path / "criteria.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def _refusal(tmp_path: Path, lines: str, command: str = "validate") -> tuple[str, str]:
+    """(key, reason) of the one line ``shakecli validate`` (or ``run``) refuses the file with."""
+    from typer.testing import CliRunner
+
+    from shakecli.cli import app
+
+    path = _paper_with_criteria(tmp_path, lines)
+    args = ["validate", str(path)] if command == "validate" else ["run", str(path), "--out", str(tmp_path / "out"),
+                                                                    "--format", "json"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2, (result.exit_code, result.output)
+    assert result.stdout == "" and "running" not in result.stderr
+    line, = result.stderr.splitlines()
+    prefix = f"shakecli: error: {path}: "
+    assert line.startswith(prefix), line
+    key, _, reason = line[len(prefix):].partition(": ")
+    return key, reason
+
+
+@pytest.mark.parametrize("command", ["validate", "run"])
+def test_a_bare_number_for_a_percent_limit_is_refused_saying_how_to_write_it(tmp_path, command):
+    key, reason = _refusal(tmp_path, "thd_max = 5", command)
+    assert key == "criteria.thd_max"
+    assert "thd_max = 5 is 500 %" in reason and 'write "5 %"' in reason, reason
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def test_a_fraction_and_a_percent_string_are_the_same_limit_and_500_percent_is_refused(tmp_path):
+    for value in (0.05, "5 %"):
+        assert resolve(with_changes(paper_doc(), **{"criteria.thd_max": value})).criteria["thd_max"] == pytest.approx(0.05)
+    key, reason = _refusal(tmp_path, 'thd_max = "500 %"')
+    assert key == "criteria.thd_max" and "500 %" in reason and "outside the plausible [0 %, 100 %]" in reason, reason
+    assert "write" not in reason  # a unit was written: no bare-number hint
+
+
+def test_every_criterion_has_a_plausible_range():
+    assert set(schema.CRITERION_RANGE) == set(schema.CRITERIA)
+    for name, (lo, hi) in schema.CRITERION_RANGE.items():
+        assert 0.0 <= lo < hi < math.inf, name
+        if schema.CRITERIA[name][0] == "fraction":  # a percent written as a bare number (5 for 5 %) is refused
+            assert hi <= 2.0, name
+
+
+@pytest.mark.parametrize("name", sorted(schema.CRITERIA))
+def test_a_limit_just_outside_its_range_is_refused_and_its_ends_accepted(name, tmp_path):
+    lo, hi = schema.CRITERION_RANGE[name]
+    doc = paper_doc()
+    doc["tests"]["valve"] = {}  # the valve criteria need the bench (every item runs on the two-stage valve)
+    for si in (lo, hi):
+        doc["criteria"] = {name: _limit_text(name, si)}
+        assert resolve(doc).criteria[name] == pytest.approx(si, abs=1e-12), si
+    key, reason = _refusal(tmp_path, f'{name} = "{_limit_text(name, hi * (1 + 1e-6))}"')
+    assert key == f"criteria.{name}" and "outside the plausible" in reason, reason
+    key, reason = _refusal(tmp_path, f'{name} = "{_limit_text(name, lo - 1e-6 * hi)}"')
+    assert key == f"criteria.{name}" and "negative" in reason, reason
