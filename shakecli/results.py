@@ -436,6 +436,29 @@ class MeasuredComparison:
 #: the step trace column of the run without vibration and noise, whose figures the step reports
 CLEAN_COLUMN = "displacement_without_vibration_m"
 
+#: the test identity's fields (results.json ``identity``, page 1, JUnit ``<properties>``), in order, with
+#: their page-1 labels; a case's ``[case]`` keys of the same name and ``run --meta KEY=VALUE`` fill them
+IDENTITY_FIELDS = {"test_id": "Test id", "operator": "Operator", "valve_model": "Valve model",
+                   "valve_serial": "Valve serial", "table_id": "Table", "date": "Date",
+                   "shakecli_version": "shakecli", "case_sha256": "Case-file SHA-256"}
+
+
+def run_date(now: float | None = None) -> str:
+    """The date of a run as the report gives it, ``YYYY-MM-DD HH:MM:SS UTC``: ``SOURCE_DATE_EPOCH``
+    when set (reproducible builds: the same report bytes for the same inputs), else ``now``
+    (default the clock)."""
+    import os
+    import time as _time
+    from datetime import UTC, datetime
+
+    epoch = os.environ.get("SOURCE_DATE_EPOCH")
+    try:
+        ts = float(epoch) if epoch else (_time.time() if now is None else now)
+    except ValueError:
+        ts = _time.time() if now is None else now
+    return datetime.fromtimestamp(int(ts), tz=UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
+
+
 MODE_LABEL = {"off": "no notch", "fixed": "fixed notch", "adaptive": "adaptive notch"}
 
 

@@ -15,7 +15,7 @@ from shakecli import __version__
 from shakecli.analysis.analyses import analyse_case
 from shakecli.analysis.criteria import evaluate_criteria, reference_table
 from shakecli.case.case import Case, parameter_rows
-from shakecli.results import CaseResults, WarningRecord, dumps, unstable_loops
+from shakecli.results import CaseResults, WarningRecord, dumps, run_date, unstable_loops
 
 FORMATS = ("html", "pdf", "json", "csv", "traces")
 #: what ``shakecli run`` writes without ``--format``: ``traces`` (every run and response as CSV) is
@@ -29,10 +29,23 @@ def analysis_steps(case: Case) -> tuple[str, ...]:
     return ("setup", "sine", "step", "frequency") + (("valve",) if case.tests.valve.items else ())
 
 
-def run_case(case: Case, progress=None) -> CaseResults:
+def test_identity(case: Case, meta: dict | None = None) -> dict:
+    """The test identity of a run (docs/metrics.md, "Test identity"): the ``[case]`` keys
+    test_id, operator, valve_model, valve_serial and table_id, each overridden by ``meta``
+    (``run --meta KEY=VALUE``; other keys of ``meta`` are kept after them), the run date
+    (:func:`shakecli.results.run_date`), the shakecli version and the case file's SHA-256."""
+    meta = dict(meta or {})
+    out = {k: str(meta.pop(k, getattr(case.case, k, "") or "")) for k in ("test_id", "operator", "valve_model",
+                                                                          "valve_serial", "table_id")}
+    out |= {k: str(v) for k, v in meta.items() if k not in ("date", "shakecli_version", "case_sha256")}
+    return out | {"date": run_date(), "shakecli_version": __version__, "case_sha256": case.sha256}
+
+
+def run_case(case: Case, progress=None, meta: dict | None = None) -> CaseResults:
     """Run the frequency, step and sine analyses of ``case`` (extend/retract × off/fixed/adaptive)
     and evaluate its criteria and reference figures.
 
+    ``meta``: the test identity's values given on the command line (:func:`test_identity`).
     ``progress``, if given, is called after each analysis as ``progress(done, total, label)``:
     the number of analyses finished, their number (:func:`analysis_steps`) and the name of the
     one just finished (``"setup"``, ``"sine"``, ...); its wall time is in ``timings``."""
@@ -64,6 +77,7 @@ def run_case(case: Case, progress=None) -> CaseResults:
         envelope=a.envelope.violations, envelope_points=a.envelope.points,
         envelope_curve=a.envelope.curve,
         frf_measured=list(a.frf_measured),  # tests.frequency.method = "measured" | "both"
+        identity=test_identity(case, meta),
     )
     if case.measured:  # each [[measured]] log against the matching simulation
         from shakecli.analysis.measured import compare_measured

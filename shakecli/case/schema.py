@@ -98,6 +98,15 @@ KEYS: tuple[Key, ...] = (
     K("case.description", "str", "", "", "Free-text description; at most 5000 characters.", max_len=5000),
     K("case.reference", "str", "", "", "Source of the case (paper, drawing, test report); at most 500 characters.",
       max_len=500),
+    # the test identity on page 1 of the report, in results.json and JUnit (run --meta KEY=VALUE overrides)
+    K("case.test_id", "str", "", "", "Test identity: the test or work-order number; at most 200 characters.", max_len=200),
+    K("case.operator", "str", "", "", "Test identity: who runs the test; at most 200 characters.", max_len=200),
+    K("case.valve_model", "str", "", "", "Device under test: the servo valve's model (e.g. \"Moog G761-3004\"); at most "
+      "200 characters.", max_len=200),
+    K("case.valve_serial", "str", "", "", "Device under test: the servo valve's serial number; at most 200 characters.",
+      max_len=200),
+    K("case.table_id", "str", "", "", "Device under test: the shaking table (name or asset number); at most 200 "
+      "characters.", max_len=200),
     # --- operating point --------------------------------------------------------------------
     K("operating.supply_pressure", "pressure", REQUIRED, "p_s", "Supply pressure.", 0.5e6, 70e6, "positive"),
     K("operating.return_pressure", "pressure", 0.0, "p_t", "Return (tank) pressure.", 0.0, 5e6, "nonneg"),

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -158,6 +159,28 @@ def _failed_criterion_text(c) -> str:
     return f"{head} {quantity} {c.value:.4g}{unit} {'<' if sense == 'min' else '>'} {limit}"
 
 
+#: ``--meta`` keys: lower-case words; values at most 200 characters, no control characters
+_META_KEY = re.compile(r"[a-z][a-z0-9_]{0,39}")
+_META_RESERVED = ("date", "shakecli_version", "case_sha256")
+
+
+def _parse_meta(items: list[str]) -> dict[str, str]:
+    """``--meta KEY=VALUE`` items as a dict (the last of a repeated key wins)."""
+    out: dict[str, str] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        key, value = key.strip(), value.strip()
+        if not sep or not _META_KEY.fullmatch(key):
+            raise OptionError(f"--meta: expected KEY=VALUE with KEY a lower-case name (test_id, operator, valve_model, "
+                              f"valve_serial, table_id or your own), got {item!r}")
+        if key in _META_RESERVED:
+            raise OptionError(f"--meta: {key} is set by shakecli (the run date, its version, the case file's SHA-256)")
+        if len(value) > 200 or any(ord(ch) < 32 or ord(ch) == 127 for ch in value):
+            raise OptionError(f"--meta: the value of {key} must be at most 200 characters without control characters")
+        out[key] = value
+    return out
+
+
 def _plural(n: int, word: str) -> str:
     return f"{n} {word}" + ("" if n == 1 else "s")
 
@@ -209,6 +232,11 @@ def register(app: typer.Typer) -> None:
                                                  "same name (docs/templates.md)."),
         verbose: bool = typer.Option(False, "--verbose", "-v", help="List every warning of each case on stderr "
                                      "(default: their number and kinds)."),
+        meta: Optional[List[str]] = typer.Option(None, "--meta", metavar="KEY=VALUE",
+                                                 help="A field of the test identity on page 1, in results.json and "
+                                                      "JUnit: test_id, operator, valve_model, valve_serial, table_id "
+                                                      "(overriding the case's [case] key of that name) or a key of "
+                                                      "your own; repeat for several."),
     ):
         """Run every test of the case(s): frequency, step and sine; extend and retract; notch off,
         fixed and adaptive. Writes OUT/<case-stem>/report.html, report.pdf, results.json and
@@ -221,6 +249,7 @@ def register(app: typer.Typer) -> None:
 
         t_start = time.perf_counter()
         formats = _formats(fmt)
+        meta_values = _parse_meta(meta or [])
         _check_out_option(out, "--out")
         from shakecli.report.render import check_templates, use_templates
 
@@ -275,7 +304,7 @@ def register(app: typer.Typer) -> None:
 
                 if not quiet:
                     err_console.print(f"shakecli: running {term(case.name)} ({term(path)})", markup=False)
-                res = run_case(case, progress=progress)
+                res = run_case(case, progress=progress, meta=meta_values)
                 t1 = time.perf_counter()
                 display.writing(label, formats)
                 try:

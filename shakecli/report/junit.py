@@ -46,6 +46,9 @@ def junit_tree(pairs) -> ET.ElementTree:
         props = ET.SubElement(suite, "properties")
         for k, v in (("case_file", str(path)), ("sha256", res.sha256), ("shakecli_version", res.shakecli_version)):
             ET.SubElement(props, "property", name=k, value=str(v))
+        for k, v in (res.identity or {}).items():  # the test identity (results.json identity)
+            if k not in ("shakecli_version", "case_sha256") and v:
+                ET.SubElement(props, "property", name=k, value=str(v))
         n = fails = errors = skipped = 0
         classname = f"shakecli.{stem}"
         for c in res.criteria:

@@ -135,6 +135,8 @@ class Content:
     sections: list  #: Section (after the cover)
     summary: list = field(default_factory=list)  #: blocks on page 1, after the verdict
     status: str = ""  #: the verdict's status: passed / failed / diverged
+    #: the test identity on page 1, as (label, value, css class) in rows of two pairs
+    identity: list = field(default_factory=list)
 
     @property
     def figures(self) -> list:
@@ -740,7 +742,29 @@ def build_content(res, plots: dict) -> Content:
     return Content(title=f"Qualification report — {res.case_name}", case_name=res.case_name,
                    description=res.description, reference=res.reference_text, verdict=v.label,
                    verdict_text=verdict_text, cover=cover, sections=sections, summary=_keep(summary),
-                   status=v.status)
+                   status=v.status, identity=identity_rows(res))
+
+
+def identity_rows(res) -> list:
+    """Page 1's test identity (results.json ``identity``) as rows of ``(label, value, css class,
+    colspan)``: test id, operator, date; valve model, serial, table; any ``--meta`` keys of the
+    user's own; the shakecli version and the case file's SHA-256. "—" marks a field the case and
+    ``--meta`` left empty."""
+    from shakecli.results import IDENTITY_FIELDS
+
+    ident = dict(res.identity or {})
+    if not ident:
+        return []
+
+    def pair(k, label=None):
+        return (label or IDENTITY_FIELDS.get(k, k), ident.get(k) or "—", "", 1)
+
+    rows = [[pair("test_id"), pair("operator"), pair("date")],
+            [pair("valve_model"), pair("valve_serial"), pair("table_id")]]
+    own = [pair(k, k) for k in ident if k not in IDENTITY_FIELDS]
+    rows += [own[i:i + 3] for i in range(0, len(own), 3)]
+    rows.append([pair("shakecli_version"), ("Case-file SHA-256", ident.get("case_sha256") or "—", "mono", 3)])
+    return rows
 
 
 def _report_tables(res) -> dict:
