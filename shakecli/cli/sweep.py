@@ -60,11 +60,14 @@ def register(app: typer.Typer) -> None:
     def sweep(
         ctx: typer.Context,
         case: Path = typer.Argument(..., help="Case file (TOML)."),
-        vary: Optional[List[str]] = typer.Option(None, "--vary", help=_VARY_HELP),
-        jobs: Optional[int] = typer.Option(None, "--jobs", help="Local worker processes (default: the cores)."),
-        scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Run on a Dask cluster: scheduler address, e.g. tcp://10.0.0.5:8786."),
-        dask_local: Optional[int] = typer.Option(None, "--dask-local", help="Run on a local Dask cluster of N worker processes."),
-        out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default shakecli-reports/<case-stem>-sweep)."),
+        vary: Optional[List[str]] = typer.Option(None, "--vary", metavar="KEY=VALUES", help=_VARY_HELP),
+        jobs: Optional[int] = typer.Option(None, "--jobs", metavar="N", help="Local worker processes (default: the cores)."),
+        scheduler: Optional[str] = typer.Option(None, "--scheduler", metavar="ADDRESS",
+                                                help="Run on a Dask cluster: scheduler address, e.g. tcp://10.0.0.5:8786."),
+        dask_local: Optional[int] = typer.Option(None, "--dask-local", metavar="N",
+                                                help="Run on a local Dask cluster of N worker processes."),
+        out: Optional[Path] = typer.Option(None, "--out", metavar="DIR",
+                                           help="Output folder (default shakecli-reports/<case-stem>-sweep)."),
         resume: bool = typer.Option(False, "--resume", help="Run only the points missing from OUT's journal."),
         force: bool = typer.Option(False, "--force", help="Write into OUT even if it holds an earlier sweep (replaced, "
                                    "unless --resume) or is not a folder a sweep created."),
@@ -72,8 +75,8 @@ def register(app: typer.Typer) -> None:
         zip_: bool = typer.Option(False, "--zip", help="Pair the k-th values of every key instead of the full grid."),
         keep_traces: bool = typer.Option(False, "--keep-traces", help="Keep every point's time series in OUT/traces/."),
         quiet: bool = typer.Option(False, "--quiet", help="No progress bar or summary on stderr."),
-        templates: Optional[Path] = typer.Option(None, "--templates", help="A folder of templates: each file in it "
-                                                 "(e.g. sweep_header.html.j2) replaces the shipped one of the same "
+        templates: Optional[Path] = typer.Option(None, "--templates", metavar="DIR", help="A folder of templates: each file in "
+                                                 "it (e.g. sweep_header.html.j2) replaces the shipped one of the same "
                                                  "name in OUT/sweep.html (docs/templates.md)."),
     ):
         """Run a case over a grid of parameter values: one row per point (swept values, status,
