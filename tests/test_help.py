@@ -51,3 +51,59 @@ def test_exit_codes_are_documented_in_the_root_help():
     assert r.exit_code == 0
     for code in ("0", "1", "2", "3", "4"):
         assert re.search(rf"\b{code}\b", r.output)
+
+
+def _name_column(output: str) -> list[str]:
+    """The first column of the Arguments and Options sections: ``CASE...``, ``--out DIR``."""
+    names, section = [], False
+    for line in output.splitlines():
+        if line in ("Arguments:", "Options:"):
+            section = True
+        elif not line.strip():
+            continue
+        elif not line.startswith(" "):
+            section = False
+        elif section and re.match(r"^  \S", line):
+            names.append(re.split(r"\s{2,}", line.strip())[0])
+    return names
+
+
+def test_every_command_shows_metavars_not_type_labels():
+    """Click's metavars (``CASE...``, ``--out DIR``, ``--format TEXT``), not typer's type labels
+    (``{cases}...``, ``cases... <list[Path]>``, ``--format <str>``), on every command."""
+    root = typer.main.get_command(app)
+    seen = set()
+    for path, cmd in _commands(root):
+        if getattr(cmd, "commands", None):
+            continue  # a group: its usage is COMMAND [ARGS]...
+        seen.add(path)
+        r = runner.invoke(app, [*path, "--help"], terminal_width=120)
+        assert r.exit_code == 0, (path, r.output)
+        usage = r.output.splitlines()[0]
+        assert usage.startswith("Usage: shakecli") and not re.search(r"[{}<>]", usage), (path, usage)
+        names = _name_column(r.output)
+        assert "--help" in names, (path, names)
+        for name in names:
+            assert not re.search(r"[{}<>]", name), (path, name)
+    assert {("run",), ("validate",), ("show",), ("keys",), ("sweep",), ("valve",), ("notch", "design"),
+            ("notch", "track"), ("analyze",), ("calibrate",)} <= seen
+
+
+def test_metavars_of_the_case_commands_and_analyze():
+    r = runner.invoke(app, ["validate", "--help"], terminal_width=120)
+    assert r.output.splitlines()[0] == "Usage: shakecli validate [OPTIONS] CASE..."
+    assert "CASE..." in _name_column(r.output)
+    r = runner.invoke(app, ["run", "--help"], terminal_width=120)
+    assert r.output.splitlines()[0] == "Usage: shakecli run [OPTIONS] CASE..."
+    assert {"CASE...", "--out PATH", "--format TEXT", "--junit PATH", "--meta KEY=VALUE"} <= set(_name_column(r.output))
+    for cmd in ("show", "sweep", "valve", "calibrate"):
+        r = runner.invoke(app, [cmd, "--help"], terminal_width=120)
+        assert r.output.splitlines()[0] == f"Usage: shakecli {cmd} [OPTIONS] CASE", cmd
+    r = runner.invoke(app, ["sweep", "--help"], terminal_width=120)
+    assert {"--vary KEY=VALUES", "--jobs N", "--out DIR"} <= set(_name_column(r.output))
+    r = runner.invoke(app, ["analyze", "--help"], terminal_width=200)
+    assert "--kind sine|step|frf" in _name_column(r.output)
+    kind = next(ln for ln in r.output.splitlines() if ln.strip().startswith("--kind"))
+    assert "Required" in kind and "sine, step or frf" in kind and "no default" in kind
+    r = runner.invoke(app, ["validate"])
+    assert r.exit_code == 2 and "Missing argument 'CASE'" in r.output

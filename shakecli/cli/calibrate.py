@@ -64,22 +64,23 @@ def register(app: typer.Typer) -> None:
     @guarded
     def calibrate(
         case: Path = typer.Argument(..., help="Case file (TOML)."),
-        free: List[str] = typer.Option([], "--free", help="Case key to fit, KEY or KEY=LO:HI (bounds as in a case file, "
-                                                          "'0.5 GPa:1.5 GPa'; default the case's value ± 50 %); repeat "
-                                                          "for each key."),
-        target: str = typer.Option("measured", "--target", help="What to fit: 'measured' (the case's [[measured]] "
-                                                                 "logs: FRF, step, sine) or 'reference' (its "
-                                                                 "[reference] figures)."),
-        out: Optional[Path] = typer.Option(None, "--out", help="Write a copy of the case with the fitted values and a "
-                                                               "provenance note for each (keeps the comments)."),
+        free: List[str] = typer.Option([], "--free", metavar="KEY[=LO:HI]",
+                                       help="Case key to fit, KEY or KEY=LO:HI (bounds as in a case file, "
+                                            "'0.5 GPa:1.5 GPa'; default the case's value ± 50 %); repeat for each key."),
+        target: str = typer.Option("measured", "--target", metavar="measured|reference",
+                                   help="What to fit: 'measured' (the case's [[measured]] logs: FRF, step, sine) or "
+                                        "'reference' (its [reference] figures)."),
+        out: Optional[Path] = typer.Option(None, "--out", metavar="FILE",
+                                           help="Write a copy of the case with the fitted values and a provenance note "
+                                                "for each (keeps the comments)."),
         force: bool = typer.Option(False, "--force", help="Replace an existing --out file."),
-        jobs: Optional[int] = typer.Option(None, "--jobs", help="Processes for the Jacobian's columns, this one "
+        jobs: Optional[int] = typer.Option(None, "--jobs", metavar="N", help="Processes for the Jacobian's columns, this one "
                                                                 "included (default 1: serial); used when one "
                                                                 "evaluation takes 20 ms or more."),
-        scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Evaluate the Jacobian's columns on a Dask "
-                                                                          "cluster: scheduler address, e.g. "
-                                                                          "tcp://10.0.0.5:8786."),
-        dask_local: Optional[int] = typer.Option(None, "--dask-local", help="Evaluate them on a local Dask cluster "
+        scheduler: Optional[str] = typer.Option(None, "--scheduler", metavar="ADDRESS",
+                                                help="Evaluate the Jacobian's columns on a Dask cluster: scheduler "
+                                                     "address, e.g. tcp://10.0.0.5:8786."),
+        dask_local: Optional[int] = typer.Option(None, "--dask-local", metavar="N", help="Evaluate them on a local Dask cluster "
                                                                             "of N worker processes."),
         as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
         quiet: bool = typer.Option(False, "--quiet", help="No progress on stderr."),

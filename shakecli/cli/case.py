@@ -83,7 +83,7 @@ def _key_table(title: str, keys: list[str], *columns: str, key: str = "key", no_
 def register(app: typer.Typer) -> None:
     @app.command("validate")
     @guarded
-    def validate(cases: List[Path] = typer.Argument(..., help="Case files (TOML).")):
+    def validate(cases: List[Path] = typer.Argument(..., metavar="CASE", help="Case files (TOML).")):
         """Check case files and print every problem: file, key and reason."""
         from shakecli.errors import CaseError
 
@@ -99,7 +99,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command("show")
     @guarded
-    def show(case: Path = typer.Argument(..., help="Case file (TOML)."),
+    def show(case: Path = typer.Argument(..., metavar="CASE", help="Case file (TOML)."),
              as_json: bool = typer.Option(False, "--json", help="Print JSON on stdout.")):
         """Print the resolved SI parameters (given / inferred / typical / calibrated / default /
         derived) and the derived quantities."""

@@ -1,6 +1,7 @@
 """Shared helpers for the typer edge: error -> exit-code mapping (:func:`exit_code_of`, used by
 :func:`guarded` on every command), terminal-safe text (:func:`term`), the case-file path check
-(:func:`load_case_file`), stderr console, JSON out."""
+(:func:`load_case_file`), stderr console, JSON out, and the command class of every command
+(:class:`ShakeCommand`: click's metavars in ``--help``)."""
 from __future__ import annotations
 
 import functools
@@ -11,6 +12,7 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
+from typer.core import TyperArgument, TyperCommand, TyperOption
 
 from shakecli.errors import ShakeError, ShakeInputError
 
@@ -125,6 +127,76 @@ def load_case_file(path):
         raise CaseError([(str(p), "-", f"the file name's stem {stem!r} has the form of shakecli's temporary "
                                        "folders; rename the file")])
     return load_case(p)
+
+
+#: typer's type labels (``<str>``, ``<list[Path]>``) -> click's metavars, for an option that names
+#: none of its own
+_TYPE_METAVARS = {"str": "TEXT", "int": "INTEGER", "float": "FLOAT", "Path": "PATH"}
+
+
+def _type_metavar(param: TyperOption) -> str | None:
+    """Click's metavar of ``param``'s type (``TEXT``, ``INTEGER``, ``FLOAT``, ``PATH``; a list
+    option is its item's, the option being repeatable), or None: a choice (shown as its values),
+    another type, or a typer that shows click's metavars itself (no type descriptor)."""
+    desc = getattr(param, "type_descriptor", None)
+    if desc is None or desc.is_choice:
+        return None
+    label = param.bare_type()
+    item = re.fullmatch(r"list\[(\w+)\]", label)
+    return _TYPE_METAVARS.get(item.group(1) if item else label)
+
+
+def _argument_metavar(param) -> str:
+    """An argument as ``--help`` shows it: ``CASE``, ``CASE...`` when it takes several."""
+    return (param.metavar or (param.name or "").upper()) + ("..." if param.nargs != 1 else "")
+
+
+class ShakeCommand(TyperCommand):
+    """The command class of every command (:mod:`shakecli.cli.root` sets it): ``--help`` shows
+    click's metavars where typer >= 0.2x shows type labels, ``shakecli validate [OPTIONS]
+    CASE...`` and ``--out PATH`` rather than ``{cases}...``, ``cases... <list[Path]>`` and ``--out
+    <path>``.
+
+    An argument without a ``metavar`` is named by its parameter in capitals, one item of a
+    variadic one (``cases`` -> ``CASE...``); an option without one by its type (:func:`_type_metavar`).
+    A ``metavar=`` given in the source is kept."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        for p in self.params:
+            if p.metavar is not None:
+                continue
+            if isinstance(p, TyperArgument):
+                name = (p.name or "").upper()
+                if p.nargs != 1 and name.endswith("S") and not name.endswith("SS"):
+                    name = name[:-1]  # CASES... -> CASE...: the metavar names one item
+                p.metavar = name
+            elif isinstance(p, TyperOption) and not p.is_flag and not p.count:
+                p.metavar = _type_metavar(p)
+
+    def collect_usage_pieces(self, ctx) -> list[str]:
+        pieces = [self.options_metavar] if self.options_metavar else []
+        for p in self.get_params(ctx):
+            if isinstance(p, TyperArgument):
+                pieces.append(_argument_metavar(p) if p.required else f"[{_argument_metavar(p)}]")
+            else:
+                pieces.extend(p.get_usage_pieces(ctx))
+        return pieces
+
+    def format_options(self, ctx, formatter) -> None:
+        args, opts = [], []
+        for p in self.get_params(ctx):
+            record = p.get_help_record(ctx)
+            if record is None:
+                continue
+            if isinstance(p, TyperArgument):
+                args.append((_argument_metavar(p), record[1]))
+            elif p.param_type_name == "option":
+                opts.append(record)
+        for title, rows in (("Arguments", args), ("Options", opts)):
+            if rows:
+                with formatter.section(title):
+                    formatter.write_dl(rows)
 
 
 def dumps(obj, *, compact: bool = False) -> str:

@@ -225,18 +225,19 @@ def _settling_text(s: dict, f_min: float, f_max: float) -> str:
 @notch_app.command("track")
 @guarded
 def track_cmd(
-    data: Path = typer.Argument(..., help="CSV with a time column [s] and a signal column."),
+    data: Path = typer.Argument(..., metavar="DATA.csv", help="CSV with a time column [s] and a signal column."),
     f_init: float = typer.Option(..., "--f-init", help="Initial notch frequency [Hz]."),
-    time_column: Optional[str] = typer.Option(None, "--time-column", help="Time column [s] (default: the first)."),
+    time_column: Optional[str] = typer.Option(None, "--time-column", metavar="COLUMN",
+                                              help="Time column [s] (default: the first)."),
     signal_column: Optional[str] = typer.Option(
-        None, "--signal-column",
+        None, "--signal-column", metavar="COLUMN",
         help="Signal column: name or 0-based index. Default: the second column of a two-column file; of more columns "
              "the one left besides the time and --adapt-column, else the first column named "
              f"{SIGNAL_NAMES_HELP} (case and a trailing unit such as [m/s^2] ignored); otherwise exit 2 asking for "
              "this option."),
-    adapt_column: Optional[str] = typer.Option(None, "--adapt-column",
+    adapt_column: Optional[str] = typer.Option(None, "--adapt-column", metavar="COLUMN",
                                                help="Separate adaptation signal (default: the signal itself)."),
-    algorithm: str = typer.Option("regalia", "--algorithm", help="regalia | least-squares | joint-process."),
+    algorithm: str = typer.Option("regalia", "--algorithm", metavar="NAME", help="regalia | least-squares | joint-process."),
     f_min: float = typer.Option(20.0, "--f-min", help="Lower clamp and band-pass edge [Hz]."),
     f_max: float = typer.Option(200.0, "--f-max", help="Upper clamp and band-pass edge [Hz]."),
     step_size: float = typer.Option(2e-3, "--step-size", help="Adaptation rate per sample [-]."),
@@ -250,10 +251,11 @@ def track_cmd(
                                                       "(default 1.5 x the white-noise ratio)."),
     slew: float = typer.Option(100.0, "--slew", help="Slew limit of the centre frequency [Hz/s]."),
     bandpass: bool = typer.Option(True, "--bandpass/--no-bandpass", help="Band-pass the adaptation input."),
-    sections: int = typer.Option(1, "--sections", help="Number of cascaded sections."),
+    sections: int = typer.Option(1, "--sections", metavar="N", help="Number of cascaded sections."),
     f_init_more: Optional[List[float]] = typer.Option(None, "--f-init-more",
                                                       help="Initial frequency of sections 2.. [Hz] (repeatable)."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Write time_s, f0_hz (f0_hz_2, ...), notch_output CSV."),
+    out: Optional[Path] = typer.Option(None, "--out", metavar="FILE",
+                                       help="Write time_s, f0_hz (f0_hz_2, ...), notch_output CSV."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
 ):
     """Run an adaptive notch over a recorded signal and write its frequency estimate.

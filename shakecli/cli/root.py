@@ -9,7 +9,7 @@ from typing import Optional
 
 import typer
 
-from shakecli.cli.common import DEBUG
+from shakecli.cli.common import DEBUG, ShakeCommand
 
 app = typer.Typer(
     name="shakecli",
@@ -70,6 +70,20 @@ cli_valve.register(app)
 from shakecli.cli import calibrate as cli_calibrate  # noqa: E402
 
 cli_calibrate.register(app)
+
+
+def _use_shake_command(typer_app: typer.Typer) -> None:
+    """Every command of ``typer_app`` and of its groups (``notch``) built as
+    :class:`~shakecli.cli.common.ShakeCommand`: click's metavars in ``--help``."""
+    for info in typer_app.registered_commands:
+        if info.cls is None or issubclass(ShakeCommand, info.cls):  # typer's default TyperCommand, not a class of its own
+            info.cls = ShakeCommand
+    for group in typer_app.registered_groups:
+        if group.typer_instance is not None:
+            _use_shake_command(group.typer_instance)
+
+
+_use_shake_command(app)
 
 
 def main() -> None:  # console-script entry point

@@ -111,7 +111,8 @@ def register(app: typer.Typer) -> None:
     @guarded
     def valve(
         case: Path = typer.Argument(..., help="Case file (TOML)."),
-        out: Optional[Path] = typer.Option(None, "--out", help="Write OUT/<case-stem>/valve.json, tables, curves and figures."),
+        out: Optional[Path] = typer.Option(None, "--out", metavar="DIR",
+                                           help="Write OUT/<case-stem>/valve.json, tables, curves and figures."),
         as_json: bool = typer.Option(False, "--json", help="Print the results as JSON on stdout."),
         force: bool = typer.Option(False, "--force", help="Replace OUT/<case-stem> even when shakecli did not write "
                                    "it: a user's folder, a file, a folder with added files."),
