@@ -222,3 +222,13 @@ def test_an_almost_empty_case_lists_every_missing_required_key(tmp_path):
     assert all(ln.startswith(f"shakecli: error: {bad}: ") for ln in lines)
     missing = {ln.split(": ")[3] for ln in lines}
     assert {k.path for k in schema.KEYS if k.required and k.path != "schema"} <= missing
+
+
+def test_counts_in_messages_agree_with_their_noun():
+    """shakecli.cli.common.plural: "1 sample", "2 samples", "0 samples", "1 criterion", "3 criteria"."""
+    from shakecli.cli.common import plural
+
+    assert plural(1, "sample") == "1 sample"
+    assert plural(2, "sample") == "2 samples"
+    assert plural(0, "model evaluation") == "0 model evaluations"
+    assert (plural(1, "criterion", "criteria"), plural(3, "criterion", "criteria")) == ("1 criterion", "3 criteria")

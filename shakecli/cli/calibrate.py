@@ -14,7 +14,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from shakecli.cli.common import data_console, err_console, guarded, load_case_file, print_json, term
+from shakecli.cli.common import data_console, err_console, guarded, load_case_file, plural, print_json, term
 from shakecli.errors import OptionError
 
 
@@ -56,7 +56,7 @@ def _print(res) -> None:
         for i, f in enumerate(res.fitted):
             c.add_row(f"{i + 1} {f.key}", *(f"{v:+.3f}" for v in res.correlation[i]))
         con.print(c)
-    con.print(f"{res.nfev} model evaluations, {res.seconds:.3g} s", markup=False)
+    con.print(f"{plural(res.nfev, 'model evaluation')}, {res.seconds:.3g} s", markup=False)
 
 
 def register(app: typer.Typer) -> None:

@@ -39,6 +39,12 @@ SIGNAL_NAMES_HELP = ("signal, response, measured, measurement, y, output, feedba
                      "position, pos, x_p, table, acceleration, accel")
 
 
+def plural(n: int, word: str, many: str | None = None) -> str:
+    """``n`` and ``word`` in the number ``n`` asks for: ``1 sample``, ``2 samples``, ``0 samples``
+    (``many``: the plural where it is not ``word + "s"``, e.g. ``criteria``)."""
+    return f"{n} {word if n == 1 else (many or word + 's')}"
+
+
 def fail(message: str, code: int = 2) -> None:
     """Print a one-line error to stderr and exit with ``code``."""
     typer.echo(f"shakecli: error: {message}", err=True)

@@ -14,7 +14,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from shakecli.cli.common import SIGNAL_NAMES_HELP, data_console, err_console, guarded, print_json, term
+from shakecli.cli.common import SIGNAL_NAMES_HELP, data_console, err_console, guarded, plural, print_json, term
 from shakecli.errors import DataError
 
 notch_app = typer.Typer(no_args_is_help=True, add_completion=False, rich_markup_mode=None,
@@ -320,7 +320,8 @@ def track_cmd(
     if len(ended) > 1:
         ended = [f"section {k + 1} {text}" for k, text in enumerate(ended)]
     err_console.print(
-        f"{term(data)}: {algorithm}, {n} samples at {fs:g} Hz; f0 {', '.join(f'{a:g}' for a in cfg.initial_frequencies)} Hz"
+        f"{term(data)}: {algorithm}, {plural(n, 'sample')} at {fs:g} Hz;"
+        f" f0 {', '.join(f'{a:g}' for a in cfg.initial_frequencies)} Hz"
         f" -> {', '.join(f'{a:.4f}' for a in final)} Hz (last second {last} Hz); {'; '.join(ended)};"
         f" resets {res.resets}" + (f"; wrote {term(out)}" if out is not None else ""), markup=False)
     if as_json:
