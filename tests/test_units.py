@@ -232,3 +232,66 @@ def test_report_display_factors_are_pints():
     assert ru.display(2.1e7, "Pa") == (pytest.approx(21.0), "MPa")
     assert ru.display(1e-3, "m³/s") == (pytest.approx(60.0), "L/min")
     assert ru.display(1e-5, "m") == (pytest.approx(10.0), "µm")
+
+
+@pytest.mark.parametrize(
+    "text, dim, same_as",
+    [
+        ("20 cm2", "area", "20 cm^2"),  # a digit after a unit is its exponent: 2e-3 m²
+        ("5 mm2", "area", "5 mm^2"),
+        ("10 µm2", "area", "10 um^2"),
+        ("2000 Ns/m", "damping", "2000 N*s/m"),  # unit symbols written together are a product
+        ("1.5 kNs/m", "damping", "1.5 kN*s/m"),
+        ("3.3 Nm/rad", "rot_stiffness", "3.3 N*m/rad"),  # not pint's "number_meter"
+        ("0.57 Nm/A", "torque_constant", "0.57 N*m/A"),
+        ("3.5e-7 kgm2", "inertia", "3.5e-7 kg*m^2"),
+        ("9.81 m/s2", "acceleration", "9.81 m/s^2"),
+        ("0.01 g2/Hz", "psd_accel", "0.01 g^2/Hz"),  # g is still standard gravity here
+        ("0.624 Pas", "dynamic_viscosity", "0.624 Pa*s"),  # pint alone reads "Pas" as pascals
+        ("5.41e-13 m5/(Ns)", "flow_pressure", "5.41e-13 m^5/(N*s)"),
+    ],
+)
+def test_exponent_digits_and_juxtaposed_symbols_are_read_as_engineers_write_them(text, dim, same_as):
+    assert to_si(text, dim) == to_si(same_as, dim)
+
+
+def test_the_written_forms_of_the_issue():
+    assert to_si("20 cm2", "area") == pytest.approx(2e-3, rel=1e-12)
+    assert to_si("2000 Ns/m", "damping") == pytest.approx(2000.0, rel=1e-12)
+    assert to_si("5 mm2", "area") == pytest.approx(5e-6, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    "text, dim, suggestion",
+    [
+        ("20 Nms/rad", "rot_damping", "did you mean '20 N*m*s/rad'?"),  # N*m*s or N*ms?
+        ("5 mNs/m", "damping", "did you mean '5 mN*s/m'?"),  # mN*s or m*N*s?
+        ("32 mPas", "dynamic_viscosity", "did you mean '32 mPa*s'?"),  # mPa*s or m*Pa*s?
+    ],
+)
+def test_a_spelling_that_reads_two_ways_is_refused_with_a_suggestion(text, dim, suggestion):
+    with pytest.raises(UnitError) as info:
+        to_si(text, dim)
+    msg = str(info.value)
+    assert msg.startswith(f"cannot read {text!r}: ") and msg.endswith(suggestion), msg
+    assert "\n" not in msg and "registry" not in msg and "Error" not in msg  # one line, not pint's text
+
+
+def test_unknown_units_are_named_with_a_suggestion_not_pints_text():
+    for text, dim, hint in [("1 ft3", "volume", "did you mean 'ft^3'?"), ("21 MPaa", "pressure", "did you mean 'MPa'"),
+                            ("21 megapascalz", "pressure", "'megapascalz' is not defined as a unit")]:
+        with pytest.raises(UnitError) as info:
+            to_si(text, dim)
+        msg = str(info.value)
+        assert msg.startswith(f"cannot read {text!r} as a quantity: ") and hint in msg, msg
+        assert "registry" not in msg and "UndefinedUnitError" not in msg, msg
+
+
+def test_what_pint_reads_with_the_keys_dimension_keeps_pints_reading():
+    # "ms" is the millisecond, "mm" the millimetre (never m*s, m*m); pint's reading of a word
+    # stands whenever it has the key's dimension
+    assert to_si("250 ms", "time") == pytest.approx(0.25, rel=1e-12)
+    assert to_si("14.5 mm", "length") == pytest.approx(14.5e-3, rel=1e-12)
+    assert to_si("1 Pas", "pressure") == 1.0  # pint: pascals, a pressure; on a viscosity key Pa*s (above)
+    with pytest.raises(UnitError, match="dimension"):
+        to_si("1 cms", "length")  # cm*s: one reading, of another dimension

@@ -14,7 +14,13 @@ Conventions beyond pint's defaults:
 - a string must start with one number and hold no other: pint would read ``"21,5 MPa"`` as
   215 MPa and ``"21 MPa 3"`` as 63 MPa, and a unit without a number (``"MPa"``) as 1 MPa;
 - on a frequency key an angular unit is an angular frequency: ``"628 rad/s"`` and
-  ``"6000 rpm"`` are 100 Hz (pint treats the radian as dimensionless and would give 628 Hz).
+  ``"6000 rpm"`` are 100 Hz (pint treats the radian as dimensionless and would give 628 Hz);
+- spellings pint does not read, or reads as another quantity, are read as engineers write them
+  (:func:`_respelt`): a digit after a unit is its exponent (``"20 cm2"`` is 20 cm^2) and unit
+  symbols written together are a product (``"2000 Ns/m"`` is 2000 N*s/m, ``"3.3 Nm/rad"`` is
+  N*m/rad, not pint's "number_meter"), when there is one way to read them; ``"20 Nms/rad"``
+  (N*m*s or N*ms?) is refused, naming the reading of the key's dimension. What pint reads with the
+  key's dimension keeps pint's reading.
 
 Fast path: importing pint (it imports numpy, scipy and dask) and building its registry take a
 few tenths of a second, most of a ``shakecli validate``. The plain ``"<number> <unit>"`` strings
@@ -26,6 +32,8 @@ wrong dimension, goes through pint, with its messages.
 """
 from __future__ import annotations
 
+import difflib
+import itertools
 import math
 import re
 from functools import cache
@@ -162,6 +170,95 @@ def _fast_si(text: str, dimension: str) -> float | None:
     return None if factor is None else float(m.group(0)) * factor
 
 
+#: unit symbols that a juxtaposed spelling is split into (``"Ns"`` -> ``N*s``, ``"kNs"`` -> ``kN*s``),
+#: each with an SI prefix or none (``_prep`` has turned µ into u)
+_SYMBOLS = ("m", "g", "s", "A", "N", "Pa", "J", "W", "V", "Hz", "L", "l", "bar", "rad")
+_PREFIXES = ("", "n", "u", "m", "c", "d", "k", "M", "G")
+_ITEMS = frozenset(p + sym for p in _PREFIXES for sym in _SYMBOLS)
+#: a unit word of the unit text, with a digit 2..9 after it as its exponent (``cm2``, ``Ns``, ``s2``)
+_WORD = re.compile(r"(?<![\w.^])([A-Za-z]+)([2-9])?(?![\w.])")
+
+
+@cache
+def _segmentations(letters: str) -> tuple[tuple[str, ...], ...]:
+    """Every way to write ``letters`` as prefixed symbols of :data:`_ITEMS` one after the other
+    (``"Nms"`` -> ``("N", "m", "s")``, ``("N", "ms")``)."""
+    out: list[tuple[str, ...]] = [(letters,)] if letters in _ITEMS else []
+    for i in range(1, len(letters)):
+        if letters[:i] in _ITEMS:
+            out += [(letters[:i], *rest) for rest in _segmentations(letters[i:])]
+    return tuple(out)
+
+
+def _word_readings(letters: str, exponent: str | None) -> list[str]:
+    """The spellings pint reads of one unit word: ``cm2`` -> ``["cm^2"]``, ``Ns`` -> ``["N*s"]``,
+    ``Nms`` -> ``["N*m*s", "N*ms"]``; a symbol of :data:`_ITEMS` stays whole (``ms`` is the
+    millisecond, ``mm`` the millimetre), a word that is no product of symbols (``psi``, ``rpm``,
+    ``degC``) is left to pint (``[]``)."""
+    parts = [(letters,)] if letters in _ITEMS else sorted(_segmentations(letters), key=len, reverse=True)
+    return ["*".join(p) + (f"^{exponent}" if exponent else "") for p in parts]
+
+
+def _respelt(value, number: str, unit: str, dimension: str, read_by_pint: bool) -> str | None:
+    """``number`` and ``unit`` spelt for pint when they are written as engineers write them and
+    pint does not read (:mod:`shakecli.case.units`, conventions): ``"20 cm^2"`` for ``"20 cm2"``,
+    ``"2000 N*s/m"`` for ``"2000 Ns/m"``; None if nothing in ``unit`` reads otherwise. A word
+    that can be read in more than one way raises :class:`UnitError` naming the readings, and the
+    whole value of the key's dimension among them as the suggestion; when pint did read the
+    text (``read_by_pint``, as another quantity) and no reading has the key's dimension, None
+    instead (pint's reading and its dimension message stand)."""
+    u = _fast_unit_text(unit)
+    words = []
+    for m in _WORD.finditer(u):
+        readings = _word_readings(m.group(1), m.group(2))
+        if readings and readings != [m.group(0)]:
+            words.append((m, readings))
+    if not words:
+        return None
+
+    def spelt(choice) -> str:
+        out, end = [], 0
+        for (m, _r), reading in zip(words, choice):
+            out += [u[end:m.start()], reading]
+            end = m.end()
+        return f"{number} {''.join(out)}{u[end:]}"
+
+    ambiguous = [(m.group(0), r) for m, r in words if len(r) > 1]
+    if not ambiguous:
+        return spelt([r[0] for _m, r in words])
+    word, readings = ambiguous[0]
+    want = _dimensionality(dimension)
+    fitting = []
+    for choice in itertools.islice(itertools.product(*(r for _m, r in words)), 64):
+        text = spelt(choice)
+        try:
+            if _registry().Quantity(_prep(text, dimension)).dimensionality == want:
+                fitting.append(text)
+        except Exception:  # noqa: BLE001 - a reading pint cannot parse is no suggestion
+            pass
+    if read_by_pint and not fitting:
+        return None
+    hint = (f"did you mean {' or '.join(repr(t) for t in fitting[:3])}?" if fitting else
+            f"write the symbols apart with '*'; expected {dimension} ({si_unit(dimension)})")
+    raise UnitError(f"cannot read {value!r}: {word!r} can be read as {' or '.join(repr(r) for r in readings)}; {hint}")
+
+
+def _unreadable(value, exc: Exception, dimension: str) -> UnitError:
+    """The :class:`UnitError` of a string pint cannot read: an unknown unit named in one line,
+    with a suggestion (``'ft^3'`` for ``ft3``, ``'MPa'`` for ``MPaa``) where there is one; other
+    parse errors with pint's reason."""
+    names = getattr(exc, "unit_names", None)
+    if exc.__class__.__name__ != "UndefinedUnitError" or not names:
+        return UnitError(f"cannot read {value!r} as a quantity ({exc.__class__.__name__}: {exc})")
+    name = str(names[0])
+    msg = f"cannot read {value!r} as a quantity: {name!r} is not defined as a unit"
+    power = re.fullmatch(r"([A-Za-z]+)([2-9])", name)
+    if power and power.group(1) in _registry():
+        return UnitError(f"{msg}; did you mean {power.group(1) + '^' + power.group(2)!r}?")
+    close = difflib.get_close_matches(name, list(_FAST_UNITS.get(dimension, ())), n=2, cutoff=0.6)
+    return UnitError(msg + (f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""))
+
+
 def si_unit(dimension: str) -> str:
     """SI unit label of a schema dimension (for tables and docs)."""
     return DIMENSIONS[dimension][1]
@@ -247,13 +344,28 @@ def _to_si(value, dimension: str, fast: bool) -> float:
         if si is not None:
             return si
     ureg = _registry()
+    want = _dimensionality(dimension)
+    q: Any = None
+    error: Exception | None = None
     try:
-        q: Any = ureg.Quantity(_prep(text, dimension))
+        q = ureg.Quantity(_prep(text, dimension))
     except Exception as exc:  # pint raises several types (UndefinedUnitError, DimensionalityError...)
-        raise UnitError(f"cannot read {value!r} as a quantity ({exc.__class__.__name__}: {exc})") from None
+        error = exc
+    if error is not None or (isinstance(q, ureg.Quantity) and q.dimensionality != want):
+        # not read by pint, or read as another quantity: "20 cm2", "2000 Ns/m", "3.3 Nm/rad"
+        respelt = _respelt(value, text[:lead.end()], text[lead.end():], dimension, read_by_pint=error is None)
+        if respelt is not None:
+            alt: Any = None
+            try:
+                alt = ureg.Quantity(_prep(respelt, dimension))
+            except Exception:  # noqa: BLE001 - then the first reading's message stands
+                pass
+            if alt is not None and (error is not None or alt.dimensionality == want):
+                q, error = alt, None
+    if error is not None:
+        raise _unreadable(value, error, dimension) from None
     if not isinstance(q, ureg.Quantity):
         return float(q)
-    want = _dimensionality(dimension)
     if q.dimensionality != want:
         raise UnitError(
             f"{value!r} has dimension {q.dimensionality}, expected {dimension} ({si_unit(dimension)})"
