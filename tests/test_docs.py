@@ -44,3 +44,32 @@ def test_reference_documents_every_key_with_unit_default_and_range():
     assert "| Pa |" in rows["operating.supply_pressure"]
     assert "| m² |" in rows["cylinder.piston_area"]
     assert "| A/m |" in rows["controller.kp"]
+
+
+def _minimal_case_block(text: str) -> str:
+    section = text.split("## Minimal complete case", 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"^```toml\n(.*?)^```$", section, re.S | re.M)
+    assert len(blocks) == 1, "the section holds one TOML block"
+    return blocks[0]
+
+
+def test_the_minimal_complete_case_of_the_docs_validates(tmp_path):
+    """docs/case-file.md, "Minimal complete case": the required keys only (and the one key the
+    default valve needs besides them), which `shakecli validate` accepts as it is."""
+    import tomllib
+
+    block = _minimal_case_block(DOC.read_text(encoding="utf-8"))
+    case = tmp_path / "minimal.toml"
+    case.write_text(block, encoding="utf-8")
+    result = CliRunner().invoke(app, ["validate", str(case)])
+    assert result.exit_code == 0, result.stderr
+    assert result.stdout.strip() == f"{case}: ok"
+
+    def flat(d, prefix=""):
+        for k, v in d.items():
+            yield from flat(v, f"{prefix}{k}.") if isinstance(v, dict) else [f"{prefix}{k}"]
+
+    given = set(flat(tomllib.loads(block)))
+    required = {k.path for k in KEYS if k.default is REQUIRED}
+    assert required <= given, required - given
+    assert given - required == {"valve.catalog.rated_flow"}  # nothing optional beyond what validate needs

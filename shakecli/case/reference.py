@@ -37,6 +37,52 @@ def _table(keys) -> list[str]:
     return lines
 
 
+#: The minimal complete case: a typical value of every required key (shakecli.case.schema,
+#: default REQUIRED) and of the one key the default valve model needs besides them, with a note
+#: for the comment (after the key's docs/model.md symbol). tests/test_docs.py validates the TOML
+#: block of docs/case-file.md.
+MINIMAL_CASE: dict[str, tuple[object, str]] = {
+    "schema": (1, "the case-file format"),
+    "case.name": ("minimal", "the report title"),
+    "operating.supply_pressure": ("21 MPa", ""),
+    "valve.rated_current": ("40 mA", ""),
+    "valve.max_spool_stroke": ("0.35 mm", ""),
+    "valve.catalog.rated_flow": ("63 L/min", "the default two-stage valve needs it or valve.spool.area_gradient"),
+    "cylinder.piston_area": ("28.6 cm^2", ""),
+    "cylinder.volume_extend": ("550 cm^3", ""),
+    "cylinder.stroke": ("60 mm", ""),
+    "load.mass": ("400 kg", ""),
+    "controller.kp": ("0.85 A/m", ""),
+}
+
+
+def _toml_value(v: object) -> str:
+    return f'"{v}"' if isinstance(v, str) else repr(v)
+
+
+def minimal_case() -> str:
+    """The TOML text of :data:`MINIMAL_CASE`: one table per section, in the order of the schema,
+    each value commented with its symbol and note."""
+    keys = {k.path: k for k in KEYS}
+    missing = [k.path for k in KEYS if k.default is REQUIRED and k.path not in MINIMAL_CASE]
+    if missing:
+        raise KeyError(f"MINIMAL_CASE has no typical value of the required keys {missing}")
+    order = list(keys)
+    rows = sorted(MINIMAL_CASE.items(), key=lambda item: order.index(item[0]))
+    lines = [(path, f"{path.rpartition('.')[2]} = {_toml_value(v)}",
+              "; ".join(t for t in (keys[path].symbol, note) if t)) for path, (v, note) in rows]
+    width = max(len(line) for _p, line, _c in lines) + 2
+    out: list[str] = []
+    section = ""
+    for path, line, comment in lines:
+        sec = path.rpartition(".")[0]
+        if sec != section:
+            out += ["", f"[{sec}]"]
+            section = sec
+        out.append(f"{line:<{width}}# {comment}" if comment else line)
+    return "\n".join(out).lstrip("\n") + "\n"
+
+
 def case_file_reference() -> str:
     """The Markdown case-file reference. ``tests/test_docs.py`` keeps ``docs/case-file.md`` equal to it."""
     out = [
@@ -47,6 +93,18 @@ def case_file_reference() -> str:
         '("21 MPa", "10 um", "40 mA", "60 L/min", "0.5 g", "40 dB", "3 %"). A value outside its',
         "plausible range is an error (it catches a wrong unit, such as \"21 mPa\" for \"21 MPa\").",
         "Symbols are those of `docs/model.md`.",
+        "",
+        "## Minimal complete case",
+        "",
+        "The required keys only, with typical values and units, and the one key the default valve model",
+        "(`valve.model = \"two-stage\"`) needs besides them: `valve.catalog.rated_flow` (or",
+        "`valve.spool.area_gradient`). `shakecli validate` accepts it; every other key takes the default",
+        "of the tables below (`shakecli show` prints them all). The `[[tests.sine]]`, `[criteria]` and",
+        "`[reference]` tables are optional.",
+        "",
+        "```toml",
+        *minimal_case().splitlines(),
+        "```",
         "",
     ]
     section = None
