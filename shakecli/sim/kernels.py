@@ -25,6 +25,14 @@ velocity, ``g = Γ_F[v] < 0``): implicit in the friction, exact in the rest
 hysteresis and threshold) acts on the held coil current once per sample
 (:func:`shakecli.model.valve.threshold_hysteretic_current`).
 
+The pilot's limits of the two-stage valve (docs/model.md, "The pilot's limits": the flapper's stop
+on the nozzles and the nozzle flow saturation) are dead zones of ``x_f = r θ``. While the end
+flapper position of a sub-step stays within ``x_fs`` they cost one comparison; past it their
+penetrations ``δ_s``, ``δ_N`` are held over the sub-step at their end-of-step values, like the
+friction force, and enter the block through its current and friction columns
+(:func:`pilot_limit_coefficients`); the end flapper position is piecewise linear in them and is
+solved in closed form, in turn with the friction (:func:`_pilot_limits_step`).
+
 No allocation inside the loop: all work arrays are passed in.
 """
 from __future__ import annotations
@@ -250,14 +258,13 @@ def _pilot_limits_implicit(p, zf, iv, ith, ipl, lim, Phi_h, Gam_h, F):
 
 
 @njit
-def _valve_advance(p, x, i, a_b, vidx, nv, iv, ith, ipl, lim, Phi_h, Gam_h, Phi_2, Gam_2, z0, zh, zf):
+def _valve_advance(p, x, i, a_b, vidx, nv, iv, Phi_h, Gam_h, Phi_2, Gam_2, z0, zh, zf):
     """Valve states at the half (``zh``) and the end (``zf``) of a sub-step from ``x``.
 
-    ``z(τ) = Φ(τ) z_0 + Γ_i(τ) i + Γ_a(τ) a_b + Γ_d(τ) + Γ_F(τ) F + G_s(τ) δ_s + G_N(τ) δ_N`` with
-    the friction force and the pilot's penetrations held at their end-of-step values (``iv`` =
-    position of the spool velocity in ``vidx``, ``iv < 0``: no friction; ``ith``, ``ipl``, ``lim``:
-    :func:`pilot_limit_index`, :func:`pilot_limit_coefficients`, ``ith < 0``: no pilot limits).
-    While the flapper stays within ``x_fs`` the limits cost one comparison. Returns ``F`` [N].
+    ``z(τ) = Φ(τ) z_0 + Γ_i(τ) i + Γ_a(τ) a_b + Γ_d(τ) + Γ_F(τ) F`` with the friction force held
+    at its end-of-step value (``iv`` = position of the spool velocity in ``vidx``; ``iv < 0``:
+    no friction). Returns ``F`` [N]. The caller then checks the pilot's limits
+    (:func:`_pilot_limits_step`).
     """
     for m in range(nv):
         z0[m] = x[vidx[m]]
@@ -272,20 +279,30 @@ def _valve_advance(p, x, i, a_b, vidx, nv, iv, ith, ipl, lim, Phi_h, Gam_h, Phi_
     F = 0.0
     if iv >= 0:
         F = _friction_force_implicit(zf[iv], Gam_h[iv, 3], p[P_F_CV], p[P_F_SV], p[P_V_SV], p[P_V_EPSV])
-    d_s = 0.0
-    d_N = 0.0
-    if ith >= 0 and abs(lim[L_R] * (zf[ith] + Gam_h[ith, 3] * F)) > lim[L_X_FS]:
-        d_s, d_N, F = _pilot_limits_implicit(p, zf, iv, ith, ipl, lim, Phi_h, Gam_h, F)
-    if iv >= 0:
         for m in range(nv):
             zh[m] += Gam_2[m, 3] * F
             zf[m] += Gam_h[m, 3] * F
-    if d_s != 0.0 or d_N != 0.0:
+    return F
+
+
+@njit
+def _pilot_limits_step(p, nv, iv, ith, ipl, lim, Phi_h, Gam_h, Phi_2, Gam_2, zh, zf, F):
+    """The sub-step of :func:`_valve_advance` (``zh``, ``zf`` with the friction force ``F``) in
+    which the flapper's end position passed ``x_fs``: the pilot's penetrations ``δ_s``, ``δ_N``
+    held at their end-of-step values (``ith``, ``ipl``, ``lim``: :func:`pilot_limit_index`,
+    :func:`pilot_limit_coefficients`), solved with the friction (:func:`_pilot_limits_implicit`),
+    ``z(τ) += G_s(τ) δ_s + G_N(τ) δ_N`` and the friction term redone. Returns ``F`` [N]. The
+    callers test ``|r zf[ith]| > x_fs`` first: inside the limits nothing else is done."""
+    if iv >= 0:  # back to the end state without friction
         for m in range(nv):
-            gs2, gN2 = _limit_response(Phi_2, Gam_2, m, ipl, lim)
-            gsh, gNh = _limit_response(Phi_h, Gam_h, m, ipl, lim)
-            zh[m] += gs2 * d_s + gN2 * d_N
-            zf[m] += gsh * d_s + gNh * d_N
+            zh[m] -= Gam_2[m, 3] * F
+            zf[m] -= Gam_h[m, 3] * F
+    d_s, d_N, F = _pilot_limits_implicit(p, zf, iv, ith, ipl, lim, Phi_h, Gam_h, F)
+    for m in range(nv):
+        gs2, gN2 = _limit_response(Phi_2, Gam_2, m, ipl, lim)
+        gsh, gNh = _limit_response(Phi_h, Gam_h, m, ipl, lim)
+        zh[m] += Gam_2[m, 3] * F + gs2 * d_s + gN2 * d_N
+        zf[m] += Gam_h[m, 3] * F + gsh * d_s + gNh * d_N
     return F
 
 
@@ -305,7 +322,9 @@ def _substep(p, x, i, a_env, a_b, h, vidx, nv, iv, ith, ipl, lim, Phi_h, Gam_h, 
              z0, zh, zf):
     """Advance ``x`` by one sub-step ``h`` in place. On entry ``k1`` holds the hydraulic part of
     ``f(x)`` (the caller evaluated it, and with it the table acceleration)."""
-    _valve_advance(p, x, i, a_b, vidx, nv, iv, ith, ipl, lim, Phi_h, Gam_h, Phi_2, Gam_2, z0, zh, zf)
+    F = _valve_advance(p, x, i, a_b, vidx, nv, iv, Phi_h, Gam_h, Phi_2, Gam_2, z0, zh, zf)
+    if ith >= 0 and abs(lim[L_R] * zf[ith]) > lim[L_X_FS]:
+        _pilot_limits_step(p, nv, iv, ith, ipl, lim, Phi_h, Gam_h, Phi_2, Gam_2, zh, zf, F)
     # RK4 over the hydraulic states (p_1, p_2, y, y') with the exact spool trajectory
     for q in range(N_STATES):
         xs[q] = x[q]
@@ -508,7 +527,8 @@ def valve_open_loop(p, vidx, Phi_h, Gam_h, Phi_2, Gam_2, x, cur, n_sub, play, re
     Notes
     -----
     The same valve step as the closed loop (:func:`_valve_advance`: exact in the linear valve,
-    implicit in the spool friction) and the same hysteresis (:func:`threshold_hysteretic_current`).
+    implicit in the spool friction and, :func:`_pilot_limits_step`, in the pilot's limits) and the
+    same hysteresis (:func:`threshold_hysteretic_current`).
     """
     nv = vidx.shape[0]
     iv = friction_index(p, vidx)
@@ -523,7 +543,9 @@ def valve_open_loop(p, vidx, Phi_h, Gam_h, Phi_2, Gam_2, x, cur, n_sub, play, re
         i_coil, play_t, play = threshold_hysteretic_current(cur[k], play_t, play, p[P_HYST_W], p[P_HYST_REV],
                                                             p[P_HYST_THR])
         for _s in range(n_sub):
-            _valve_advance(p, x, i_coil, 0.0, vidx, nv, iv, ith, ipl, lim, Phi_h, Gam_h, Phi_2, Gam_2, z0, zh, zf)
+            F = _valve_advance(p, x, i_coil, 0.0, vidx, nv, iv, Phi_h, Gam_h, Phi_2, Gam_2, z0, zh, zf)
+            if ith >= 0 and abs(lim[L_R] * zf[ith]) > lim[L_X_FS]:
+                _pilot_limits_step(p, nv, iv, ith, ipl, lim, Phi_h, Gam_h, Phi_2, Gam_2, zh, zf, F)
             for m in range(nv):
                 x[vidx[m]] = zf[m]
         rec[k, 0] = x[S_XV]
