@@ -231,6 +231,10 @@ def test_measured_entries_are_validated(fitted_folder):
 KP = 'kp = "0.85 A/m"'  # the small case's controller gain (the hidden value)
 
 
+#: the step long enough for the 0.5 s rise of the paper loop's step without vibration
+LONGER_STEP = {'duration = "0.3 s"': 'duration = "1.5 s"'}
+
+
 @pytest.fixture(scope="module")
 def time_folder(tmp_path_factory) -> Path:
     """step.csv (the small case's retract step without notch) and sine.csv (its 0.5 Hz sine
@@ -242,13 +246,13 @@ def time_folder(tmp_path_factory) -> Path:
     from shakecli.run import run_case
 
     d = tmp_path_factory.mktemp("cal_time")
-    src = small_case_text()
+    src = small_case_text(extra=LONGER_STEP)
     assert KP in src
     (d / "true.toml").write_text(src)
     res = run_case(load_case(d / "true.toml"))
     tr = {(t.kind, t.name, t.mode): t for t in res.traces}
     st = tr[("step", "retract", "off")]
-    _write_log(d / "step.csv", st.t - PREROLL_S, st.y)
+    _write_log(d / "step.csv", st.t - PREROLL_S, st.y_clean)  # the run the step figures come from
     sn = tr[("sine", "sin_half_hz", "off")]
     _write_log(d / "sine.csv", sn.t, sn.y)
     return d
@@ -257,7 +261,7 @@ def time_folder(tmp_path_factory) -> Path:
 def _time_case(folder: Path, stem: str, measured: str, kp: str) -> Path:
     from test_run_cli import small_case_text
 
-    src = small_case_text().replace(KP, kp)
+    src = small_case_text(extra=LONGER_STEP).replace(KP, kp)
     (folder / f"{stem}.toml").write_text(src.replace("[table]  ", measured + "[table]  ", 1))
     return folder / f"{stem}.toml"
 
@@ -267,16 +271,16 @@ SINE_LOG = '[[measured]]\nkind = "sine"\nfile = "sine.csv"\nnotch = "off"\n\n'
 
 
 def test_the_step_residuals_act_on_the_gain(time_folder):
-    """Sensitivity first: the retract step's overshoot and rise time move with controller.kp."""
+    """Sensitivity first: the retract step's rise and settling times move with controller.kp (the
+    step without vibration is overdamped, 0 % overshoot at either gain)."""
     from shakecli.calibrate import targets as tg
 
     case = load_case(_time_case(time_folder, "same", STEP_LOG, KP))
     (t,), notes = fit.build_targets(case, "measured")
-    assert t.figures == ("overshoot_percent", "rise_time_s")  # the 0.3 s step does not settle
-    assert any("settling_time_s not fitted" in n for n in notes)
+    assert t.figures == ("overshoot_percent", "rise_time_s", "settling_time_s")
     assert np.allclose(tg.time_residuals(case, t), 0, atol=1e-6)  # the log is this simulation (12 digits)
     up = tg.time_residuals(case.with_values({"controller.kp": 0.85 * 1.2}), t)
-    assert up[0] > 3 and up[1] < -10  # more overshoot [points], a faster rise [%]
+    assert up[0] == pytest.approx(0.0, abs=1e-9) and up[1] < -10 and up[2] < -10  # a faster rise and settling [%]
 
 
 def test_recovers_the_gain_from_a_step_log(time_folder):

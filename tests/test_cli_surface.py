@@ -142,5 +142,6 @@ def test_failed_criterion_text_of_every_sense():
         "criterion steady_state_error_max[retract.adaptive] failed: |steady_state_error| 0.0002 m > 0.0001 m")
     text = _failed_criterion_text(CriterionResult("settling_max[extend.adaptive]", None, 0.1, False, "s",
                                                   "not computable: step.extend.adaptive.settling_time_s is null"))
-    assert text == ("criterion settling_max[extend.adaptive] failed: settling_time_s could not be computed "
-                    "(not computable: step.extend.adaptive.settling_time_s is null); limit <= 0.1 s")
+    # one statement of the cause, not "could not be computed (not computable: ...)"
+    assert text == ("criterion settling_max[extend.adaptive] failed: settling_time_s not computed: "
+                    "step.extend.adaptive.settling_time_s is null; limit <= 0.1 s")

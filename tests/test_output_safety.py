@@ -553,14 +553,15 @@ def test_sigkill_during_plotting_leaves_no_worker_and_the_rerun_cleans_up(tmp_pa
 # ----------------------------------------------------------------------------------------------
 # the report: deterministic PDF, bounded free text; names on the terminal
 # ----------------------------------------------------------------------------------------------
-def test_two_runs_give_byte_identical_pdfs(tmp_path):
-    """The same case twice, in this process and in a fresh one (another hash seed): the same
-    report.pdf (the subset fonts' timestamps come from SOURCE_DATE_EPOCH, see README)."""
+def test_two_runs_give_byte_identical_pdfs(tmp_path, monkeypatch):
+    """The same case twice, in this process and in a fresh one (another hash seed), with
+    SOURCE_DATE_EPOCH set as a reproducible build sets it (the run date on page 1 comes from it):
+    the same report.pdf (the subset fonts' timestamps too, see README)."""
     case = _case(tmp_path)
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1767225600")
     r = invoke("run", case, "--out", tmp_path / "a", "--format", "pdf", "--quiet")
     assert r.exit_code == 0, r.stderr
     env = dict(os.environ)  # the installed shakecli (-P: not the checkout)
-    env.pop("SOURCE_DATE_EPOCH", None)
     p = subprocess.run([sys.executable, "-P", "-m", "shakecli", "run", str(case), "--out", str(tmp_path / "b"),
                         "--format", "pdf", "--quiet"], env=env, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr

@@ -57,7 +57,7 @@ def test_paper_case_reproduction_rows(paper):
     _, _, doc = paper
     r = rows(doc)
     # reached: within 10 % (a range: inside or within 10 % of the nearer edge)
-    for q in ("Null flow-pressure coefficient K_c [m^5/(N s)]", "Hydraulic stiffness K_h extending [N/m]",
+    for q in ("Null flow-pressure coefficient K_c [m⁵/(N·s)]", "Hydraulic stiffness K_h extending [N/m]",
               "Peak gain reduction retracting [dB]", "THD of sin(2 pi t) without notch, as THD+N [%]"):
         assert abs(r[q]["difference"]) <= 0.10, (q, r[q])
     # the paper's THD rows are compared as THD+N (docs/metrics.md, "Three distortion figures")
@@ -132,4 +132,6 @@ def test_limit_cycle_case(limit_cycle):
 def test_results_json_is_deterministic(paper):
     case, res, doc = paper
     again = run_case(case).to_json()
-    assert dumps(again) == dumps(doc)
+    # everything but the run's own date (SOURCE_DATE_EPOCH fixes that too: tests/test_verdicts.py)
+    assert again["identity"].pop("date")
+    assert dumps(again) == dumps(dict(doc, identity={k: v for k, v in doc["identity"].items() if k != "date"}))

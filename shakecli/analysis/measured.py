@@ -41,7 +41,7 @@ PATH_UNIT = {"closed-loop": "m/m", "plant": "m/A", "valve": "m/A"}
 FRF_FIGURES = (("resonance_hz", "Hz"), ("peak_db", "dB"), ("bandwidth_3db_hz", "Hz"), ("bandwidth_90deg_hz", "Hz"))
 STEP_FIGURES = (("rise_time_s", "s"), ("overshoot_percent", "%"), ("settling_time_s", "s"), ("peak_time_s", "s"),
                 ("steady_state_error", "m"), ("final_value", "m"))
-SINE_FIGURES = (("thd_percent", "%"), ("thd_matlab_percent", "%"), ("distortion_percent", "%"),
+SINE_FIGURES = (("thd_percent", "%"), ("thdn_percent", "%"), ("thd_matlab_percent", "%"), ("distortion_percent", "%"),
                 ("amplitude_ratio", "1"), ("phase_lag_deg", "deg"))
 
 
@@ -175,7 +175,9 @@ def compare_sine(case, index: int, res) -> tuple[MeasuredComparison, list[Warnin
         return (MeasuredComparison("sine", str(m.file), m.direction, "", m.notch, (), reason=why, t_measured=t,
                                    y_measured=y),
                 [WarningRecord("note", f"measured[{index}]", f"{m.file}: {why}")])
-    meas = sine_log_figures(m, t, y, s)
+    from shakecli.analysis.analyses import sine_analysis_options
+
+    meas = sine_log_figures(m, t, y, s, **sine_analysis_options(case))
     sim = (res.sine.get(s.name) or {}).get(m.notch)
     rows = tuple(_row(k, meas[k], None if sim is None else getattr(sim, k, None), u) for k, u in SINE_FIGURES)
     missing = [r.quantity for r in rows if r.difference is None]

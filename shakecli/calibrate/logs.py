@@ -246,8 +246,9 @@ def match_sine_test(case, m, t, y):
     return case.sine_tests[match[0][1]], f_log, ""
 
 
-def sine_log_figures(m, t, y, s) -> dict:
-    """THD, IEC distortion, amplitude ratio and phase lag of a sine log against the command
+def sine_log_figures(m, t, y, s, *, thd_harmonics: int = 40, thdn_band_hz: float = 500.0) -> dict:
+    """Harmonic THD (orders 2..``thd_harmonics``), THD+N (to ``thdn_band_hz``), IEC distortion,
+    amplitude ratio and phase lag of a sine log against the command
     ``A sin(2 pi f t)`` of the test ``s`` (its ``settle_cycles`` skipped when the log is long
     enough)."""
     from shakecli import metrics
@@ -257,10 +258,11 @@ def sine_log_figures(m, t, y, s) -> dict:
         settle = 0.0
     ref = s.amplitude * np.sin(2 * np.pi * s.frequency * t)
     try:
-        sm = metrics.sine_metrics(t, y, s.frequency, reference=ref, settle_time=settle)
+        sm = metrics.sine_metrics(t, y, s.frequency, reference=ref, settle_time=settle, thd_harmonics=thd_harmonics,
+                                  thdn_band_hz=thdn_band_hz)
     except DataError as exc:
         raise DataError(f"{m.file}: {exc}") from None
-    return {"thd_percent": sm.thd_percent, "thd_matlab_percent": sm.thd5_percent,
+    return {"thd_percent": sm.thd_percent, "thdn_percent": sm.thdn_percent, "thd_matlab_percent": sm.thd5_percent,
             "distortion_percent": sm.distortion_percent, "amplitude_ratio": sm.amplitude_ratio,
             "phase_lag_deg": sm.phase_lag_deg}
 

@@ -181,7 +181,9 @@ def read_time_target(case, index: int) -> tuple[TimeTarget | None, str]:
         s, _f, why = logs.match_sine_test(case, m, t, y)
         if s is None:
             return None, f"{name} ({m.file}) skipped: {why}"
-        figs, wanted, test = logs.sine_log_figures(m, t, y, s), SINE_FIGURES, s.name
+        from shakecli.analysis.analyses import sine_analysis_options
+
+        figs, wanted, test = logs.sine_log_figures(m, t, y, s, **sine_analysis_options(case)), SINE_FIGURES, s.name
     # a time or an amplitude ratio is compared relatively: it must be positive
     keep = [k for k in wanted if logs.finite(figs[k]) is not None
             and (figs[k] > 0 or k in ("overshoot_percent", "thd_percent", "phase_lag_deg"))]
@@ -209,7 +211,6 @@ def simulate_step(case, direction: str, notch: str, cache: dict | None = None) -
     diverges."""
     from shakecli import metrics
     from shakecli.analysis.analyses import PREROLL_S
-    from shakecli.sim import vibration
     from shakecli.sim.engine import Engine
 
     cache = {} if cache is None else cache
@@ -220,7 +221,8 @@ def simulate_step(case, direction: str, notch: str, cache: dict | None = None) -
     t = (np.arange(n) + 1) / fs
     ref = np.where(t > PREROLL_S + 0.5 / fs, sign * st.amplitude, 0.0)
     eng = Engine(case, plant=_plant(case, cache).for_direction(sign))
-    r = eng.simulate(ref, notch=notch, a_env=vibration.environment(case, t))
+    # the step figures are those of the step without the vibration and the sensor noise (docs/metrics.md, "Step")
+    r = eng.simulate(ref, notch=notch, a_env=None, noise=False)
     if not r.ok:
         return None
     cmd = sign * st.amplitude
@@ -234,6 +236,7 @@ def simulate_sine(case, test: str, notch: str, cache: dict | None = None) -> dic
     :func:`shakecli.analysis.analyses.sine_analysis` runs and measures it); None when the run
     diverges."""
     from shakecli import metrics
+    from shakecli.analysis.analyses import sine_analysis_options
     from shakecli.case.schema import sine_record_samples
     from shakecli.sim import vibration
     from shakecli.sim.engine import Engine
@@ -247,7 +250,8 @@ def simulate_sine(case, test: str, notch: str, cache: dict | None = None) -> dic
     r = Engine(case, plant=_plant(case, cache)).simulate(ref, notch=notch, a_env=vibration.environment(case, t))
     if not r.ok:
         return None
-    md = metrics.sine_metrics(r.t, r.y, s.frequency, reference=ref, settle_time=s.settle_cycles / s.frequency)
+    md = metrics.sine_metrics(r.t, r.y, s.frequency, reference=ref, settle_time=s.settle_cycles / s.frequency,
+                              **sine_analysis_options(case))
     return {"thd_percent": md.thd_percent, "amplitude_ratio": md.amplitude_ratio, "phase_lag_deg": md.phase_lag_deg}
 
 

@@ -558,15 +558,15 @@ CRITERION_TEST: dict[str, str] = {
 
 #: Reference figures the report compares against: name -> (results path, meaning)
 REFERENCE: dict[str, tuple[str, str]] = {
-    "kc": ("derived.kc", "Null flow-pressure coefficient K_c [m^5/(N s)]"),
-    "ctc_extend": ("derived.ctc_extend", "Equivalent leakage C_tc extending [m^5/(N s)]"),
-    "ctc_retract": ("derived.ctc_retract", "Equivalent leakage C_tc retracting [m^5/(N s)]"),
-    "kce_extend": ("derived.kce_extend", "Total flow-pressure coefficient K_ce extending [m^5/(N s)]"),
-    "kce_retract": ("derived.kce_retract", "Total flow-pressure coefficient K_ce retracting [m^5/(N s)]"),
+    "kc": ("derived.kc", "Null flow-pressure coefficient K_c [m⁵/(N·s)]"),
+    "ctc_extend": ("derived.ctc_extend", "Equivalent leakage C_tc extending [m⁵/(N·s)]"),
+    "ctc_retract": ("derived.ctc_retract", "Equivalent leakage C_tc retracting [m⁵/(N·s)]"),
+    "kce_extend": ("derived.kce_extend", "Total flow-pressure coefficient K_ce extending [m⁵/(N·s)]"),
+    "kce_retract": ("derived.kce_retract", "Total flow-pressure coefficient K_ce retracting [m⁵/(N·s)]"),
     "kh_extend": ("derived.kh_extend", "Hydraulic stiffness K_h extending [N/m]"),
     "kh_retract": ("derived.kh_retract", "Hydraulic stiffness K_h retracting [N/m]"),
-    "kh_model_extend": ("derived.kh_model_extend", "Model hydraulic stiffness beta_e (A_1^2/V_1 + A_2^2/V_2) extending [N/m]"),
-    "kh_model_retract": ("derived.kh_model_retract", "Model hydraulic stiffness beta_e (A_1^2/V_1 + A_2^2/V_2) retracting [N/m]"),
+    "kh_model_extend": ("derived.kh_model_extend", "Model hydraulic stiffness β_e (A_1²/V_1 + A_2²/V_2) extending [N/m]"),
+    "kh_model_retract": ("derived.kh_model_retract", "Model hydraulic stiffness β_e (A_1²/V_1 + A_2²/V_2) retracting [N/m]"),
     "resonance_hz_min": ("derived.hydraulic_frequency_hz_extend", "Lower edge of the resonance band [Hz]"),
     "resonance_hz_max": ("derived.hydraulic_frequency_hz_extend", "Upper edge of the resonance band [Hz]"),
     "attenuation_extend_db": ("frequency.extend.adaptive.attenuation_at_resonance_db", "Peak gain reduction extending [dB]"),

@@ -235,11 +235,20 @@ def null_reason(res, path: str) -> str:
     return msg[:1].upper() + msg[1:]
 
 
+#: attenuations beyond this are shown as "> 60 dB": a notch null's depth at one exact frequency is
+#: a property of the filter's arithmetic, not of the table [dB]
+ATTENUATION_SHOWN_DB = 60.0
+_DEPTH_KEYS = ("attenuation_at_resonance_db", "loop_notch_depth_db", "peak_reduction_db")
+
+
 def _value_cell(res, notes: _Notes, path: str, v, sig: int = 4, unit: str = "") -> Cell:
     """A number, in the display unit of ``unit`` (SI, :mod:`shakecli.report.units`), or "—"
-    with the footnote that says why (:func:`null_reason`)."""
+    with the footnote that says why (:func:`null_reason`). An attenuation or depth beyond
+    :data:`ATTENUATION_SHOWN_DB` reads "> 60" (results.json keeps the number)."""
     if _isnan(v) or (isinstance(v, float) and not math.isfinite(v)):
         return Cell("—", "num", ref=notes.mark(null_reason(res, path)))
+    if path.rsplit(".", 1)[-1] in _DEPTH_KEYS and float(v) > ATTENUATION_SHOWN_DB:
+        return Cell(f"> {ATTENUATION_SHOWN_DB:g}", "num")
     if unit:
         v, _u = display(v, unit)
     return Cell(fmt(v, sig), "num")
@@ -256,9 +265,9 @@ def _hoist_constant(t: Table, labels: tuple, notes: str = "") -> Table:
         if lab not in t.columns:
             continue
         j = t.columns.index(lab)
-        vals = {r.cells[j].text for r in body}
+        vals = {(r.cells[j].text, r.cells[j].ref) for r in body}  # a cell with a footnote is not constant
         if len(vals) == 1:
-            drop.append((j, lab, vals.pop()))
+            drop.append((j, lab, vals.pop()[0]))
     if not drop:
         return t
     said = "; ".join(f"{lab}: {v}" for _j, lab, v in drop)
@@ -324,8 +333,14 @@ def parameters_table(res, df) -> Table:
         val = r.get("value")
         sym = "" if _isnan(r.get("symbol")) else str(r.get("symbol") or "")
         unit = "" if _isnan(r.get("unit")) else str(r.get("unit") or "")
-        val, unit = display(val, unit)
-        vtxt = fmt(val, 6)
+        if isinstance(val, (list, tuple)) and unit:  # a list key: each value in the display unit
+            shown = [display(x, unit) for x in val]
+            unit = shown[0][1] if shown else display(1.0, unit)[1]
+            vtxt = ", ".join(fmt(x, 6) for x, _u in shown)
+            val = vtxt
+        else:
+            val, unit = display(val, unit)
+            vtxt = fmt(val, 6)
         if isinstance(val, str) and not unit:
             # text (name, description, choices): across the empty symbol and unit columns
             mid = [Cell(sym, "sym"), Cell(vtxt, "txt", colspan=2)] if sym else [Cell(vtxt, "txt", colspan=3)]
@@ -348,7 +363,7 @@ def derived_table(res, df) -> Table:
         val, unit = display(r["value"], unit)
         rows.append(Row([Cell(k, "key"), Cell(sym, "sym"), Cell(meaning), _num_cell(val), Cell(unit)]))
     return Table("table-derived", "Derived quantities", ["Quantity", "Symbol", "Meaning", "Value", "Unit"], rows,
-                 csv="tables/derived.csv", widths=(28, 8, 44, 11, 9),
+                 csv="tables/derived.csv", widths=(27, 12, 41, 11, 9),
                  caption="K_c … K_h are the paper's closed forms (docs/model.md) on this case; K_h,model the stiffness "
                          "the model has at the operating point; f_h and ζ_h are the "
                          "hydraulic mode of the linearised plant (current → table displacement), which includes "
@@ -367,9 +382,16 @@ def frequency_table(res, df) -> Table:
     for r in df.to_dict("records"):
         stable = bool(r.get("stable"))
         at = f"frequency.{r['direction']}.{r['notch']}"
+        pm = r.get("phase_margin_deg")
+        stable_cell = Cell("yes" if stable else "no", "" if stable else "fail")
+        if stable and pm is not None and not _isnan(pm) and float(pm) < 0:
+            # a negative phase margin beside a stable closed loop: L crosses 0 dB more than once
+            stable_cell.ref = notes.mark("Stable although the phase margin is negative: the closed-loop poles are "
+                                         "inside the unit circle; L crosses 0 dB more than once (a conditionally "
+                                         "stable loop, e.g. around the notch), and the margin given is python-"
+                                         "control's smallest one, at a crossover the loop does not rely on")
         rows.append(Row([Cell(str(r["direction"])), Cell(MODE_TEXT.get(r["notch"], str(r["notch"]))),
-                         Cell(str(r.get("path") or "").split("; adaptive notch at")[0], "path"),
-                         Cell("yes" if stable else "no", "" if stable else "fail")]
+                         Cell(str(r.get("path") or "").split("; adaptive notch at")[0], "path"), stable_cell]
                         + [_value_cell(res, notes, f"{at}.{k}", r.get(k)) for k, _ in FREQ_COLS]))
     t = Table("table-frequency", "Frequency-response figures and peak gain reduction",
                  ["Direction", "Notch", "Path", "Stable"] + [lab for _, lab in FREQ_COLS], rows,
@@ -383,7 +405,8 @@ def frequency_table(res, df) -> Table:
                          "−90° of T. GM, PM: margins of the loop transfer L. L depth: |L_off|/|L_notch| at the plant "
                          "resonance, the notch's own depth (not the paper's attenuation). A closed loop that is "
                          "unstable has no frequency response: its figures are —. The adaptive rows use the notch "
-                         "frequency the time-domain runs converged to.")
+                         "frequency the time-domain runs converged to. Attenuations and depths beyond 60 dB read "
+                         "\"> 60\": a notch null's depth at one exact frequency is not a property of the table.")
     t.notes = notes.items
     return _hoist_constant(t, ("Path", "Stable"))
 
@@ -734,7 +757,10 @@ def build_content(res, plots: dict) -> Content:
     sections += _valve_and_more_sections(plots, tables, num)
     if res.measured:
         sections.append(_measured_section(res, plots, num))
-    sections.append(Section("reference", "Paper reproduction", _keep([num.T("reference"), num.T("derived")])))
+    if res.reference:  # a case without [reference] gets no paper boilerplate
+        sections.append(Section("reference", "Paper reproduction", _keep([num.T("reference"), num.T("derived")])))
+    else:
+        sections.append(Section("reference", "Derived quantities", _keep([num.T("derived")])))
     sections.append(Section("criteria", "Acceptance criteria", _keep([
         Para(verdict_text, "verdict-line " + ("pass" if v.passed else "fail")), num.T("criteria")]), major=False))
     sections.append(_warnings_section(res, plots, tables, num))
