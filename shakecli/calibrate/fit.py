@@ -574,7 +574,8 @@ def calibrate(case, free: list[FreeKey], target: str = "measured", jobs: int = 1
     ub = np.array([f.u_bounds[1] for f in free])
     u0 = np.zeros(n)
     say = progress or (lambda s: None)
-    say(f"calibrate: {n} keys against {', '.join(t.describe() for t in targets)}: {m} residuals")
+    say(f"calibrate: {n} key{'s' if n != 1 else ''} against {', '.join(t.describe() for t in targets)}: "
+        f"{m} residual{'s' if m != 1 else ''}")
     r_start = problem.parts(u0)
     cost0 = 0.5 * float(sum(np.sum(r ** 2) for r in r_start))
     say(f"calibrate: start cost {cost0:.6g}")

@@ -29,7 +29,7 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from shakecli.cli.common import SIGNAL_NAMES_HELP, data_console, err_console, guarded, print_json, term
+from shakecli.cli.common import SIGNAL_NAMES_HELP, data_console, err_console, guarded, plural, print_json, term
 from shakecli.errors import DataError, OptionError, UnitError
 
 # numpy and shakecli.metrics are imported in the functions that use them: ``shakecli --help``
@@ -729,8 +729,8 @@ def _analyze_frf(data, time_column, input_col, output_col, opts: _FrfOptions, ou
         _write_frf_outputs(final, est, figs, term(title), force)
     for text in notes:
         _note(text)
-    _note(f"H1 estimate: {est.n_averages} averages of {est.nperseg} samples ({est.noverlap} overlap), "
-          f"{est.resolution_hz:.4g} Hz bins, {est.window} window; figures on the {figs.coherent_bins} bins "
+    _note(f"H1 estimate: {plural(est.n_averages, 'average')} of {est.nperseg} samples ({est.noverlap} overlap), "
+          f"{est.resolution_hz:.4g} Hz bins, {est.window} window; figures on the {plural(figs.coherent_bins, 'bin')} "
           f"with coherence >= {figs.min_coherence:g}")
     if figs.reason:
         _note(figs.reason)

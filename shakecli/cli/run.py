@@ -30,7 +30,7 @@ from typing import List, Optional
 import typer
 from rich.markup import escape
 
-from shakecli.cli.common import err_console, guarded, load_case_file, term
+from shakecli.cli.common import err_console, guarded, load_case_file, plural, term
 from shakecli.errors import CaseError, OptionError
 
 
@@ -181,10 +181,6 @@ def _parse_meta(items: list[str]) -> dict[str, str]:
     return out
 
 
-def _plural(n: int, word: str) -> str:
-    return f"{n} {word}" + ("" if n == 1 else "s")
-
-
 def case_summary(res, folder, seconds: float, verbose: bool = False) -> list[str]:
     """The terminal lines of one finished case: the verdict, then the causes: each unstable
     linearised loop with its critical gain, each failing criterion with its figure, limit and
@@ -192,11 +188,11 @@ def case_summary(res, folder, seconds: float, verbose: bool = False) -> list[str
     and kinds)."""
     v = res.verdict
     n_fail = len(v.failed_criteria)
-    verdict = {"passed": "PASS", "failed": f"FAIL ({n_fail} of {v.n_criteria} criteria)",
+    verdict = {"passed": "PASS", "failed": f"FAIL ({n_fail} of {plural(v.n_criteria, 'criterion', 'criteria')})",
                "diverged": "DIVERGED"}[v.status]
     if v.n_not_applicable:
         verdict += f", {v.n_not_applicable} not applicable"
-    lines = [f"  {term(res.case_name)}: {verdict}; {_plural(len(res.warnings), 'warning')}; {seconds:.1f} s "
+    lines = [f"  {term(res.case_name)}: {verdict}; {plural(len(res.warnings), 'warning')}; {seconds:.1f} s "
              f"-> {term(folder)}"]
     lines += [f"  unstable: {term(u.text())}" for u in res.stability]
     lines += [f"  {_failed_criterion_text(c)}" for c in v.failed_criteria]
@@ -208,7 +204,7 @@ def case_summary(res, folder, seconds: float, verbose: bool = False) -> list[str
             kinds: dict[str, int] = {}
             for w in res.warnings:
                 kinds[w.kind] = kinds.get(w.kind, 0) + 1
-            lines.append(f"  {_plural(len(res.warnings), 'warning')} ("
+            lines.append(f"  {plural(len(res.warnings), 'warning')} ("
                          + ", ".join(f"{k} {n}" for k, n in kinds.items()) + "); --verbose lists them")
     return lines
 
