@@ -164,9 +164,16 @@ def _null_cause(doc: dict, section: str, group: str, mode: str, key: str) -> str
             keys = [k.strip() for k in str(r.get("key", "")).split(",")]
             full = [keys[0]] + [k if "." in k else keys[0].rsplit(".", 1)[0] + "." + k for k in keys[1:]]
             if w in full:
-                msg = str(r.get("message", ""))
-                return msg[len("null, "):] if msg.startswith("null, ") else msg
+                return _one_line(str(r.get("message", "")))
     return "not computable (see the warnings)"
+
+
+def _one_line(msg: str) -> str:
+    """The cause of a warning in one short clause: without its "null, " prefix and the
+    consequences after its first colon (the warning itself keeps them)."""
+    for prefix in ("null, ", "null closed-loop figures, "):
+        msg = msg.removeprefix(prefix)
+    return msg.split(": ", 1)[0].strip()
 
 
 def _get(doc, path):
