@@ -489,6 +489,19 @@ def test_failed_unstable_and_skipped_points_do_not_stop_the_sweep(case_path, tmp
     assert "no steady extending motion found" in page and "left the cylinder stroke" in page
 
 
+def test_the_terminal_summary_names_the_swept_values_of_each_point(case_path, tmp_path):
+    """Each point line of the summary says where the point is (issue 19 item 10), not only its number."""
+    res = runner.invoke(app, ["sweep", str(case_path), "--vary", "supply=21MPa", "--vary", "load=0,1.2*supply",
+                              "--jobs", "1", "--out", str(tmp_path / "o")])
+    assert res.exit_code in (1, 3), res.output
+    lines = [ln for ln in res.stderr.splitlines() if ln.startswith("  point ")]
+    assert lines and lines[0] == ("  point 1: skipped: operating.load_pressure: load pressure 25.2 MPa must be below "
+                                  "supply minus return (21 MPa): the table could not extend "
+                                  "(at supply_pressure=21 MPa, load_pressure=25.2 MPa)"), res.stderr
+    for ln in lines[1:]:  # point 0, if it failed a criterion
+        assert ln.startswith("  point 0: ") and ln.endswith(" (at supply_pressure=21 MPa, load_pressure=0 MPa)"), ln
+
+
 def test_sweep_table_seeds_exit_0_and_keep_traces(tmp_path):
     path = tmp_path / "seeds.toml"
     path.write_text(small_case_text(criteria=False) + '\n[sweep.vary]\n"sensors.seed" = [1, 2]\n')

@@ -299,6 +299,27 @@ def test_a_note_or_criterion_of_every_point_is_given_once(tmp_path):
                     ("6", "only those of every point that ran (8 of 9)"), ("8", "attenuation_min[retract.adaptive]")]
 
 
+def test_the_terminal_summary_names_each_points_swept_values():
+    from shakecli.cli.sweep import point_lines
+
+    df, _ = _paper_table()
+    assert point_lines(df, KEYS, Path("/o")) == [
+        "  point 7: unstable: the simulation left the cylinder stroke (at supply_pressure=28 MPa, load_pressure=11.2 MPa)",
+        "  every point that ran (8 of 9): failed criteria: thdn_max[sin_t.adaptive], thdn_max[sin_2pi_t.adaptive]",
+        "  point 2: also failed attenuation_min[retract.adaptive] (at supply_pressure=14 MPa, load_pressure=11.2 MPa)",
+        "  point 5: also failed attenuation_min[retract.adaptive] (at supply_pressure=21 MPa, load_pressure=16.8 MPa)",
+        "  point 8: also failed attenuation_min[retract.adaptive] (at supply_pressure=28 MPa, load_pressure=22.4 MPa)",
+    ]
+    # no criterion common to every point: each point's own, and past the limit how many more
+    df, _ = _table()
+    assert point_lines(df, KEYS, Path("/o"), limit=3) == [
+        "  point 7: unstable (at supply_pressure=28 MPa, load_pressure=11.2 MPa)",  # no error text
+        "  point 8: skipped (at supply_pressure=28 MPa, load_pressure=22.4 MPa)",
+        "  point 1: failed criteria: thd_max[s5.adaptive] (at supply_pressure=14 MPa, load_pressure=5.6 MPa)",
+        "  ... 2 more in /o/sweep.html",
+    ]
+
+
 def _overflow(page, width: int, media: str) -> dict:
     page.set_viewport_size({"width": width, "height": 800})
     page.emulate_media(media=media)

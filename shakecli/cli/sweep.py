@@ -118,23 +118,59 @@ def register(app: typer.Typer) -> None:
                                    f"{info['reused']} from the journal; {info['wall_s']:.1f} s"
                                    f"{(' on ' + info['backend']) if info['backend'] else ''} -> {out_dir}"),
                               markup=False)
-            shown = 0
-            for _, r in df[df["status"] != "ok"].iterrows():
-                if shown == 10:
-                    break
-                err_console.print(term(f"  point {int(r['point'])}: {r['status']}: {r['error']}"), markup=False)
-                shown += 1
-            for _, r in df[(df["status"] == "ok") & ~df["passed"].fillna(False).astype(bool)].iterrows():
-                if shown == 10:
-                    break
-                err_console.print(term(f"  point {int(r['point'])}: failed criteria: {r['criteria_failed']}"),
-                                  markup=False)
-                shown += 1
-            v = info["verdicts"]
-            rest = v["failed criteria"] + v["diverged"] + v["failed to run"] + v["skipped"] - shown
-            if rest > 0:
-                err_console.print(term(f"  ... {rest} more in {out_dir / 'sweep.html'}"), markup=False)
+            for line in point_lines(df, info.get("keys") or [], out_dir):
+                err_console.print(term(line), markup=False)
         raise typer.Exit(info["exit_code"])
+
+
+def point_lines(df, keys: list, out_dir: Path, limit: int = 10) -> list[str]:
+    """The summary's lines about the points that did not pass, each naming the point's swept
+    values (``  point 2: failed criteria: thd_max[s5.adaptive] (at supply_pressure=21 MPa,
+    load_pressure=14 MPa)``): first those that did not run, then those that failed criteria.
+    Criteria failed on every point that ran are said once (``  every point: failed criteria:
+    ...``) and a point's line names its others (``also failed ...``); a point that failed only
+    those has no line of its own. At most ``limit`` point lines, then how many more."""
+    import pandas as pd
+
+    from shakecli.report.sweep import common_criteria, every_point_text, point_values
+
+    where = point_values(df, keys) if keys else [""] * len(df)
+    status = df["status"].astype(str).to_numpy()
+    failing = (status == "ok") & ~df["passed"].fillna(False).astype(bool).to_numpy()
+    common = common_criteria(df)
+    lines, shown, pending = [], 0, 0
+
+    def at(i: int) -> str:
+        return f" (at {where[i]})" if where[i] else ""
+
+    for i in range(len(df)):
+        if status[i] == "ok":
+            continue
+        if shown == limit:
+            pending += 1
+            continue
+        err = df["error"].iat[i]
+        lines.append(f"  point {int(df['point'].iat[i])}: {status[i]}" + ("" if pd.isna(err) else f": {err}") + at(i))
+        shown += 1
+    if common:
+        lines.append(f"  {every_point_text(df)}: failed criteria: {', '.join(common)}")
+    for i in range(len(df)):
+        if not failing[i]:
+            continue
+        crit = df["criteria_failed"].iat[i]
+        names = [] if pd.isna(crit) else str(crit).split(", ")
+        others = [c for c in names if c and c not in common]
+        if common and not others:
+            continue
+        if shown == limit:
+            pending += 1
+            continue
+        what = f"also failed {', '.join(others)}" if common else f"failed criteria: {crit}"
+        lines.append(f"  point {int(df['point'].iat[i])}: {what}{at(i)}")
+        shown += 1
+    if pending:
+        lines.append(f"  ... {pending} more in {out_dir / 'sweep.html'}")
+    return lines
 
 
 def summary(info: dict) -> str:
