@@ -485,6 +485,59 @@ def test_number_format():
     assert render.pct(0.0123) == "+1.23 %"
 
 
+def test_phase_ticks_are_multiples_of_45_degrees():
+    ticks, lo, hi = P.phase_ticks(-460.0, -52.0)  # the paper case's closed loop
+    assert list(ticks) == [-450, -360, -270, -180, -90] and (lo, hi) == (-460.0, -52.0)
+    assert list(P.phase_ticks(-175.0, -0.3)[0]) == [-135, -90, -45]
+    assert list(P.phase_ticks(-3000.0, 10.0)[0]) == [-2880, -2160, -1440, -720, 0]  # 720° steps
+    ticks, lo, hi = P.phase_ticks(-10.0, -2.0)  # narrow: widened to the multiples of 45° around it
+    assert list(ticks) == [-45, 0] and (lo, hi) == (-45, 0)
+    for span in ((-1e4, 1e3), (-7.0, 400.0), (12.0, 13.0), (-90.0, -90.0)):
+        ticks, lo, hi = P.phase_ticks(*span)
+        assert 2 <= len(ticks) <= P.PHASE_TICKS and np.all(ticks % 45 == 0), span
+        assert lo <= ticks[0] and ticks[-1] <= hi and lo <= span[0] and span[1] <= hi, span
+
+
+def _drawn(fig):
+    """A kept figure, drawn by Agg (tick labels laid out): its renderer."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    with P.mpl.rc_context(P.RC):
+        canvas.draw()
+    return canvas.get_renderer()
+
+
+def test_bode_phase_axes_have_45_degree_ticks_inside_the_data_and_below_the_gain_axes(res):
+    """Bode and path figures: every phase axis is ticked at multiples of 45° (or 90°, ...) within
+    the span of its curves, and its top tick label stays inside its axes, clear of the gain axes
+    above and of their tick labels."""
+    figs = {p.id: p.figure for ps in P.all_plots(res, keep_figures=True).values() for p in ps}
+    n = 0
+    for pid in ("fig-bode-extend", "fig-bode-retract", "fig-paths"):
+        fig = figs[pid]
+        renderer = _drawn(fig)
+        phase = [ax for ax in fig.axes if ax.get_ylabel().startswith("Phase")]
+        assert phase, pid
+        for ax in phase:
+            n += 1
+            data = np.concatenate([ln.get_ydata() for ln in ax.lines if len(ln.get_ydata()) > 2])
+            lo, hi = np.nanmin(data), np.nanmax(data)
+            lo_v, hi_v = ax.get_ylim()
+            ticks = [t for t in ax.get_yticks() if lo_v <= t <= hi_v]
+            assert len(ticks) >= 2 and all(t % 45 == 0 for t in ticks), (pid, ticks)
+            assert lo <= min(ticks) and max(ticks) <= hi, (pid, ticks, lo, hi)
+            labels = [t for t in ax.yaxis.get_ticklabels() if t.get_visible() and t.get_text()]
+            assert [float(t.get_text().replace("−", "-")) for t in labels] == ticks, pid
+            top = max(labels, key=lambda t: t.get_window_extent(renderer).y1).get_window_extent(renderer)
+            assert top.y1 <= ax.bbox.y1, pid  # inside the phase axes
+            gain = next(a for a in fig.axes if a is not ax and abs(a.bbox.x0 - ax.bbox.x0) < 1 and a.bbox.y0 > ax.bbox.y1)
+            for lab in gain.yaxis.get_ticklabels():
+                if lab.get_visible() and lab.get_text():
+                    assert not lab.get_window_extent(renderer).overlaps(top), (pid, lab.get_text())
+    assert n == 4
+
+
 # ----------------------------------------------------------------------------------------------
 # the full paper case
 # ----------------------------------------------------------------------------------------------

@@ -256,6 +256,58 @@ def _log_axes(ax, x=True, y=False):
             ax.yaxis.set_minor_locator(NullLocator())
 
 
+#: phase-axis tick steps [deg], finest first: the first that gives at most :data:`PHASE_TICKS` ticks
+PHASE_STEPS = (45.0, 90.0, 180.0, 360.0)
+PHASE_TICKS = 6
+
+
+def phase_ticks(lo: float, hi: float) -> tuple[np.ndarray, float, float]:
+    """Ticks of a phase axis whose data span ``lo`` .. ``hi`` [deg]: the multiples of 45°, 90°,
+    180° or 360° (then 720°, 1440°, ...) within the span, the finest step that gives at most
+    :data:`PHASE_TICKS`.
+    A span holding fewer than two multiples of 45° is widened to the two around it. Returns
+    (ticks, lo, hi), the span widened or not."""
+    step = PHASE_STEPS[0]
+    for k in range(64):  # 45, 90, 180, 360, then multiples of 360 (720, 1440, ...)
+        step = PHASE_STEPS[k] if k < len(PHASE_STEPS) else step * 2
+        ticks = np.arange(math.ceil(lo / step - 1e-9), math.floor(hi / step + 1e-9) + 1) * step
+        if len(ticks) <= PHASE_TICKS:
+            break
+    if len(ticks) < 2:
+        step = PHASE_STEPS[0]
+        a, b = math.floor(lo / step + 1e-9) * step, math.ceil(hi / step - 1e-9) * step
+        if b - a < step:
+            b = a + step
+        ticks = np.arange(a, b + step / 2, step)
+        lo, hi = min(lo, a), max(hi, b)
+    return ticks + 0.0, lo, hi  # + 0.0: no "-0"
+
+
+def _phase_axis(ax, phases) -> None:
+    """The phase axis of a Bode plot (``phases``: the arrays drawn on it, [deg]): ticks of
+    :func:`phase_ticks` within the data span (a FixedLocator, which :func:`_thin_linear_ticks`
+    keeps), and limits a little beyond the data such that the top and bottom tick labels stay
+    inside the axes: the top label never runs into the gain axes above (or their labels)."""
+    from matplotlib.ticker import FixedLocator
+
+    vals = np.concatenate([np.ravel(np.asarray(p, float)) for p in phases] or [np.empty(0)])
+    vals = vals[np.isfinite(vals)]
+    if not vals.size:
+        return
+    ticks, lo, hi = phase_ticks(float(vals.min()), float(vals.max()))
+    # half a tick label (and 1 pt) as a fraction of the axes height
+    h_pt = ax.get_position().height * ax.figure.get_size_inches()[1] * 72.0
+    f = min(0.3, (0.6 * float(mpl.rcParams["ytick.labelsize"]) + 1.0) / max(h_pt, 1.0))
+    span = hi - lo
+    top = bottom = 0.05 * span  # matplotlib's default margins
+    for _ in range(8):  # room between each outer tick and its limit: at least f of the whole view
+        view = span + top + bottom
+        top = max(0.05 * span, f * view - (hi - ticks[-1]))
+        bottom = max(0.05 * span, f * view - (ticks[0] - lo))
+    ax.set_ylim(lo - bottom, hi + top)
+    ax.yaxis.set_major_locator(FixedLocator(ticks))
+
+
 def _legend(ax, **kw):
     h, _ = ax.get_legend_handles_labels()
     if h:
@@ -278,12 +330,13 @@ def _legend_above(ax):
 
 def _thin_linear_ticks(fig) -> None:
     """At most about 6 major ticks on every linear axis: every tick is a mark, a grid line and
-    a label to draw, in matplotlib and again in WeasyPrint's SVG renderer."""
-    from matplotlib.ticker import MaxNLocator
+    a label to draw, in matplotlib and again in WeasyPrint's SVG renderer. An axis with a
+    FixedLocator (the phase axes, :func:`_phase_axis`) keeps its ticks."""
+    from matplotlib.ticker import FixedLocator, MaxNLocator
 
     for ax in fig.axes:
         for axis, scale in ((ax.xaxis, ax.get_xscale()), (ax.yaxis, ax.get_yscale())):
-            if scale == "linear":
+            if scale == "linear" and not isinstance(axis.get_major_locator(), FixedLocator):  # fixed: chosen
                 axis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 2.5, 5, 10]))
                 fmt = axis.get_major_formatter()
                 if hasattr(fmt, "set_powerlimits"):  # 1e-4 as an offset, not 0.00050 per label
@@ -340,6 +393,7 @@ def bode_figure(res, direction: str) -> Plot | None:
 
     def draw(fig):
         (ax_m,), (ax_p,) = grid(fig, 2, 1, sharex=True, height_ratios=[1.4, 1.0], hgap=0.12)
+        phases = []
         for m in MODES:
             c = curves.get(m)
             if c is None:
@@ -348,7 +402,8 @@ def bode_figure(res, direction: str) -> Plot | None:
             label = MODE_LABEL[m] + (f" ({_fmt_hz(fn)})" if m != "off" and _finite(fn) else "")
             kw = dict(color=MODE_COLOR[m], ls=MODE_STYLE[m], label=label)
             ax_m.semilogx(c.f_hz, _db(c.response), **kw)
-            ax_p.semilogx(c.f_hz, _phase_deg(c.response), **kw)
+            phases.append(_phase_deg(c.response))
+            ax_p.semilogx(c.f_hz, phases[-1], **kw)
             if m != "off" and _finite(fn):
                 for ax in (ax_m, ax_p):
                     ax.axvline(fn, color=MODE_COLOR[m], ls=":", lw=0.8)
@@ -363,6 +418,7 @@ def bode_figure(res, direction: str) -> Plot | None:
         ax_m.set_title(_path_title(path, direction), loc="left")
         for ax in (ax_m, ax_p):
             _log_axes(ax)
+        _phase_axis(ax_p, phases)
         _legend(ax_m, loc="lower left")
 
     cap = ("Bode magnitude and phase without notch, with the fixed notch and with the adaptive notch at the "
@@ -391,13 +447,15 @@ def paths_figure(res) -> Plot | None:
         axes = grid(fig, 2, 2, sharex=True, hgap=0.12, wgap=0.75)
         for col, (p, title) in enumerate((("plant", "plant: coil current → table displacement"),
                                           ("valve", "valve: coil current → spool displacement"))):
+            phases: list = []
             for c in have:
                 if c.path != p:
                     continue
                 kw = dict(color=MODE_COLOR["fixed"] if c.direction == "extend" else MODE_COLOR["off"],
                           ls=DIR_STYLE.get(c.direction, "-"), label=c.direction)
                 axes[0, col].semilogx(c.f_hz, _db(c.response), **kw)
-                axes[1, col].semilogx(c.f_hz, _phase_deg(c.response), **kw)
+                phases.append(_phase_deg(c.response))
+                axes[1, col].semilogx(c.f_hz, phases[-1], **kw)
             unit = next((c.unit for c in have if c.path == p and c.unit), "m/A")
             axes[0, col].set_ylabel(f"Magnitude [dB re 1 {unit}]")
             axes[1, col].set_ylabel("Phase [deg]")
@@ -405,6 +463,7 @@ def paths_figure(res) -> Plot | None:
             axes[0, col].set_title(title, loc="left")
             for ax in axes[:, col]:
                 _log_axes(ax)
+            _phase_axis(axes[1, col], phases)
             _legend(axes[0, col], loc="lower left")
         for d in DIRECTIONS:
             f_h = res.derived.get(f"hydraulic_frequency_hz_{d}")
