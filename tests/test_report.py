@@ -538,6 +538,35 @@ def test_bode_phase_axes_have_45_degree_ticks_inside_the_data_and_below_the_gain
     assert n == 4
 
 
+def test_sine_figure_shows_the_command_and_the_difference_per_notch_mode(res):
+    """One column per notch mode: the displacement with the command drawn over it (never hidden by
+    a trace), and below it y − command in mm; every time axis in s."""
+    p = next(p for p in P.all_plots(res, keep_figures=True)["sine"] if p.id == "fig-sine-sin-half-hz")
+    fig = p.figure
+    trs = {tr.mode: tr for tr in res.traces if tr.kind == "sine" and tr.name == "sin_half_hz"}
+    assert set(trs) == set(P.MODES)
+    with_cmd = [ax for ax in fig.axes if any(ln.get_label().lstrip("_") == "command" for ln in ax.lines)]
+    assert len(with_cmd) == len(P.MODES)
+    diff_label = [ax for ax in fig.axes if ax.get_ylabel() == "y − command [mm]"]
+    assert len(diff_label) == 1
+    diffs = [ax for ax in fig.axes if diff_label[0] in ax.get_shared_y_axes().get_siblings(ax)]
+    assert len(diffs) == len(P.MODES)
+    for m, ax_y, ax_e in zip(P.MODES, with_cmd, diffs):
+        tr = trs[m]
+        cmd = next(ln for ln in ax_y.lines if ln.get_label().lstrip("_") == "command")
+        (y,) = [ln for ln in ax_y.lines if ln is not cmd]
+        assert y.get_color() == P.MODE_COLOR[m] and cmd.get_zorder() > y.get_zorder(), m  # the command on top
+        assert np.nanmax(cmd.get_ydata()) == pytest.approx(np.max(tr.ref) * 1e3)
+        assert np.nanmax(y.get_ydata()) == pytest.approx(np.max(tr.y) * 1e3)
+        e = ax_e.lines[0].get_ydata()
+        assert np.nanmax(np.abs(e)) == pytest.approx(np.max(np.abs(tr.y - tr.ref)) * 1e3), m
+        assert P.MODE_LABEL[m] in ax_y.get_title(loc="left")
+        assert ax_e.get_xlabel() == "Time [s]" and cmd.get_xdata()[-1] == pytest.approx(tr.t[-1])
+    assert with_cmd[0].get_ylabel() == "Displacement [mm]"
+    legend = [t.get_text() for lg in fig.legends for t in lg.get_texts()]
+    assert legend == ["command"] + [P.MODE_LABEL[m] for m in P.MODES]
+
+
 # ----------------------------------------------------------------------------------------------
 # the full paper case
 # ----------------------------------------------------------------------------------------------

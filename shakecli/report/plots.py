@@ -596,33 +596,68 @@ def amplitude_spectrum(x, fs):
     return np.fft.rfftfreq(n, 1.0 / fs), a
 
 
+#: the sine figure's command line: dark, thin and dashed, over the table displacement
+COMMAND_KW = dict(color=REF_COLOR, lw=0.8, ls=(0, (5, 2.5)), zorder=6)
+
+
 def sine_figure(res, test: str) -> Plot | None:
+    """A sine test (paper Figure 14), one column per notch mode: the table displacement with the
+    command over it, below it the difference y − command; under the columns the amplitude spectrum
+    of the displacement of every mode. Each mode has axes of its own, so that no trace hides the
+    command or another mode; the columns share their scales."""
     trs = _traces(res, "sine", test)
     if not trs:
         return None
     figs = res.sine.get(test) or {}
     f1 = next((getattr(figs.get(m), "fundamental_hz", None) for m in MODES
                if _finite(getattr(figs.get(m), "fundamental_hz", None))), None)
+    modes = [m for m in MODES if m in trs]
     windows = {}
 
     def draw(fig):
-        (ax_y,), (ax_e,), (ax_s,) = grid(fig, 3, 1, height_ratios=[1.3, 1.0, 1.3], hgap=0.12, top=LEGEND_TOP)
+        from matplotlib.lines import Line2D
+
+        n = len(modes)
+        W, H = fig.get_size_inches()
+        left, right, top, bottom, hgap, wgap = 0.68, 0.12, LEGEND_TOP, 0.45, 0.12, 0.16  # [in], as grid()
+        gs = fig.add_gridspec(3, n, height_ratios=[1.25, 0.85, 1.15], left=left / W, right=1 - right / W,
+                              top=1 - top / H, bottom=bottom / H, hspace=hgap / ((H - top - bottom - 2 * hgap) / 3),
+                              wspace=wgap / ((W - left - right - wgap * (n - 1)) / n))
+        ax_y0 = ax_e0 = None
+        cols = []
+        for j in range(n):
+            ax_y = fig.add_subplot(gs[0, j], sharex=ax_y0, sharey=ax_y0)
+            ax_y0 = ax_y0 or ax_y
+            ax_e = fig.add_subplot(gs[1, j], sharex=ax_y0, sharey=ax_e0)
+            ax_e0 = ax_e0 or ax_e
+            cols.append((ax_y, ax_e))
+        ax_s = fig.add_subplot(gs[2, :])
         # the spectrum has its own title and frequency axis: move it down, away from the time axis
         pos = ax_s.get_position()
-        ax_s.set_position([pos.x0, pos.y0, pos.width, pos.height - 0.62 / fig.get_size_inches()[1]])
-        ax_e.sharex(ax_y)
-        ax_y.tick_params(labelbottom=False)
-        ref = next(iter(trs.values()))
-        if len(ref.t):
-            ax_y.plot(*envelope_decimate(ref.t, ref.ref * 1e3), color=REF_COLOR, lw=0.8, ls=":", label="reference")
-        for m in MODES:
-            tr = trs.get(m)
-            if tr is None or not len(tr.t):
-                continue
-            lab = MODE_LABEL[m] + ("" if tr.status == "ok" else " (failed)")
-            st = dict(color=MODE_COLOR[m], ls=MODE_STYLE[m], **TRACE_KW[m])
-            ax_y.plot(*envelope_decimate(tr.t, tr.y * 1e3), label=lab, **st)
-            ax_e.plot(*envelope_decimate(tr.t, (tr.y - tr.ref) * 1e3), **st)
+        ax_s.set_position([pos.x0, pos.y0, pos.width, pos.height - 0.62 / H])
+        # the command of the longest run: the whole command also beside a run that stopped early
+        longest = max(trs.values(), key=lambda tr: len(tr.t))
+        cmd = envelope_decimate(longest.t, longest.ref * 1e3) if len(longest.t) else None
+        for j, (m, (ax_y, ax_e)) in enumerate(zip(modes, cols)):
+            tr = trs[m]
+            st = dict(color=MODE_COLOR[m], ls="-", lw=1.0, zorder=3)
+            if len(tr.t):
+                ax_y.plot(*envelope_decimate(tr.t, tr.y * 1e3), **st)
+                ax_e.plot(*envelope_decimate(tr.t, (tr.y - tr.ref) * 1e3), **st)
+            else:
+                ax_y.text(0.5, 0.5, "no samples", transform=ax_y.transAxes, ha="center", va="center",
+                          color="#5b6470")
+            if cmd is not None:
+                ax_y.plot(*cmd, label="command" if j == 0 else "_command", **COMMAND_KW)
+            ax_e.axhline(0.0, color=REF_COLOR, lw=0.6, zorder=2)
+            fn = getattr(figs.get(m), "notch_frequency_hz", None)
+            title = MODE_LABEL[m] + (f" ({_fmt_hz(fn)})" if m != "off" and _finite(fn) else "")
+            ax_y.set_title(title + ("" if tr.status == "ok" else " (failed)"), loc="left", color=MODE_COLOR[m])
+            ax_y.tick_params(labelbottom=False)
+            ax_e.set_xlabel("Time [s]")
+            if j:
+                ax_y.tick_params(labelleft=False)
+                ax_e.tick_params(labelleft=False)
             w = analysis_window(tr, f1) if tr.status == "ok" else None
             if w is not None:
                 sl, k, fs = w
@@ -630,16 +665,17 @@ def sine_figure(res, test: str) -> Plot | None:
                 f, a = amplitude_spectrum(tr.y[sl], fs)
                 keep = (f > 0) & (f <= min(SPECTRUM_MAX_HZ, fs / 2))
                 fd, ad = envelope_decimate(f[keep], a[keep] * 1e3, 2000)
-                ax_s.loglog(fd, np.where(ad > 0, ad, np.nan), label=MODE_LABEL[m], **{**st, "lw": 0.7})
-        ax_y.set_ylabel("Displacement [mm]")
-        ax_e.set_ylabel("Error y − r [mm]")
-        ax_e.set_xlabel("Time [s]")
+                ax_s.loglog(fd, np.where(ad > 0, ad, np.nan), label=MODE_LABEL[m],
+                            **{**st, "ls": MODE_STYLE[m], "lw": 0.7, **({"alpha": 0.7} if m == "off" else {})})
+        cols[0][0].set_ylabel("Displacement [mm]")
+        cols[0][1].set_ylabel("y − command [mm]")
         ax_s.set_ylabel("Amplitude [mm]")
         ax_s.set_xlabel("Frequency [Hz]")
         if windows:
             _log_axes(ax_s, True, True)
         ftxt = f"{f1:.4g} Hz" if _finite(f1) else ""
-        ax_y.set_title(f"{test}: sine {ftxt}".strip(), loc="left")
+        fig.text(left / W, 1 - 0.06 / H, f"{test}: sine {ftxt}".strip(), ha="left", va="top",
+                 fontsize=mpl.rcParams["axes.titlesize"])
         k = max(windows.values()) if windows else None
         ax_s.set_title(f"amplitude spectrum of the displacement, last {k} period{'s' if k != 1 else ''}"
                        if k else "amplitude spectrum of the displacement", loc="left")
@@ -652,10 +688,18 @@ def sine_figure(res, test: str) -> Plot | None:
             lo = f1 / 2 if _finite(f1) else None
             if lo:
                 ax_s.set_xlim(lo, SPECTRUM_MAX_HZ)
-        _legend_above(ax_y)
+        # one legend along the top: the command, and the colours of the modes (their columns, the spectrum)
+        handles = [Line2D([], [], **{k: v for k, v in COMMAND_KW.items() if k != "zorder"})]
+        labels = ["command"]
+        for m in modes:
+            handles.append(Line2D([], [], color=MODE_COLOR[m], ls=MODE_STYLE[m], lw=1.0))
+            labels.append(MODE_LABEL[m])
+        fig.legend(handles, labels, loc="upper right", ncols=len(handles), frameon=False, borderaxespad=0.15,
+                   handlelength=1.8, columnspacing=1.2)
 
-    cap = ("Sine command through the nonlinear closed loop (paper Figure 14): displacement, tracking error and the "
-           "amplitude spectrum of the displacement up to 500 Hz (the THD bandwidth), computed on whole periods "
+    cap = ("Sine command through the nonlinear closed loop (paper Figure 14), one column per notch configuration: "
+           "the table displacement y with the command over it (dashed), below it the difference y − command, and "
+           "the amplitude spectrum of the displacement up to 500 Hz (the THD bandwidth), computed on whole periods "
            "at the end of the run with a rectangular window." + _failed_note(trs))
     return _render(f"fig-sine-{slug(test)}", f"Sine test {test}", cap, draw, 5.8)
 
