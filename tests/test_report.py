@@ -567,6 +567,21 @@ def test_sine_figure_shows_the_command_and_the_difference_per_notch_mode(res):
     assert legend == ["command"] + [P.MODE_LABEL[m] for m in P.MODES]
 
 
+def test_the_two_bode_figures_share_a_page_of_the_pdf(report):
+    """Figures do not break across pages (figure { break-inside: avoid }): with Bode figures of
+    4 in, the second did not fit under the first and moved to the next page whole, leaving half
+    of the first page blank. Now both fit under the section's heading and introduction."""
+    from pypdf import PdfReader
+
+    texts = [" ".join(p.extract_text().split()) for p in PdfReader(report / "report.pdf").pages]
+    caps = ("Figure 1. Frequency response, extend.", "Figure 2. Frequency response, retract.")
+    pages = [[i for i, t in enumerate(texts) if c in t] for c in caps]
+    assert pages[0] and pages[0] == pages[1], pages
+    # and by the sizes: two at the PDF's scale, with room for their captions and the section's heading
+    scale = P.TEXT_BLOCK_IN[0] / P.WIDTH_IN
+    assert 2 * P.BODE_HEIGHT_IN * scale < P.TEXT_BLOCK_IN[1] - 2.0
+
+
 # ----------------------------------------------------------------------------------------------
 # the full paper case
 # ----------------------------------------------------------------------------------------------

@@ -58,8 +58,16 @@ RC = {
     "path.simplify_threshold": 0.25,
 }
 
-#: figure width [in] that fills the A4 text block (170 mm)
+#: figure width [in]. The PDF sets every figure across the A4 text block (templates/report.css:
+#: 210 mm less 2 × 14 mm = 182 mm), 1.07 × this; the HTML across its column
 WIDTH_IN = 6.7
+#: the PDF's text block [in]: A4 less the @page margins of templates/report.css (14 + 14 mm
+#: across, 18 + 16 mm down); a figure, its caption and the ones around it are laid out in it
+TEXT_BLOCK_IN = (182 / 25.4, 263 / 25.4)
+#: height [in] of a Bode figure: two of them with their captions fit one page of the PDF under
+#: the section's heading and introduction. Figures do not break across pages (``figure {
+#: break-inside: avoid }``), so a second one that does not fit leaves the rest of the page blank.
+BODE_HEIGHT_IN = 3.4
 #: time-trace vertices: buckets of the min/max envelope (two vertices per bucket)
 TRACE_BUCKETS = 1500
 #: spectrum upper limit [Hz]: the THD analysis bandwidth (docs/metrics.md)
@@ -428,7 +436,7 @@ def bode_figure(res, direction: str) -> Plot | None:
         cap += (" The linearised closed loop without notch is unstable at this operating point, so its frequency "
                 "response is not defined: the figure shows the loop transfer L = C·N·P, the path the frequency "
                 "table names.")
-    return _render(f"fig-bode-{direction}", f"Frequency response, {direction}", cap, draw, 4.0)
+    return _render(f"fig-bode-{direction}", f"Frequency response, {direction}", cap, draw, BODE_HEIGHT_IN)
 
 
 def _path_title(path, direction):
