@@ -235,3 +235,59 @@ def test_settling_of_an_estimate():
     # a run to the clamp is named as such
     s = settling(t, np.minimum(40.0 + 1000.0 * t, 200.0), 40.0, 20.0, 200.0)
     assert s["at_clamp"] == "f_max"
+
+
+# ---------------------------------------------------------------------------------------------
+# track --out: refused over an existing file or a symbolic link, as calibrate --out is
+# ---------------------------------------------------------------------------------------------
+REFUSED = "exists; refusing to replace it (choose another name or give --force)"
+
+
+@pytest.mark.kernel
+@pytest.mark.parametrize("kind", ["link", "dangling-link", "file"])
+def test_track_out_refuses_a_link_or_an_existing_file_as_calibrate_does(tmp_path, kind):
+    data = tmp_path / "rec.csv"
+    _write_record(data)
+    target = tmp_path / "precious.txt"
+    if kind != "dangling-link":
+        target.write_text("keep me\n")
+    out = tmp_path / "f0.csv"
+    if kind == "file":
+        out = target
+    else:
+        out.symlink_to(target)
+    res = _run(["notch", "track", str(data), "--f-init", "55", "--out", str(out)])
+    assert res.exit_code == 2, res.stderr
+    assert res.stderr.strip() == f"shakecli: error: --out: {out} {REFUSED}"
+    assert "rec.csv" not in res.stderr  # refused before the record is read
+    if kind == "dangling-link":
+        assert out.is_symlink() and not target.exists()
+    else:
+        assert target.read_text() == "keep me\n"
+        assert out.is_symlink() == (kind == "link")
+    # calibrate refuses the same --out with the same message
+    case = tmp_path / "c.toml"
+    case.write_text("")
+    cal = _run(["calibrate", str(case), "--free", "x", "--out", str(out)])
+    assert cal.exit_code == 2 and cal.stderr.strip() == res.stderr.strip()
+
+
+@pytest.mark.kernel
+def test_track_out_force_replaces_the_link_not_its_target(tmp_path):
+    data = tmp_path / "rec.csv"
+    _write_record(data)
+    target = tmp_path / "precious.txt"
+    target.write_text("keep me\n")
+    out = tmp_path / "f0.csv"
+    out.symlink_to(target)
+    res = _run(["notch", "track", str(data), "--f-init", "55", "--out", str(out), "--force"])
+    assert res.exit_code == 0, res.stderr
+    assert target.read_text() == "keep me\n"
+    assert not out.is_symlink() and out.read_text().startswith("time_s,f0_hz,notch_output\n")
+    # --force replaces a file shakecli wrote, too; a folder is never replaced
+    res = _run(["notch", "track", str(data), "--f-init", "55", "--out", str(out), "--force"])
+    assert res.exit_code == 0, res.stderr
+    res = _run(["notch", "track", str(data), "--f-init", "55", "--out", str(tmp_path), "--force"])
+    assert res.exit_code == 2 and res.stderr.strip() == f"shakecli: error: --out: {tmp_path} is a folder"
+    res = _run(["notch", "track", str(data), "--f-init", "55", "--out", str(tmp_path / "no" / "f.csv")])
+    assert res.exit_code == 2 and "--out: the folder" in res.stderr and "does not exist" in res.stderr

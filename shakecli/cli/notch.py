@@ -15,7 +15,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from shakecli.cli.common import SIGNAL_NAMES_HELP, data_console, err_console, guarded, plural, print_json, term
-from shakecli.errors import DataError
+from shakecli.errors import DataError, OptionError, OutputError
 
 notch_app = typer.Typer(no_args_is_help=True, add_completion=False, rich_markup_mode=None,
                         help="Design notch filters and track a notch frequency on data.")
@@ -222,6 +222,37 @@ def _settling_text(s: dict, f_min: float, f_max: float) -> str:
     return text
 
 
+def check_out_file(out: Optional[Path], force: bool) -> None:
+    """``--out FILE`` as ``shakecli calibrate --out`` takes it, before anything is read: an
+    existing file, or a symbolic link (even a dangling one), is refused unless ``force``
+    (exit 2; ``--force`` replaces the link itself, never the file it points at)."""
+    if out is None:
+        return
+    if (out.exists() or out.is_symlink()) and not force:
+        raise OptionError(f"--out: {out} exists; refusing to replace it (choose another name or give --force)")
+    if out.is_dir():
+        raise OutputError(f"--out: {out} is a folder")
+    if not out.parent.is_dir():
+        raise OutputError(f"--out: the folder {out.parent} does not exist")
+
+
+def write_out_file(out: Path, write, force: bool) -> None:
+    """Write ``out`` atomically (a temporary file beside it renamed onto it: a symbolic link is
+    replaced, not followed): ``write(fh)`` writes the text. Checked again as
+    :func:`check_out_file` does (the file may have appeared meanwhile)."""
+    import io
+
+    from shakecli.outdir import _atomic_write, os_reason
+
+    check_out_file(out, force)
+    buf = io.StringIO()
+    write(buf)
+    try:
+        _atomic_write(out, buf.getvalue().encode("utf-8"))
+    except OSError as exc:
+        raise OutputError(f"--out: cannot write {out}: {os_reason(exc)}") from None
+
+
 @notch_app.command("track")
 @guarded
 def track_cmd(
@@ -256,6 +287,7 @@ def track_cmd(
                                                       help="Initial frequency of sections 2.. [Hz] (repeatable)."),
     out: Optional[Path] = typer.Option(None, "--out", metavar="FILE",
                                        help="Write time_s, f0_hz (f0_hz_2, ...), notch_output CSV."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing --out file."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
 ):
     """Run an adaptive notch over a recorded signal and write its frequency estimate.
@@ -269,6 +301,7 @@ def track_cmd(
 
     from shakecli.notch.design import TrackerConfig, track
 
+    check_out_file(out, force)
     notes: list[str] = []
     t, u, v, fs = read_signal_csv(data, time_column, signal_column, adapt_column, notes)
     cfg = TrackerConfig(fs=fs, f_init=f_init, f_min=f_min, f_max=f_max, algorithm=algorithm,
@@ -311,10 +344,8 @@ def track_cmd(
     if out is not None:
         names = ["time_s", "f0_hz"] + [f"f0_hz_{k + 1}" for k in range(1, f.shape[1])] + ["notch_output"]
         table = np.column_stack([t, f, res.y])
-        try:
-            np.savetxt(out, table, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
-        except OSError as exc:
-            raise DataError(f"{out}: cannot write: {exc}") from None
+        write_out_file(out, lambda fh: np.savetxt(fh, table, delimiter=",", header=",".join(names), comments="",
+                                                  fmt="%.10g"), force)
     last = ", ".join(f"{m:.4f} +- {s:.4f}" for m, s in zip(summary["f0_mean_last_s_hz"], summary["f0_std_last_s_hz"]))
     ended = [_settling_text(e, cfg.f_min, cfg.f_max) for e in ends]
     if len(ended) > 1:
