@@ -255,10 +255,15 @@ def test_case_text_is_escaped(doc, html_text):
     assert next(doc.iter("title")).text == f"Qualification report — {EVIL_NAME}"
 
 
-def test_html_is_byte_identical_across_runs(case_file, report, tmp_path):
-    r = runner.invoke(app, ["run", str(case_file), "--out", str(tmp_path), "--format", "html", "--quiet"])
-    assert r.exit_code in (0, 1), r.stderr
-    assert (tmp_path / "esc" / "report.html").read_bytes() == (report / "report.html").read_bytes()
+def test_html_is_byte_identical_across_runs(case_file, tmp_path, monkeypatch):
+    """Two runs of the case with the same SOURCE_DATE_EPOCH (page 1 carries the run's date):
+    the same report.html, byte for byte."""
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1767225600")
+    for d in ("a", "b"):
+        r = runner.invoke(app, ["run", str(case_file), "--out", str(tmp_path / d), "--format", "html", "--quiet"])
+        assert r.exit_code == 0, r.stderr
+    a, b = ((tmp_path / d / "esc" / "report.html").read_bytes() for d in "ab")
+    assert a == b and b"2026-01-01 00:00:00 UTC" in a
 
 
 def test_report_reads_results_and_never_simulates(res, tmp_path, monkeypatch):
@@ -657,16 +662,21 @@ def test_summary_table_has_the_headline_figures_paper_values_and_criteria(doc, r
         f = res.frequency[r[1]]
         for j, m in enumerate(("off", "fixed", "adaptive")):
             v = f[m].attenuation_at_resonance_db
-            assert r[2 + j].startswith(render.fmt(v, 3) if v is not None else "—")
+            # beyond 60 dB a notch null's depth reads "> 60" (not a property of the table)
+            want = "—" if v is None else ("> 60" if v > 60 else render.fmt(v, 3))
+            assert r[2 + j].startswith(want)
     # the paper's value beside the adaptive attenuation (the small case keeps the paper's references)
     paper = {rr.quantity: rr.paper for rr in res.reference}
     if "Peak gain reduction extending [dB]" in paper:
         assert f"paper {render.fmt(paper['Peak gain reduction extending [dB]'][0], 3)}" in att[0][4]
-    thd = [r for r in body if r[0] == "THD [%]"]
+    thd = [r for r in body if r[0] == "Harmonic THD [%]"]
     assert [r[1] for r in thd] == list(res.sine)
+    thdn = [r for r in body if r[0] == "THD+N [%]"]
+    assert [r[1] for r in thdn] == list(res.sine)
     names = [r[0] for r in body]
     assert "Step overshoot [%]" in names and "Step settling time 2 % [s]" in names
-    crit = [r for r in body if r[0] in {c.name.split("[")[0] for c in res.criteria}]
+    # the criterion's name and, on a second line, the definition of the figure it judges
+    crit = [r for r in body if r[0] in {c.name.split("[")[0] + c.definition for c in res.criteria}]
     assert len(crit) == len(res.criteria)
     assert [r[-1] for r in crit] == [("pass" if c.passed else "FAIL") for c in res.criteria]
 
