@@ -266,3 +266,29 @@ def test_the_test_identity_is_on_page_1_in_results_and_junit(tmp_path, monkeypat
     assert props["date"] == "2026-01-01 00:00:00 UTC"
     bad = runner.invoke(app, ["run", str(p), "--out", str(tmp_path / "x"), "--meta", "date=yesterday"])
     assert bad.exit_code == 2 and "--meta" in bad.stderr and "date" in bad.stderr
+
+
+def test_each_distortion_criterion_judges_its_own_figure():
+    """thd_max, thdn_max, distortion_max and distortion_accel_max on a results document whose four
+    figures differ (1, 2, 3, 4 %): each criterion takes its own, and names its definition."""
+    from shakecli.analysis.criteria import evaluate_criteria
+
+    src = (CASES / "paper-14mpa.toml").read_text().replace(
+        'thdn_max = "3 %"', 'thd_max = "1.5 %"\nthdn_max = "1.5 %"\ndistortion_max = "3.5 %"\n'
+                            'distortion_accel_max = "3.5 %"')
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "c.toml"
+        p.write_text(src)
+        case = load_case(p)
+    figs = {"thd_percent": 1.0, "thdn_percent": 2.0, "distortion_percent": 3.0, "distortion_accel_percent": 4.0}
+    doc = {"sine": {"s": {"adaptive": figs}}, "frequency": {}, "step": {}}
+    got = {c.name: c for c in evaluate_criteria(case, doc) if c.name.endswith("[s.adaptive]")}
+    assert {n: (c.value, c.passed) for n, c in got.items()} == {
+        "thd_max[s.adaptive]": (1.0, True), "thdn_max[s.adaptive]": (2.0, False),
+        "distortion_max[s.adaptive]": (3.0, True), "distortion_accel_max[s.adaptive]": (4.0, False)}
+    assert got["thd_max[s.adaptive]"].definition == "harmonic THD, harmonics 2–40"
+    assert got["thdn_max[s.adaptive]"].definition == "THD+N, 0–500 Hz"
+    assert got["distortion_max[s.adaptive]"].definition == "IEC 60068-2-6, displacement"
