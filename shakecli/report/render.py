@@ -1073,17 +1073,23 @@ PDF_SOURCE_DATE_EPOCH = "946684800"  # 2000-01-01T00:00:00Z
 
 
 class _source_date_epoch:
-    """Set ``SOURCE_DATE_EPOCH`` for the duration of a PDF write (a user's own value is kept)."""
+    """Set ``SOURCE_DATE_EPOCH`` for the duration of a PDF write (a user's own value is kept when
+    it is a whole number of seconds; an empty or other value, which fontTools cannot read, is
+    replaced during the write and restored after it)."""
 
     def __enter__(self):
         self.before = os.environ.get("SOURCE_DATE_EPOCH")
-        if self.before is None:
+        self.replaced = not (self.before or "").strip().isdigit()
+        if self.replaced:
             os.environ["SOURCE_DATE_EPOCH"] = PDF_SOURCE_DATE_EPOCH
         return self
 
     def __exit__(self, *exc):
-        if self.before is None:
-            os.environ.pop("SOURCE_DATE_EPOCH", None)
+        if self.replaced:
+            if self.before is None:
+                os.environ.pop("SOURCE_DATE_EPOCH", None)
+            else:
+                os.environ["SOURCE_DATE_EPOCH"] = self.before
         return False
 
 
