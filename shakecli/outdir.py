@@ -26,6 +26,7 @@ import os
 import re
 import secrets
 import shutil
+import stat
 import tempfile
 from pathlib import Path
 
@@ -138,10 +139,44 @@ def owner(path: Path) -> str | None:
     return _legacy_kind(p)
 
 
+#: digits of a process id at most (Linux: PID_MAX_LIMIT = 2**22) and the random part of mkdtemp
+_PID_DIGITS, _RANDOM_CHARS = 7, 8
+
+
+def longest_temporary_name(name: str) -> str:
+    """The longest name shakecli gives a temporary entry beside the folder ``name`` it writes
+    (:func:`new_partial`'s ``.<name>.valve-partial-<pid>-<random>``; :func:`publish`'s
+    ``.<name>.old-<pid>-<hex>`` is shorter), its pid and random part at their longest."""
+    return f".{name}.valve-partial-{'9' * _PID_DIGITS}-{'x' * _RANDOM_CHARS}"
+
+
+def check_name_length(final: Path, option: str = "--out") -> None:
+    """Bad input (:class:`~shakecli.errors.OutputError`) when a name shakecli would create
+    beside ``final`` is longer than the file system takes (``NAME_MAX``, 255 bytes on most; a
+    245-character case stem simulated for minutes, then failed with ENAMETOOLONG on its
+    temporary folder): checked before anything is simulated."""
+    final = Path(final)
+    probe = final.parent
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    try:
+        most = os.pathconf(probe, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        most = 255
+    longest = longest_temporary_name(final.name)
+    size = len(os.fsencode(longest))
+    if size > most:
+        raise OutputError(f"{option}: {final}: the name is too long: shakecli writes it through a temporary folder "
+                          f"beside it, .<name>.valve-partial-<pid>-<random>, of up to {size} bytes, above the file "
+                          f"system's limit of {most} bytes per name; shorten the name by at least {size - most} bytes")
+
+
 def check_target(final: Path, kind: str, force: bool, option: str = "--out") -> None:
     """Bad input unless ``final`` may be replaced by a ``kind`` folder: it does not exist, or it
-    is a folder of that kind shakecli published and holds nothing else, or ``force``."""
+    is a folder of that kind shakecli published and holds nothing else, or ``force``; and the
+    temporary names beside it fit the file system (:func:`check_name_length`)."""
     final = Path(final)
+    check_name_length(final, option)
     if force or not (final.exists() or final.is_symlink()):
         return
     if final.is_symlink():
@@ -298,6 +333,59 @@ def _atomic_write(path, data) -> Path:
             tmp.unlink()
         raise
     return path
+
+
+def atomic_write_nofollow(path, data) -> Path:
+    """:func:`_atomic_write` that never writes through a symbolic link: the temporary file
+    ``.<name>.partial-<pid>`` is created new (``O_CREAT | O_EXCL | O_NOFOLLOW``, a leftover of that
+    name removed first: ``unlink`` removes a link, not its target), ``data`` (bytes, or a
+    callable that writes the temporary path it is given) fills that regular file, and the rename
+    replaces ``path`` itself (a link there is replaced, its target is never touched)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(tmp)
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o666)
+    try:
+        if callable(data):
+            os.close(fd)
+            fd = -1
+            data(tmp)
+        else:
+            with os.fdopen(fd, "wb") as fh:
+                fd = -1
+                fh.write(data)
+        if os.path.islink(tmp):  # the callable replaced the file by a link: never rename that in
+            raise OSError(errno.ELOOP, "a symbolic link appeared in place of the temporary file", str(tmp))
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        if fd >= 0:
+            os.close(fd)
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def symlinks_in(folder, names) -> list[Path]:
+    """The entries ``folder/NAME`` (``NAME`` relative, possibly ``sub/file``) that are, or lie
+    under, a symbolic link inside ``folder`` (checked with ``lstat``, component by component;
+    the folder itself and its parents are not checked)."""
+    folder = Path(folder)
+    found = []
+    for name in names:
+        q = folder
+        for part in Path(name).parts:
+            q = q / part
+            try:
+                st = os.lstat(q)
+            except OSError:
+                break
+            if stat.S_ISLNK(st.st_mode):
+                found.append(q)
+                break
+    return found
 
 
 def new_partial(out_dir: Path, stem: str, what: str = "partial") -> Path:

@@ -13,10 +13,12 @@ import numpy as np
 import pandas as pd
 
 from shakecli.errors import OptionError
-from shakecli.outdir import _atomic_write
+from shakecli.outdir import atomic_write_nofollow
 from shakecli.sweep.plan import Target, _dumps
 
 STATUSES = ("ok", "failed", "unstable", "skipped")
+#: the journal is opened without following a symbolic link (a link there is an error, ``ELOOP``)
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 
 
 def _row_digest(row: dict) -> str:
@@ -79,7 +81,7 @@ class Journal:
         warn = warn or (lambda msg: None)
         where = f"--resume: {self.path}"
         try:
-            fh = open(self.path, "rb")  # noqa: SIM115 - closed by the with below
+            fh = os.fdopen(os.open(self.path, os.O_RDONLY | _NOFOLLOW), "rb")  # closed by the with below
         except OSError as exc:
             raise OptionError(f"{where}: cannot read the journal: {exc.strerror or exc}") from None
         with fh:
@@ -152,8 +154,10 @@ class Journal:
     def create(self, header: dict) -> None:
         """Write a new journal: the header line (replacing any file of that name, atomically)."""
         tmp = self.path.with_name(f".{self.path.name}.partial-{os.getpid()}")
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)  # removes a link of that name, never its target
         try:
-            with open(tmp, "w") as fh:
+            with os.fdopen(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW, 0o666), "w") as fh:
                 fh.write(_dumps({"type": "header", **header}) + "\n")
                 fh.flush()
                 os.fsync(fh.fileno())
@@ -168,10 +172,13 @@ class Journal:
 
     def _open(self) -> None:
         if self._end is not None:  # drop the torn last line of a killed sweep before appending
-            with open(self.path, "r+b") as fh:
-                fh.truncate(self._end)
+            fd = os.open(self.path, os.O_WRONLY | _NOFOLLOW)
+            try:
+                os.ftruncate(fd, self._end)
+            finally:
+                os.close(fd)
             self._end = None
-        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | _NOFOLLOW)
 
     def append(self, record: dict) -> dict:
         """Append one point line (``key``, ``row``, ``meta``; its checksum is added): one
@@ -191,7 +198,7 @@ class Journal:
 
     def records(self):
         """The accepted record of every done point, in point order (read from the file)."""
-        with open(self.path, "rb") as fh:
+        with os.fdopen(os.open(self.path, os.O_RDONLY | _NOFOLLOW), "rb") as fh:
             for i in sorted(self.offsets):
                 fh.seek(self.offsets[i])
                 yield json.loads(fh.readline())
@@ -281,5 +288,5 @@ def _save_npz(path: Path, arrays: dict) -> None:
 
 def write_tables(df: pd.DataFrame, out: Path) -> None:
     """``results.parquet`` and ``results.csv`` in ``out``, each atomically."""
-    _atomic_write(out / "results.parquet", lambda p: df.to_parquet(p, index=False))
-    _atomic_write(out / "results.csv", lambda p: df.to_csv(p, index=False))
+    atomic_write_nofollow(out / "results.parquet", lambda p: df.to_parquet(p, index=False))
+    atomic_write_nofollow(out / "results.csv", lambda p: df.to_csv(p, index=False))

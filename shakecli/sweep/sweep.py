@@ -135,7 +135,7 @@ import pandas as pd
 from shakecli import __version__
 from shakecli.case.case import Case, resolve
 from shakecli.errors import CaseError, OptionError, OutputError
-from shakecli.outdir import _atomic_write
+from shakecli.outdir import atomic_write_nofollow, symlinks_in
 from shakecli.results import VERDICTS, criteria_counts, dumps, exit_code, verdict_counts
 from shakecli.sweep.journal import (
     _HEAD,
@@ -745,6 +745,7 @@ class OutDir:
             return
         if not os.access(p, os.W_OK | os.X_OK):
             raise OutputError(f"{where}: the folder is not writable")
+        self.refuse_links()  # before the marker is read: it too is never read through a link
         marker = _read_marker(p)
         if marker is not None:
             kind = str(marker.get("kind") or "?")
@@ -773,6 +774,33 @@ class OutDir:
             else:
                 self.state = "adopt"
         self._lock()
+
+    def refuse_links(self) -> None:
+        """:class:`OutputError` naming the first of the sweep's own names in the folder (the
+        marker, :data:`OUT_FILES`, ``traces`` and its ``point-*.npz``) that is a symbolic link:
+        a sweep never writes through a link, even with ``--force`` (``run`` and ``valve``
+        refuse links the same way)."""
+        names = [MARKER, *OUT_FILES, "traces"]
+        traces = self.path / "traces"
+        if traces.is_dir() and not traces.is_symlink():
+            with contextlib.suppress(OSError):
+                names += [f"traces/{n}" for n in sorted(os.listdir(traces)) if n.endswith(".npz")]
+        links = symlinks_in(self.path, names)
+        if links:
+            more = f" (and {len(links) - 1} more)" if len(links) > 1 else ""
+            raise OutputError(f"--out {self.path}: {links[0]} is a symbolic link{more}; a sweep never writes through a "
+                              "link: remove it or choose another --out")
+
+    def traces_dir(self) -> Path:
+        """``OUT/traces``, created if missing; :class:`OutputError` if it is a symbolic link."""
+        tdir = self.path / "traces"
+        try:
+            os.mkdir(tdir)
+        except FileExistsError:
+            if os.path.islink(tdir) or not tdir.is_dir():
+                raise OutputError(f"--out {self.path}: {tdir} is a symbolic link or not a folder; a sweep never "
+                                  "writes through a link: remove it or choose another --out") from None
+        return tdir
 
     def _lock(self) -> None:
         import fcntl
@@ -806,7 +834,7 @@ class OutDir:
             if self.state != "sweep" or _read_marker(p) is None:
                 doc = {"tool": "shakecli", "kind": "sweep", "version": __version__, "case": str(case),
                        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-                _atomic_write(p / MARKER, lambda t: t.write_text(json.dumps(doc) + "\n", encoding="utf-8"))
+                atomic_write_nofollow(p / MARKER, (json.dumps(doc) + "\n").encode())
                 self.wrote_marker = True
             self.remove_partials()
             if replace:
@@ -1178,9 +1206,8 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
                 point = Point(task["index"], task["values"], ())
                 arrays = result.pop("arrays", None)
                 if arrays is not None:
-                    tdir = outdir.path / "traces"
-                    tdir.mkdir(exist_ok=True)
-                    _atomic_write(tdir / f"point-{point.index:05d}.npz", lambda pth: _save_npz(pth, arrays))
+                    tdir = outdir.traces_dir()
+                    atomic_write_nofollow(tdir / f"point-{point.index:05d}.npz", lambda pth: _save_npz(pth, arrays))
                 recorder.record(point, result)
                 info.computed += 1
 
@@ -1201,8 +1228,11 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
         _summarise(info, df, rows.worker_s, t_start)
         df.attrs["sweep"] = dataclasses.asdict(info)
         if outdir is not None:
+            outdir.refuse_links()  # nothing became a link while the sweep ran
             write_tables(df, outdir.path)
             if report:
+                with contextlib.suppress(FileNotFoundError):  # the page's temporary name: never through a link
+                    os.unlink(outdir.path / f".sweep.html.partial-{os.getpid()}")
                 from shakecli.report.sweep import render_sweep_report
 
                 render_sweep_report(df, outdir.path, keys=keys, info=dataclasses.asdict(info),
