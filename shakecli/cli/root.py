@@ -41,6 +41,24 @@ def _root(
 ):
     """shakecli: electro-hydraulic shaking table and servo valve analysis."""
     DEBUG["on"] = debug
+    _check_source_date_epoch()
+
+
+def _check_source_date_epoch() -> None:
+    """``SOURCE_DATE_EPOCH`` (the run date of reproducible reports, docs/metrics.md "Test
+    identity"): an empty value counts as unset (numpy and fontTools would crash on it); any other
+    value must be a whole number of seconds, else exit 2."""
+    import os
+
+    value = os.environ.get("SOURCE_DATE_EPOCH")
+    if value is None:
+        return
+    if not value.strip():
+        os.environ.pop("SOURCE_DATE_EPOCH")
+    elif not value.strip().isdigit():
+        from shakecli.cli.common import fail
+
+        fail(f"SOURCE_DATE_EPOCH: must be a whole number of seconds since 1970-01-01 UTC, got {value!r}")
 
 
 from shakecli.cli import case as cli_case  # noqa: E402  (registers validate, show, keys)
