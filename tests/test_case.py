@@ -706,7 +706,7 @@ def test_the_notch_is_checked_as_the_runs_build_it():
 
 def test_a_csv_vibration_file_must_be_a_regular_file(tmp_path):
     csv = tmp_path / "acc.csv"
-    csv.write_text("t,a\n0,0\n0.001,1\n")
+    csv.write_text("t,a\n" + "".join(f"{i * 0.001:g},{i % 2}\n" for i in range(20)))  # the runs need 16 rows
     (tmp_path / "folder.csv").mkdir()
     for name, phrase in (("acc.csv", None), ("folder.csv", "not a regular file"), ("nope.csv", "file not found")):
         doc = paper_doc()

@@ -16,11 +16,13 @@ import copy
 import difflib
 import hashlib
 import math
+import os
 import re
+import stat
 import tomllib
 from dataclasses import dataclass, field, make_dataclass
 from pathlib import Path
-from types import MappingProxyType
+from types import MappingProxyType, SimpleNamespace
 from typing import Any
 
 from shakecli.case import schema
@@ -149,6 +151,22 @@ def _suggest(name: str, options) -> str:
     return f" (did you mean '{m[0]}'?)" if m else ""
 
 
+def _shown(raw, width: int = 60) -> str:
+    """``repr(raw)`` for a message, cut to about ``width`` characters (a 401-digit integer, a
+    list of 100,000 items, a long text: the message stays one readable line)."""
+    if isinstance(raw, int) and not isinstance(raw, bool) and abs(raw) >= 10 ** 40:
+        n = len(str(abs(raw))) if abs(raw) < 10 ** 4000 else 4000
+        return f"{'-' if raw < 0 else ''}{str(abs(raw))[:6]}... (an integer of {'over ' if n >= 4000 else ''}{n} digits)"
+    if isinstance(raw, list) and len(raw) > 5:
+        return f"a list of {len(raw)} items"
+    text = repr(raw)
+    return text if len(text) <= width else f"{text[:width]}... ({len(text)} characters)"
+
+
+#: control characters (C0 with NUL and tab, DEL, C1): refused in one-line texts (Key.line)
+_CONTROL = re.compile("[\x00-\x1f\x7f-\x9f]")
+
+
 def _check_value(k: Key, raw, problems, fname, path=None):
     """Convert and check one value; returns the SI value or None (a problem was recorded)."""
     path = path or k.path
@@ -159,11 +177,17 @@ def _check_value(k: Key, raw, problems, fname, path=None):
         if k.max_len is not None and len(raw) > k.max_len:
             problems.append((fname, path, f"at most {k.max_len} characters (got {len(raw)})"))
             return None
+        ctl = _CONTROL.search(raw) if k.line else None
+        if ctl:
+            problems.append((fname, path, f"holds the control character U+{ord(ctl.group()):04X} at character "
+                                          f"{ctl.start() + 1}: a one-line text (it names folders and titles) takes "
+                                          "no control characters, NUL, tabs or line breaks"))
+            return None
         return raw
     if k.dim == "enum":
-        if raw not in k.choices:
+        if not isinstance(raw, str) or raw not in k.choices:
             problems.append((fname, path, f"must be one of {', '.join(repr(c) for c in k.choices)}; "
-                                          f"got {raw!r}{_suggest(str(raw), k.choices)}"))
+                                          f"got {_shown(raw)}{_suggest(str(raw), k.choices) if isinstance(raw, str) else ''}"))
             return None
         return raw
     if k.dim == "bool":
@@ -176,12 +200,14 @@ def _check_value(k: Key, raw, problems, fname, path=None):
             if isinstance(raw, float) and raw.is_integer():
                 raw = int(raw)
             else:
-                problems.append((fname, path, f"expected an integer, got {raw!r}"))
+                problems.append((fname, path, f"expected an integer, got {_shown(raw)}"))
                 return None
         if (k.lo is not None and raw < k.lo) or (k.hi is not None and raw > k.hi):
-            problems.append((fname, path, f"{raw} is outside the allowed range [{k.lo}, {k.hi}]"))
+            problems.append((fname, path, f"{_shown(raw)} is outside the allowed range [{k.lo}, {k.hi}]"))
             return None
         return raw
+    if k.dim.endswith("_list") and isinstance(raw, list) and not _list_length_ok(k, raw, problems, fname, path):
+        return None
     if k.dim == "enum_list":
         if not isinstance(raw, list) or not all(isinstance(r, str) for r in raw):
             problems.append((fname, path, "expected a list of names"))
@@ -209,27 +235,40 @@ def _check_value(k: Key, raw, problems, fname, path=None):
     return _check_number(k, k.dim, raw, problems, fname, path)
 
 
+def _list_length_ok(k: Key, raw: list, problems, fname, path) -> bool:
+    """A list key's length within ``[k.min_items, k.max_items]`` (checked before its items are)."""
+    if k.max_items is not None and len(raw) > k.max_items:
+        problems.append((fname, path, f"at most {k.max_items} items (got {len(raw)})"))
+        return False
+    if len(raw) < k.min_items:
+        problems.append((fname, path, f"at least {k.min_items} item{'s' if k.min_items > 1 else ''} (got an empty list)"
+                         if not raw else f"at least {k.min_items} items (got {len(raw)})"))
+        return False
+    return True
+
+
 def _check_number(k: Key, dim, raw, problems, fname, path):
     try:
         v = to_si(raw, dim)
     except UnitError as exc:
-        problems.append((fname, path, str(exc)))
+        msg = str(exc)
+        problems.append((fname, path, msg if len(msg) <= 400 else f"{msg[:400]}..."))
         return None
     if not math.isfinite(v):
-        problems.append((fname, path, f"must be finite, got {raw!r}"))
+        problems.append((fname, path, f"must be finite, got {_shown(raw)}"))
         return None
     unit = si_unit(dim)
     if k.check == "positive" and v <= 0:
-        problems.append((fname, path, f"must be positive, got {raw!r}"))
+        problems.append((fname, path, f"must be positive, got {_shown(raw)}"))
         return None
     if k.check == "nonneg" and v < 0:
-        problems.append((fname, path, f"must not be negative, got {raw!r}"))
+        problems.append((fname, path, f"must not be negative, got {_shown(raw)}"))
         return None
     if k.check == "fraction01" and not (0 < v <= 1):
-        problems.append((fname, path, f"must be in (0, 1], got {raw!r}"))
+        problems.append((fname, path, f"must be in (0, 1], got {_shown(raw)}"))
         return None
     if (k.lo is not None and v < k.lo) or (k.hi is not None and v > k.hi):
-        problems.append((fname, path, f"{raw!r} = {v:.4g} {unit} is outside the plausible range "
+        problems.append((fname, path, f"{_shown(raw)} = {v:.4g} {unit} is outside the plausible range "
                                       f"[{k.lo:.4g}, {k.hi:.4g}] {unit}; check the unit"))
         return None
     return v
@@ -284,6 +323,10 @@ def _read_items(doc, section_path, keys, fname, problems):
     if not isinstance(raw, list) or not all(isinstance(i, dict) for i in raw):
         problems.append((fname, section_path, "expected an array of tables ([[...]])"))
         return []
+    most = schema.ITEM_TABLES_MAX.get(section_path)
+    if most is not None and len(raw) > most:
+        problems.append((fname, section_path, f"at most {most} [[{section_path}]] tables (got {len(raw)})"))
+        return []
     by_name = {k.name: k for k in keys}
     items = []
     for idx, item in enumerate(raw):
@@ -337,6 +380,84 @@ def _key_at_line(text: str, line: int) -> str:
     return f"{section}.{key}" if section else key
 
 
+#: Largest case file read [bytes] (10 MB; the paper case is 15 kB): a larger file, or a device
+#: such as /dev/zero that never ends, is refused before it is read to the end
+MAX_CASE_BYTES = 10_000_000
+#: Largest data file a case names (``[[vibration.environment]]`` ``file``, ``[[measured]]``
+#: ``file``) [bytes] (100 MB: about 4 million rows of three columns), read and checked by the validator
+MAX_DATA_FILE_BYTES = 100_000_000
+_FILE_TYPES = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+               (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+
+
+def _os_reason(exc: OSError) -> str:
+    """The OS's words for an error with the errno name (``Input/output error (EIO)``)."""
+    from shakecli.outdir import os_reason
+
+    return os_reason(exc)
+
+
+def _not_regular(mode: int) -> str:
+    what = next((w for test, w in _FILE_TYPES if test(mode)), "not a regular file")
+    return f"is {what}, not a regular file" if what != "not a regular file" else what
+
+
+def read_limited(path, limit: int, what: str = "file") -> bytes:
+    """The bytes of the regular file ``path``, read without blocking or reading without end:
+    ``stat`` first (a FIFO, a device, a folder or a socket is refused before it is opened; a
+    symbolic link is followed to what it names), then ``open`` with ``O_NONBLOCK`` (a FIFO put
+    in its place meanwhile does not block), ``fstat`` of the opened descriptor (it must be a
+    regular file), and at most ``limit + 1`` bytes read (a file of more than ``limit`` bytes is
+    refused, also one whose size ``stat`` does not tell, as under /proc). Raises
+    :class:`ValueError` with a one-line reason (``is a FIFO (named pipe), not a regular file``,
+    ``larger than the limit of 10 MB``, ``cannot read: Input/output error (EIO)``)."""
+    def too_big() -> ValueError:
+        return ValueError(f"larger than the limit of {limit / 1e6:g} MB for a {what}")
+
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise ValueError("file not found") from None
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the name
+        raise ValueError(f"cannot use the path: {_os_reason(exc) if isinstance(exc, OSError) else exc}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise ValueError(_not_regular(st.st_mode))
+    if st.st_size > limit:
+        raise too_big()
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise ValueError(f"cannot open: {_os_reason(exc)}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError(_not_regular(st.st_mode))
+        chunks, n = [], 0
+        while n <= limit:
+            try:
+                b = os.read(fd, min(1 << 20, limit + 1 - n))
+            except OSError as exc:
+                raise ValueError(f"cannot read: {_os_reason(exc)}") from None
+            if not b:
+                break
+            chunks.append(b)
+            n += len(b)
+        if n > limit:
+            raise too_big()
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
+
+
+def read_case_bytes(path) -> bytes:
+    """The bytes of a case file (:func:`read_limited`, at most :data:`MAX_CASE_BYTES`); a
+    :class:`CaseError` naming the file otherwise."""
+    try:
+        return read_limited(path, MAX_CASE_BYTES, "case file")
+    except ValueError as exc:
+        raise CaseError([(str(path), "-", str(exc))]) from None
+
+
 def load_case(path, text: str | None = None) -> Case:
     """Read, validate and resolve a case file.
 
@@ -354,19 +475,14 @@ def load_case(path, text: str | None = None) -> Case:
     """
     fname = str(path)
     if text is None:
-        try:
-            data = Path(path).read_bytes()
-        except FileNotFoundError:
-            raise CaseError([(fname, "-", "file not found")]) from None
-        except OSError as exc:
-            raise CaseError([(fname, "-", f"cannot read: {exc.strerror}")]) from None
+        data = read_case_bytes(path)
         try:
             text = data.decode("utf-8")
         except UnicodeDecodeError as exc:
             line = data.count(b"\n", 0, exc.start) + 1
             key = _key_at_line(data.decode("utf-8", errors="replace"), line)
-            raise CaseError([(fname, key, f"not UTF-8 text (byte 0x{data[exc.start]:02x} at line {line}); "
-                                          "save the file as UTF-8")]) from None
+            raise CaseError([(fname, key, f"not UTF-8 (byte 0x{data[exc.start]:02x} at line {line}); "
+                                          "re-save as UTF-8")]) from None
     else:
         data = text.encode()
     doc = parse_toml(text, fname)
@@ -410,6 +526,12 @@ def parse_toml(text: str, fname: str) -> dict:
         raise CaseError([(fname, key, f"TOML syntax error: {exc}")]) from None
     except RecursionError:
         raise CaseError([(fname, "-", TOO_DEEP)]) from None
+    except ValueError as exc:  # an integer of more than 4300 digits (int() refuses to convert it)
+        m = re.search(r"\d{4300,}", text)
+        line = text.count("\n", 0, m.start()) + 1 if m else 0
+        key = _key_at_line(text, line) if m else "-"
+        raise CaseError([(fname, key, f"cannot read the number{f' at line {line}' if m else ''}: "
+                                      f"{' '.join(str(exc).split()).split(';')[0]}")]) from None
 
 
 def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path | None = None) -> Case:
@@ -960,15 +1082,44 @@ def _cross_check(v, sines, envs, fname, problems, base_dir, valve_present=True):
             problems.append((fname, f"{p}.f_high", "must be below half the sample rate"))
         if kind == "csv" and e["file"] is not None and base_dir is not None:
             f = Path(base_dir) / e["file"]
-            try:
-                exists, regular = f.exists(), f.is_file()
-            except (OSError, ValueError) as exc:  # e.g. a NUL byte in the name
-                problems.append((fname, f"{p}.file", f"cannot use the path {e['file']!r}: {exc}"))
-                continue
-            if not exists:
-                problems.append((fname, f"{p}.file", f"file not found: {e['file']} (relative to the case's folder)"))
-            elif not regular:
-                problems.append((fname, f"{p}.file", f"not a regular file: {e['file']} (a CSV file is needed)"))
+            why = _data_file_problem(f, e["file"])
+            if why is None:
+                from shakecli.sim.vibration import read_csv
+
+                why = _reader_problem(lambda f=f: read_csv(f), f, e["file"])
+            if why is not None:
+                problems.append((fname, f"{p}.file", why))
+
+
+def _data_file_problem(f: Path, shown) -> str | None:
+    """Why the data file ``f`` (``shown`` as the case names it) cannot be read, or None: it must
+    be a regular file of at most :data:`MAX_DATA_FILE_BYTES`, readable to the end
+    (:func:`read_limited`: no FIFO, device or endless file; an OS error with its errno name)."""
+    try:
+        read_limited(f, MAX_DATA_FILE_BYTES, "data file")
+    except ValueError as exc:
+        why = str(exc)
+        if why == "file not found":
+            return f"file not found: {shown} (relative to the case's folder)"
+        return f"{shown}: {why}" + (" (a CSV file is needed)" if "regular file" in why else "")
+    return None
+
+
+def _reader_problem(read, f: Path, shown) -> str | None:
+    """Why ``read()`` (the runs' reader of the data file ``f``, ``shown`` as the case names it)
+    refuses it, in one line, or None."""
+    from shakecli.errors import DataError
+
+    try:
+        read()
+    except DataError as exc:
+        msg = " ".join(str(exc).split()).replace(f"{shown}: {f}: ", f"{shown}: ").replace(f"{f}: ", f"{shown}: ")
+        return msg if msg.startswith(f"{shown}") else f"{shown}: {msg}"
+    except OSError as exc:
+        return f"{shown}: cannot read: {_os_reason(exc)}"
+    except (ValueError, UnicodeDecodeError, IndexError, TypeError) as exc:
+        return f"{shown}: cannot read as data: {' '.join(str(exc).split())[:300]}"
+    return None
 
 
 #: ``[[measured]]`` columns each kind needs (the coherence column is used when present)
@@ -981,7 +1132,7 @@ def _check_measured(items, fname, problems, base_dir):
     its kind (an FRF log: a table, or a raw time log whose time, input and output columns exist
     and whose time is uniform, :func:`shakecli.calibrate.logs.check_frf_file`); the band is
     ordered."""
-    from shakecli.calibrate.logs import check_frf_file, csv_header
+    from shakecli.calibrate.logs import check_frf_file, csv_header, is_raw_frf, read_frf_points, read_time_log
 
     for i, m in enumerate(items):
         p = f"measured[{i}]"
@@ -990,19 +1141,18 @@ def _check_measured(items, fname, problems, base_dir):
         if m["file"] is None or base_dir is None:
             continue
         f = Path(base_dir) / m["file"]
-        try:
-            exists, regular = f.exists(), f.is_file()
-        except (OSError, ValueError) as exc:
-            problems.append((fname, f"{p}.file", f"cannot use the path {m['file']!r}: {exc}"))
-            continue
-        if not exists:
-            problems.append((fname, f"{p}.file", f"no such file: {m['file']} (relative to the case's folder)"))
-            continue
-        if not regular:
-            problems.append((fname, f"{p}.file", f"not a regular file: {m['file']} (a CSV file is needed)"))
+        why = _data_file_problem(f, m["file"])
+        if why is not None:
+            problems.append((fname, f"{p}.file", why.replace("file not found:", "no such file:", 1)))
             continue
         if m["kind"] == "frf":
-            problems.extend((fname, f"{p}.{key}", why) for key, why in check_frf_file(f, m))
+            frf = check_frf_file(f, m)
+            problems.extend((fname, f"{p}.{key}", why) for key, why in frf)
+            if not frf and not is_raw_frf(f, m):  # a table: every row, as the runs read it
+                why = _reader_problem(lambda m=m: read_frf_points(Path(base_dir) / "case.toml", SimpleNamespace(**m)), f,
+                                      m["file"])
+                if why is not None:
+                    problems.append((fname, f"{p}.file", why))
             continue
         if f.suffix.lower() == ".mat":
             problems.append((fname, f"{p}.file", f"{m['file']}: a .mat file is read for kind = \"frf\" only (a raw "
@@ -1014,10 +1164,17 @@ def _check_measured(items, fname, problems, base_dir):
             problems.append((fname, f"{p}.file", f"cannot read {m['file']}: {exc.strerror}"))
             continue
         low = {h.lower() for h in header}
+        missing = False
         for col in MEASURED_COLUMNS.get(m["kind"], ()):
             if m[col] is not None and m[col].lower() not in low:
+                missing = True
                 problems.append((fname, f"{p}.{col}", f"no column {m[col]!r} in {m['file']} (its columns: "
                                                       f"{', '.join(header) or 'none'})"))
+        if not missing:  # every row, as the runs read it
+            why = _reader_problem(lambda m=m: read_time_log(Path(base_dir) / "case.toml", SimpleNamespace(**m)), f,
+                                  m["file"])
+            if why is not None:
+                problems.append((fname, f"{p}.file", why))
 
 
 #: time at rest before each step run [s]; equal to shakecli.analysis.analyses.PREROLL_S (tests/test_case.py)

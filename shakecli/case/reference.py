@@ -2,7 +2,18 @@
 is built from :mod:`shakecli.case.schema`, the same definitions the validator uses."""
 from __future__ import annotations
 
-from shakecli.case.schema import CRITERIA, CRITERION_RANGE, ENV_KEYS, KEYS, MEASURED_KEYS, REFERENCE, REQUIRED, SINE_KEYS
+from shakecli.case.case import MAX_CASE_BYTES, MAX_DATA_FILE_BYTES
+from shakecli.case.schema import (
+    CRITERIA,
+    CRITERION_RANGE,
+    ENV_KEYS,
+    ITEM_TABLES_MAX,
+    KEYS,
+    MEASURED_KEYS,
+    REFERENCE,
+    REQUIRED,
+    SINE_KEYS,
+)
 from shakecli.case.units import DIMENSIONS, si_unit
 
 
@@ -32,7 +43,13 @@ def _table(keys) -> list[str]:
             rng = " / ".join(f"`{c}`" for c in k.choices)
         elif k.lo is not None and k.dim not in ("str", "enum"):
             rng = f"{k.lo:g} … {k.hi:g}"
-        meaning = k.meaning + (f" *If absent: {k.note.removeprefix('if absent: ')}.*" if k.note else "")
+        if k.dim.endswith("_list") and k.max_items is not None:
+            items = f"{k.min_items} to {k.max_items} items" if k.min_items else f"at most {k.max_items} items"
+            rng = f"{rng}; {items}" if rng else items
+        meaning = k.meaning
+        if k.line and "control characters" not in meaning:
+            meaning += " One line: no control characters."
+        meaning += f" *If absent: {k.note.removeprefix('if absent: ')}.*" if k.note else ""
         lines.append(f"| `{k.path}` | {_unit(k.dim)} | {_default(k)} | {k.symbol and '`' + k.symbol + '`'} | {meaning} | {rng} |")
     return lines
 
@@ -94,6 +111,14 @@ def case_file_reference() -> str:
         "plausible range is an error (it catches a wrong unit, such as \"21 mPa\" for \"21 MPa\").",
         "Symbols are those of `docs/model.md`.",
         "",
+        "## Files",
+        "",
+        f"A case file is a regular file of at most {MAX_CASE_BYTES / 1e6:g} MB of UTF-8 text (a FIFO, a device such as",
+        "`/dev/zero`, a folder or a larger file is refused before it is read to the end). Every data file a case",
+        "names (`[[vibration.environment]]` `file`, `[[measured]]` `file`) is read and checked by `shakecli",
+        f"validate`, before anything runs: a regular file of at most {MAX_DATA_FILE_BYTES / 1e6:g} MB that the runs'",
+        "reader accepts (finite numbers, uniform time); a problem names the key (`vibration.environment[0].file`).",
+        "",
         "## Minimal complete case",
         "",
         "The required keys only, with typical values and units, and the one key the default valve model",
@@ -116,10 +141,12 @@ def case_file_reference() -> str:
         groups.setdefault(k.section if "." in k.path else "(top level)", []).append(k)
     for sec, keys in groups.items():
         out += [f"## `[{sec}]`" if sec != "(top level)" else "## top level", ""] + _table(keys) + [""]
-    out += ["## `[[tests.sine]]` (one table per sine test)", ""] + _table(SINE_KEYS) + [""]
-    out += ["## `[[vibration.environment]]` (one table per vibration source)", ""] + _table(ENV_KEYS) + [""]
-    out += ["## `[[measured]]` (one table per measured log; the targets of `shakecli calibrate`, docs/calibrate.md)",
-            ""] + _table(MEASURED_KEYS) + [""]
+    most = ITEM_TABLES_MAX
+    out += [f"## `[[tests.sine]]` (one table per sine test; at most {most['tests.sine']})", ""] + _table(SINE_KEYS) + [""]
+    out += [f"## `[[vibration.environment]]` (one table per vibration source; at most {most['vibration.environment']})",
+            ""] + _table(ENV_KEYS) + [""]
+    out += [f"## `[[measured]]` (one table per measured log, at most {most['measured']}; the targets of `shakecli "
+            "calibrate`, docs/calibrate.md)", ""] + _table(MEASURED_KEYS) + [""]
     out += ["## `[criteria]`", "",
             "A limit outside the criterion's plausible range is refused. A bare number for a percent limit is a",
             'fraction: `thd_max = 0.03` or `thd_max = "3 %"`; `thd_max = 3` would be 300 % and is refused.', "",

@@ -71,6 +71,13 @@ class Key:
     choices: tuple = ()
     note: str = ""  #: what happens when absent / how it is derived
     max_len: int | None = None  #: "str" keys: the longest accepted text, in characters
+    #: list keys (``*_list``): the most items accepted (a list of 100,000 spring-tube stiffnesses
+    #: validated and ran for minutes), and the fewest (1 where the runs need an item)
+    max_items: int | None = None
+    min_items: int = 0
+    #: "str" keys: one line of text (names folders and titles): no control characters (NUL, tab,
+    #: line breaks, escape sequences)
+    line: bool = False
 
     @property
     def section(self) -> str:
@@ -94,19 +101,21 @@ VALVE_ITEMS = ("flow", "leakage", "pressure_gain", "threshold", "frequency", "st
 KEYS: tuple[Key, ...] = (
     K("schema", "int", REQUIRED, "", "Case-file format version; must be the integer 1 (not 1.0).", 1, 1),
     # --- case -------------------------------------------------------------------------------
-    K("case.name", "str", REQUIRED, "", "Short name of the case (report title); at most 200 characters.", max_len=200),
+    K("case.name", "str", REQUIRED, "", "Short name of the case (report title); at most 200 characters, one line: no "
+      "control characters (NUL, tab, line breaks, escape sequences), which would end up in titles and file names.",
+      max_len=200, line=True),
     K("case.description", "str", "", "", "Free-text description; at most 5000 characters.", max_len=5000),
     K("case.reference", "str", "", "", "Source of the case (paper, drawing, test report); at most 500 characters.",
       max_len=500),
     # the test identity on page 1 of the report, in results.json and JUnit (run --meta KEY=VALUE overrides)
-    K("case.test_id", "str", "", "", "Test identity: the test or work-order number; at most 200 characters.", max_len=200),
-    K("case.operator", "str", "", "", "Test identity: who runs the test; at most 200 characters.", max_len=200),
+    K("case.test_id", "str", "", "", "Test identity: the test or work-order number; at most 200 characters.", max_len=200, line=True),
+    K("case.operator", "str", "", "", "Test identity: who runs the test; at most 200 characters.", max_len=200, line=True),
     K("case.valve_model", "str", "", "", "Device under test: the servo valve's model (e.g. \"Moog G761-3004\"); at most "
-      "200 characters.", max_len=200),
+      "200 characters.", max_len=200, line=True),
     K("case.valve_serial", "str", "", "", "Device under test: the servo valve's serial number; at most 200 characters.",
-      max_len=200),
+      max_len=200, line=True),
     K("case.table_id", "str", "", "", "Device under test: the shaking table (name or asset number); at most 200 "
-      "characters.", max_len=200),
+      "characters.", max_len=200, line=True),
     # --- operating point --------------------------------------------------------------------
     K("operating.supply_pressure", "pressure", REQUIRED, "p_s", "Supply pressure.", 0.5e6, 70e6, "positive"),
     K("operating.return_pressure", "pressure", 0.0, "p_t", "Return (tank) pressure.", 0.0, 5e6, "nonneg"),
@@ -269,8 +278,8 @@ KEYS: tuple[Key, ...] = (
     K("vibration.spool_cosine", "dimensionless", 1.0, "", "Direction cosine of the spool axis to the body acceleration.", -1.0, 1.0),
     K("vibration.armature_cosine", "dimensionless", 1.0, "", "Direction cosine of the armature normal to the body acceleration.", -1.0, 1.0),
     K("vibration.spring_tube_family", "rot_stiffness_list", (), "K_a",
-      "Spring-tube stiffnesses for the vibration-sensitivity family (paper Figure 6).", 1e-3, 1e4, "positive",
-      note="if empty: 0.5, 1, 2 x spring_tube_stiffness"),
+      "Spring-tube stiffnesses for the vibration-sensitivity family (paper Figure 6); at most 20.", 1e-3, 1e4, "positive",
+      note="if empty: 0.5, 1, 2 x spring_tube_stiffness", max_items=20),
     # --- tests ----------------------------------------------------------------------------------
     K("tests.frequency.f_min", "frequency", 1.0, "", "Lowest analysis frequency.", 1e-3, 1e5, "positive"),
     K("tests.frequency.f_max", "frequency", 200.0, "", "Highest analysis frequency; below half the sample rate.",
@@ -316,7 +325,8 @@ KEYS: tuple[Key, ...] = (
       "before each step) at most 2e7 samples of the sample rate (about 320 bytes each in memory).",
       1e-3, 100.0, "positive"),
     K("tests.valve.items", "enum_list", None, "",
-      "Valve bench items to run (docs/metrics.md, \"Valve bench\": the paper's Table 1).", choices=VALVE_ITEMS,
+      "Valve bench items to run (docs/metrics.md, \"Valve bench\": the paper's Table 1); each at most once.",
+      choices=VALVE_ITEMS, max_items=len(VALVE_ITEMS),
       note="if absent: every item the valve model can run when a [tests.valve] table is given (two-stage: all; "
            "catalog: all but zero_drift), none otherwise; shakecli valve runs them all"),
     K("tests.valve.supply_pressure", "pressure", None, "p_s,b", "Bench supply pressure (no load; the valve drop of the "
@@ -326,8 +336,8 @@ KEYS: tuple[Key, ...] = (
     K("tests.valve.pressure_gain_amplitude", "fraction", 0.1, "", "Triangle amplitude of the pressure-gain test "
       "(ports blocked), fraction of the rated current.", 1e-4, 1.0, "positive"),
     K("tests.valve.frequency_amplitudes", "fraction_list", (0.25, 0.05, 0.9), "",
-      "Frequency-response amplitudes, fractions of the rated current; results.json reports the first (ISO 10770-1: 25 %).",
-      1e-4, 1.0, "positive"),
+      "Frequency-response amplitudes, fractions of the rated current; results.json reports the first (ISO 10770-1: 25 %); "
+      "1 to 10 of them.", 1e-4, 1.0, "positive", max_items=10, min_items=1),
     K("tests.valve.f_min", "frequency", 1.0, "", "Lowest frequency of the valve frequency response (the amplitude reference).",
       0.01, 1e4, "positive"),
     K("tests.valve.f_max", "frequency", 500.0, "", "Highest frequency of the valve frequency response.", 0.1, 1e5, "positive"),
@@ -338,8 +348,9 @@ KEYS: tuple[Key, ...] = (
       1e-4, 1.0, "positive"),
     K("tests.valve.threshold_detection", "fraction", 1e-3, "", "Output reversal, as a fraction of the rated output, "
       "that the threshold test counts as a response.", 1e-6, 0.1, "positive"),
-    K("tests.valve.supply_pressures", "pressure_list", (), "", "Supply pressures of the null-shift (zero drift) test.",
-      0.5e6, 70e6, "positive", note="if empty: 60, 80, 100 and 110 % of tests.valve.supply_pressure"),
+    K("tests.valve.supply_pressures", "pressure_list", (), "", "Supply pressures of the null-shift (zero drift) test; "
+      "at most 50.", 0.5e6, 70e6, "positive", note="if empty: 60, 80, 100 and 110 % of tests.valve.supply_pressure",
+      max_items=50),
     K("tests.valve.sample_rate", "frequency", 50e3, "f_b", "Bench sample rate (current held between samples; the valve "
       "is advanced exactly between samples, its dry friction implicitly).", 1e3, 1e7, "positive"),
     K("table.frequency_max", "frequency", 100.0, "", "Table frequency range.", 0.1, 1e4, "positive"),
@@ -381,6 +392,10 @@ ENV_KEYS: tuple[Key, ...] = (
       "input, like a script: it may name any file its user can read."),
     K("vibration.environment.seed", "int", 0, "", "Random: seed.", 0, 2**31 - 1),
 )
+
+#: The most tables of each array of tables a case may hold (its ``[[...]]`` items): each sine
+#: test is simulated three times, each environment source is summed into every run, each log read
+ITEM_TABLES_MAX: dict[str, int] = {"tests.sine": 20, "vibration.environment": 10, "measured": 20}
 
 #: Items of ``[[measured]]``: logs measured on the real table, the targets of ``shakecli calibrate``
 #: (docs/calibrate.md)

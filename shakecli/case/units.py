@@ -309,7 +309,11 @@ def _to_si(value, dimension: str, fast: bool) -> float:
     if isinstance(value, bool):
         raise UnitError("expected a number or a string with units, got a boolean")
     if isinstance(value, (int, float)):
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:  # an integer of more than 308 digits
+            raise UnitError(f"the integer of {len(str(abs(value))) if abs(value) < 10 ** 4000 else 'over 4000'} digits "
+                            "is too large (above 1.8e308, the largest float)") from None
     if not isinstance(value, str):
         raise UnitError(f"expected a number or a string with units, got {type(value).__name__}")
     text = value.strip()

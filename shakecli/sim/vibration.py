@@ -51,12 +51,22 @@ def random_band(n, fs, psd, f_low, f_high, seed=0):
     return y * (target / rms) if rms > 0 else y
 
 
-def from_csv(path, t):
-    """Recorded acceleration: CSV with time [s] and acceleration [m/s²] columns, linearly
-    interpolated to ``t`` and zero outside the record."""
+def read_csv(path):
+    """``(t, a)``: the time [s] and acceleration [m/s²] of a recorded environment CSV (the reader
+    of :func:`from_csv`, :func:`shakecli.metrics.read_measured_csv`). The validator reads each
+    ``[[vibration.environment]]`` CSV with it, so a file the runs would refuse (text, a NaN cell,
+    a non-uniform time) is refused before anything runs. Raises
+    :class:`~shakecli.errors.DataError` naming the file, the column and the data row."""
     from shakecli.metrics import read_measured_csv
 
     tt, a, _fs = read_measured_csv(path)
+    return tt, a
+
+
+def from_csv(path, t):
+    """Recorded acceleration: CSV with time [s] and acceleration [m/s²] columns, linearly
+    interpolated to ``t`` and zero outside the record."""
+    tt, a = read_csv(path)
     return np.interp(np.asarray(t), tt, a, left=0.0, right=0.0)
 
 
