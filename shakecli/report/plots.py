@@ -546,6 +546,13 @@ def step_figure(res, direction: str) -> Plot | None:
             st = dict(color=MODE_COLOR[m], ls=MODE_STYLE[m], **TRACE_KW[m])
             ax_y.plot(*envelope_decimate(tr.t, tr.y * 1e3), label=lab, **st)
             ax_i.plot(*envelope_decimate(tr.t, tr.i * 1e3), **st)
+        # the step the figures are taken from: the same runs without the vibration and noise
+        for m in MODES:
+            tr = trs.get(m)
+            yc = None if tr is None else getattr(tr, "y_clean", None)
+            if yc is not None and len(yc) == len(tr.t) and len(tr.t):
+                ax_y.plot(*envelope_decimate(tr.t, yc * 1e3), color=MODE_COLOR[m], lw=1.4, ls="-",
+                          label=f"{MODE_LABEL[m]}, without vibration" if m == "off" else None, zorder=5)
         ax_y.set_ylabel("Table displacement [mm]")
         ax_i.set_ylabel("Coil current [mA]")
         ax_i.set_xlabel("Time [s]")
@@ -553,7 +560,9 @@ def step_figure(res, direction: str) -> Plot | None:
         _legend_above(ax_y)
 
     cap = ("Step response through the nonlinear closed loop without notch, with the fixed and with the adaptive "
-           "notch (paper Figure 13); below: the amplifier current." + _failed_note(trs))
+           "notch (paper Figure 13), with the vibration environment and sensor noise; the thick lines are the same "
+           "steps without them, whose figures the step table gives (docs/metrics.md, \"Step\"); below: the "
+           "amplifier current." + _failed_note(trs))
     return _render(f"fig-step-{direction}", f"Step response, {direction}", cap, draw, 3.8)
 
 
