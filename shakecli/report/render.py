@@ -250,7 +250,9 @@ def _value_cell(res, notes: _Notes, path: str, v, sig: int = 4, unit: str = "") 
     if path.rsplit(".", 1)[-1] in _DEPTH_KEYS and float(v) > ATTENUATION_SHOWN_DB:
         return Cell(f"> {ATTENUATION_SHOWN_DB:g}", "num")
     if unit:
-        v, _u = display(v, unit)
+        v, label = display(v, unit)
+        if label == "µm":  # the column's unit is mm: small lengths stay in mm here
+            v = float(v) * 1e-3
     return Cell(fmt(v, sig), "num")
 
 
