@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -232,3 +233,124 @@ def test_counts_in_messages_agree_with_their_noun():
     assert plural(2, "sample") == "2 samples"
     assert plural(0, "model evaluation") == "0 model evaluations"
     assert (plural(1, "criterion", "criteria"), plural(3, "criterion", "criteria")) == ("1 criterion", "3 criteria")
+
+
+# ------------------------------------------------------------------------------------------
+# issue 20: what a case file is and what it names (items 4, 5, 7, 11, 19, 20)
+# ------------------------------------------------------------------------------------------
+PAPER = ROOT / "cases" / "paper-14mpa.toml"
+
+
+def _refused(args, *phrases):
+    """``shakecli ARGS`` exits 2 with one-line messages holding every phrase, no traceback."""
+    result = runner.invoke(app, args)
+    err = result.stderr
+    assert result.exit_code == 2, (args, result.exit_code, result.output, err)
+    assert "Traceback" not in err and "internal error" not in err, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert lines and all(ln.startswith("shakecli: error: ") for ln in lines), lines
+    for phrase in phrases:
+        assert any(phrase in ln for ln in lines), (phrase, lines)
+    return result
+
+
+@pytest.mark.parametrize("command", ["validate", "show", "run"])
+def test_a_fifo_as_the_case_file_is_refused_without_blocking(tmp_path, command):
+    import os
+
+    fifo = tmp_path / "case.toml"
+    os.mkfifo(fifo)
+    args = [command, str(fifo)] + (["--out", str(tmp_path / "out")] if command == "run" else [])
+    _refused(args, str(fifo), "FIFO", "not a regular file")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("command", ["validate", "show", "run"])
+def test_dev_zero_as_the_case_file_is_refused_without_reading_it(tmp_path, command):
+    args = [command, "/dev/zero"] + (["--out", str(tmp_path / "out")] if command == "run" else [])
+    _refused(args, "/dev/zero", "character device", "not a regular file")
+
+
+def test_a_case_file_over_10_mb_is_refused(tmp_path):
+    from shakecli.case.case import MAX_CASE_BYTES
+
+    big = tmp_path / "big.toml"
+    big.write_bytes(PAPER.read_bytes() + b"#" * (11_000_000 - PAPER.stat().st_size) + b"\n")
+    assert big.stat().st_size > MAX_CASE_BYTES == 10_000_000
+    _refused(["validate", str(big)], str(big), "larger than the limit of 10 MB")
+
+
+def test_read_limited_refuses_an_endless_file_whose_size_stat_does_not_tell():
+    from shakecli.case.case import read_limited
+
+    with pytest.raises(ValueError, match="larger than the limit"):  # /proc/self/maps: st_size 0, some kB
+        read_limited("/proc/self/maps", 10, "case file")
+
+
+def _paper_with_env(tmp_path, file_line: str) -> Path:
+    text = PAPER.read_text(encoding="utf-8")
+    start, end = text.index("[[vibration.environment]]"), text.index("[tests.frequency]")
+    case = tmp_path / "env.toml"
+    case.write_text(text[:start] + f'[[vibration.environment]]\nkind = "csv"\n{file_line}\n\n' + text[end:],
+                    encoding="utf-8")
+    return case
+
+
+@pytest.mark.parametrize("file,phrase", [("/etc/passwd", "cannot read as CSV"),
+                                         ("/proc/self/mem", "Input/output error (EIO)"),
+                                         ("nan.csv", "not a finite number ('nan')"),
+                                         ("/dev/zero", "not a regular file")])
+def test_a_bad_environment_file_is_refused_by_validate_naming_the_key(tmp_path, file, phrase):
+    import os
+
+    if file.startswith("/") and not os.path.exists(file):
+        pytest.skip(f"no {file} here")
+    (tmp_path / "nan.csv").write_text("time,accel\n" + "".join(f"{i * 0.001:g},{'nan' if i == 5 else 0.1}\n"
+                                                               for i in range(100)), encoding="utf-8")
+    case = _paper_with_env(tmp_path, f'file = "{file}"')
+    _refused(["validate", str(case)], "vibration.environment[0].file", phrase)
+    result = _refused(["run", str(case), "--out", str(tmp_path / "out")], "vibration.environment[0].file", phrase)
+    assert "running" not in result.stderr and not (tmp_path / "out").exists()
+
+
+def test_a_bad_measured_log_is_refused_by_validate_naming_the_key(tmp_path):
+    (tmp_path / "step.csv").write_text("time,response\n" + "".join(f"{i * 0.001:g},{'nan' if i == 7 else 1e-4}\n"
+                                                                   for i in range(100)), encoding="utf-8")
+    case = tmp_path / "m.toml"
+    case.write_text(PAPER.read_text(encoding="utf-8") + '\n[[measured]]\nkind = "step"\nfile = "step.csv"\n',
+                    encoding="utf-8")
+    _refused(["validate", str(case)], "measured[0].file", "not a finite number")
+
+
+def test_a_case_stem_too_long_for_the_temporary_folder_is_refused_before_running(tmp_path):
+    case = tmp_path / ("a" * 245 + ".toml")
+    case.write_bytes(PAPER.read_bytes())
+    out = tmp_path / "out"
+    result = _refused(["run", str(case), "--out", str(out)], "--out", "too long", ".valve-partial-")
+    assert "running" not in result.stderr and not out.exists()
+
+
+def test_the_longest_stem_the_temporary_folder_allows_passes_the_check(tmp_path):
+    from shakecli import outdir
+
+    longest = 255 - len(outdir.longest_temporary_name(""))
+    outdir.check_target(tmp_path / ("a" * longest), "run", False)
+    with pytest.raises(Exception, match="too long"):
+        outdir.check_target(tmp_path / ("a" * (longest + 1)), "run", False)
+
+
+def test_a_latin1_case_file_is_refused_naming_the_byte_and_line(tmp_path):
+    case = tmp_path / "latin1.toml"
+    text = PAPER.read_text(encoding="utf-8")
+    line = text[:text.index("[operating]")].count("\n") + 1
+    case.write_bytes(text.replace("[operating]", '[operating]\n# 10 \xb5m', 1).encode("latin-1", errors="replace"))
+    _refused(["validate", str(case)], "operating", f"not UTF-8 (byte 0xb5 at line {line + 1}); re-save as UTF-8")
+
+
+@pytest.mark.parametrize("name", ["bad\x00name", "bad\nname", "bad\x1b[31mname", "tab\tname", "c1\x85name"])
+def test_control_characters_in_the_case_name_are_refused(tmp_path, name):
+    case = tmp_path / "ctl.toml"
+    text = PAPER.read_text(encoding="utf-8")
+    case.write_text(re.sub(r'(?m)^name = ".*"', lambda _m: f"name = {json.dumps(name)}", text, count=1),
+                    encoding="utf-8")
+    _refused(["validate", str(case)], "case.name", "control character")

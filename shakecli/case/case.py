@@ -573,6 +573,10 @@ def resolve(doc: dict, fname: str = "<memory>", sha256: str = "", base_dir: Path
         problems.append((fname, "schema", "unsupported schema version (expected 1)"))
 
     sines = _read_items(doc, "tests.sine", SINE_KEYS, fname, problems)
+    for i, s in enumerate(sines):  # with the values: [reference] and [criteria] name the tests
+        if s["name"] is not None and not _IDENT.match(s["name"]):
+            problems.append((fname, f"tests.sine[{i}].name", "use letters, digits, '_' or '-' (it becomes a results key)"))
+            s["name"] = None
     envs = _read_items(doc, "vibration.environment", ENV_KEYS, fname, problems)
     measured = _read_items(doc, "measured", MEASURED_KEYS, fname, problems)
     _check_measured(measured, fname, problems, base_dir)
@@ -1062,8 +1066,6 @@ def _cross_check(v, sines, envs, fname, problems, base_dir, valve_present=True):
     for i, s in enumerate(sines):
         p = f"tests.sine[{i}]"
         if s["name"] is not None:
-            if not _IDENT.match(s["name"]):
-                problems.append((fname, f"{p}.name", "use letters, digits, '_' or '-' (it becomes a results key)"))
             if s["name"] in names:
                 problems.append((fname, f"{p}.name", f"duplicate test name {s['name']!r}"))
             names.add(s["name"])
