@@ -16,6 +16,7 @@ import contextvars
 import importlib.resources
 import math
 import os
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -194,19 +195,47 @@ def _num_cell(v, sig=4):
     return Cell(fmt(v, sig), "num")
 
 
+#: a number in a note's text (not a digit inside a name such as sin_2pi_t or a key path)
+_NUMBER = re.compile(r"(?<![\w.])[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?(?![\w.]*[A-Za-z_])")
+
+
 class _Notes:
-    """The footnotes of one table: each reason a value is "—" once, marked a, b, c, …"""
+    """The footnotes of one table: each reason a value is "—" once, marked a, b, c, … Reasons
+    that differ only in their numbers ("the fundamental is 0.17 % of …", "… 0.53 % …") are one
+    note, with each number that varies given as its range ("0.17–0.53 %")."""
 
     def __init__(self):
-        self.items: list = []
+        self._notes: list = []  #: [mark, shape, list of the number tuples seen, first text]
 
     def mark(self, text: str) -> str:
-        for m, t in self.items:
-            if t == text:
+        shape = _NUMBER.sub("#", text)
+        nums = tuple(_NUMBER.findall(text))
+        for m, sh, seen, _t in self._notes:
+            if sh == shape:
+                if nums not in seen:
+                    seen.append(nums)
                 return m
-        m = "abcdefghijklmnopqrstuvwxyz"[len(self.items) % 26] * (1 + len(self.items) // 26)
-        self.items.append((m, text))
+        n = len(self._notes)
+        m = "abcdefghijklmnopqrstuvwxyz"[n % 26] * (1 + n // 26)
+        self._notes.append([m, shape, [nums], text])
         return m
+
+    @property
+    def items(self) -> list:
+        """``(mark, text)`` of each note, a number that differs between the merged reasons as
+        ``low–high``."""
+        out = []
+        for m, shape, seen, text in self._notes:
+            if len(seen) == 1:
+                out.append((m, text))
+                continue
+            parts = iter(shape.split("#"))
+            merged = next(parts)
+            for i, rest in enumerate(parts):
+                vals = sorted({v[i] for v in seen}, key=float)
+                merged += (vals[0] if len(vals) == 1 else f"{vals[0]}–{vals[-1]}") + rest
+            out.append((m, merged))
+        return out
 
 
 #: why a value is "—" when no warning says it: by the figure's last key
