@@ -6,6 +6,8 @@ One cut-down paper case (tests/test_run_cli.py) is run once through the CLI, wit
 """
 from __future__ import annotations
 
+import time
+
 import pytest
 from test_run_cli import small_case_text
 from test_sweep_map import KEYS, _table
@@ -91,7 +93,7 @@ def test_a_bad_templates_folder_is_exit_2_naming_the_option_and_path(command, ca
     broken.mkdir()
     (broken / "header.html.j2").write_text("{% if %}\n")
     for bad, why in ((tmp_path / "missing", "does not exist"), (a_file, "is not a folder"),
-                     (broken, "header.html.j2: line 1")):
+                     (broken, "header.html.j2 line 1")):
         out = tmp_path / f"out-{command}"
         r = runner.invoke(app, [command, str(case_file), *extra, "--out", str(out), "--templates", str(bad)])
         assert r.exit_code == 2, r.output
@@ -117,3 +119,121 @@ def test_the_sweep_page_takes_its_header_from_the_templates_folder(company, tmp_
         undo()
     assert MARKER in page
     assert render.templates_folder() is None
+
+
+# ---------------------------------------------------------------------------------------------
+# a templates folder is data: sandboxed, and every error in it is the user's (exit 2), found
+# before anything is simulated
+# ---------------------------------------------------------------------------------------------
+def _command(command, case_file, out, folder):
+    extra = ["--vary", "supply=14MPa:21MPa:2"] if command == "sweep" else []
+    return [command, str(case_file), *extra, "--out", str(out), "--templates", str(folder)]
+
+
+#: each creates MARKFILE in a plain jinja2.Environment (what --templates rendered in before)
+PAYLOADS = {
+    "cycler-globals": "<p>x</p>\n{{ cycler.__init__.__globals__.os.popen('touch MARKFILE').read() }}\n",
+    "str-mro": ("<p>x</p>\n{% for k in ''.__class__.__mro__[1].__subclasses__() %}{% if k.__name__ == '_wrap_close' %}"
+                "{{ k.__init__.__globals__['system']('touch MARKFILE') }}{% endif %}{% endfor %}\n"),
+    "joiner-globals": "<p>x</p>\n{% set g = joiner.__init__.__globals__ %}{{ g.os.system('touch MARKFILE') }}\n",
+}
+
+
+@pytest.mark.parametrize("command", ["run", "sweep"])
+@pytest.mark.parametrize("name", sorted(PAYLOADS))
+def test_a_template_cannot_run_a_command(command, name, case_file, tmp_path):
+    marker = tmp_path / "marker"
+    folder = tmp_path / "evil"
+    folder.mkdir()
+    (folder / "header.html.j2").write_text(PAYLOADS[name].replace("MARKFILE", str(marker)))
+    out = tmp_path / "out"
+    t0 = time.perf_counter()
+    r = runner.invoke(app, _command(command, case_file, out, folder))
+    seconds = time.perf_counter() - t0
+    assert not marker.exists()
+    assert r.exit_code == 2, r.output
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith(f"shakecli: error: --templates: {folder / 'header.html.j2'} line 2: "), lines[0]
+    assert "not allowed in a template (the sandbox)" in lines[0] and "unsafe" in lines[0]
+    assert not out.exists() and seconds < 20  # refused before anything was simulated
+
+
+BROKEN = {
+    "division": ("<p>x</p>\n{{ 1/0 }}\n", 2, "ZeroDivisionError: division by zero"),
+    "undefined": ("<p>x</p>\n\n{{ nope.x }}\n", 3, "'nope' is undefined"),
+    "extends-itself": ("{% extends 'header.html.j2' %}\n", 1, "includes, extends or imports itself"),
+    "include-absolute": ("<p>x</p>\n{% include '/etc/passwd' %}\n", 2, "names a file outside the templates folder"),
+    "include-dotdot": ("{% include '../x' %}\n", 1, "names a file outside the templates folder"),
+    "include-missing": ("{% include 'nothere.html.j2' %}\n", 1, "no template 'nothere.html.j2' in"),
+    "dict-mutation": ("{% set d = {} %}\n{{ d.update(a=1) }}\n", 2, "not allowed in a template (the sandbox)"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BROKEN))
+def test_a_broken_template_is_exit_2_naming_its_file_and_line(name, case_file, tmp_path):
+    text, line, why = BROKEN[name]
+    folder = tmp_path / "broken"
+    folder.mkdir()
+    (folder / "header.html.j2").write_text(text)
+    (tmp_path / "x").write_text("outside\n")  # what '../x' would name
+    out = tmp_path / "out"
+    r = runner.invoke(app, _command("run", case_file, out, folder))
+    assert r.exit_code == 2, r.output
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith(f"shakecli: error: --templates: {folder / 'header.html.j2'} line {line}: "), lines[0]
+    assert why in lines[0] and "--out" not in lines[0], lines[0]
+    assert not out.exists()
+
+
+def test_a_broken_sweep_header_is_exit_2_for_the_sweep(case_file, tmp_path):
+    folder = tmp_path / "broken"
+    folder.mkdir()
+    (folder / "sweep_header.html.j2").write_text("<h1>{{ case_name }}</h1>\n{{ summary.nope }}\n")
+    out = tmp_path / "out"
+    r = runner.invoke(app, _command("sweep", case_file, out, folder))
+    assert r.exit_code == 2, r.output
+    assert f"--templates: {folder / 'sweep_header.html.j2'} line 2: " in r.stderr and "nope" in r.stderr
+    assert not out.exists()
+
+
+def test_the_shipped_templates_and_a_good_folder_pass_the_check(company, tmp_path):
+    render.check_templates(tmp_path)  # an empty folder: the shipped templates render the samples
+    render.check_templates(company)
+
+
+def test_every_environment_is_the_sandbox_and_names_stay_inside(company):
+    from jinja2.sandbox import ImmutableSandboxedEnvironment
+
+    from shakecli.report.templating import TemplateOutside
+
+    for env in (render.environment(), render.environment(company), S.environment(), S.environment(company)):
+        assert isinstance(env, ImmutableSandboxedEnvironment)
+        assert env.undefined.__name__ == "StrictUndefined" and env.autoescape
+        for name in ("/etc/passwd", "../templates/report.html.j2", "a/../../x", "\\etc\\passwd"):
+            with pytest.raises(TemplateOutside):
+                env.get_template(name)
+    assert render.environment().trim_blocks and not S.environment().trim_blocks  # whitespace as before
+    # the user's folder comes first, then the shipped templates
+    assert MARKER in render.environment(company).get_template("header.html.j2").render(c={"case_name": "x"})
+    assert "Acceptance criteria" not in render.environment(company).get_template("macros.html.j2").render()
+
+
+def test_the_sweep_sample_has_the_names_the_sweep_page_gets(tmp_path, monkeypatch):
+    import jinja2
+
+    from shakecli.report.templating import SWEEP_SAMPLE
+
+    seen = {}
+    real = jinja2.Template.render
+
+    def spy(self, *args, **kwargs):
+        if self.name == "sweep.html.j2":
+            seen.update(kwargs)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(jinja2.Template, "render", spy)
+    df, shape = _table()
+    S.render_sweep_report(df, tmp_path, keys=KEYS, info={"shape": shape}, case_name="swp")
+    assert set(seen) == set(SWEEP_SAMPLE)

@@ -24,6 +24,7 @@ from pathlib import Path
 import jinja2
 
 from shakecli.outdir import _atomic_write
+from shakecli.report.templating import SWEEP_SAMPLE, TemplatesLoader, build_environment, template_error
 from shakecli.report.units import display
 from shakecli.results import DIRECTIONS, MODES
 
@@ -1034,12 +1035,13 @@ _OVERRIDE: contextvars.ContextVar[Path | None] = contextvars.ContextVar("shakecl
 _ENVS: dict = {}
 
 
-def template_loader(override=None) -> jinja2.BaseLoader:
+def template_loader(override=None) -> TemplatesLoader:
     """The templates: a file of the folder ``override`` replaces the shipped one of the same name
-    (``header.html.j2`` alone replaces the report's header); the shipped ones otherwise."""
-    if override is None:
-        return _PackagedLoader()
-    return jinja2.ChoiceLoader([jinja2.FileSystemLoader(str(override)), _PackagedLoader()])
+    (``header.html.j2`` alone replaces the report's header); the shipped ones otherwise. A name
+    that is not a plain template name (absolute, ``..``) is refused
+    (:class:`shakecli.report.templating.TemplateOutside`)."""
+    loaders: list = [] if override is None else [jinja2.FileSystemLoader(str(override))]
+    return TemplatesLoader([*loaders, _PackagedLoader()])
 
 
 def use_templates(folder):
@@ -1056,9 +1058,44 @@ def templates_folder() -> Path | None:
     return _OVERRIDE.get()
 
 
+@dataclass
+class _SamplePlot:
+    id: str = "fig-sample"
+    title: str = "sample figure"
+    caption: str = "caption"
+    uri: str = "data:image/svg+xml;base64,"
+
+
+def sample_content() -> Content:
+    """A small report content with every kind of block, table row and cell (what
+    :func:`check_templates` renders a folder's report with; no result, nothing simulated)."""
+    cells = [Cell("a.b_c", "key", sub="sub", ref="a"), Cell("1", "num", colspan=2)]
+    table = Table("table-sample", "sample table", ["key", "value"], caption="caption", csv="tables/sample.csv",
+                  widths=(50, 50), number=1, notes=[("a", "note")],
+                  rows=[Row(cells), Row([], group="group"), Row(cells, head=True), Row(cells, cls="fail")])
+    empty = Table("table-empty", "empty table", ["key"], [], number=2)
+    blocks = [table, empty, Figure(_SamplePlot(), 1), Para("text", "note"), Items("items-sample", [("text", "warn")]),
+              Items("items-empty", []), KeyValues("kv-sample", [("label", "value", "pass")])]
+    return Content(title="sample report", case_name="sample", description="description", reference="reference",
+                   verdict="PASS", verdict_text="every criterion met", cover=KeyValues("cover", [("case", "sample", "")]),
+                   sections=[Section("sec-sample", "Sample", blocks), Section("sec-minor", "Minor", [], major=False)],
+                   summary=[Para("summary")], status="passed", identity=[[("test id", "T-1", "", 1), ("date", "-", "", 2)]])
+
+
+#: a row of index.html (:func:`render_index`)
+_SAMPLE_INDEX_ROW = dict(name="sample", file="sample.toml", stem="sample", href="sample/report.html",
+                         pdf="sample/report.pdf", verdict="PASS", status="passed", criteria="1 / 1", sim=0, warnings=0,
+                         sha256="0" * 64, version="0")
+
+
 def check_templates(folder, option: str = "--templates") -> None:
-    """Bad input before anything is simulated: ``folder`` is missing or not a folder, or one of
-    its templates does not compile. Raises :class:`~shakecli.errors.OptionError` (exit 2)."""
+    """Bad input before anything is simulated: ``folder`` is missing or not a folder, one of
+    its templates does not compile, or the pages do not render with its templates over the
+    shipped ones: the report (:func:`sample_content`), the index and the sweep page
+    (:data:`shakecli.report.templating.SWEEP_SAMPLE`) are rendered once on samples, so an
+    undefined name, ``{{ 1/0 }}``, something the sandbox refuses (``__globals__``), an include of
+    a file outside the templates or a template that extends itself is found here. Raises
+    :class:`~shakecli.errors.OptionError` (exit 2) naming the template file and line."""
     from shakecli.errors import OptionError
 
     p = Path(folder)
@@ -1066,26 +1103,35 @@ def check_templates(folder, option: str = "--templates") -> None:
         raise OptionError(f"{option}: {p} does not exist")
     if not p.is_dir():
         raise OptionError(f"{option}: {p} is not a folder")
-    env = environment(p.resolve())
+    resolved = p.resolve()
+    env = environment(resolved)
     for f in sorted(p.iterdir()):
         if f.is_file() and f.suffix == ".j2":
             try:
                 env.get_template(f.name)
             except jinja2.TemplateSyntaxError as exc:
-                raise OptionError(f"{option}: {f}: line {exc.lineno}: {exc.message}") from None
+                raise OptionError(f"{option}: {f} line {exc.lineno}: {exc.message}") from None
             except (OSError, UnicodeDecodeError) as exc:
                 raise OptionError(f"{option}: {f}: cannot be read ({exc})") from None
+    pages = ((env, "report.html.j2", {"c": sample_content()}), (env, "index.html.j2", {"rows": [_SAMPLE_INDEX_ROW]}),
+             (environment(resolved, trim=False), "sweep.html.j2", SWEEP_SAMPLE))
+    for e, name, context in pages:
+        try:
+            e.get_template(name).render(**context)
+        except Exception as exc:  # noqa: BLE001 - whatever a template does wrong is the user's, exit 2
+            where, why = template_error(exc, resolved, p, str(TEMPLATES))
+            raise OptionError(f"{option}: {where or p}: {why}") from None
 
 
-def environment(override=None) -> jinja2.Environment:
-    """The report's jinja2 environment (autoescape, strict undefined) over the templates of
-    ``override`` (default: the folder of :func:`use_templates`, if any) and the shipped ones."""
+def environment(override=None, *, trim: bool = True) -> jinja2.Environment:
+    """The jinja2 environment of every page (:func:`shakecli.report.templating.build_environment`:
+    sandboxed, autoescape, strict undefined) over the templates of ``override`` (default: the
+    folder of :func:`use_templates`, if any) and the shipped ones; ``trim``: trim_blocks and
+    lstrip_blocks (the report and the index; the sweep page has them off)."""
     folder = _OVERRIDE.get() if override is None else Path(override).resolve()
-    env = _ENVS.get(folder)
+    env = _ENVS.get((folder, trim))
     if env is None:
-        env = _ENVS[folder] = jinja2.Environment(loader=template_loader(folder), autoescape=True,
-                                                 undefined=jinja2.StrictUndefined, trim_blocks=True,
-                                                 lstrip_blocks=True)
+        env = _ENVS[(folder, trim)] = build_environment(template_loader(folder), trim)
     return env
 
 

@@ -57,21 +57,13 @@ MAX_NOTES = 40  #: distinct notes listed on the page
 
 
 def environment(templates=None):
-    """The sweep page's jinja2 environment (autoescape, strict undefined; whitespace as written)
-    over the templates of ``templates`` (default: those of ``--templates``) and the shipped ones."""
-    import jinja2
+    """The sweep page's jinja2 environment (:func:`shakecli.report.render.environment`: sandboxed,
+    autoescape, strict undefined; whitespace as written) over the templates of ``templates``
+    (default: those of ``--templates``) and the shipped ones."""
+    from shakecli.report.render import environment as page_environment
 
-    from shakecli.report.render import template_loader, templates_folder
+    return page_environment(templates, trim=False)
 
-    folder = templates_folder() if templates is None else Path(templates).resolve()
-    env = _ENVS.get(folder)
-    if env is None:
-        env = _ENVS[folder] = jinja2.Environment(loader=template_loader(folder), autoescape=True,
-                                                 undefined=jinja2.StrictUndefined)
-    return env
-
-
-_ENVS: dict = {}
 
 _EXIT_TEXT = {0: "every point ran and passed its criteria", 1: "a criterion failed",
               3: "a point failed to run or diverged", 2: "bad input"}
