@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 
+import pytest
 import typer
 from typer.testing import CliRunner
 
@@ -107,3 +108,24 @@ def test_metavars_of_the_case_commands_and_analyze():
     assert "Required" in kind and "sine, step or frf" in kind and "no default" in kind
     r = runner.invoke(app, ["validate"])
     assert r.exit_code == 2 and "Missing argument 'CASE'" in r.output
+
+
+@pytest.mark.parametrize("args, want", [
+    (["run"], "shakecli: error: run: Missing argument 'CASE'. (usage: shakecli run [OPTIONS] CASE...; see shakecli run "
+              "--help)"),
+    (["run", "--bogus", "x.toml"], "shakecli: error: run: No such option: --bogus"),
+    (["validate", "-dash.toml"], "a file name that starts with '-' goes after '--': shakecli validate -- -FILE"),
+    (["bogus"], "shakecli: error: No such command 'bogus'."),
+])
+def test_usage_errors_are_one_line(args, want):
+    """A usage error is one line on stderr, as every other error, with the usage and the help hint."""
+    import subprocess
+    import sys
+
+    from pathlib import Path
+
+    exe = Path(sys.executable).parent / "shakecli"  # the console script, as a user types it
+    p = subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and want in lines[0], p.stderr

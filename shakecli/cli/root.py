@@ -5,6 +5,7 @@ errors become exit codes (the README's exit codes; one mapping, shakecli.cli.com
 """
 from __future__ import annotations
 
+import sys
 from typing import Optional
 
 import typer
@@ -23,6 +24,43 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     rich_markup_mode=None,  # help texts are plain text: "[sweep.vary]", "[dB]" are shown, not read as markup
 )
+
+
+def _show_usage_error(self, file=None) -> None:
+    """A usage error (a missing argument, an unknown option) in one line, as every other error:
+    ``shakecli: error: run: Missing argument 'CASE'. (usage: shakecli run [OPTIONS] CASE...; see
+    shakecli run --help)``; a file name that starts with ``-`` is told to go after ``--``."""
+    ctx = self.ctx
+    cmd = ctx.command_path if ctx is not None else "shakecli"
+    usage = ""
+    if ctx is not None:
+        pieces = " ".join(ctx.command.collect_usage_pieces(ctx))
+        usage = f"usage: {cmd} {pieces}; ".replace("  ", " ")
+    msg = self.format_message()
+    option = getattr(self, "option_name", None)
+    if option and not option.startswith("--"):  # "-dash.toml" was read as the option -d
+        msg += f" (a file name that starts with '-' goes after '--': {cmd} -- -FILE)"
+    names, c = [], ctx
+    while c is not None and c.parent is not None:  # the subcommand's path below the root
+        names.append(c.info_name or "")
+        c = c.parent
+    name = f"{' '.join(reversed(names))}: " if names else ""
+    sys.stderr.write(f"shakecli: error: {name}{msg} ({usage}see {cmd} --help)\n")
+
+
+def _one_line_usage_errors() -> None:
+    """Every usage error through :func:`_show_usage_error`: typer's own click and click's."""
+    import importlib
+
+    for mod in ("typer._click.exceptions", "click.exceptions"):
+        try:
+            exc = importlib.import_module(mod)
+        except ImportError:
+            continue
+        exc.UsageError.show = _show_usage_error  # type: ignore[method-assign]
+
+
+_one_line_usage_errors()
 
 
 def _version_cb(value: bool):
