@@ -166,6 +166,7 @@ BROKEN = {
     "include-absolute": ("<p>x</p>\n{% include '/etc/passwd' %}\n", 2, "names a file outside the templates folder"),
     "include-dotdot": ("{% include '../x' %}\n", 1, "names a file outside the templates folder"),
     "include-missing": ("{% include 'nothere.html.j2' %}\n", 1, "no template 'nothere.html.j2' in"),
+    "in-a-fail-branch": ("<p>x</p>\n{% if c.verdict != 'PASS' %}{{ c.nope }}{% endif %}\n", 2, "no attribute 'nope'"),
     "dict-mutation": ("{% set d = {} %}\n{{ d.update(a=1) }}\n", 2, "not allowed in a template (the sandbox)"),
 }
 

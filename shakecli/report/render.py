@@ -24,7 +24,7 @@ from pathlib import Path
 import jinja2
 
 from shakecli.outdir import _atomic_write
-from shakecli.report.templating import SWEEP_SAMPLE, TemplatesLoader, build_environment, template_error
+from shakecli.report.templating import SWEEP_SAMPLE, SWEEP_SAMPLE_EMPTY, TemplatesLoader, build_environment, template_error
 from shakecli.report.units import display
 from shakecli.results import DIRECTIONS, MODES
 
@@ -1066,9 +1066,13 @@ class _SamplePlot:
     uri: str = "data:image/svg+xml;base64,"
 
 
-def sample_content() -> Content:
+def sample_content(failed: bool = False) -> Content:
     """A small report content with every kind of block, table row and cell (what
-    :func:`check_templates` renders a folder's report with; no result, nothing simulated)."""
+    :func:`check_templates` renders a folder's report with; no result, nothing simulated);
+    ``failed``: the other branches, a FAIL verdict without a description, identity or summary."""
+    if failed:
+        return Content(title="sample report", case_name="sample", description="", reference="", verdict="FAIL",
+                       verdict_text="a criterion failed", cover=KeyValues("cover", []), sections=[], status="failed")
     cells = [Cell("a.b_c", "key", sub="sub", ref="a"), Cell("1", "num", colspan=2)]
     table = Table("table-sample", "sample table", ["key", "value"], caption="caption", csv="tables/sample.csv",
                   widths=(50, 50), number=1, notes=[("a", "note")],
@@ -1091,8 +1095,9 @@ _SAMPLE_INDEX_ROW = dict(name="sample", file="sample.toml", stem="sample", href=
 def check_templates(folder, option: str = "--templates") -> None:
     """Bad input before anything is simulated: ``folder`` is missing or not a folder, one of
     its templates does not compile, or the pages do not render with its templates over the
-    shipped ones: the report (:func:`sample_content`), the index and the sweep page
-    (:data:`shakecli.report.templating.SWEEP_SAMPLE`) are rendered once on samples, so an
+    shipped ones: the report (:func:`sample_content`, passed and failed), the index and the sweep
+    page (:data:`shakecli.report.templating.SWEEP_SAMPLE`, and with empty tables) are rendered on
+    samples, so an
     undefined name, ``{{ 1/0 }}``, something the sandbox refuses (``__globals__``), an include of
     a file outside the templates or a template that extends itself is found here. Raises
     :class:`~shakecli.errors.OptionError` (exit 2) naming the template file and line."""
@@ -1113,8 +1118,11 @@ def check_templates(folder, option: str = "--templates") -> None:
                 raise OptionError(f"{option}: {f} line {exc.lineno}: {exc.message}") from None
             except (OSError, UnicodeDecodeError) as exc:
                 raise OptionError(f"{option}: {f}: cannot be read ({exc})") from None
-    pages = ((env, "report.html.j2", {"c": sample_content()}), (env, "index.html.j2", {"rows": [_SAMPLE_INDEX_ROW]}),
-             (environment(resolved, trim=False), "sweep.html.j2", SWEEP_SAMPLE))
+    index_rows = [_SAMPLE_INDEX_ROW, {**_SAMPLE_INDEX_ROW, "href": None, "pdf": None, "verdict": "FAIL"}]
+    sweep = environment(resolved, trim=False)
+    pages = ((env, "report.html.j2", {"c": sample_content()}), (env, "report.html.j2", {"c": sample_content(True)}),
+             (env, "index.html.j2", {"rows": index_rows}), (sweep, "sweep.html.j2", SWEEP_SAMPLE),
+             (sweep, "sweep.html.j2", SWEEP_SAMPLE_EMPTY))
     for e, name, context in pages:
         try:
             e.get_template(name).render(**context)

@@ -121,3 +121,7 @@ SWEEP_SAMPLE: dict = dict(
     missing=[{"point": 1, "vals": ["21"], "maps": "map", "category": "category", "reasons": ["reason"]}],
     n_missing=2, notes=[{"text": "note", "where": "on every point", "n": 1, "figures": "figures"}], n_notes=2,
     colour_rule="rule", two_d=True)
+#: :data:`SWEEP_SAMPLE` with the other branches: no maps, notch, problems or notes, one key
+SWEEP_SAMPLE_EMPTY: dict = {**SWEEP_SAMPLE, **dict(
+    slice_note="", maps=[], notch=None, problems=[], rows=[], truncated=False, criteria=[], crit_rows=[], metric_keys=[],
+    crit_truncated=False, common=[], missing=[], notes=[], two_d=False)}
