@@ -121,7 +121,6 @@ def test_usage_errors_are_one_line(args, want):
     """A usage error is one line on stderr, as every other error, with the usage and the help hint."""
     import subprocess
     import sys
-
     from pathlib import Path
 
     exe = Path(sys.executable).parent / "shakecli"  # the console script, as a user types it
