@@ -345,3 +345,18 @@ def test_the_help_lists_the_signal_names_of_the_reader():
     for args in (["analyze", "--help"], ["notch", "track", "--help"]):
         shown = "".join(runner.invoke(app, args, terminal_width=200).output.split())
         assert "".join(SIGNAL_NAMES_HELP.split()) in shown, args
+
+
+@pytest.mark.parametrize("kind", ["sine", "step", "frf"])
+def test_an_implausible_sample_interval_is_one_line_naming_the_time_column(tmp_path, kind):
+    """Time steps of 1e-300 s (a time column not in seconds): exit 2 naming the column and the
+    plausible range, no scipy/numpy warnings and no blame on an unrelated option."""
+    import math
+
+    p = tmp_path / "tiny.csv"
+    p.write_text("time,u,y\n" + "".join(f"{k * 1e-300!r},{math.sin(k / 7)!r},{math.sin(2 * math.pi * k / 100)!r}\n"
+                                        for k in range(2000)))
+    r = runner.invoke(app, ["analyze", str(p), "--kind", kind] + (["--signal-column", "y"] if kind != "frf" else []))
+    assert r.exit_code == 2
+    assert "sample interval of 1e-300 s is outside the plausible 1e-08 to 1000 s" in r.stderr
+    assert "Warning" not in r.stderr and "--thdn-band" not in r.stderr

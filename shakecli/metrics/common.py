@@ -49,6 +49,20 @@ MAX_ABS_VALUE = 1e150
 #: Fewest samples :func:`read_measured_columns` accepts.
 MIN_SAMPLES = 16
 
+#: Plausible sample interval of a measured log [s]: 10 ns (100 MHz) to 1000 s. Outside it the time
+#: column is almost surely not in seconds (or not a time), and the spectra of the metrics overflow
+#: (a step of 1e-300 s is a sample rate of 1e300 Hz).
+SAMPLE_INTERVAL_RANGE_S = (1e-8, 1e3)
+
+
+def check_sample_interval(dt: float, where: str) -> None:
+    """A :class:`DataError` when the sample interval ``dt`` [s] is outside
+    :data:`SAMPLE_INTERVAL_RANGE_S`; ``where`` names the file and column."""
+    lo, hi = SAMPLE_INTERVAL_RANGE_S
+    if not (math.isfinite(dt) and lo <= dt <= hi):
+        raise DataError(f"{where + ': ' if where else ''}a sample interval of {dt:.3g} s is outside the plausible "
+                        f"{lo:g} to {hi:g} s; is the time column in seconds?")
+
 
 
 class _Frame:

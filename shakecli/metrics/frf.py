@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from shakecli.errors import DataError, OptionError
-from shakecli.metrics.common import _Frame
+from shakecli.metrics.common import _Frame, check_sample_interval
 from shakecli.metrics.frequency import _db, _phase_deg, bandwidth_3db, bandwidth_90deg, resonance
 from shakecli.results import _jf
 
@@ -72,6 +72,7 @@ def check_uniform(t, rtol: float = 0.01) -> float:
             f"time is not increasing at sample {i} ({tt[i]:.9g} s after {tt[i - 1]:.9g} s)")
     n = tt.size
     dt_mean = float(tt[-1] - tt[0]) / (n - 1)
+    check_sample_interval(dt_mean, "")
     dev = np.abs(dt - dt_mean) / dt_mean
     i = int(np.argmax(dev))
     if dev[i] > rtol:

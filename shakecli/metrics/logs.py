@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from shakecli.errors import DataError
-from shakecli.metrics.common import MAX_ABS_VALUE, MIN_SAMPLES
+from shakecli.metrics.common import MAX_ABS_VALUE, MIN_SAMPLES, check_sample_interval
 
 
 def _sniff_sep(path: Path) -> str:
@@ -187,6 +187,7 @@ def read_measured_columns(path, columns=(), *, time_col=None, signal_col=None, m
             f"{p}: column '{tname}', data row {r + 1}: time is not increasing ({t[r]:.9g} s after {t[r - 1]:.9g} s)"
         )
     dt_med = float(np.median(dt))
+    check_sample_interval(dt_med, f"{p}: column '{tname}'")
     gap = dt > 1.5 * dt_med
     if np.any(gap):
         r = int(np.flatnonzero(gap)[0]) + 1
