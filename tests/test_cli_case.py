@@ -254,20 +254,28 @@ def _refused(args, *phrases):
     return result
 
 
-@pytest.mark.parametrize("command", ["validate", "show", "run"])
+def _out_args(command, tmp_path):
+    if command == "run":
+        return ["--out", str(tmp_path / "out")]
+    if command == "sweep":
+        return ["--vary", "controller.kp=0.5:0.6:2", "--out", str(tmp_path / "out")]
+    return []
+
+
+@pytest.mark.parametrize("command", ["validate", "show", "run", "sweep"])
 def test_a_fifo_as_the_case_file_is_refused_without_blocking(tmp_path, command):
     import os
 
     fifo = tmp_path / "case.toml"
     os.mkfifo(fifo)
-    args = [command, str(fifo)] + (["--out", str(tmp_path / "out")] if command == "run" else [])
+    args = [command, str(fifo)] + _out_args(command, tmp_path)
     _refused(args, str(fifo), "FIFO", "not a regular file")
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("command", ["validate", "show", "run"])
+@pytest.mark.parametrize("command", ["validate", "show", "run", "sweep"])
 def test_dev_zero_as_the_case_file_is_refused_without_reading_it(tmp_path, command):
-    args = [command, "/dev/zero"] + (["--out", str(tmp_path / "out")] if command == "run" else [])
+    args = [command, "/dev/zero"] + _out_args(command, tmp_path)
     _refused(args, "/dev/zero", "character device", "not a regular file")
 
 

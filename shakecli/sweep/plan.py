@@ -638,14 +638,9 @@ def plan_sweep(case_path, varies=None, zip: bool = False) -> Plan:
     else:
         path = Path(case_path)
         fname = str(path)
-        try:
-            data = path.read_bytes()
-        except FileNotFoundError:
-            raise CaseError([(fname, "-", "file not found")]) from None
-        except OSError as exc:
-            raise CaseError([(fname, "-", f"cannot read: {exc.strerror}")]) from None
-        from shakecli.case.case import load_case
+        from shakecli.case.case import load_case, read_case_bytes
 
+        data = read_case_bytes(path)  # a regular file within the case limit (a FIFO, /dev/zero: exit 2)
         base = load_case(path)  # the base case must be valid; it gives every value not swept
         doc = tomllib.loads(data.decode("utf-8").removeprefix("\ufeff"))  # load_case took it: it parses
         sha = hashlib.sha256(data).hexdigest()
