@@ -331,3 +331,29 @@ def test_a_raw_log_with_a_non_uniform_time_is_refused(tmp_path):
         load_case(case)
     msg = str(exc.value)
     assert "measured[0].time_column" in msg and "not uniformly sampled" in msg, msg
+
+
+_GOOD_ROWS = ["10,0,-10,0.99", "20,1,-20,0.99", "40,3,-90,0.95", "80,-10,-170,0.95"]
+
+
+@pytest.mark.parametrize("rows, phrase", [
+    (["10,nan,-10,0.99", *_GOOD_ROWS[1:]], "line 2, column 'gain_db': not a finite number ('nan')"),
+    ([*_GOOD_ROWS[:2], "40,3,-90,7.0", _GOOD_ROWS[3]], "line 4, coherence column: 7 is outside [0, 1]"),
+    (["10,0,-10,0.99"] * 4, "line 3, column 'frequency_hz': 10 Hz is not above the previous point's 10 Hz"),
+    (["10,0,-10,0.99"], "1 point; an FRF table needs at least 3"),
+])
+def test_a_bad_frf_table_is_refused_by_validate_naming_the_file_and_row(tmp_path, rows, phrase):
+    """[[measured]] FRF tables with a NaN gain, a coherence of 7, one frequency repeated or one row:
+    exit 2 from validate (before anything runs) with the file, the line and the reason."""
+    from test_run_cli import runner
+
+    from shakecli.cli import app
+
+    (tmp_path / "frf.csv").write_text("frequency_hz,gain_db,phase_deg,coherence\n" + "\n".join(rows) + "\n")
+    case = case_with(tmp_path, "bad", measured_text(FRF))
+    for args in (["validate", str(case)], ["run", str(case), "--out", str(tmp_path / "o")]):
+        r = runner.invoke(app, args)
+        assert r.exit_code == 2, (args, r.stderr)
+        assert "frf.csv" in r.stderr and phrase in r.stderr, r.stderr
+        assert "running" not in r.stderr
+    assert not (tmp_path / "o").exists()

@@ -113,6 +113,10 @@ class FrfPoints:
     nperseg: int | None = None
 
 
+#: fewest points of an FRF table (``[[measured]] kind = "frf"``): a resonance and a slope need three
+FRF_TABLE_MIN_POINTS = 3
+
+
 def _table_points(file: Path, m, shown) -> FrfPoints:
     header, rows = csv_table(file)
     low = [h.lower() for h in header]
@@ -130,13 +134,29 @@ def _table_points(file: Path, m, shown) -> FrfPoints:
             except (ValueError, IndexError):
                 raise DataError(f"{shown}: line {i + 2}, column {header[j]!r}: not a number "
                                 f"({r[j] if j < len(r) else 'missing'!r})") from None
+            if not np.isfinite(out[i]):
+                raise DataError(f"{shown}: line {i + 2}, column {header[j]!r}: not a finite number ({r[j]!r})")
         return out
 
     fcol = _get(m, "frequency_column")
     f, g, ph = col(fcol), col(_get(m, "gain_column")), col(_get(m, "phase_column"))
     coh = col(_get(m, "coherence_column"), required=False)
-    if not np.all(np.isfinite(f)) or np.any(f <= 0):
-        raise DataError(f"{shown}: column {fcol!r}: every frequency must be positive and finite")
+    if f.size < FRF_TABLE_MIN_POINTS:
+        raise DataError(f"{shown}: {f.size} point{'s' if f.size != 1 else ''}; an FRF table needs at least "
+                        f"{FRF_TABLE_MIN_POINTS} (one per frequency)")
+    bad = np.flatnonzero(f <= 0)
+    if bad.size:
+        raise DataError(f"{shown}: line {bad[0] + 2}, column {fcol!r}: the frequency must be positive "
+                        f"({f[bad[0]]:g} Hz)")
+    step = np.flatnonzero(np.diff(f) <= 0)
+    if step.size:
+        i = int(step[0]) + 1
+        raise DataError(f"{shown}: line {i + 2}, column {fcol!r}: {f[i]:g} Hz is not above the previous point's "
+                        f"{f[i - 1]:g} Hz (the points must be in increasing frequency, each once)")
+    if coh is not None:
+        out = np.flatnonzero((coh < 0) | (coh > 1))
+        if out.size:
+            raise DataError(f"{shown}: line {out[0] + 2}, coherence column: {coh[out[0]]:g} is outside [0, 1]")
     return FrfPoints(f, g, ph, coh)
 
 
