@@ -2,6 +2,7 @@
 :mod:`shakecli.sweep.sweep`)."""
 from __future__ import annotations
 
+import contextlib
 import sys
 from pathlib import Path
 from typing import List, Optional
@@ -54,6 +55,19 @@ class _Progress:
             self.bar.update(self.task, completed=done, description=desc)
 
 
+def _quiet_dask_logs() -> None:
+    """Leave the lost-connection story to the sweep's own one-line message: distributed's
+    client logs a scheduler that goes away as INFO tracebacks and an ERROR ("Failed to
+    reconnect ... closing client"). Set after distributed's own logging set-up (its import)."""
+    import logging
+
+    with contextlib.suppress(ImportError):
+        import distributed  # noqa: F401
+
+    for name in ("distributed.batched", "distributed.client", "distributed.comm"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
 def register(app: typer.Typer) -> None:
     @app.command("sweep")
     @guarded
@@ -99,6 +113,8 @@ def register(app: typer.Typer) -> None:
         def warn(msg: str) -> None:
             err_console.print(term(f"shakecli: warning: {msg}"), markup=False)
 
+        if scheduler is not None:
+            _quiet_dask_logs()
         try:
             with _Progress(show_bar) as progress:
                 df = run_sweep(case, list(vary or []), jobs=jobs, scheduler=scheduler, dask_local=dask_local,

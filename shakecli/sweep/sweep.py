@@ -195,8 +195,11 @@ OUT_FILES = ("journal.jsonl", "journal.jsonl.prev", "results.parquet", "results.
 MAX_POINTS = 10_000
 #: the per-point time the refusal's estimate uses: the paper case on one core (README)
 SECONDS_PER_POINT = 5.0
-#: how long to wait for a Dask scheduler to answer, and for its first worker [s]
+#: how long to wait for a Dask scheduler to answer (and, once the sweep runs, to come back
+#: after the connection is lost), and for its first worker [s]; the environment variable
+#: ``SHAKECLI_DASK_TIMEOUT`` (seconds) replaces the first (:func:`scheduler_timeout`)
 SCHEDULER_TIMEOUT_S = 15.0
+TIMEOUT_ENV = "SHAKECLI_DASK_TIMEOUT"
 WORKER_WAIT_S = 60.0
 #: a Dask scheduler address: [PROTOCOL://]HOST:PORT
 _ADDRESS = re.compile(r"^(?:(?P<proto>[A-Za-z][A-Za-z0-9+.-]*)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[^\s:/\[\]]+)"
@@ -469,12 +472,24 @@ def run_point(task: dict) -> dict:
 class _Backend:
     """An executor factory plus its parallelism; ``name`` describes it for the report."""
 
-    def __init__(self, make, parallelism, name, close=lambda: None, restartable=False):
+    def __init__(self, make, parallelism, name, close=lambda: None, restartable=False, state=None):
         self.make = make
         self.parallelism = parallelism
         self.name = name
         self.close = close
         self.restartable = restartable
+        #: a Dask backend's connection: ``state()`` is ``"running"``, ``"connecting"`` (lost,
+        #: the client reconnects) or ``"closed"`` (given up); None for the local pool
+        self.state = state
+
+
+class ClusterLost(Exception):
+    """The Dask scheduler went away during the sweep and did not come back within the timeout
+    (:func:`_drive`); the points it cancelled are not journaled (``--resume`` runs them)."""
+
+    def __init__(self, where: str, why: str, pending: int):
+        super().__init__(f"{where}: {why}")
+        self.where, self.why, self.pending = where, why, pending
 
 
 def _pool_context():
@@ -553,6 +568,136 @@ def check_scheduler_address(addr) -> str:
     return text
 
 
+def scheduler_timeout() -> float:
+    """How long to wait for a Dask scheduler [s]: ``SHAKECLI_DASK_TIMEOUT`` (a positive number of
+    seconds) if set, else :data:`SCHEDULER_TIMEOUT_S`; a bad value is :class:`OptionError`."""
+    text = os.environ.get(TIMEOUT_ENV, "").strip()
+    if not text:
+        return float(SCHEDULER_TIMEOUT_S)
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and value < 1e6):
+        raise OptionError(f"{TIMEOUT_ENV}={text}: not a number of seconds > 0 (the time to wait for a Dask scheduler)")
+    return value
+
+
+#: the largest first message a Dask scheduler sends (its handshake: a few dozen bytes)
+_HANDSHAKE_MAX = 1 << 16
+
+
+def _not_dask(addr, why: str) -> OptionError:
+    return OptionError(f"--scheduler {addr}: not a Dask scheduler ({why})")
+
+
+def probe_scheduler(addr: str, timeout: float) -> None:
+    """Check that a ``tcp://`` address (or one without a protocol) is a Dask scheduler, within
+    ``timeout`` seconds in all: connect, read the handshake a Dask server sends first (8 bytes
+    of length, then a msgpack map naming ``compression`` and ``pickle-protocol``) and send it
+    back (so the scheduler sees a completed handshake, not an error), then close. Raises
+    :class:`OptionError`: "cannot connect" when nothing listens, "not a Dask scheduler (...)"
+    for a peer that answers something else (an HTTP server's ``HTTP/1.1 400``, which
+    distributed would read as a frame length of exbibytes) or nothing at all within the
+    timeout. Other protocols (tls, ws, ucx) are not probed."""
+    import struct
+
+    m = _ADDRESS.match(str(addr).strip())
+    if m is None or (m.group("proto") or "tcp").lower() != "tcp":
+        return
+    host, port = m.group("host").strip("[]"), int(m.group("port"))
+    deadline = time.monotonic() + timeout
+
+    def left() -> float:
+        rest = deadline - time.monotonic()
+        if rest <= 0:
+            raise TimeoutError
+        return rest
+
+    try:
+        sock = socket.create_connection((host, port), timeout=timeout)
+    except OSError as exc:
+        why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc) or exc.__class__.__name__)
+        raise OptionError(f"--scheduler {addr}: cannot connect to the Dask scheduler ({why})") from None
+
+    def read(n: int) -> bytes:
+        data = b""
+        while len(data) < n:
+            sock.settimeout(left())
+            chunk = sock.recv(n - len(data))
+            if not chunk:
+                break
+            data += chunk
+        return data
+
+    with sock:
+        try:
+            head = read(8)
+            if len(head) < 8:
+                raise _not_dask(addr, "it closed the connection without a Dask handshake" if not head else
+                                f"it answered {_shown(head)}, not a Dask handshake")
+            (n,) = struct.unpack("<Q", head)
+            if not 0 < n <= _HANDSHAKE_MAX:
+                raise _not_dask(addr, f"it answered {_shown(head + _peek(sock))}, not a Dask handshake")
+            body = read(n)
+            if len(body) < n or b"pickle-protocol" not in body:
+                raise _not_dask(addr, f"it answered {_shown(head + body)}, not a Dask handshake")
+            sock.settimeout(left())
+            sock.sendall(head + body)  # the same handshake back: a well-behaved client that then leaves
+        except TimeoutError:
+            raise _not_dask(addr, f"it accepted the connection but sent no Dask handshake within {timeout:g} s") from None
+        except OSError as exc:
+            raise _not_dask(addr, f"the connection failed during the handshake: {exc.strerror or exc}") from None
+
+
+def _peek(sock) -> bytes:
+    """What more the peer has already sent (up to 64 bytes, not waiting)."""
+    try:
+        sock.setblocking(False)
+        return sock.recv(64)
+    except OSError:
+        return b""
+
+
+def _shown(data: bytes) -> str:
+    """The first line of a peer's reply, printable (``'HTTP/1.1 400 Bad Request'``)."""
+    line = data.split(b"\n", 1)[0].rstrip(b"\r")[:60]
+    text = "".join(c if c.isprintable() else "?" for c in line.decode("latin-1"))
+    return repr(text) if text.strip("?") else f"{len(data)} bytes of something else"
+
+
+def _connect_client(addr, timeout: float):
+    """``distributed.Client(addr)`` bounded in time: the connection is made on a daemon thread
+    that is given ``timeout`` + 5 s (distributed's own ``timeout`` does not bound every way a
+    peer can stall it); :class:`OptionError` when it fails, raises or does not end in time."""
+    import threading
+
+    from distributed import Client
+
+    box: dict = {}
+
+    def connect():
+        try:
+            box["client"] = Client(addr, timeout=f"{timeout:g}s", asynchronous=False)
+        except BaseException as exc:  # noqa: BLE001 - reported in the caller's thread
+            box["exc"] = exc
+
+    t = threading.Thread(target=connect, name="shakecli-dask-connect", daemon=True)
+    t.start()
+    t.join(timeout + 5.0)
+    if t.is_alive():
+        raise _not_dask(addr, f"no answer to the Dask handshake within {timeout:g} s")
+    exc = box.get("exc")
+    if isinstance(exc, MemoryError):  # distributed read a reply that is not Dask's as a frame length
+        raise _not_dask(addr, "its reply is not the Dask protocol") from None
+    if isinstance(exc, (OSError, TimeoutError, ValueError)):
+        why = " ".join(str(exc).split()) or exc.__class__.__name__
+        raise OptionError(f"--scheduler {addr}: cannot connect to the Dask scheduler ({why})") from None
+    if exc is not None:
+        raise exc
+    return box["client"]
+
+
 def dask_client(scheduler=None, dask_local: int | None = None):
     """A Dask client with at least one worker: on a new local cluster of ``dask_local`` worker
     processes (one thread each), on ``scheduler`` (an address, a ``Client`` or a
@@ -575,11 +720,10 @@ def dask_client(scheduler=None, dask_local: int | None = None):
         name = f"Dask cluster at {client.scheduler.address}"
     else:
         addr = getattr(scheduler, "scheduler_address", scheduler)
-        try:
-            client = Client(addr, timeout=f"{SCHEDULER_TIMEOUT_S:g}s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            why = " ".join(str(exc).split()) or exc.__class__.__name__
-            raise OptionError(f"--scheduler {addr}: cannot connect to the Dask scheduler ({why})") from None
+        timeout = scheduler_timeout()
+        if isinstance(addr, str):
+            probe_scheduler(addr, timeout)  # a peer that is not a Dask scheduler: said at once
+        client = _connect_client(addr, timeout)
         name = f"Dask cluster at {addr}"
 
     def close():
@@ -600,14 +744,43 @@ def dask_client(scheduler=None, dask_local: int | None = None):
 
 def _dask_backend(scheduler=None, dask_local: int | None = None) -> _Backend:
     client, name, close = dask_client(scheduler, dask_local)
+    last = [1]
+
+    def state() -> str:
+        st = str(getattr(client, "status", "running"))
+        return "running" if st == "running" else "connecting" if st in ("connecting", "newly-created") else "closed"
 
     def parallelism():
+        if state() != "running":  # no call to a scheduler that is not there (it would block)
+            return last[0]
         try:
-            return max(1, sum(client.nthreads().values()))
+            last[0] = max(1, sum(client.nthreads().values()))
         except Exception:  # noqa: BLE001 - a transient scheduler hiccup keeps the old window
-            return 1
+            pass
+        return last[0]
 
-    return _Backend(lambda: client.get_executor(pure=False), parallelism, name, close)
+    def close_quietly():
+        if state() == "running":
+            close()
+            return
+        import threading
+
+        # a client that lost its scheduler: close it without waiting for the scheduler
+        def quietly():
+            with contextlib.suppress(Exception):
+                close()
+
+        t = threading.Thread(target=quietly, name="shakecli-dask-close", daemon=True)
+        t.start()
+        t.join(5.0)
+
+    return _Backend(lambda: client.get_executor(pure=False), parallelism, name, close_quietly, state=state)
+
+
+#: how often :func:`_drive` looks at a Dask backend's connection while it waits for results [s]
+_POLL_S = 0.5
+#: how often a point a running Dask cluster cancelled (or lost the comm of) is submitted again
+_DASK_RETRIES = 2
 
 
 def _drive(backend: _Backend, tasks, on_result, on_start=None):
@@ -618,7 +791,14 @@ def _drive(backend: _Backend, tasks, on_result, on_start=None):
     pending results. An exception from the execution machinery itself (a worker that died, a
     lost Dask worker) becomes a ``failed`` row; when a local process pool breaks, the points
     that were in flight are retried one at a time in a new pool, and a point that breaks the
-    pool on its own is ``failed`` ("worker process died"). ``on_start()`` is called once the first
+    pool on its own is ``failed`` ("worker process died"). On a Dask backend a failure that is
+    the cluster's, not the point's (a cancelled future, a closed comm, a lost scheduler:
+    :func:`_cluster_went_away`) is never a ``failed`` row: the point is submitted again (up to
+    :data:`_DASK_RETRIES` times while the scheduler is up, or once it reconnects), and a
+    scheduler that does not come back within :func:`scheduler_timeout` (the client gives up)
+    raises :class:`ClusterLost` with the points in flight unrecorded, so ``--resume`` runs them;
+    a ``KilledWorker`` (the point's task killed its workers) is the point's ``failed`` row.
+    ``on_start()`` is called once the first
     tasks are submitted (the workers exist), e.g. to start a progress display's thread.
 
     ``tasks`` may be any iterable, and is consumed lazily: a task is taken only when there is
@@ -628,10 +808,36 @@ def _drive(backend: _Backend, tasks, on_result, on_start=None):
     it = iter(tasks)
     nxt = next(it, end)
     suspects: list[dict] = []
+    lost: list[dict] = []  #: tasks a lost Dask scheduler cancelled: run again once it is back
+    lost_since: float | None = None
+    tries: dict[int, int] = {}  #: per point: resubmissions after a cancellation by a running cluster
     executor = backend.make()
     try:
         inflight: dict = {}
-        while nxt is not end or inflight or suspects:
+        while nxt is not end or inflight or suspects or lost:
+            if backend.state is not None:
+                st = backend.state()
+                if st != "running":
+                    lost_since = time.monotonic() if lost_since is None else lost_since
+                    waited = time.monotonic() - lost_since
+                    if st == "closed" or waited > scheduler_timeout() + 5.0:
+                        why = "the client gave up reconnecting" if st == "closed" else "no answer"
+                        where = (f"--scheduler {backend.name.removeprefix('Dask cluster at ')}"
+                                 if backend.name.startswith("Dask cluster at ") else "--dask-local")
+                        raise ClusterLost(where,
+                                          f"lost the Dask scheduler ({why} after {waited:.0f} s)",
+                                          len(inflight) + len(lost))
+                    for fut, task in list(inflight.items()):  # a lost scheduler's futures end cancelled
+                        if fut.done():
+                            inflight.pop(fut)
+                            _take(fut, task, on_result, lost, dask_lost=True)
+                    time.sleep(_POLL_S)
+                    continue
+                lost_since = None
+                if lost:  # it is (back) up: what the lost scheduler cancelled runs again
+                    again, lost[:] = list(lost), []
+                    for task in again:
+                        inflight[executor.submit(run_point, task)] = task
             isolate = bool(suspects)
             limit = 1 if isolate else max(1, 2 * backend.parallelism())
             while len(inflight) < limit and (suspects or (nxt is not end and not isolate)):
@@ -645,7 +851,8 @@ def _drive(backend: _Backend, tasks, on_result, on_start=None):
                 on_start = None
             if not inflight:
                 break
-            done, _ = cf.wait(list(inflight), return_when=cf.FIRST_COMPLETED)
+            done, _ = cf.wait(list(inflight), timeout=None if backend.state is None else _POLL_S,
+                              return_when=cf.FIRST_COMPLETED)
             broken = []
             for fut in done:
                 task = inflight.pop(fut)
@@ -655,6 +862,15 @@ def _drive(backend: _Backend, tasks, on_result, on_start=None):
                     broken.append((task, exc))
                     continue
                 except Exception as exc:  # noqa: BLE001 - machinery failure of one point
+                    if backend.state is not None and _cluster_went_away(exc, backend.state()):
+                        # the cluster's failure, not the point's: never journaled as failed
+                        if backend.state() != "running":
+                            lost.append(task)  # run again when the scheduler is back (or by --resume)
+                            continue
+                        tries[task["index"]] = tries.get(task["index"], 0) + 1
+                        if tries[task["index"]] <= _DASK_RETRIES:
+                            inflight[executor.submit(run_point, task)] = task
+                            continue
                     result = _machinery_failure(task, exc)
                 on_result(task, result)
             if broken and backend.restartable:
@@ -673,9 +889,46 @@ def _drive(backend: _Backend, tasks, on_result, on_start=None):
                 for task, exc in broken:
                     on_result(task, _machinery_failure(task, exc))
     except BaseException:
-        executor.shutdown(wait=False, cancel_futures=True)
+        _abandon(executor)
         raise
     executor.shutdown(wait=True)
+
+
+def _abandon(executor) -> None:
+    """Shut an executor down without waiting, cancelling what has not started (a Dask
+    ``ClientExecutor`` takes no ``cancel_futures``: without ``wait`` it cancels its futures)."""
+    try:
+        executor.shutdown(wait=False, cancel_futures=True)
+    except TypeError:
+        with contextlib.suppress(Exception):  # e.g. a client closed with its lost scheduler
+            executor.shutdown(wait=False)
+    except Exception:  # noqa: BLE001 - the error that ended the sweep is the one to report
+        pass
+
+
+def _take(fut, task, on_result, lost: list, dask_lost: bool) -> None:
+    """A finished future while the Dask scheduler is away: its result is recorded; a failure
+    (the cancellation) puts the task in ``lost``."""
+    try:
+        result = fut.result()
+    except BaseException:  # noqa: BLE001 - cancelled by the lost scheduler
+        lost.append(task)
+        return
+    on_result(task, result)
+
+
+def _cluster_went_away(exc: BaseException, state: str) -> bool:
+    """Whether a Dask future's exception is the cluster's, not the point's: the scheduler is
+    not connected, or the future was cancelled or its comm closed (the connection, not the
+    simulation: :func:`run_point` never raises for a point that fails). A ``KilledWorker`` (the
+    point's task killed the workers it ran on, again and again) is the point's."""
+    if state != "running":
+        return True
+    name = exc.__class__.__name__
+    if name == "KilledWorker":
+        return False
+    return isinstance(exc, (cf.CancelledError, OSError, TimeoutError)) or name in (
+        "CancelledError", "FutureCancelledError", "CommClosedError", "FatalCommClosedError")
 
 
 def _machinery_failure(task, exc, text=None) -> dict:
@@ -1216,7 +1469,14 @@ def run_sweep(case_path, varies=None, *, jobs: int | None = None, scheduler=None
                     raise AssertionError("a point to run without a backend")  # pragma: no cover
                 recorder.on_start()
             else:
-                _drive(backend, tasks(), on_result, on_start=recorder.on_start)
+                try:
+                    _drive(backend, tasks(), on_result, on_start=recorder.on_start)
+                except ClusterLost as exc:
+                    kept = journal is not None and (recorder.ran > 0 or resuming)
+                    hint = (f"the finished points are in {journal.path}: rerun with --resume (with the scheduler up) "
+                            "to run the others" if kept else "no point finished, nothing was written")
+                    raise OptionError(f"{exc}; {exc.pending} point{'s' if exc.pending != 1 else ''} in flight "
+                                      f"{'were' if exc.pending != 1 else 'was'} not journaled; {hint}") from None
                 info.backend = backend.name
         finally:
             if backend is not None:
