@@ -3,6 +3,8 @@ FRF, identifiability, bad input, the calibrated copy of the case, and the [[meas
 from __future__ import annotations
 
 import json
+import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -199,6 +201,31 @@ def test_out_writes_a_valid_copy_with_comments_and_provenance(fitted_folder, tmp
     assert v.exit_code == 0, v.stderr
     again = runner.invoke(app, ["calibrate", str(fitted_folder / "off.toml"), "--free", "load.mass", "--out", str(out)])
     assert again.exit_code == 2 and "exists" in again.stderr and "--force" in again.stderr
+    # an ordinary file: the umask's mode, not mkstemp's 0600
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o666 & ~umask
+
+
+def test_an_out_that_cannot_be_written_is_refused_before_the_fit(fitted_folder, tmp_path, monkeypatch):
+    """A read-only folder (EROFS from the probe file): exit 2 naming --out and its path, before
+    anything is fitted (the fit would raise here)."""
+    import errno
+    import tempfile
+
+    def no_fit(*a, **k):
+        raise AssertionError("fitted before the output path was checked")
+
+    def read_only(*a, **k):
+        raise OSError(errno.EROFS, "Read-only file system")
+
+    monkeypatch.setattr(fit, "calibrate", no_fit)
+    monkeypatch.setattr(tempfile, "mkstemp", read_only)
+    out = tmp_path / "cal.toml"
+    r = runner.invoke(app, ["calibrate", str(fitted_folder / "off.toml"), "--free", "load.mass", "--out", str(out)])
+    assert r.exit_code == 2, r.stderr
+    assert f"--out: cannot write {out}: Read-only file system (EROFS)" in r.stderr
+    assert ".cal-" not in r.stderr and not out.exists()
 
 
 def test_jobs_2_skips_the_pool_for_cheap_evaluations(fitted_folder):

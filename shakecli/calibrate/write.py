@@ -64,29 +64,64 @@ def calibrated_text(case, values: dict[str, float], note: str, dst_dir: Path | N
     return tomlkit.dumps(doc)
 
 
+def _os_reason(exc: OSError) -> str:
+    import errno
+
+    name = errno.errorcode.get(exc.errno or 0, "")
+    return f"{exc.strerror or exc}" + (f" ({name})" if name else "")
+
+
+def check_calibrated_target(out: Path, force: bool = False) -> None:
+    """The checks of ``calibrate --out`` that need no fit, made before the fit: ``out`` is not an
+    existing file or symbolic link (unless ``force``), not a folder, and its folder exists and
+    takes a new file (a probe file is created and removed: a read-only mount, a full disk or a
+    folder without write permission is found here). Raises
+    :class:`~shakecli.errors.OutputError` (exit 2) naming ``--out``."""
+    out = Path(out)
+    if out.is_dir() and not out.is_symlink():
+        raise OutputError(f"--out: {out} is a folder")
+    # a symbolic link counts as an existing file; with --force the rename replaces the link itself,
+    # never its target
+    if (out.exists() or out.is_symlink()) and not force:
+        raise OutputError(f"--out: {out} exists; refusing to replace it (choose another name or give --force)")
+    if not out.parent.is_dir():
+        raise OutputError(f"--out: the folder {out.parent} does not exist")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{out.stem}-", suffix=".probe", dir=out.parent)
+    except OSError as exc:
+        raise OutputError(f"--out: cannot write {out}: {_os_reason(exc)}") from None
+    os.close(fd)
+    Path(probe).unlink(missing_ok=True)
+
+
 def write_calibrated(case, values: dict[str, float], note: str, out: Path, force: bool = False) -> Path:
     """Write the calibrated copy to ``out`` (refused if it exists, unless ``force``), after
-    checking that it validates. Raises :class:`~shakecli.errors.OutputError` (exit 2)."""
+    checking that it validates, with a new file's permissions (``0o666 & ~umask``). Raises
+    :class:`~shakecli.errors.OutputError` (exit 2) naming ``--out``."""
     from shakecli.case.case import load_case
     from shakecli.errors import CaseError
 
     out = Path(out)
-    if (out.exists() or out.is_symlink()) and not force:
-        raise OutputError(f"--out: {out} exists; refusing to replace it (choose another name or give --force)")
-    if out.is_dir():
-        raise OutputError(f"--out: {out} is a folder")
-    if not out.parent.is_dir():
-        raise OutputError(f"--out: the folder {out.parent} does not exist")
+    check_calibrated_target(out, force)
     text = calibrated_text(case, values, note, out.parent)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}-", suffix=".toml", dir=out.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}-", suffix=".toml", dir=out.parent)
+    except OSError as exc:
+        raise OutputError(f"--out: cannot write {out}: {_os_reason(exc)}") from None
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes 0600: the calibrated case is an ordinary file
         try:
             load_case(tmp)
         except CaseError as exc:
             raise OutputError(f"--out: the calibrated case does not validate: {str(exc).splitlines()[0]}") from None
         os.replace(tmp, out)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise OutputError(f"--out: cannot write {out}: {_os_reason(exc)}") from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

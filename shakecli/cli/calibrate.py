@@ -93,14 +93,14 @@ def register(app: typer.Typer) -> None:
         is not reported (exit 1). Exit 0 fitted, 1 not identifiable or not converged, 2 bad input.
         """
         from shakecli.calibrate import fit
-        from shakecli.calibrate.write import write_calibrated
+        from shakecli.calibrate.write import check_calibrated_target, write_calibrated
         from shakecli.sweep.sweep import check_cluster_options
 
         scheduler = check_cluster_options(jobs, scheduler, dask_local)
         if target not in ("measured", "reference"):
             raise OptionError(f"--target: must be 'reference' or 'measured', got {target!r}")
-        if out is not None and (out.exists() or out.is_symlink()) and not force:
-            raise OptionError(f"--out: {out} exists; refusing to replace it (choose another name or give --force)")
+        if out is not None:  # the output path before the fit: nothing is fitted for a file that cannot be written
+            check_calibrated_target(out, force)
         c = load_case_file(case)
         keys = fit.parse_free(c, free)
         fit.build_targets(c, target)  # nothing to fit is bad input, before anything is evaluated
