@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import json
 import os
 import shutil
 import signal
@@ -318,3 +319,24 @@ def test_a_scheduler_lost_mid_sweep_is_exit_2_and_resume_reruns_the_cancelled_po
     counts = collections.Counter(r["row"]["point"] for r in _point_lines(journal))
     assert set(counts.values()) == {1}, counts  # the finished points were not run again
     assert (out / "results.parquet").is_file()
+
+
+def test_resume_reruns_a_point_an_older_sweep_journaled_as_failed_by_a_lost_cluster(wd, done, tmp_path):
+    """An older shakecli journaled the points a lost scheduler cancelled as ``failed:
+    CancelledError``: --resume computes them again (with a warning), a real failure stays."""
+    from shakecli.sweep.journal import _row_digest
+    from shakecli.sweep.plan import _dumps
+
+    out = tmp_path / "S"
+    shutil.copytree(done, out, symlinks=True)
+    lines = (out / "journal.jsonl").read_bytes().splitlines(keepends=True)
+    rec = json.loads(lines[-1])
+    rec["row"] = {"point": rec["row"]["point"], **{k: rec["row"][k] for k in rec["row"] if k.startswith("operating.")},
+                  "status": "failed", "error": "CancelledError: run_point-3f2a"}
+    rec["sha"] = _row_digest(rec["row"])
+    (out / "journal.jsonl").write_bytes(b"".join(lines[:-1]) + (_dumps(rec) + "\n").encode())
+    res = sweep(wd / "small.toml", *LOAD2, "--jobs", "1", "--resume", out=out)
+    assert res.exit_code in (0, 1), res.output
+    assert "the Dask cluster went away" in res.stderr and "computed again" in res.stderr
+    final = {r["row"]["point"]: r["row"]["status"] for r in _point_lines(out / "journal.jsonl")}
+    assert final == {0: "ok", 1: "ok"}, final

@@ -21,6 +21,19 @@ STATUSES = ("ok", "failed", "unstable", "skipped")
 _NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 
 
+#: the errors of a point whose Dask cluster went away (an older shakecli journaled them as
+#: ``failed``): such a row is computed again by ``--resume``
+_CLUSTER_ERRORS = ("CancelledError", "FutureCancelledError", "CommClosedError", "FatalCommClosedError")
+
+
+def cluster_failure(row: dict) -> bool:
+    """Whether a journal row is ``failed`` only because its Dask cluster went away (its error is
+    a cancellation or a closed comm, e.g. ``CancelledError: run_point-...``)."""
+    err = row.get("error")
+    return (row.get("status") == "failed" and isinstance(err, str)
+            and err.split(":", 1)[0].strip() in _CLUSTER_ERRORS)
+
+
 def _row_digest(row: dict) -> str:
     """Checksum of a journal row (as written: :func:`_dumps`), to tell a row edited after it was
     written."""
@@ -142,6 +155,9 @@ class Journal:
                            else "its row has no checksum")
                 if why is None and rec["row"].get("status") not in STATUSES:
                     why = f"unknown status {rec['row'].get('status')!r}"
+                if why is None and cluster_failure(rec["row"]):
+                    why = (f"it failed because the Dask cluster went away ({rec['row']['error']}), not because of "
+                           "its simulation")
                 if why is not None:
                     problems[i] = (lineno, why)
                     continue
