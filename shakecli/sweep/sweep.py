@@ -82,7 +82,12 @@ pool's workers end with the sweep (:func:`_worker_init`: ``prctl(PR_SET_PDEATHSI
 and for ``forkserver`` workers a pidfd watch of the sweep process), so a killed sweep leaves no
 worker running. A ``--scheduler`` address is checked for its form (:func:`check_scheduler_address`)
 before anything starts, and the output folder is created only once the backend is up: a bad or
-unreachable scheduler is bad input that leaves nothing behind.
+unreachable scheduler is bad input that leaves nothing behind. A ``tcp://`` address is probed
+first (:func:`probe_scheduler`: the handshake a Dask server sends at once), so a peer that is not
+a Dask scheduler (an HTTP server, a silent port) is exit 2 within :func:`scheduler_timeout`
+(15 s, ``SHAKECLI_DASK_TIMEOUT``). A scheduler lost mid-sweep ends it with exit 2 once the client
+gives up reconnecting (the same timeout); the points it cancelled are not journaled (a
+cancellation is the cluster's failure, not the point's), so ``--resume`` runs them.
 
 Files (``OUT``)
 ---------------
@@ -94,6 +99,10 @@ sweep's own files, :data:`OUT_FILES` and ``traces/``, are removed, nothing else)
 without the marker, one of another command, or a file is refused unless ``force``. The checks
 come before anything runs and write or delete nothing (:class:`OutDir`); a sweep holds a lock
 on its folder while it runs, and removes the ``.NAME.partial-PID`` files a killed sweep left.
+It never writes through a symbolic link: one of its own names in ``OUT`` (the marker,
+:data:`OUT_FILES`, ``traces`` and its files) that is a link is refused (exit 2) before anything
+runs, the journal is opened with ``O_NOFOLLOW`` and every other file is written by
+:func:`shakecli.outdir.atomic_write_nofollow` (``OUT`` itself and its parents may be links).
 
 ``journal.jsonl`` — append-only: a header line (the plan), then one line per finished point,
 each written with one ``write`` and ``fsync``-ed, so a killed sweep loses no finished point; a
