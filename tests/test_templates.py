@@ -238,3 +238,32 @@ def test_the_sweep_sample_has_the_names_the_sweep_page_gets(tmp_path, monkeypatc
     df, shape = _table()
     S.render_sweep_report(df, tmp_path, keys=KEYS, info={"shape": shape}, case_name="swp")
     assert set(seen) == set(SWEEP_SAMPLE)
+
+
+def test_a_template_error_the_samples_miss_is_still_exit_2_naming_the_template(tmp_path):
+    # a branch only the case's results take: found after simulating, still the user's error
+    case = tmp_path / "rig2.toml"
+    case.write_text(small_case_text(name="rig2"))
+    folder = tmp_path / "late"
+    folder.mkdir()
+    (folder / "header.html.j2").write_text("<p>x</p>\n{% if c.case_name == 'rig2' %}{{ c.nope }}{% endif %}\n")
+    render.check_templates(folder)  # the samples do not take the branch
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["run", str(case), "--out", str(out), "--format", "html", "--quiet", "--templates",
+                            str(folder)])
+    assert r.exit_code == 2, r.output
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("shakecli: error: --templates: "), r.stderr
+    assert f"{folder.resolve() / 'header.html.j2'} line 2: " in lines[0] and "no attribute 'nope'" in lines[0]
+    assert not (out / "rig2").exists()
+    # in Python too; an error of the shipped templates stays jinja2's (a bug, not the user's)
+    from shakecli.report.templating import TemplateInputError
+
+    c = render.sample_content()
+    c.case_name = "rig2"
+    with pytest.raises(TemplateInputError, match="header.html.j2 line 2"):
+        render.environment(folder).get_template("report.html.j2").render(c=c)
+    import jinja2
+
+    with pytest.raises(jinja2.UndefinedError):
+        render.environment(folder).get_template("report.html.j2").render(c={})

@@ -24,7 +24,14 @@ from pathlib import Path
 import jinja2
 
 from shakecli.outdir import _atomic_write
-from shakecli.report.templating import SWEEP_SAMPLE, SWEEP_SAMPLE_EMPTY, TemplatesLoader, build_environment, template_error
+from shakecli.report.templating import (
+    SWEEP_SAMPLE,
+    SWEEP_SAMPLE_EMPTY,
+    TemplateInputError,
+    TemplatesLoader,
+    build_environment,
+    template_error,
+)
 from shakecli.report.units import display
 from shakecli.results import DIRECTIONS, MODES
 
@@ -1114,8 +1121,11 @@ def check_templates(folder, option: str = "--templates") -> None:
         if f.is_file() and f.suffix == ".j2":
             try:
                 env.get_template(f.name)
-            except jinja2.TemplateSyntaxError as exc:
-                raise OptionError(f"{option}: {f} line {exc.lineno}: {exc.message}") from None
+            except TemplateInputError as exc:  # the environment's: a syntax error of a template of the folder
+                cause = exc.__cause__
+                if not isinstance(cause, jinja2.TemplateSyntaxError):
+                    raise
+                raise OptionError(f"{option}: {f} line {cause.lineno}: {cause.message}") from None
             except (OSError, UnicodeDecodeError) as exc:
                 raise OptionError(f"{option}: {f}: cannot be read ({exc})") from None
     index_rows = [_SAMPLE_INDEX_ROW, {**_SAMPLE_INDEX_ROW, "href": None, "pdf": None, "verdict": "FAIL"}]
@@ -1127,6 +1137,8 @@ def check_templates(folder, option: str = "--templates") -> None:
         try:
             e.get_template(name).render(**context)
         except Exception as exc:  # noqa: BLE001 - whatever a template does wrong is the user's, exit 2
+            if isinstance(exc, TemplateInputError) and isinstance(exc.__cause__, Exception):
+                exc = exc.__cause__  # named again here under the folder as given
             where, why = template_error(exc, resolved, p, str(TEMPLATES))
             raise OptionError(f"{option}: {where or p}: {why}") from None
 
@@ -1139,7 +1151,7 @@ def environment(override=None, *, trim: bool = True) -> jinja2.Environment:
     folder = _OVERRIDE.get() if override is None else Path(override).resolve()
     env = _ENVS.get((folder, trim))
     if env is None:
-        env = _ENVS[(folder, trim)] = build_environment(template_loader(folder), trim)
+        env = _ENVS[(folder, trim)] = build_environment(template_loader(folder), trim, folder)
     return env
 
 

@@ -19,6 +19,8 @@ from pathlib import Path, PurePosixPath, PureWindowsPath
 import jinja2
 from jinja2.sandbox import ImmutableSandboxedEnvironment, SecurityError
 
+from shakecli.errors import OptionError
+
 
 class TemplateOutside(jinja2.TemplateNotFound):
     """A template name that would reach a file outside the templates (an absolute path, ``..``)."""
@@ -51,12 +53,42 @@ class TemplatesLoader(jinja2.ChoiceLoader):
         return super().load(environment, name, globals)
 
 
-def build_environment(loader: TemplatesLoader, trim: bool) -> jinja2.Environment:
-    """The sandboxed environment over ``loader``: autoescape on, strict
-    undefined names; ``trim``: jinja2's ``trim_blocks`` and ``lstrip_blocks`` (the report's
-    templates are written for them; the sweep page's whitespace is as written)."""
-    return ImmutableSandboxedEnvironment(loader=loader, autoescape=True,
-                                         undefined=jinja2.StrictUndefined, trim_blocks=trim, lstrip_blocks=trim)
+class TemplateInputError(OptionError):
+    """A template of the ``--templates`` folder failed while a page rendered (exit 2, the
+    user's): the message names the template file and line; the jinja2 error is its
+    ``__cause__``."""
+
+
+class PageEnvironment(ImmutableSandboxedEnvironment):
+    """The sandbox; an error raised while a page renders whose innermost template frame is a
+    template of :attr:`folder` (the ``--templates`` folder, resolved) becomes a
+    :class:`TemplateInputError` (exit 2: a template that does not work is bad input, not a bug
+    of shakecli, even when only the case's results reach the branch that fails); an error in
+    the shipped templates stays what it is."""
+
+    folder: Path | None = None
+
+    def handle_exception(self, source=None):
+        try:
+            super().handle_exception(source)  # raises the error with its traceback through the templates
+        except Exception as exc:
+            if self.folder is None or isinstance(exc, OptionError):
+                raise
+            where, why = template_error(exc, self.folder, self.folder)
+            if not where:
+                raise
+            raise TemplateInputError(f"--templates: {where}: {why}") from exc
+
+
+def build_environment(loader: TemplatesLoader, trim: bool, folder: Path | None = None) -> jinja2.Environment:
+    """The sandboxed environment over ``loader`` (:class:`PageEnvironment`; ``folder``: the
+    resolved ``--templates`` folder whose templates' errors are the user's): autoescape on,
+    strict undefined names; ``trim``: jinja2's ``trim_blocks`` and ``lstrip_blocks`` (the
+    report's templates are written for them; the sweep page's whitespace is as written)."""
+    env = PageEnvironment(loader=loader, autoescape=True, undefined=jinja2.StrictUndefined, trim_blocks=trim,
+                          lstrip_blocks=trim)
+    env.folder = folder
+    return env
 
 
 def _within(path: str, folder: Path) -> Path | None:
@@ -81,7 +113,7 @@ def template_error(exc: BaseException, folder: Path, shown: Path, shipped: str =
         while tb is not None:
             frames.append((tb.tb_frame.f_code.co_filename, tb.tb_lineno))
             tb = tb.tb_next
-        mine = [(shown / rel, n) for f, n in frames if (rel := _within(f, folder)) is not None]
+        mine = [(shown / rel, n) for f, n in frames if f.endswith(".j2") and (rel := _within(f, folder)) is not None]
         theirs = [(Path(f), n) for f, n in frames if shipped and f.startswith(shipped) and f.endswith(".j2")]
         for f, n in reversed(mine or theirs):
             where = f"{f} line {n}"
