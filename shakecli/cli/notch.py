@@ -15,7 +15,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from shakecli.cli.common import SIGNAL_NAMES_HELP, data_console, err_console, guarded, plural, print_json, term
-from shakecli.errors import DataError, OptionError, OutputError
+from shakecli.errors import DataError, OutputError
 
 notch_app = typer.Typer(no_args_is_help=True, add_completion=False, rich_markup_mode=None,
                         help="Design notch filters and track a notch frequency on data.")
@@ -223,17 +223,15 @@ def _settling_text(s: dict, f_min: float, f_max: float) -> str:
 
 
 def check_out_file(out: Optional[Path], force: bool) -> None:
-    """``--out FILE`` as ``shakecli calibrate --out`` takes it, before anything is read: an
-    existing file, or a symbolic link (even a dangling one), is refused unless ``force``
-    (exit 2; ``--force`` replaces the link itself, never the file it points at)."""
-    if out is None:
-        return
-    if (out.exists() or out.is_symlink()) and not force:
-        raise OptionError(f"--out: {out} exists; refusing to replace it (choose another name or give --force)")
-    if out.is_dir():
-        raise OutputError(f"--out: {out} is a folder")
-    if not out.parent.is_dir():
-        raise OutputError(f"--out: the folder {out.parent} does not exist")
+    """``--out FILE`` checked as ``shakecli calibrate --out`` is, before anything is read
+    (:func:`shakecli.calibrate.write.check_calibrated_target`, the same messages): an existing
+    file, or a symbolic link (even a dangling one), is refused unless ``force`` (which replaces
+    the link itself, never the file it points at); a folder, a missing folder or one that takes
+    no new file is refused. Raises :class:`~shakecli.errors.OutputError` (exit 2)."""
+    from shakecli.calibrate.write import check_calibrated_target
+
+    if out is not None:
+        check_calibrated_target(out, force)
 
 
 def write_out_file(out: Path, write, force: bool) -> None:
