@@ -74,6 +74,8 @@ class PageEnvironment(ImmutableSandboxedEnvironment):
         except Exception as exc:
             if self.folder is None or isinstance(exc, OptionError):
                 raise
+            if isinstance(exc, jinja2.TemplateSyntaxError) and _within(exc.filename or "", self.folder) is None:
+                raise  # a shipped template's
             where, why = template_error(exc, self.folder, self.folder)
             if not where:
                 raise
