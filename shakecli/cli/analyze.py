@@ -81,7 +81,7 @@ def _number(option: str, text: Optional[str], dimension: Optional[str] = None) -
 
 #: the options of one kind only
 _ONLY = {
-    "sine": ("--fundamental", "--settle-time", "--max-harmonic-hz", "--quantity"),
+    "sine": ("--fundamental", "--settle-time", "--thd-harmonics", "--thdn-band", "--quantity"),
     "step": ("--initial", "--final", "--step-time"),
     "frf": ("--input", "--output", "--window", "--nperseg", "--overlap", "--noverlap", "--min-coherence", "--out",
             "--force"),
