@@ -759,9 +759,14 @@ def _dask_backend(scheduler=None, dask_local: int | None = None) -> _Backend:
         st = str(getattr(client, "status", "running"))
         return "running" if st == "running" else "connecting" if st in ("connecting", "newly-created") else "closed"
 
+    asked = [-1e9]
+
     def parallelism():
-        if state() != "running":  # no call to a scheduler that is not there (it would block)
+        # no call to a scheduler that is not there (it would block), and at most one every 2 s
+        # (the sweep's loop looks at the results twice a second)
+        if state() != "running" or time.monotonic() - asked[0] < 2.0:
             return last[0]
+        asked[0] = time.monotonic()
         try:
             last[0] = max(1, sum(client.nthreads().values()))
         except Exception:  # noqa: BLE001 - a transient scheduler hiccup keeps the old window
