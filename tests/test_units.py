@@ -1,4 +1,4 @@
-"""The pint boundary (shakecli/units.py): text with units -> SI float, with a dimension check.
+"""The pint boundary (shakecli/case/units.py): text with units -> SI float, with a dimension check.
 
 Reference values are exact unit definitions (SI, BIPM; standard gravity 9.80665 m/s² by the
 3rd CGPM, 1901), so the tolerances are rounding only.

@@ -9,7 +9,7 @@ A thin edge over :mod:`shakecli.metrics` (the README's exit codes): it reads the
 - otherwise: a small table to stdout.
 
 ``--kind frf`` estimates the frequency response from an input column to an output column
-(:func:`shakecli.metrics.read_io_columns`, a CSV or a MAT-file; :func:`shakecli.metrics.frf.h1_estimate`)
+(:func:`shakecli.metrics.logs.read_io_columns`, a CSV or a MAT-file; :func:`shakecli.metrics.frf.h1_estimate`)
 and prints its figures; ``--out DIR`` writes ``DIR/frf.csv`` and ``DIR/frf.svg`` (a folder that
 does not exist yet or that ``analyze --kind frf`` wrote, as ``shakecli valve --out``).
 
