@@ -36,10 +36,10 @@ def _resolve_from(module: str, node: ast.ImportFrom) -> str:
     return ".".join(base + ([node.module] if node.module else []))
 
 
-def imports_of(module: str) -> set[str]:
-    """The shakecli modules ``module`` imports (anywhere in its source)."""
-    tree = ast.parse(MODULES[module].read_text(encoding="utf-8"))
-    out: set[str] = set()
+def import_edges(module: str, source: str) -> list[tuple[str, int]]:
+    """Every (imported shakecli module, line) of ``source``, read as the text of ``module``."""
+    tree = ast.parse(source)
+    out: list[tuple[str, int]] = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             for a in node.names:
@@ -47,7 +47,7 @@ def imports_of(module: str) -> set[str]:
                 while name and name not in MODULES:  # ``import shakecli.x.y`` where y is an attribute
                     name = name.rpartition(".")[0]
                 if name == "shakecli" or name.startswith("shakecli."):
-                    out.add(name)
+                    out.append((name, node.lineno))
         elif isinstance(node, ast.ImportFrom):
             target = _resolve_from(module, node)
             if not (target == "shakecli" or target.startswith("shakecli.")):
@@ -55,11 +55,15 @@ def imports_of(module: str) -> set[str]:
             for a in node.names:
                 sub = f"{target}.{a.name}"
                 if sub in MODULES:
-                    out.add(sub)
+                    out.append((sub, node.lineno))
                 elif target in MODULES:
-                    out.add(target)
-    out.discard(module)
-    return out
+                    out.append((target, node.lineno))
+    return [(t, line) for t, line in out if t != module]
+
+
+def imports_of(module: str) -> set[str]:
+    """The shakecli modules ``module`` imports (anywhere in its source)."""
+    return {t for t, _ in import_edges(module, MODULES[module].read_text(encoding="utf-8"))}
 
 
 GRAPH = {m: imports_of(m) for m in MODULES}
@@ -67,6 +71,121 @@ GRAPH = {m: imports_of(m) for m in MODULES}
 
 def _in(module: str, package: str) -> bool:
     return module == package or module.startswith(package + ".")
+
+
+# The wings, lowest first: a module may import from its own wing and from every wing of a lower
+# rank, never from a higher one (imports inside functions count the same). A module's wing is its
+# longest prefix below; every module of the package must have one.
+WINGS: dict[str, tuple[str, int]] = {
+    # helpers that know nothing of cases or physics
+    "shakecli": ("base", 0),            # the package's lazy public API (``__version__``)
+    "shakecli.errors": ("base", 0),
+    "shakecli._jit": ("base", 0),
+    "shakecli.outdir": ("base", 0),
+    # figures of arrays (step, sine, frequency, FRF) and the measured-log readers
+    "shakecli.metrics": ("metrics", 2),
+    # the result dataclasses behind results.json and every table
+    "shakecli.results": ("results", 3),
+    # TOML -> validated frozen dataclasses
+    "shakecli.case": ("case", 4),
+    # the physics, then the notch, then the time domain built on both
+    "shakecli.model": ("model", 5),
+    "shakecli.notch": ("notch", 6),
+    "shakecli.sim": ("sim", 7),
+    # analyses of a case, then fits of case keys to measurements
+    "shakecli.analysis": ("analysis", 8),
+    "shakecli.calibrate": ("calibrate", 9),
+    # pages of results (never simulates), one case end to end, batches of runs
+    "shakecli.report": ("report", 10),
+    "shakecli.run": ("run", 11),
+    "shakecli.sweep": ("sweep", 12),
+    # the typer edge
+    "shakecli.cli": ("cli", 13),
+    "shakecli.__main__": ("cli", 13),
+}
+
+
+def wing_of(module: str) -> tuple[str, int]:
+    """The (wing, rank) of ``module``: its longest prefix in WINGS."""
+    name = module
+    while name not in WINGS:
+        if "." not in name:
+            raise KeyError(f"{module} has no wing in WINGS")
+        name = name.rpartition(".")[0]
+    return WINGS[name]
+
+
+# Upward edges (module, imported module) tolerated until the graph obeys WINGS. This list may only
+# shrink: test_known_violations_are_real fails on an entry that is no longer an edge.
+KNOWN_VIOLATIONS: set[tuple[str, str]] = {
+    # the figure functions round their floats with the JSON float helper ``_jf`` of results.py
+    ("shakecli.metrics.frequency", "shakecli.results"),
+    ("shakecli.metrics.frf", "shakecli.results"),
+    ("shakecli.metrics.sine", "shakecli.results"),
+    ("shakecli.metrics.step", "shakecli.results"),
+    # validating a case designs its notch (feasibility) and solves the plant's standstill
+    ("shakecli.case.case", "shakecli.model.load"),
+    ("shakecli.case.case", "shakecli.model.plant"),
+    ("shakecli.case.case", "shakecli.notch.design"),
+    # validating a case reads its data files with the readers of sim and calibrate
+    ("shakecli.case.case", "shakecli.sim.vibration"),
+    ("shakecli.case.case", "shakecli.calibrate.logs"),
+    # compare_measured reads the logs and computes the model's FRF with calibrate's helpers
+    ("shakecli.analysis.measured", "shakecli.calibrate.logs"),
+    ("shakecli.analysis.measured", "shakecli.calibrate.targets"),
+    # the fit borrows the sweep's process pool, BLAS thread limits and Dask client
+    ("shakecli.calibrate.fit", "shakecli.sweep.sweep"),
+}
+
+
+def upward_imports(module: str, source: str) -> list[str]:
+    """``file:line: module -> target`` for every import of ``source`` (read as ``module``'s text)
+    that goes to a wing of a higher rank than the module's own."""
+    _, rank = wing_of(module)
+    path = MODULES[module].relative_to(ROOT.parent).as_posix() if module in MODULES else module
+    return [f"{path}:{line}: {module} ({wing_of(module)[0]}) -> {target} ({wing_of(target)[0]})"
+            for target, line in sorted(import_edges(module, source), key=lambda e: e[1])
+            if wing_of(target)[1] > rank]
+
+
+def test_every_module_has_a_wing():
+    missing = []
+    for m in MODULES:
+        try:
+            wing_of(m)
+        except KeyError:
+            missing.append(m)
+    assert not missing, missing
+
+
+def test_wings_import_only_downwards():
+    bad = []
+    for m, path in MODULES.items():
+        for line in upward_imports(m, path.read_text(encoding="utf-8")):
+            target = line.rsplit(" -> ", 1)[1].split(" ")[0]
+            if (m, target) not in KNOWN_VIOLATIONS:
+                bad.append(line)
+    assert not bad, "imports from a higher wing (see WINGS in tests/test_imports.py):\n" + "\n".join(bad)
+
+
+def test_known_violations_are_real():
+    """Every tolerated edge is still an import and still goes upwards (so the list only shrinks)."""
+    stale = [(m, t) for m, t in sorted(KNOWN_VIOLATIONS)
+             if m not in GRAPH or t not in GRAPH[m] or wing_of(t)[1] <= wing_of(m)[1]]
+    assert not stale, f"no longer upward imports, remove them from KNOWN_VIOLATIONS: {stale}"
+
+
+def test_a_planted_upward_import_inside_a_function_fails():
+    module = "shakecli.metrics.common"
+    source = MODULES[module].read_text(encoding="utf-8")
+    assert upward_imports(module, source) == []
+    n = source.count("\n")
+    planted = source + "\n\ndef _planted():\n    from ..sweep import plan\n    import shakecli.cli.root\n    return plan\n"
+    found = upward_imports(module, planted)
+    assert found == [
+        f"shakecli/metrics/common.py:{n + 4}: shakecli.metrics.common (metrics) -> shakecli.sweep.plan (sweep)",
+        f"shakecli/metrics/common.py:{n + 5}: shakecli.metrics.common (metrics) -> shakecli.cli.root (cli)",
+    ], found
 
 
 def test_every_module_is_seen():
