@@ -6,10 +6,13 @@ simulation.
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
+
+# the one NaN -> null JSON conversion of every file shakecli writes lives in shakecli/jsonio.py
+# (the lowest wing, so that metrics shares it); re-exported here for ``from shakecli.results import dumps``
+from shakecli.jsonio import _clean, _jf, dumps  # noqa: F401
 
 if TYPE_CHECKING:  # imported where used: ``shakecli validate`` and ``show`` need neither
     import numpy as np
@@ -32,44 +35,6 @@ VALVE_KEYS = ("rated_flow", "flow_gain", "linearity_percent", "hysteresis_percen
               "bandwidth_90deg_hz", "step_time_s",
               # added with the valve bench
               "step_overshoot_percent", "null_shift_percent", "rated_current")
-
-
-# --------------------------------------------------------------------------------------------
-# JSON: the one NaN -> null conversion of every file shakecli writes
-# --------------------------------------------------------------------------------------------
-def _jf(x):
-    """JSON-friendly float: ``nan``/``inf`` and what is not a number -> ``None``, numpy scalar -> float."""
-    if x is None:
-        return None
-    try:
-        x = float(x)
-    except (TypeError, ValueError):
-        return None
-    return x if math.isfinite(x) else None
-
-
-def _clean(obj):
-    """Make an object JSON-safe: NaN/inf -> None, numpy scalars -> Python, tuples -> lists, keys -> str."""
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if hasattr(obj, "item") and not isinstance(obj, (str, bytes)):
-        try:
-            obj = obj.item()
-        except (ValueError, AttributeError):
-            pass
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
-def dumps(obj, *, compact: bool = False) -> str:
-    """Deterministic JSON of :func:`_clean` ``(obj)`` (keys in the order given, NaN -> null):
-    indented, or ``compact`` on one line (the sweep journal)."""
-    if compact:
-        return json.dumps(_clean(obj), allow_nan=False, separators=(",", ":"))
-    return json.dumps(_clean(obj), indent=2, allow_nan=False)
 
 
 @dataclass(frozen=True)

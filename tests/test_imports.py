@@ -82,6 +82,7 @@ WINGS: dict[str, tuple[str, int]] = {
     "shakecli.errors": ("base", 0),
     "shakecli._jit": ("base", 0),
     "shakecli.outdir": ("base", 0),
+    "shakecli.jsonio": ("base", 0),     # the NaN -> null JSON helpers (_jf, _clean, dumps)
     # figures of arrays (step, sine, frequency, FRF) and the measured-log readers
     "shakecli.metrics": ("metrics", 2),
     # the result dataclasses behind results.json and every table
@@ -118,11 +119,6 @@ def wing_of(module: str) -> tuple[str, int]:
 # Upward edges (module, imported module) tolerated until the graph obeys WINGS. This list may only
 # shrink: test_known_violations_are_real fails on an entry that is no longer an edge.
 KNOWN_VIOLATIONS: set[tuple[str, str]] = {
-    # the figure functions round their floats with the JSON float helper ``_jf`` of results.py
-    ("shakecli.metrics.frequency", "shakecli.results"),
-    ("shakecli.metrics.frf", "shakecli.results"),
-    ("shakecli.metrics.sine", "shakecli.results"),
-    ("shakecli.metrics.step", "shakecli.results"),
     # validating a case designs its notch (feasibility) and solves the plant's standstill
     ("shakecli.case.case", "shakecli.model.load"),
     ("shakecli.case.case", "shakecli.model.plant"),

@@ -8,8 +8,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from shakecli.errors import DataError
+from shakecli.jsonio import _jf
 from shakecli.metrics.common import MARGIN_KEYS, _Frame, _parabolic_peak, _wrap_deg
-from shakecli.results import _jf
 
 
 def _fr(f_hz, H):

@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 
 from shakecli.errors import DataError, OptionError
+from shakecli.jsonio import _jf
 from shakecli.metrics.common import _Frame, check_sample_interval
 from shakecli.metrics.frequency import _db, _phase_deg, bandwidth_3db, bandwidth_90deg, resonance
-from shakecli.results import _jf
 
 #: Coherence a frequency bin needs for :func:`frf_figures` to use it: 0.9, the usual acceptance
 #: level of modal and servo testing. There the normalised random error of H1 in one bin with

@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 
 from shakecli.errors import DataError
+from shakecli.jsonio import _jf
 from shakecli.metrics.common import MATLAB_THD_NHARM, _as_record, _Frame, _wrap_deg
-from shakecli.results import _jf
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from shakecli.errors import DataError
+from shakecli.jsonio import _jf
 from shakecli.metrics.common import STEP_KEYS, _as_record, _Frame, _parabolic_peak
-from shakecli.results import _jf
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,46 @@
+"""JSON: the one NaN -> null conversion of every file shakecli writes.
+
+``_jf`` (one float), ``_clean`` (a nested object) and ``dumps`` (deterministic JSON text). A
+module of the lowest wing, so that the figure functions of :mod:`shakecli.metrics` and the result
+dataclasses of :mod:`shakecli.results` share it; :mod:`shakecli.results` re-exports the three
+names (``from shakecli.results import _jf, dumps`` keeps working).
+"""
+from __future__ import annotations
+
+import json
+import math
+
+
+def _jf(x):
+    """JSON-friendly float: ``nan``/``inf`` and what is not a number -> ``None``, numpy scalar -> float."""
+    if x is None:
+        return None
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
+
+
+def _clean(obj):
+    """Make an object JSON-safe: NaN/inf -> None, numpy scalars -> Python, tuples -> lists, keys -> str."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if hasattr(obj, "item") and not isinstance(obj, (str, bytes)):
+        try:
+            obj = obj.item()
+        except (ValueError, AttributeError):
+            pass
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def dumps(obj, *, compact: bool = False) -> str:
+    """Deterministic JSON of :func:`_clean` ``(obj)`` (keys in the order given, NaN -> null):
+    indented, or ``compact`` on one line (the sweep journal)."""
+    if compact:
+        return json.dumps(_clean(obj), allow_nan=False, separators=(",", ":"))
+    return json.dumps(_clean(obj), indent=2, allow_nan=False)
