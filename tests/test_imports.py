@@ -83,6 +83,7 @@ WINGS: dict[str, tuple[str, int]] = {
     "shakecli._jit": ("base", 0),
     "shakecli.outdir": ("base", 0),
     "shakecli.jsonio": ("base", 0),     # the NaN -> null JSON helpers (_jf, _clean, dumps)
+    "shakecli.parallel": ("base", 0),   # process pools, BLAS threads, the Dask client
     # figures of arrays (step, sine, frequency, FRF) and the measured-log readers
     "shakecli.metrics": ("metrics", 2),
     # the result dataclasses behind results.json and every table
@@ -129,8 +130,6 @@ KNOWN_VIOLATIONS: set[tuple[str, str]] = {
     # compare_measured reads the logs and computes the model's FRF with calibrate's helpers
     ("shakecli.analysis.measured", "shakecli.calibrate.logs"),
     ("shakecli.analysis.measured", "shakecli.calibrate.targets"),
-    # the fit borrows the sweep's process pool, BLAS thread limits and Dask client
-    ("shakecli.calibrate.fit", "shakecli.sweep.sweep"),
 }
 
 

@@ -546,7 +546,7 @@ def test_a_malformed_scheduler_address_is_bad_input_with_nothing_created(wd, tmp
 
 
 def test_an_unreachable_scheduler_creates_nothing_and_deletes_nothing(mixed, wd, tmp_path, monkeypatch):
-    monkeypatch.setattr(sw, "SCHEDULER_TIMEOUT_S", 1.0)
+    monkeypatch.setattr("shakecli.parallel.SCHEDULER_TIMEOUT_S", 1.0)  # where scheduler_timeout reads it
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         addr = f"tcp://127.0.0.1:{s.getsockname()[1]}"  # nobody listens once it is closed

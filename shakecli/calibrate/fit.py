@@ -238,10 +238,10 @@ _WORKER: dict = {}
 
 def _worker_init(problem: Problem | None, parent_pid: int, direct: bool) -> None:
     """Initializer of a pool worker: end with the calibrating process and run OpenBLAS with one
-    thread (as a sweep's workers: :func:`shakecli.sweep.sweep.worker_setup`; two workers of two
+    thread (as a sweep's workers: :func:`shakecli.parallel.worker_setup`; two workers of two
     BLAS threads each on two cores made every evaluation 3x slower); ``problem``: ``None`` when
     inherited (``fork``)."""
-    from shakecli.sweep.sweep import worker_setup
+    from shakecli.parallel import worker_setup
 
     worker_setup(parent_pid, direct)
     if problem is not None:
@@ -258,7 +258,7 @@ def _dask_eval(problem: Problem, u, parent_pid: int) -> np.ndarray:
     import os
 
     if os.getpid() != parent_pid:
-        from shakecli.sweep.sweep import single_thread_blas
+        from shakecli.parallel import single_thread_blas
 
         single_thread_blas()
     return problem(np.asarray(u, float))
@@ -277,7 +277,7 @@ class Jacobian:
     problem with its logs read and caches warm; else a fork server). The first Jacobian is
     evaluated here and timed; the pool is started only when one evaluation takes at least
     :data:`POOL_MIN_EVAL_S` (``pooled`` says whether it was). From then on this process runs
-    OpenBLAS on one thread, restored on exit (:func:`shakecli.sweep.sweep.blas_threads`): its
+    OpenBLAS on one thread, restored on exit (:func:`shakecli.parallel.blas_threads`): its
     second BLAS thread, spinning after each call, took the core of the worker and made the
     pooled Jacobian as slow as the serial one."""
 
@@ -297,7 +297,7 @@ class Jacobian:
 
     def __enter__(self):
         if self.dask is not None:  # an explicit cluster: connect now, so a bad address fails first
-            from shakecli.sweep.sweep import dask_client
+            from shakecli.parallel import dask_client
 
             client, name, close = dask_client(*self.dask)
             self._client = (client, None, close)
@@ -322,7 +322,7 @@ class Jacobian:
     def _start_pool(self) -> None:
         import os
 
-        from shakecli.sweep.sweep import blas_threads, pool_context
+        from shakecli.parallel import blas_threads, pool_context
 
         self._blas.enter_context(blas_threads(1))
         if self._client is not None:

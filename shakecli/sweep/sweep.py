@@ -145,6 +145,34 @@ from shakecli import __version__
 from shakecli.case.case import Case, resolve
 from shakecli.errors import CaseError, OptionError, OutputError
 from shakecli.outdir import atomic_write_nofollow, symlinks_in
+from shakecli.parallel import (  # noqa: F401  (the process and Dask helpers; re-exported here)
+    _ADDRESS,
+    _HANDSHAKE_MAX,
+    _PROTOCOLS,
+    PR_SET_PDEATHSIG,
+    SCHEDULER_TIMEOUT_S,
+    TIMEOUT_ENV,
+    WORKER_WAIT_S,
+    _connect_client,
+    _not_dask,
+    _openblas_libs,
+    _peek,
+    _pid_alive,
+    _pool_context,
+    _shown,
+    _start_forkserver_on_this_shakecli,
+    _worker_init,
+    blas_threads,
+    check_scheduler_address,
+    dask_client,
+    die_with_parent,
+    exit_with,
+    pool_context,
+    probe_scheduler,
+    scheduler_timeout,
+    single_thread_blas,
+    worker_setup,
+)
 from shakecli.results import VERDICTS, criteria_counts, dumps, exit_code, verdict_counts
 from shakecli.sweep.journal import (
     _HEAD,
@@ -204,16 +232,6 @@ OUT_FILES = ("journal.jsonl", "journal.jsonl.prev", "results.parquet", "results.
 MAX_POINTS = 10_000
 #: the per-point time the refusal's estimate uses: the paper case on one core (README)
 SECONDS_PER_POINT = 5.0
-#: how long to wait for a Dask scheduler to answer (and, once the sweep runs, to come back
-#: after the connection is lost), and for its first worker [s]; the environment variable
-#: ``SHAKECLI_DASK_TIMEOUT`` (seconds) replaces the first (:func:`scheduler_timeout`)
-SCHEDULER_TIMEOUT_S = 15.0
-TIMEOUT_ENV = "SHAKECLI_DASK_TIMEOUT"
-WORKER_WAIT_S = 60.0
-#: a Dask scheduler address: [PROTOCOL://]HOST:PORT
-_ADDRESS = re.compile(r"^(?:(?P<proto>[A-Za-z][A-Za-z0-9+.-]*)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[^\s:/\[\]]+)"
-                      r":(?P<port>\d+)/?$")
-_PROTOCOLS = ("tcp", "tls", "ws", "wss", "ucx")
 #: temporary names of a sweep's own files: ``.results.csv.partial-<pid>`` (and the
 #: ``.results.csv.tmp-<pid>`` of older versions)
 _PARTIAL = re.compile(r"^\.(?P<name>.+)\.(?:partial|tmp)-(?P<pid>\d+)$")
@@ -282,147 +300,6 @@ def _trace_arrays(res) -> dict[str, np.ndarray]:
         arrays[f"{stem}.f_hz"] = np.asarray(b.f_hz)
         arrays[f"{stem}.response"] = np.asarray(b.response)
     return arrays
-
-
-_BLAS_LIMITED = [False]
-
-
-def _openblas_libs() -> list:
-    """The OpenBLAS libraries loaded in this process (numpy's and scipy's), as ctypes handles."""
-    import ctypes
-
-    try:
-        maps = Path("/proc/self/maps").read_text()
-    except OSError:
-        return []
-    libs = []
-    for path in sorted(set(re.findall(r"(/\S*openblas\S*\.so[.\d]*)", maps))):
-        try:
-            libs.append(ctypes.CDLL(path))
-        except OSError:
-            continue
-    return libs
-
-
-def single_thread_blas() -> bool:
-    """Limit OpenBLAS (numpy's and scipy's) to one thread in this process; True if it could.
-
-    The analyses make many small LAPACK calls (eigenvalues, matrix exponentials, solves), on
-    which OpenBLAS's threads only add synchronisation: one thread per worker process leaves the
-    cores to the other workers (paper case on 2 cores: 2 % faster per point on idle cores, about
-    30 % on cores shared with other jobs, where the extra BLAS threads compete; same numbers).
-    Called once per worker (it is a no-op afterwards); Linux only (reads ``/proc/self/maps``).
-    """
-    if _BLAS_LIMITED[0]:
-        return True
-    done = False
-    for lib in _openblas_libs():
-        for sym in ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
-                    "openblas_set_num_threads64_", "openblas_set_num_threads"):
-            fn = getattr(lib, sym, None)
-            if fn is not None:
-                fn(1)
-                done = True
-                break
-    _BLAS_LIMITED[0] = done
-    return done
-
-
-@contextlib.contextmanager
-def blas_threads(n: int):
-    """Run OpenBLAS with ``n`` threads inside the block and restore each library's count after
-    it (for a process that works beside its own pool workers: its idle BLAS threads would spin
-    on the cores the workers use). Does nothing where OpenBLAS is not found."""
-    saved = []
-    for lib in _openblas_libs():
-        for stem in ("scipy_openblas", "openblas"):
-            for suffix in ("64_", ""):
-                get = getattr(lib, f"{stem}_get_num_threads{suffix}", None)
-                put = getattr(lib, f"{stem}_set_num_threads{suffix}", None)
-                if get is not None and put is not None:
-                    saved.append((put, int(get())))
-                    put(n)
-                    break
-            else:
-                continue
-            break
-    try:
-        yield
-    finally:
-        for put, k in saved:
-            put(k)
-
-
-PR_SET_PDEATHSIG = 1  #: linux/prctl.h
-
-
-def die_with_parent(parent_pid: int | None = None) -> bool:
-    """Have the kernel SIGKILL this process when its parent dies (Linux
-    ``prctl(PR_SET_PDEATHSIG, SIGKILL)``), so that a worker of a killed sweep does not run on
-    (and hold its memory) as an orphan. True if it could. If the parent is already gone
-    (``parent_pid`` given and no longer the parent: it died between the fork and this call), the
-    process exits at once."""
-    import ctypes
-    import signal
-
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        ok = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
-    except (OSError, AttributeError):  # pragma: no cover - not Linux
-        return False
-    if parent_pid is not None and os.getppid() != parent_pid:
-        os._exit(1)
-    return ok
-
-
-def exit_with(pid: int) -> None:
-    """Exit this process (``os._exit``) as soon as process ``pid`` ends: a daemon thread waits on
-    a pidfd of it (Linux >= 5.3; it becomes readable when the process ends, even if nobody reaps
-    it), or polls once a second where there is none. For a worker whose parent is not the sweep
-    (a ``forkserver`` worker's parent is the fork server, which stays up as long as its workers
-    hold its pipe), so :func:`die_with_parent` alone would not end it."""
-    import select
-    import threading
-
-    try:
-        fd = os.pidfd_open(pid)
-    except ProcessLookupError:
-        os._exit(1)  # already gone
-    except (AttributeError, OSError):  # pragma: no cover - no pidfd: poll
-        fd = None
-
-    def watch():
-        if fd is not None:
-            select.select([fd], [], [])
-        else:  # pragma: no cover
-            while _pid_alive(pid):
-                time.sleep(1.0)
-        os._exit(1)
-
-    threading.Thread(target=watch, name=f"shakecli-exit-with-{pid}", daemon=True).start()
-
-
-def _worker_init(sweep_pid: int | None = None, direct: bool = True) -> None:
-    """Initializer of the local pool's worker processes: end with the sweep process
-    ``sweep_pid`` — :func:`die_with_parent` when the sweep is the parent (``fork``), else
-    :func:`exit_with` it (``forkserver``: the worker's parent is the fork server, which then
-    exits too) — and run OpenBLAS with one thread (:func:`single_thread_blas`)."""
-    if direct:
-        die_with_parent(sweep_pid)
-    else:
-        die_with_parent()
-        if sweep_pid is not None:
-            exit_with(sweep_pid)
-    single_thread_blas()
-
-
-#: the worker set-up and start method of the local pool, for other process pools (calibrate's)
-worker_setup = _worker_init
-
-
-def pool_context():
-    """The start method of a local process pool (:func:`_pool_context`)."""
-    return _pool_context()
 
 
 def run_point(task: dict) -> dict:
@@ -501,47 +378,6 @@ class ClusterLost(Exception):
         self.where, self.why, self.pending = where, why, pending
 
 
-def _pool_context():
-    """The start method of the local pool: ``fork`` when this process runs no other thread (the
-    workers then inherit the imported modules and start at once; CPython launches every worker
-    of a fork pool before its own manager thread), else ``forkserver`` with :mod:`shakecli.run`
-    preloaded (a fork next to running threads could inherit a held lock). Either way each point
-    sees the same inputs, so the results are the same."""
-    import multiprocessing as mp
-    import threading
-
-    if threading.active_count() == 1 and "fork" in mp.get_all_start_methods():
-        return mp.get_context("fork")
-    ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["numba", "shakecli.sweep.sweep", "shakecli.run"])  # numba: kernels load lazily
-    _start_forkserver_on_this_shakecli()
-    return ctx
-
-
-def _start_forkserver_on_this_shakecli() -> None:
-    """Start the fork server so that its workers import the shakecli this process runs. It is
-    started as ``python -c ...``, which puts the current folder first on ``sys.path`` (and
-    Python 3.11 ignores the parent's ``sys.path`` there): in a source checkout it would import
-    the checkout's ``shakecli`` instead of the installed one. ``PYTHONSAFEPATH`` drops the current
-    folder; ``PYTHONPATH`` leads with the folder of this process's ``shakecli``."""
-    import multiprocessing.forkserver as fsrv
-
-    import shakecli
-
-    home = str(Path(shakecli.__file__).resolve().parent.parent)
-    saved = {k: os.environ.get(k) for k in ("PYTHONSAFEPATH", "PYTHONPATH")}
-    os.environ["PYTHONSAFEPATH"] = "1"
-    os.environ["PYTHONPATH"] = os.pathsep.join([home] + [x for x in (saved["PYTHONPATH"] or "").split(os.pathsep) if x])
-    try:
-        fsrv.ensure_running()
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
 def _process_backend(jobs: int) -> _Backend:
     def make():
         ctx = _pool_context()
@@ -553,202 +389,6 @@ def _process_backend(jobs: int) -> _Backend:
     backend = _Backend(make, lambda: jobs, f"local process pool ({jobs} worker{'s' if jobs != 1 else ''})",
                        restartable=True)
     return backend
-
-
-def check_scheduler_address(addr) -> str:
-    """A Dask scheduler address as given to ``--scheduler``, checked for its form
-    (``[PROTOCOL://]HOST:PORT``, PROTOCOL one of tcp, tls, ws, wss, ucx) before anything is
-    started or created; raises :class:`OptionError` naming the address and what is wrong."""
-    text = str(addr).strip()
-    where = f"--scheduler {addr}"
-    m = _ADDRESS.match(text)
-    if not m:
-        rest = text.split("://", 1)[-1]
-        why = "no host and port" if not rest else "no port" if ":" not in rest else "cannot read it"
-        raise OptionError(f"{where}: not a scheduler address ({why}; expected tcp://HOST:PORT, e.g. "
-                          "tcp://10.0.0.5:8786)")
-    proto = (m.group("proto") or "tcp").lower()
-    if proto not in _PROTOCOLS:
-        raise OptionError(f"{where}: unknown protocol {proto!r} (expected one of {', '.join(_PROTOCOLS)}: "
-                          "tcp://HOST:PORT)")
-    port = int(m.group("port"))
-    if not 1 <= port <= 65535:
-        raise OptionError(f"{where}: port {port} is outside 1..65535")
-    return text
-
-
-def scheduler_timeout() -> float:
-    """How long to wait for a Dask scheduler [s]: ``SHAKECLI_DASK_TIMEOUT`` (a positive number of
-    seconds) if set, else :data:`SCHEDULER_TIMEOUT_S`; a bad value is :class:`OptionError`."""
-    text = os.environ.get(TIMEOUT_ENV, "").strip()
-    if not text:
-        return float(SCHEDULER_TIMEOUT_S)
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not (value > 0 and value < 1e6):
-        raise OptionError(f"{TIMEOUT_ENV}={text}: not a number of seconds > 0 (the time to wait for a Dask scheduler)")
-    return value
-
-
-#: the largest first message a Dask scheduler sends (its handshake: a few dozen bytes)
-_HANDSHAKE_MAX = 1 << 16
-
-
-def _not_dask(addr, why: str) -> OptionError:
-    return OptionError(f"--scheduler {addr}: not a Dask scheduler ({why})")
-
-
-def probe_scheduler(addr: str, timeout: float) -> None:
-    """Check that a ``tcp://`` address (or one without a protocol) is a Dask scheduler, within
-    ``timeout`` seconds in all: connect, read the handshake a Dask server sends first (8 bytes
-    of length, then a msgpack map naming ``compression`` and ``pickle-protocol``) and send it
-    back (so the scheduler sees a completed handshake, not an error), then close. Raises
-    :class:`OptionError`: "cannot connect" when nothing listens, "not a Dask scheduler (...)"
-    for a peer that answers something else (an HTTP server's ``HTTP/1.1 400``, which
-    distributed would read as a frame length of exbibytes) or nothing at all within the
-    timeout. Other protocols (tls, ws, ucx) are not probed."""
-    import struct
-
-    m = _ADDRESS.match(str(addr).strip())
-    if m is None or (m.group("proto") or "tcp").lower() != "tcp":
-        return
-    host, port = m.group("host").strip("[]"), int(m.group("port"))
-    deadline = time.monotonic() + timeout
-
-    def left() -> float:
-        rest = deadline - time.monotonic()
-        if rest <= 0:
-            raise TimeoutError
-        return rest
-
-    try:
-        sock = socket.create_connection((host, port), timeout=timeout)
-    except OSError as exc:
-        why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc) or exc.__class__.__name__)
-        raise OptionError(f"--scheduler {addr}: cannot connect to the Dask scheduler ({why})") from None
-
-    def read(n: int) -> bytes:
-        data = b""
-        while len(data) < n:
-            sock.settimeout(left())
-            chunk = sock.recv(n - len(data))
-            if not chunk:
-                break
-            data += chunk
-        return data
-
-    with sock:
-        try:
-            head = read(8)
-            if len(head) < 8:
-                raise _not_dask(addr, "it closed the connection without a Dask handshake" if not head else
-                                f"it answered {_shown(head)}, not a Dask handshake")
-            (n,) = struct.unpack("<Q", head)
-            if not 0 < n <= _HANDSHAKE_MAX:
-                raise _not_dask(addr, f"it answered {_shown(head + _peek(sock))}, not a Dask handshake")
-            body = read(n)
-            if len(body) < n or b"pickle-protocol" not in body:
-                raise _not_dask(addr, f"it answered {_shown(head + body)}, not a Dask handshake")
-            sock.settimeout(left())
-            sock.sendall(head + body)  # the same handshake back: a well-behaved client that then leaves
-        except TimeoutError:
-            raise _not_dask(addr, f"it accepted the connection but sent no Dask handshake within {timeout:g} s") from None
-        except OSError as exc:
-            raise _not_dask(addr, f"the connection failed during the handshake: {exc.strerror or exc}") from None
-
-
-def _peek(sock) -> bytes:
-    """What more the peer has already sent (up to 64 bytes, not waiting)."""
-    try:
-        sock.setblocking(False)
-        return sock.recv(64)
-    except OSError:
-        return b""
-
-
-def _shown(data: bytes) -> str:
-    """The first line of a peer's reply, printable (``'HTTP/1.1 400 Bad Request'``)."""
-    line = data.split(b"\n", 1)[0].rstrip(b"\r")[:60]
-    text = "".join(c if c.isprintable() else "?" for c in line.decode("latin-1"))
-    return repr(text) if text.strip("?") else f"{len(data)} bytes of something else"
-
-
-def _connect_client(addr, timeout: float):
-    """``distributed.Client(addr)`` bounded in time: the connection is made on a daemon thread
-    that is given ``timeout`` + 5 s (distributed's own ``timeout`` does not bound every way a
-    peer can stall it); :class:`OptionError` when it fails, raises or does not end in time."""
-    import threading
-
-    from distributed import Client
-
-    box: dict = {}
-
-    def connect():
-        try:
-            box["client"] = Client(addr, timeout=f"{timeout:g}s", asynchronous=False)
-        except BaseException as exc:  # noqa: BLE001 - reported in the caller's thread
-            box["exc"] = exc
-
-    t = threading.Thread(target=connect, name="shakecli-dask-connect", daemon=True)
-    t.start()
-    t.join(timeout + 5.0)
-    if t.is_alive():
-        raise _not_dask(addr, f"no answer to the Dask handshake within {timeout:g} s")
-    exc = box.get("exc")
-    if isinstance(exc, MemoryError):  # distributed read a reply that is not Dask's as a frame length
-        raise _not_dask(addr, "its reply is not the Dask protocol") from None
-    if isinstance(exc, (OSError, TimeoutError, ValueError)):
-        why = " ".join(str(exc).split()) or exc.__class__.__name__
-        raise OptionError(f"--scheduler {addr}: cannot connect to the Dask scheduler ({why})") from None
-    if exc is not None:
-        raise exc
-    return box["client"]
-
-
-def dask_client(scheduler=None, dask_local: int | None = None):
-    """A Dask client with at least one worker: on a new local cluster of ``dask_local`` worker
-    processes (one thread each), on ``scheduler`` (an address, a ``Client`` or a
-    ``LocalCluster``). Returns ``(client, name, close)``; ``close()`` closes what was opened
-    here. Raises :class:`OptionError` naming the option when it cannot connect or no worker
-    joins within :data:`WORKER_WAIT_S`."""
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError as exc:  # pragma: no cover - distributed is a dependency
-        raise OptionError(f"--scheduler: the distributed package is not installed ({exc})") from None
-    cluster = None
-    own_client = True
-    if dask_local is not None:
-        cluster = LocalCluster(n_workers=dask_local, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=40)
-        client = Client(cluster)
-        name = f"local Dask cluster ({dask_local} worker process{'es' if dask_local != 1 else ''})"
-    elif isinstance(scheduler, Client):
-        client, own_client = scheduler, False
-        name = f"Dask cluster at {client.scheduler.address}"
-    else:
-        addr = getattr(scheduler, "scheduler_address", scheduler)
-        timeout = scheduler_timeout()
-        if isinstance(addr, str):
-            probe_scheduler(addr, timeout)  # a peer that is not a Dask scheduler: said at once
-        client = _connect_client(addr, timeout)
-        name = f"Dask cluster at {addr}"
-
-    def close():
-        if own_client:
-            client.close()
-        if cluster is not None:
-            cluster.close()
-
-    try:
-        client.wait_for_workers(1, timeout=WORKER_WAIT_S)
-    except (TimeoutError, OSError) as exc:
-        close()
-        where = "--dask-local" if dask_local is not None else f"--scheduler {name.removeprefix('Dask cluster at ')}"
-        why = " ".join(str(exc).split()) or exc.__class__.__name__
-        raise OptionError(f"{where}: no Dask worker joined within {WORKER_WAIT_S:g} s ({why})") from None
-    return client, name, close
 
 
 def _dask_backend(scheduler=None, dask_local: int | None = None) -> _Backend:
@@ -957,16 +597,6 @@ def _read_marker(folder: Path) -> dict | None:
     except (OSError, ValueError):
         return None
     return doc if isinstance(doc, dict) and doc.get("tool") == "shakecli" else None
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except (ProcessLookupError, OverflowError):
-        return False
-    except OSError:
-        return True
-    return True
 
 
 def _os_reason(exc: OSError) -> str:
