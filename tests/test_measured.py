@@ -214,7 +214,7 @@ def test_the_report_shows_each_log_over_the_simulation(frf_folder):
     case = case_with(frf_folder, "shown", measured_text(FRF))
     out = frf_folder / "out-html"
     r = run(case, "--out", out, "--format", "html,csv")
-    assert r.exit_code in (0, 1), r.stderr
+    assert r.exit_code == 0, r.stderr  # the report is the point; the verdict pinned: the case passes
     doc = html5lib.parse((out / "shown" / "report.html").read_text(), namespaceHTMLElements=False)
     ids = {e.get("id"): e for e in doc.iter() if e.get("id")}
     assert ids["measured"].tag == "section"

@@ -621,8 +621,7 @@ def test_a_right_to_left_override_in_the_name_is_not_echoed_raw(tmp_path):
                  ["valve", _rlo_case(tmp_path, "v", valve=True)]):
         r = invoke(*argv)
         assert "\u202e" not in r.stderr and "\u202e" not in r.stdout, argv
-        if r.exit_code == 2:  # the case validator may refuse the character itself
-            assert "case.name" in r.stderr, r.stderr
-        else:
-            assert r.exit_code in (0, 1), r.stderr
-            assert "bad\\u202eeman" in r.stderr + r.stdout  # show's table is on stdout
+        # the validator accepts the character in a name, and the small case passes its criteria
+        # (run), so each command succeeds and names the case escaped
+        assert r.exit_code == 0, (argv, r.stderr)
+        assert "bad\\u202eeman" in r.stderr + r.stdout  # show's table is on stdout

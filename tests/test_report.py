@@ -595,7 +595,9 @@ def test_paper_case_full_report(tmp_path):
     out = tmp_path / "out"
     junit = tmp_path / "junit.xml"
     r = runner.invoke(app, ["run", str(PAPER), "--out", str(out), "--junit", str(junit), "--quiet"])
-    assert r.exit_code in (0, 1), r.stderr  # whether the paper's criteria pass is the analyses' business
+    # the report is this test's business, not the verdict, but the verdict is pinned: the paper
+    # case fails 2 of its 4 criteria (thdn_max of the adaptive notch on sin_t and sin_2pi_t)
+    assert r.exit_code == 1, r.stderr
     folder = out / "paper-14mpa"
     html_text = (folder / "report.html").read_text(encoding="utf-8")
     assert len(html_text) < 3_000_000

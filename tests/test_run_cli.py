@@ -198,7 +198,9 @@ def test_the_paper_unbalance_with_negative_coupling_does_not_diverge(tmp_path):
     so the divergence above is physics of the coupling, not of the test's short durations."""
     case = write_case(tmp_path, "kappa", extra={"coupling = 0.0 ": "coupling = -1.0 "})
     r = run(case, "--out", tmp_path / "out", "--format", "json", "--quiet")
-    assert r.exit_code in (0, 1), r.stderr
+    # 1, not 3: it runs to the end; the criteria fail (attenuation_min of the adaptive notch is
+    # null in both directions, its linearised closed loop being unstable at about 40 Hz)
+    assert r.exit_code == 1, r.stderr
     doc = json.loads((tmp_path / "out" / "kappa" / "results.json").read_text())
     assert not [w for w in doc["warnings"] if "the simulation" in w]
 
@@ -314,7 +316,9 @@ def test_allowed_divergence_is_reported_but_does_not_exit_3(tmp_path):
     case = write_case(tmp_path, "wild_ok", extra=extra)
     out = tmp_path / "out"
     r = run(case, "--out", out, "--format", "json")
-    assert r.exit_code in (0, 1), r.stderr
+    # the criteria decide, and they fail: thd_max of the adaptive sine is null (it diverged) and
+    # attenuation_min of the adaptive notch is null (the linearised loop is unstable)
+    assert r.exit_code == 1, r.stderr
     doc = json.loads((out / "wild_ok" / "results.json").read_text())
     sim = [w for w in doc["warnings"] if "the simulation" in w]
     assert len(sim) == 9 and all(w.startswith("(allowed by tests.allow_divergence)") for w in sim)
@@ -517,7 +521,7 @@ def test_format_traces_writes_every_run_and_response_as_data(tmp_path):
     case = write_case(tmp_path, "tr")
     out = tmp_path / "out"
     r = run(case, "--out", out, "--format", "json,traces", "--quiet")
-    assert r.exit_code in (0, 1), r.stderr
+    assert r.exit_code == 0, r.stderr  # the small case passes its criteria
     folder = out / "tr"
     doc = json.loads((folder / "results.json").read_text())
     traces = sorted(p.stem for p in (folder / "tables" / "traces").glob("*.csv"))

@@ -50,7 +50,7 @@ def report(case_file, company, tmp_path_factory):
     out = tmp_path_factory.mktemp("out")
     r = runner.invoke(app, ["run", str(case_file), "--out", str(out), "--format", "html,pdf", "--quiet",
                             "--templates", str(company)])
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code == 0, r.output  # the small case passes its criteria (the templates do not change the verdict)
     return out / "tmpl"
 
 
