@@ -84,8 +84,11 @@ WINGS: dict[str, tuple[str, int]] = {
     "shakecli.outdir": ("base", 0),
     "shakecli.jsonio": ("base", 0),     # the NaN -> null JSON helpers (_jf, _clean, dumps)
     "shakecli.parallel": ("base", 0),   # process pools, BLAS threads, the Dask client
-    # figures of arrays (step, sine, frequency, FRF) and the measured-log readers
-    "shakecli.metrics": ("metrics", 2),
+    # figures of arrays (step, sine, frequency, FRF) and the column readers of data files
+    # (metrics/logs.py: CSV, metrics/matfile.py: MATLAB .mat)
+    "shakecli.metrics": ("metrics", 1),
+    # the [[measured]] logs (FRF tables and raw time logs, step and sine logs), read with metrics
+    "shakecli.logs": ("logs", 2),
     # the result dataclasses behind results.json and every table
     "shakecli.results": ("results", 3),
     # TOML -> validated frozen dataclasses
@@ -124,11 +127,7 @@ KNOWN_VIOLATIONS: set[tuple[str, str]] = {
     ("shakecli.case.case", "shakecli.model.load"),
     ("shakecli.case.case", "shakecli.model.plant"),
     ("shakecli.case.case", "shakecli.notch.design"),
-    # validating a case reads its data files with the readers of sim and calibrate
-    ("shakecli.case.case", "shakecli.sim.vibration"),
-    ("shakecli.case.case", "shakecli.calibrate.logs"),
-    # compare_measured reads the logs and computes the model's FRF with calibrate's helpers
-    ("shakecli.analysis.measured", "shakecli.calibrate.logs"),
+    # compare_measured computes the model's FRF and reads an FRF log with calibrate's targets
     ("shakecli.analysis.measured", "shakecli.calibrate.targets"),
 }
 

@@ -2,7 +2,7 @@
 with the matching simulation of ``shakecli run``.
 
 - ``kind = "frf"`` (a table, or a raw time log of input and output whose FRF is estimated with
-  H1, :func:`shakecli.calibrate.logs.read_frf_points`): the model's response on the log's path, direction and notch
+  H1, :func:`shakecli.logs.measured.read_frf_points`): the model's response on the log's path, direction and notch
   (:func:`shakecli.calibrate.targets.model_response`, the linearised discrete loop of the
   frequency analysis) at the log's frequencies inside its band, where the coherence is at least
   ``coherence_min`` and below half the sample rate (:func:`shakecli.calibrate.targets.read_frf_log`,
@@ -32,8 +32,8 @@ import math
 
 import numpy as np
 
-from shakecli.calibrate.logs import SINE_MATCH_REL  # noqa: F401  (the matching rule, documented here)
 from shakecli.errors import DataError
+from shakecli.logs.measured import SINE_MATCH_REL  # noqa: F401  (the matching rule, documented here)
 from shakecli.results import MeasuredComparison, MeasuredFigure, WarningRecord, _jf
 
 #: the unit of |H| on each FRF path
@@ -130,7 +130,7 @@ def compare_frf(case, index: int, cache: dict | None = None) -> MeasuredComparis
 
 
 def _read_time_log(case, m):
-    from shakecli.calibrate.logs import read_time_log
+    from shakecli.logs.measured import read_time_log
 
     return read_time_log(case.file, m)
 
@@ -143,7 +143,7 @@ def compare_step(case, index: int, res) -> MeasuredComparison:
     """``case.measured[index]`` (kind "step") against the simulated step of its direction and
     notch in ``res`` (a :class:`~shakecli.results.CaseResults` with ``step`` and ``traces``)."""
     from shakecli.analysis.analyses import PREROLL_S
-    from shakecli.calibrate.logs import step_log_figures
+    from shakecli.logs.measured import step_log_figures
 
     m = case.measured[index]
     t, y = _read_time_log(case, m)
@@ -166,7 +166,7 @@ def compare_step(case, index: int, res) -> MeasuredComparison:
 def compare_sine(case, index: int, res) -> tuple[MeasuredComparison, list[WarningRecord]]:
     """``case.measured[index]`` (kind "sine") against the simulated sine test of its frequency and
     notch in ``res``; a log no test matches gives a record without figures and a note."""
-    from shakecli.calibrate.logs import match_sine_test, sine_log_figures
+    from shakecli.logs.measured import match_sine_test, sine_log_figures
 
     m = case.measured[index]
     t, y = _read_time_log(case, m)

@@ -89,9 +89,9 @@ class FrfTarget:
 
 def read_frf_log(case, index: int) -> FrfTarget:
     """The fitted points of ``case.measured[index]`` (kind "frf": a table or a raw time log,
-    :func:`shakecli.calibrate.logs.read_frf_points`). Raises
+    :func:`shakecli.logs.measured.read_frf_points`). Raises
     :class:`~shakecli.errors.DataError` naming the file, the line and the column."""
-    from shakecli.calibrate.logs import read_frf_points
+    from shakecli.logs.measured import read_frf_points
 
     m = case.measured[index]
     pts = read_frf_points(case.file, m)
@@ -169,7 +169,7 @@ class TimeTarget:
 def read_time_target(case, index: int) -> tuple[TimeTarget | None, str]:
     """The fitted figures of ``case.measured[index]`` (kind "step" or "sine") and a note: the
     figures the log does not give, or (target None) a sine log that matches no test."""
-    from shakecli.calibrate import logs
+    from shakecli.logs import measured as logs
 
     m = case.measured[index]
     t, y = logs.read_time_log(case.file, m)

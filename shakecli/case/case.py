@@ -1086,9 +1086,10 @@ def _cross_check(v, sines, envs, fname, problems, base_dir, valve_present=True):
             f = Path(base_dir) / e["file"]
             why = _data_file_problem(f, e["file"])
             if why is None:
-                from shakecli.sim.vibration import read_csv
+                # the reader of the runs (shakecli.sim.vibration.read_csv reads the file with it)
+                from shakecli.metrics import read_measured_csv
 
-                why = _reader_problem(lambda f=f: read_csv(f), f, e["file"])
+                why = _reader_problem(lambda f=f: read_measured_csv(f), f, e["file"])
             if why is not None:
                 problems.append((fname, f"{p}.file", why))
 
@@ -1132,9 +1133,9 @@ MEASURED_COLUMNS = {"frf": ("frequency_column", "gain_column", "phase_column"),
 def _check_measured(items, fname, problems, base_dir):
     """``[[measured]]``: the file exists relative to the case's folder and names the columns of
     its kind (an FRF log: a table, or a raw time log whose time, input and output columns exist
-    and whose time is uniform, :func:`shakecli.calibrate.logs.check_frf_file`); the band is
+    and whose time is uniform, :func:`shakecli.logs.measured.check_frf_file`); the band is
     ordered."""
-    from shakecli.calibrate.logs import check_frf_file, csv_header, is_raw_frf, read_frf_points, read_time_log
+    from shakecli.logs.measured import check_frf_file, csv_header, is_raw_frf, read_frf_points, read_time_log
 
     for i, m in enumerate(items):
         p = f"measured[{i}]"
