@@ -10,6 +10,7 @@ from __future__ import annotations
 import base64
 import dataclasses
 import json
+import math
 import re
 import xml.etree.ElementTree as ET
 
@@ -75,6 +76,31 @@ def doc(html_text):
 
 def by_id(doc):
     return {e.get("id"): e for e in doc.iter() if e.get("id")}
+
+
+def _sig(x, sig: int = 4) -> str:
+    """A table number as the report writes it (``sig`` significant digits, trailing zeros dropped,
+    an integer without a point, ``m e`` notation outside [1e-3, 1e6)), written out here from the
+    number itself and not through ``render.fmt``, the code under test. For finite nonzero floats
+    (or integral values) such as the fixture's."""
+    x = float(x)
+    if x.is_integer() and abs(x) < 1e6:
+        return str(int(x))
+    def trim(t: str) -> str:
+        return t.rstrip("0").rstrip(".") if "." in t else t
+
+    e = math.floor(math.log10(abs(x)))
+    if -3 <= e < 6:  # plain: round to sig digits, then as many decimals as are left
+        return trim(f"{round(x, sig - 1 - e):.{max(sig - 1 - e, 0)}f}")
+    m = trim(f"{x / 10**e:.{sig - 1}f}")
+    assert not m.lstrip("-").startswith("10"), x  # rounded up to the next decade: not in the fixture
+    return f"{m}e{e}"
+
+
+def test_the_independent_number_format_of_these_tests():
+    assert [_sig(v) for v in (5.412198882386262e-13, 48780160.0, 43.77346, 2.13633, 600.0, 0.0)] == [
+        "5.412e-13", "4.878e7", "43.77", "2.136", "600", "0"]
+    assert [_sig(v, 3) for v in (39.49986, 30.530383, 41.038448, 100.4)] == ["39.5", "30.5", "41", "100"]
 
 
 def text_of(e):
@@ -199,15 +225,27 @@ def test_step_sine_reference_and_criteria_tables(doc, res):
     sine = _body_rows(ids["table-sine"])
     assert [text_of(r.find("td")) for r in sine] == ["sin_half_hz"] * 3
     thd = [text_of(r.findall("td")[2]) for r in sine]
-    assert thd == [render.fmt(res.sine["sin_half_hz"][m].thd_percent) for m in ("off", "fixed", "adaptive")]
+    assert thd == [_sig(res.sine["sin_half_hz"][m].thd_percent) for m in ("off", "fixed", "adaptive")]
     ref = _body_rows(ids["table-reference"])
     assert len(ref) == len(res.reference) > 0
     for r, rr in zip(ref, res.reference):
         cells = [text_of(c) for c in r.findall("td")]
         assert cells[0] == rr.quantity
-        assert cells[2] == render.fmt(rr.shakecli)
-        assert cells[3] == render._difference_text(rr.difference, rr.paper, rr.shakecli)
+        assert cells[2] == _sig(rr.shakecli)
+        d, (p0, *rest) = rr.difference, rr.paper
+        if d == 0 and rr.shakecli != p0:  # a value on the right side of a published bound
+            assert cells[3] == ("in range" if rest else "within the bound")
+        else:  # the relative difference to the paper's value, signed, in percent, 2 decimals
+            assert d == pytest.approx(rr.shakecli / p0 - 1, rel=1e-9)
+            assert cells[3] == f"{100 * d:+.2f} %"
         assert "+0.00 %" not in cells[3]
+    # the closed-form rows written out: K_c 5.412e-13 against the paper's 5.41e-13 (+0.041 %),
+    # K_h 4.878e7 against 4.88e7 (-0.041 %), the band edges 40 and 50 Hz about f_r = 43.77 Hz
+    texts = {text_of(r.find("td")): [text_of(c) for c in r.findall("td")][1:4] for r in ref}
+    assert texts["Null flow-pressure coefficient K_c [m⁵/(N·s)]"] == ["5.41e-13", "5.412e-13", "+0.04 %"]
+    assert texts["Hydraulic stiffness K_h extending [N/m]"] == ["4.88e7", "4.878e7", "-0.04 %"]
+    assert texts["Lower edge of the resonance band [Hz]"] == ["40", "43.77", "within the bound"]
+    assert texts["Upper edge of the resonance band [Hz]"] == ["50", "43.77", "within the bound"]
     crit = _body_rows(ids["table-criteria"])
     assert len(crit) == len(res.criteria)
     for r, c in zip(crit, res.criteria):
@@ -665,12 +703,12 @@ def test_summary_table_has_the_headline_figures_paper_values_and_criteria(doc, r
         for j, m in enumerate(("off", "fixed", "adaptive")):
             v = f[m].attenuation_at_resonance_db
             # beyond 60 dB a notch null's depth reads "> 60" (not a property of the table)
-            want = "—" if v is None else ("> 60" if v > 60 else render.fmt(v, 3))
+            want = "—" if v is None else ("> 60" if v > 60 else _sig(v, 3))
             assert r[2 + j].startswith(want)
     # the paper's value beside the adaptive attenuation (the small case keeps the paper's references)
     paper = {rr.quantity: rr.paper for rr in res.reference}
     if "Peak gain reduction extending [dB]" in paper:
-        assert f"paper {render.fmt(paper['Peak gain reduction extending [dB]'][0], 3)}" in att[0][4]
+        assert f"paper {_sig(paper['Peak gain reduction extending [dB]'][0], 3)}" in att[0][4]
     thd = [r for r in body if r[0] == "Harmonic THD [%]"]
     assert [r[1] for r in thd] == list(res.sine)
     thdn = [r for r in body if r[0] == "THD+N [%]"]
