@@ -3,6 +3,8 @@
 Every module under shakecli/ is parsed with :mod:`ast`; every import counts, at module level or
 inside a function. ``from shakecli.x import y`` is an edge to ``shakecli.x.y`` when that is a
 module, else to ``shakecli.x``; a package's ``__init__`` is only an edge when it is named.
+:data:`WINGS` gives every module a wing and a rank; no edge may go to a higher rank, except the
+ones still listed in :data:`KNOWN_VIOLATIONS`.
 """
 from __future__ import annotations
 
@@ -127,8 +129,6 @@ KNOWN_VIOLATIONS: set[tuple[str, str]] = {
     ("shakecli.case.case", "shakecli.model.load"),
     ("shakecli.case.case", "shakecli.model.plant"),
     ("shakecli.case.case", "shakecli.notch.design"),
-    # compare_measured computes the model's FRF and reads an FRF log with calibrate's targets
-    ("shakecli.analysis.measured", "shakecli.calibrate.targets"),
 }
 
 

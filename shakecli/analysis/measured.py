@@ -103,7 +103,8 @@ def frf_figures_of(f_hz, H) -> dict:
 
 def compare_frf(case, index: int, cache: dict | None = None) -> MeasuredComparison:
     """``case.measured[index]`` (kind "frf") against the model's response at its points."""
-    from shakecli.calibrate.targets import model_response, read_frf_log
+    from shakecli.analysis.model_frf import model_response
+    from shakecli.logs.measured import read_frf_log
 
     m = case.measured[index]
     tgt = read_frf_log(case, index)

@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from shakecli.errors import DataError
+from shakecli.analysis.model_frf import _loop, _plant, model_response  # noqa: F401  (re-exported)
+from shakecli.logs.measured import FrfTarget, read_frf_log  # noqa: F401  (re-exported)
 
 #: degrees of phase that weigh as much as one dB of gain in the FRF residual
 PHASE_SCALE_DEG = 10.0
@@ -28,92 +29,9 @@ DIR_SIGN = {"extend": 1, "retract": -1}
 
 
 # ----------------------------------------------------------------------------------------------
-# the model's frequency responses
+# measured FRF logs (read by shakecli.logs.measured.read_frf_log) against the model's responses
+# (shakecli.analysis.model_frf.model_response)
 # ----------------------------------------------------------------------------------------------
-def _loop(case, direction: str, notch: str, cache: dict):
-    """The linearised discrete loop of ``case`` about ``direction``'s operating point, with the
-    case's fixed notch or none (cached per evaluation in ``cache``)."""
-    from shakecli.analysis.analyses import linear_loop, notch_design
-
-    key = (direction, notch)
-    if key not in cache:
-        sign = DIR_SIGN[direction]
-        lin = _plant(case, cache).for_direction(sign).linearize(sign)
-        design = notch_design(case, case.notch.fixed_frequency) if notch == "fixed" else None
-        cache[key] = linear_loop(case, lin, design)
-    return cache[key]
-
-
-def model_response(case, direction: str, path: str, f_hz, notch: str = "off", cache: dict | None = None) -> np.ndarray:
-    """The model's complex frequency response at ``f_hz`` [Hz] for ``direction`` ("extend" /
-    "retract"): ``path`` "closed-loop" reference → table displacement ``T`` [m/m] (with the
-    notch ``notch``: "off" or "fixed"), "plant" valve current → table displacement ``G_y``
-    [m/A], "valve" valve current → spool displacement [m/A] (both ZOH-discretised at the
-    controller rate, as the controller sees them)."""
-    from shakecli.analysis.analyses import loop_responses
-
-    cache = {} if cache is None else cache
-    f = np.asarray(f_hz, float)
-    if path == "closed-loop":
-        return loop_responses(case, _loop(case, direction, notch, cache), f, loop_only=True)["T"]
-    R = loop_responses(case, _loop(case, direction, "off", cache), f)
-    return R["G_y"] if path == "plant" else R["G_xv"]
-
-
-# ----------------------------------------------------------------------------------------------
-# measured FRF logs
-# ----------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class FrfTarget:
-    """One ``[[measured]]`` FRF log, the points that are fitted."""
-
-    name: str  #: "measured[i]"
-    direction: str
-    path: str
-    notch: str
-    f_hz: np.ndarray
-    gain_db: np.ndarray
-    phase_deg: np.ndarray
-    dropped: int = 0  #: points outside the band or below the coherence limit
-    file: str = ""
-    coherence: np.ndarray | None = None  #: of the fitted points (NaN: the table has none)
-    raw: bool = False  #: estimated from a raw time log (H1)
-
-    @property
-    def size(self) -> int:
-        return 2 * self.f_hz.size
-
-    def describe(self) -> str:
-        return f"{self.name} ({self.path} {self.direction}, {self.f_hz.size} points)"
-
-
-def read_frf_log(case, index: int) -> FrfTarget:
-    """The fitted points of ``case.measured[index]`` (kind "frf": a table or a raw time log,
-    :func:`shakecli.logs.measured.read_frf_points`). Raises
-    :class:`~shakecli.errors.DataError` naming the file, the line and the column."""
-    from shakecli.logs.measured import read_frf_points
-
-    m = case.measured[index]
-    pts = read_frf_points(case.file, m)
-    f, g, ph, coh = pts.f_hz, pts.gain_db, pts.phase_deg, pts.coherence
-    keep = np.isfinite(g) & np.isfinite(ph)
-    if m.f_min is not None:
-        keep &= f >= m.f_min
-    if m.f_max is not None:
-        keep &= f <= m.f_max
-    if coh is not None:
-        with np.errstate(invalid="ignore"):
-            keep &= coh >= m.coherence_min
-    nyq = case.controller.sample_rate / 2
-    keep &= f < nyq
-    if not np.any(keep):
-        raise DataError(f"{m.file}: no point left to fit (band, coherence >= {m.coherence_min:g}, below half the "
-                        f"sample rate {nyq:g} Hz)")
-    return FrfTarget(f"measured[{index}]", m.direction, m.path, m.notch, f[keep], g[keep], ph[keep],
-                     int(np.sum(~keep)), str(m.file),
-                     np.full(int(np.sum(keep)), np.nan) if coh is None else coh[keep], pts.raw)
-
-
 def frf_residuals(case, target: FrfTarget, cache: dict | None = None) -> np.ndarray:
     """Gain [dB] and phase [deg] / :data:`PHASE_SCALE_DEG` differences, model − measured (the
     phase difference wrapped to ±180°)."""
@@ -195,14 +113,6 @@ def read_time_target(case, index: int) -> tuple[TimeTarget | None, str]:
         return None, note.replace("not fitted", "not fitted, the log skipped")
     return TimeTarget(name, m.kind, m.direction, m.notch, tuple(keep), tuple(float(figs[k]) for k in keep),
                       str(m.file), test), note
-
-
-def _plant(case, cache: dict):
-    from shakecli.model.plant import Plant
-
-    if "plant" not in cache:
-        cache["plant"] = Plant.from_case(case)
-    return cache["plant"]
 
 
 def simulate_step(case, direction: str, notch: str, cache: dict | None = None) -> dict | None:

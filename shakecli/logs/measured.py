@@ -294,3 +294,52 @@ def finite(x) -> float | None:
     except (TypeError, ValueError):
         return None
     return v if math.isfinite(v) else None
+
+
+@dataclass(frozen=True)
+class FrfTarget:
+    """One ``[[measured]]`` FRF log, the points that are fitted."""
+
+    name: str  #: "measured[i]"
+    direction: str
+    path: str
+    notch: str
+    f_hz: np.ndarray
+    gain_db: np.ndarray
+    phase_deg: np.ndarray
+    dropped: int = 0  #: points outside the band or below the coherence limit
+    file: str = ""
+    coherence: np.ndarray | None = None  #: of the fitted points (NaN: the table has none)
+    raw: bool = False  #: estimated from a raw time log (H1)
+
+    @property
+    def size(self) -> int:
+        return 2 * self.f_hz.size
+
+    def describe(self) -> str:
+        return f"{self.name} ({self.path} {self.direction}, {self.f_hz.size} points)"
+
+
+def read_frf_log(case, index: int) -> FrfTarget:
+    """The fitted points of ``case.measured[index]`` (kind "frf": a table or a raw time log,
+    :func:`read_frf_points`). Raises
+    :class:`~shakecli.errors.DataError` naming the file, the line and the column."""
+    m = case.measured[index]
+    pts = read_frf_points(case.file, m)
+    f, g, ph, coh = pts.f_hz, pts.gain_db, pts.phase_deg, pts.coherence
+    keep = np.isfinite(g) & np.isfinite(ph)
+    if m.f_min is not None:
+        keep &= f >= m.f_min
+    if m.f_max is not None:
+        keep &= f <= m.f_max
+    if coh is not None:
+        with np.errstate(invalid="ignore"):
+            keep &= coh >= m.coherence_min
+    nyq = case.controller.sample_rate / 2
+    keep &= f < nyq
+    if not np.any(keep):
+        raise DataError(f"{m.file}: no point left to fit (band, coherence >= {m.coherence_min:g}, below half the "
+                        f"sample rate {nyq:g} Hz)")
+    return FrfTarget(f"measured[{index}]", m.direction, m.path, m.notch, f[keep], g[keep], ph[keep],
+                     int(np.sum(~keep)), str(m.file),
+                     np.full(int(np.sum(keep)), np.nan) if coh is None else coh[keep], pts.raw)
