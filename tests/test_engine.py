@@ -25,24 +25,13 @@ from shakecli.case.case import resolve
 from shakecli.model.plant import S_Y
 from shakecli.sim.engine import Engine
 
-from conftest import CASES
-
-
-def paper_doc(**over):
-    doc = tomllib.loads((CASES / "paper-14mpa.toml").read_text())
-    for key, val in over.items():
-        *sec, name = key.split(".")
-        d = doc
-        for s in sec:
-            d = d.setdefault(s, {})
-        d[name] = val
-    return doc
+from conftest import shipped_case_with
 
 
 def quiet_case(**over):
     """The paper case without sensor noise (deterministic references)."""
     over = {"sensors.displacement_noise": 0.0, "sensors.acceleration_noise": 0.0, **over}
-    return resolve(paper_doc(**over), "paper-quiet")
+    return shipped_case_with("paper-14mpa.toml", **over)
 
 
 def radau_reference(engine: Engine, ref, open_loop=False):
@@ -289,16 +278,9 @@ def test_divergence_is_reported_not_nan():
 
 def vertical_case(orientation="vertical", **over):
     """cases/vertical-catalog.toml (420 kg lifted by 2.1e-3 m²) without sensor noise."""
-    doc = tomllib.loads((CASES / "vertical-catalog.toml").read_text())
     over = {"sensors.displacement_noise": 0.0, "sensors.acceleration_noise": 0.0,
             "table.orientation": orientation, **over}
-    for key, val in over.items():
-        *sec, name = key.split(".")
-        d = doc
-        for s in sec:
-            d = d.setdefault(s, {})
-        d[name] = val
-    return resolve(doc, f"vertical-{orientation}")
+    return shipped_case_with("vertical-catalog.toml", **over)
 
 
 @pytest.mark.kernel

@@ -9,40 +9,29 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
 
 import numpy as np
 import pytest
 
 from shakecli.analysis import envelope as E
 from shakecli.analysis.criteria import evaluate_criteria
-from shakecli.case.case import resolve
 from shakecli.model.plant import Plant
 from shakecli.run import run_case
 
-from conftest import CASES
+from conftest import shipped_case_with
 
 
-def _doc(name="paper-14mpa.toml", **over):
-    doc = tomllib.loads((CASES / name).read_text())
-    for key, val in over.items():
-        *sec, last = key.split(".")
-        d = doc
-        for s in sec:
-            d = d.setdefault(s, {})
-        d[last] = val
+def case_with(name="paper-14mpa.toml", **over):
     if "tests.sine" in over:  # a [reference] row of a sine test the case no longer runs is refused
         from shakecli.case.schema import REFERENCE
 
         names = {t["name"] for t in over["tests.sine"]}
+        source = shipped_case_with(name).source
         for sec in ("reference", "reference_notes"):
-            doc[sec] = {k: v for k, v in doc.get(sec, {}).items()
-                        if not (REFERENCE[k][0].startswith("sine.") and REFERENCE[k][0].split(".")[1] not in names)}
-    return doc
-
-
-def case_with(name="paper-14mpa.toml", **over):
-    return resolve(_doc(name, **over), f"<{name}>")
+            if sec in source:
+                over[sec] = {k: v for k, v in source[sec].items()
+                             if not (REFERENCE[k][0].startswith("sine.") and REFERENCE[k][0].split(".")[1] not in names)}
+    return shipped_case_with(name, **over)
 
 
 @pytest.fixture(scope="module")

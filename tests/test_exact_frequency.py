@@ -8,9 +8,7 @@ discrete plant and ``scipy.signal.freqz`` for the notch, none of the code under 
 """
 from __future__ import annotations
 
-import copy
 import math
-import tomllib
 
 import control
 import numpy as np
@@ -20,23 +18,14 @@ from scipy.signal import freqz
 from shakecli.analysis import analyses
 from shakecli.analysis import exact_frequency as xf
 from shakecli.analysis.criteria import evaluate_criteria
-from shakecli.case.case import resolve
 from shakecli.model.plant import OUTPUT_NAMES, Plant
 from shakecli.notch.design import design_from_rejection
 
-from conftest import CASES
+from conftest import shipped_case_with
 
 
 def paper_variant(**over):
-    doc = tomllib.loads((CASES / "paper-14mpa.toml").read_text())
-    doc = copy.deepcopy(doc)
-    for k, v in over.items():
-        node = doc
-        *parts, last = k.split(".")
-        for p in parts:
-            node = node.setdefault(p, {})
-        node[last] = v
-    return resolve(doc, "paper-variant.toml", base_dir=CASES)
+    return shipped_case_with("paper-14mpa.toml", **over)
 
 
 def hand_loop(case, sign, f, notch_hz=None):

@@ -8,7 +8,6 @@ against the closed forms of the valve's static gain and of the hydraulic mode (d
 """
 from __future__ import annotations
 
-import copy
 import math
 import tomllib
 from pathlib import Path
@@ -49,6 +48,8 @@ from shakecli.model.plant import (
     pilot_flow_saturation_travel,
 )
 
+from conftest import shipped_case_with
+
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "cases" / "paper-14mpa.toml"
 CATALOG = ROOT / "cases" / "catalog-symmetric.toml"
@@ -59,20 +60,9 @@ X_SCALE = np.array([1e-3, 1.0, 1e6, 1e-4, 1e-3, 1e7, 1e7, 1e-3, 1e-2])
 U_SCALE = np.array([1e-2, 1.0])
 
 
-def paper_doc() -> dict:
-    return tomllib.loads(PAPER.read_text(encoding="utf-8"))
-
-
 def case_with(**changes):
     """The paper case with ``{"section.key": value}`` changed (dots address the TOML tables)."""
-    doc = copy.deepcopy(paper_doc())
-    for path, value in changes.items():
-        parts = path.split(".")
-        node = doc
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-        node[parts[-1]] = value
-    return resolve(doc, "<test>")
+    return shipped_case_with("paper-14mpa.toml", **changes)
 
 
 #: The valve models and pilot variants every linearisation test runs on.
@@ -694,14 +684,8 @@ def test_catalog_valve_takes_its_own_hysteresis_keys_not_the_torque_motor_ones()
 
 # --- load sense (docs/model.md, load sense) ------------------------------------------------------
 def _symmetric(sense: str):
-    import tomllib
-
-    from shakecli.case.case import resolve
-
-    doc = tomllib.loads((ROOT / "cases" / "catalog-symmetric.toml").read_text())
-    doc["operating"]["load_sense"] = sense
-    doc["operating"]["load_pressure"] = "7 MPa"
-    return resolve(doc, "sym.toml", base_dir=ROOT / "cases")
+    return shipped_case_with("catalog-symmetric.toml", **{"operating.load_sense": sense,
+                                                          "operating.load_pressure": "7 MPa"})
 
 
 def test_opposing_load_on_a_symmetric_cylinder_is_the_same_extending_and_retracting():
