@@ -62,7 +62,7 @@ def pages(tmp_path_factory) -> Path:
     # 14 MPa would be skipped (the case's load pressure is 14 MPa): two points that both run
     r = runner.invoke(app, ["sweep", str(case), "--vary", "supply=21MPa,28MPa", "--jobs", "1",
                             "--out", str(root / "sweep"), "--quiet"])
-    assert r.exit_code in (0, 1), r.stderr
+    assert r.exit_code == 1, r.stderr  # the small case fails a criterion at these points (the page shows it)
     for rel in PAGES.values():
         assert (root / rel).is_file(), rel
     return root

@@ -43,7 +43,7 @@ def done(wd) -> Path:
     out = wd / "done"
     res = runner.invoke(app, ["sweep", str(wd / "small.toml"), *LOAD2, "--jobs", "1", "--keep-traces", "--quiet",
                               "--out", str(out)])
-    assert res.exit_code in (0, 1), res.output
+    assert res.exit_code == 1, res.output  # the small case fails a criterion at these points
     assert sorted(p.name for p in (out / "traces").iterdir()) == ["point-00000.npz", "point-00001.npz"]
     return out
 
@@ -116,7 +116,7 @@ def test_the_parent_chain_of_out_may_hold_links(wd, done, tmp_path):
     (tmp_path / "via").symlink_to(real)
     out = tmp_path / "via" / "S"
     res = sweep(wd / "small.toml", "--vary", "load=0", "--jobs", "1", "--quiet", out=out)
-    assert res.exit_code in (0, 1), res.output
+    assert res.exit_code == 1, res.output  # the small case fails a criterion at these points
     assert (real / "S" / "results.parquet").is_file()
 
 
@@ -311,7 +311,7 @@ def test_a_scheduler_lost_mid_sweep_is_exit_2_and_resume_reruns_the_cancelled_po
     with cluster(tmp_path / "logs2") as (addr2, _):
         res = subprocess.run([*cmd, "--scheduler", addr2, "--resume"], capture_output=True, text=True, env=env,
                              timeout=300)
-    assert res.returncode in (0, 1), res.stderr
+    assert res.returncode == 1, res.stderr  # the small case fails a criterion at these points
     assert journal.read_bytes().startswith(kept)
     final = {r["row"]["point"]: r["row"]["status"] for r in _point_lines(journal)}
     assert sorted(final) == list(range(12)), final
@@ -336,7 +336,7 @@ def test_resume_reruns_a_point_an_older_sweep_journaled_as_failed_by_a_lost_clus
     rec["sha"] = _row_digest(rec["row"])
     (out / "journal.jsonl").write_bytes(b"".join(lines[:-1]) + (_dumps(rec) + "\n").encode())
     res = sweep(wd / "small.toml", *LOAD2, "--jobs", "1", "--resume", out=out)
-    assert res.exit_code in (0, 1), res.output
+    assert res.exit_code == 1, res.output  # the small case fails a criterion at these points
     assert "the Dask cluster went away" in res.stderr and "computed again" in res.stderr
     final = {r["row"]["point"]: r["row"]["status"] for r in _point_lines(out / "journal.jsonl")}
     assert final == {0: "ok", 1: "ok"}, final
