@@ -18,8 +18,7 @@ if TYPE_CHECKING:  # imported where used: ``shakecli validate`` and ``show`` nee
     import numpy as np
     import pandas as pd
 
-DIRECTIONS = ("extend", "retract")
-MODES = ("off", "fixed", "adaptive")
+from shakecli.seams import DIRECTIONS, MODES  # noqa: E402, F401  (one definition: shakecli.seams)
 
 FREQ_KEYS = ("resonance_hz", "peak_db", "bandwidth_3db_hz", "bandwidth_90deg_hz", "gain_margin_db",
              "phase_margin_deg", "attenuation_at_resonance_db", "peak_reduction_db", "notch_frequency_hz",

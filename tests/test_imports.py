@@ -86,6 +86,7 @@ WINGS: dict[str, tuple[str, int]] = {
     "shakecli.outdir": ("base", 0),
     "shakecli.jsonio": ("base", 0),     # the NaN -> null JSON helpers (_jf, _clean, dumps)
     "shakecli.parallel": ("base", 0),   # process pools, BLAS threads, the Dask client
+    "shakecli.seams": ("base", 0),      # Direction, NotchMode: the names every wing shares
     # figures of arrays (step, sine, frequency, FRF) and the column readers of data files
     # (metrics/logs.py: CSV, metrics/matfile.py: MATLAB .mat)
     "shakecli.metrics": ("metrics", 1),
@@ -260,3 +261,28 @@ def test_module_imports(name):
     import importlib
 
     importlib.import_module(name)
+
+
+def test_the_directions_and_notch_modes_have_one_definition():
+    """Direction and NotchMode (shakecli.seams) are the one definition: the tuples and the sign map
+    every wing uses are the same objects, and no module writes its own copy."""
+    import re
+
+    from shakecli import results, seams
+    from shakecli.analysis import analyses, measured_frf
+    from shakecli.calibrate import targets
+    from shakecli.logs import measured
+    from shakecli.sim import engine
+
+    assert seams.DIR_SIGN == {"extend": 1, "retract": -1} and seams.MODES == ("off", "fixed", "adaptive")
+    assert seams.Direction("retract").sign == -1 and seams.NotchMode.ADAPTIVE == "adaptive"
+    for mod in (analyses, measured_frf, targets, measured):
+        assert mod.DIR_SIGN is seams.DIR_SIGN, mod.__name__
+    assert results.MODES is seams.MODES and engine.NOTCH_MODES is seams.MODES and results.DIRECTIONS is seams.DIRECTIONS
+    copies = []
+    for path in sorted(ROOT.rglob("*.py")):
+        text = path.read_text(encoding="utf-8")
+        if re.search(r'^\s*\w+\s*=\s*\{"extend": 1, "retract": -1\}', text, re.M) or re.search(
+                r'^\s*\w+\s*=\s*\("off", "fixed", "adaptive"\)', text, re.M):
+            copies.append(str(path.relative_to(ROOT)))
+    assert copies == [], copies

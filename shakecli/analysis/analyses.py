@@ -43,7 +43,8 @@ if TYPE_CHECKING:  # imported where they run (the envelope and the valve bench l
     from shakecli.analysis.envelope import TableLimits
     from shakecli.analysis.valve_bench import ValveBenchResult
 
-DIR_SIGN = {"extend": 1, "retract": -1}
+from shakecli.seams import DIR_SIGN  # noqa: E402  (one definition: shakecli.seams)
+
 PREROLL_S = 0.05  #: time at rest before a step [s]
 
 

@@ -152,7 +152,7 @@ def local_resonance(f_hz, H, usable) -> tuple[float, float]:
 
 
 #: direction -> sign of the operating point (as shakecli.analysis.analyses)
-DIR_SIGN = {"extend": 1, "retract": -1}
+from shakecli.seams import DIR_SIGN  # noqa: E402  (one definition: shakecli.seams)
 
 
 def _linear_T(case, plant, sign: int, mode: str, f_hz, loop):

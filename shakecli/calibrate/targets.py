@@ -25,7 +25,7 @@ from shakecli.logs.measured import FrfTarget, read_frf_log  # noqa: F401  (re-ex
 
 #: degrees of phase that weigh as much as one dB of gain in the FRF residual
 PHASE_SCALE_DEG = 10.0
-DIR_SIGN = {"extend": 1, "retract": -1}
+from shakecli.seams import DIR_SIGN  # noqa: E402  (one definition: shakecli.seams)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -27,7 +27,7 @@ from shakecli.errors import DataError
 #: a sine log matches a [[tests.sine]] test when its fundamental is within this fraction of the test's
 #: frequency (or half the log's frequency resolution 1/T, if that is more)
 SINE_MATCH_REL = 0.02
-DIR_SIGN = {"extend": 1, "retract": -1}
+from shakecli.seams import DIR_SIGN  # noqa: E402  (one definition: shakecli.seams)
 
 
 def log_path(case_file, file) -> Path:

@@ -24,9 +24,9 @@ from shakecli.errors import SimulationError
 from shakecli.model import plant as pl
 from shakecli.model.plant import Plant
 from shakecli.notch.design import notch_config  # the tracker configuration of a case (the case check builds it too)
+from shakecli.seams import MODES as NOTCH_MODES  # noqa: E402  (one definition: shakecli.seams)
 from shakecli.sim import kernels as K
 
-NOTCH_MODES = ("off", "fixed", "adaptive")
 FINE_STEPS = 4  #: sub-steps of the fine step near zero table velocity
 FINE_BAND = 5.0  #: fine stepping while |y'| < FINE_BAND × friction smoothing velocity
 #: with spool dry friction every sub-step is split in this many (the friction is first order in
