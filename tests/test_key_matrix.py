@@ -23,9 +23,7 @@ and one CLI run take it through the whole file path.
 from __future__ import annotations
 
 import copy
-import json
 import math
-import re
 import tomllib
 from pathlib import Path
 
@@ -39,6 +37,8 @@ from shakecli.cli import app
 from shakecli.cli.common import load_case_file
 from shakecli.errors import CaseError
 
+from conftest import toml_dumps
+
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "cases" / "paper-14mpa.toml"
 DOC = tomllib.loads(PAPER.read_text(encoding="utf-8"))
@@ -49,55 +49,10 @@ LONG = [1.0] * 100_000
 MEASURED = {"kind": "step", "file": "step.csv"}
 STEP_CSV = "time,response\n" + "".join(f"{i * 0.001:.3f},{min(i, 20) * 5e-5:.6g}\n" for i in range(200))
 
-_BARE = re.compile(r"^[A-Za-z0-9_-]+$")
-
-
-# ------------------------------------------------------------------------------------------
-# a TOML writer for the documents tomllib reads (tables, arrays of tables, scalars, lists)
-# ------------------------------------------------------------------------------------------
-def _key(k: str) -> str:
-    return k if _BARE.match(k) else json.dumps(k)
-
-
-def _value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)  # JSON's escapes are TOML's basic-string escapes
-    if isinstance(v, list):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + "}"
-    raise TypeError(type(v))
-
-
-def _is_table_array(v) -> bool:
-    return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
-
-
-def dumps(doc: dict, prefix: str = "") -> str:
-    lines = [f"{_key(k)} = {_value(v)}" for k, v in doc.items() if not isinstance(v, dict) and not _is_table_array(v)]
-    out = "\n".join(lines) + ("\n" if lines else "")
-    for k, v in doc.items():
-        name = f"{prefix}.{_key(k)}" if prefix else _key(k)
-        if isinstance(v, dict):
-            out += f"\n[{name}]\n" + dumps(v, name)
-        elif _is_table_array(v):
-            for item in v:
-                out += f"\n[[{name}]]\n" + dumps(item, name)
-    return out
 
 
 def test_the_writer_round_trips_the_paper_case():
-    assert tomllib.loads(dumps(DOC)) == DOC
+    assert tomllib.loads(toml_dumps(DOC)) == DOC
 
 
 # ------------------------------------------------------------------------------------------
@@ -193,7 +148,7 @@ def test_the_base_cases_are_valid(folder):
         doc = copy.deepcopy(DOC)
         if group:
             doc["measured"] = [dict(MEASURED)]
-        load_case(folder / "case.toml", text=dumps(doc))
+        load_case(folder / "case.toml", text=toml_dumps(doc))
 
 
 @pytest.mark.parametrize("group,k,name", CASES, ids=[f"{k.path}-{n}" for _g, k, n in CASES])
@@ -205,14 +160,14 @@ def test_a_bad_value_is_refused_naming_the_key_or_accepted(folder, group, k, nam
         if name == "long_list" and not k.dim.endswith("_list"):
             resolve(doc, str(path), "", base_dir=folder)  # see the module docstring
         else:
-            load_case(path, text=dumps(doc))
+            load_case(path, text=toml_dumps(doc))
     except CaseError as exc:
         assert _names_key(exc.problems, shown, k), (shown, name, exc.problems)
         assert all("\n" not in why and len(why) < 2000 for _f, _k, why in exc.problems), exc.problems
         return
     # accepted: then run's up-front checks accept it too
     case_file = folder / f"ok-{abs(hash((shown, name))) % 10**8}.toml"
-    case_file.write_text(dumps(doc), encoding="utf-8")
+    case_file.write_text(toml_dumps(doc), encoding="utf-8")
     from shakecli.run import analysis_steps
 
     case = load_case_file(case_file)
@@ -242,7 +197,7 @@ def test_validate_refuses_a_sample_with_one_line_naming_the_key(folder, group, k
     k = _key_of(group, key)
     doc, shown = _doc_with(group, k, _as_list(k, VALUES[name](k)))
     path = folder / f"cli-{abs(hash((group, key, name))) % 10**8}.toml"
-    path.write_text(dumps(doc), encoding="utf-8")
+    path.write_text(toml_dumps(doc), encoding="utf-8")
     result = CliRunner().invoke(app, ["validate", str(path)])
     err = result.stderr
     assert result.exit_code == 2, (result.exit_code, result.output, err)
@@ -264,7 +219,7 @@ def test_arrays_of_tables_have_a_length_limit(folder, section, most):
         node = node[p]
     node[parts[-1]] = items
     with pytest.raises(CaseError) as info:
-        load_case(folder / "case.toml", text=dumps(doc))
+        load_case(folder / "case.toml", text=toml_dumps(doc))
     assert any(key == section and f"at most {most}" in why for _f, key, why in info.value.problems), info.value.problems
     node[parts[-1]] = items * (100_000 // len(items))  # 100,000 tables: refused at once, not read
     with pytest.raises(CaseError):

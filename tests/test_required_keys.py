@@ -17,15 +17,13 @@ The keys, per case, are generated, not listed:
   (:data:`ENV_KIND_NEEDS`).
 
 Every removal is run through both commands (``run`` is refused before it simulates, about
-20 ms a call; the whole file takes a few seconds). The files are written by :func:`to_toml`, a
+20 ms a call; the whole file takes a few seconds). The files are written by :func:`conftest.toml_dumps`, a
 small writer for the cases' structure (tomlkit is not a test dependency); a test checks that it
 round-trips the shipped cases.
 """
 from __future__ import annotations
 
 import copy
-import json
-import math
 import re
 import tomllib
 from pathlib import Path
@@ -37,6 +35,8 @@ from shakecli.case import schema
 from shakecli.case.case import resolve
 from shakecli.cli import app
 from shakecli.errors import CaseError
+
+from conftest import toml_dumps
 
 ROOT = Path(__file__).resolve().parent.parent
 CASE_FILES = [ROOT / "cases" / n for n in ("paper-14mpa.toml", "catalog-symmetric.toml", "vertical-catalog.toml")]
@@ -59,56 +59,6 @@ CONDITIONAL_NOTES = {
 }
 
 runner = CliRunner()
-
-
-# ------------------------------------------------------------------------------------------
-# a small TOML writer (tables, arrays of tables, strings, numbers, booleans, lists)
-# ------------------------------------------------------------------------------------------
-_BARE = re.compile(r"^[A-Za-z0-9_-]+$")
-
-
-def _key(name: str) -> str:
-    return name if _BARE.match(name) else json.dumps(name, ensure_ascii=False)
-
-
-def _value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        assert math.isfinite(v), v
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)  # a TOML basic string: \" \\ \n \uXXXX escapes
-    if isinstance(v, list):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__}")
-
-
-def _is_table_array(v) -> bool:
-    return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
-
-
-def _table(doc: dict, path: list[str], out: list[str]) -> None:
-    for name, v in doc.items():
-        if not isinstance(v, dict) and not _is_table_array(v):
-            out.append(f"{_key(name)} = {_value(v)}")
-    for name, v in doc.items():
-        sub = [*path, _key(name)]
-        if isinstance(v, dict):
-            out.append(f"\n[{'.'.join(sub)}]")
-            _table(v, sub, out)
-        elif _is_table_array(v):
-            for item in v:
-                out.append(f"\n[[{'.'.join(sub)}]]")
-                _table(item, sub, out)
-
-
-def to_toml(doc: dict) -> str:
-    out: list[str] = []
-    _table(doc, [], out)
-    return "\n".join(out) + "\n"
 
 
 # ------------------------------------------------------------------------------------------
@@ -207,7 +157,7 @@ def _named_keys(result, path: Path) -> dict[str, str]:
 # ------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("stem", DOCS)
 def test_the_writer_round_trips_the_shipped_case_and_it_validates(stem, tmp_path):
-    text = to_toml(DOCS[stem])
+    text = toml_dumps(DOCS[stem])
     assert tomllib.loads(text) == DOCS[stem]
     path = tmp_path / f"{stem}.toml"
     path.write_text(text, encoding="utf-8")
@@ -259,7 +209,7 @@ def test_a_missing_key_is_refused_naming_it(stem, doc_path, dotted, other_fault,
     if other_fault:
         doc = _with_other_fault(doc)
     path = tmp_path / f"{stem}.toml"
-    path.write_text(to_toml(doc), encoding="utf-8")
+    path.write_text(toml_dumps(doc), encoding="utf-8")
     out_dir = tmp_path / "out"
     result = _invoke(command, path, out_dir)
     named = _named_keys(result, path)

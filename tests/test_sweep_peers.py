@@ -26,6 +26,8 @@ from typer.testing import CliRunner
 import shakecli.sweep.sweep as sw
 from shakecli.cli import app
 
+from conftest import refused
+
 runner = CliRunner()
 LOAD2 = ["--vary", "load=0,0.4*supply"]
 
@@ -50,18 +52,6 @@ def done(wd) -> Path:
 
 def sweep(case, *args, out=None):
     return runner.invoke(app, ["sweep", str(case), *args] + (["--out", str(out)] if out is not None else []))
-
-
-def refused(res, *names):
-    """Exit 2, one line naming each of ``names``, no traceback; returns the line."""
-    assert res.exit_code == 2, res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1, res.stderr
-    assert lines[0].startswith("shakecli: error: "), lines[0]
-    for n in names:
-        assert n in lines[0], (n, lines[0])
-    assert "Traceback" not in res.output
-    return lines[0]
 
 
 def tree(path: Path) -> dict:

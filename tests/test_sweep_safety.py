@@ -41,6 +41,8 @@ from shakecli.errors import OptionError
 from shakecli.report.sweep import render_sweep_report
 from shakecli.sweep.sweep import MARKER, parse_vary, plan_sweep, run_sweep, verdict_counts
 
+from conftest import refused
+
 runner = CliRunner()
 LOAD3 = ["load=0:0.8*supply:3"]  #: 3 points at 21 MPa: THD about 17 %, 29 %, 44 %
 GRID6 = ["supply=14MPa:28MPa:2", "load=0:0.8*supply:3"]
@@ -91,18 +93,6 @@ def snapshot(path: Path) -> dict:
         rel = str(p.relative_to(path))
         out[rel] = (hashlib.sha256(p.read_bytes()).hexdigest(), p.stat().st_mtime_ns) if p.is_file() else "dir"
     return out
-
-
-def refused(res, *names):
-    """Exit 2, one line naming each of ``names``, no traceback; returns the line."""
-    assert res.exit_code == 2, res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1, res.stderr
-    assert lines[0].startswith("shakecli: error: "), lines[0]
-    for n in names:
-        assert n in lines[0], (n, lines[0])
-    assert "Traceback" not in res.output
-    return lines[0]
 
 
 def copy_of(src: Path, dst: Path) -> Path:
