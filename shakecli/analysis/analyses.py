@@ -19,7 +19,7 @@ import numpy as np
 
 from shakecli import metrics
 from shakecli.case.schema import sine_record_samples
-from shakecli.metrics.sine import FUNDAMENTAL_SHARE_MIN, fundamental_share
+from shakecli.metrics.sine import meaningful_distortion
 from shakecli.model.derived import derived_quantities
 from shakecli.model.plant import OUTPUT_NAMES, Plant
 from shakecli.notch.design import design_from_rejection
@@ -594,14 +594,9 @@ def sine_analysis(case, engine: Engine, warnings: list):
             if ok:
                 md = metrics.sine_metrics(r.t, r.y, s.frequency, reference=ref, settle_time=settle, **opts)
                 ma = metrics.sine_metrics(r.t, r.acc, s.frequency, settle_time=settle, **opts)
-                d_acc = ma.distortion_percent
-                share = fundamental_share(d_acc)
-                if share < FUNDAMENTAL_SHARE_MIN:
-                    warnings.append(W("null", f"sine.{s.name}.{m}.distortion_accel_percent",
-                                      f"null, the fundamental is {100 * share:.2g} % of the RMS acceleration (below "
-                                      f"{100 * FUNDAMENTAL_SHARE_MIN:g} %): the vibration dominates and the IEC "
-                                      f"distortion is not a meaningful percentage"))
-                    d_acc = None
+                d_acc, why = meaningful_distortion(ma.distortion_percent, "the RMS acceleration")
+                if why:
+                    warnings.append(W("null", f"sine.{s.name}.{m}.distortion_accel_percent", why))
                 if m == "adaptive":
                     f0 = case.notch.initial_frequency
                     moved = float(np.max(np.abs(r.notch_hz - f0))) if r.notch_hz.size else 0.0

@@ -471,20 +471,15 @@ def _sine_fundamental(data, t, y, fs, names, f1, band, t_settle) -> float:
 
 
 def _accel_distortion(d_acc, what: str):
-    """The "—" rule of ``run`` for the acceleration distortion (docs/metrics.md): ``None`` with a
-    note when the fundamental carries less than :data:`FUNDAMENTAL_SHARE_MIN` of the RMS
-    acceleration (a vibration-dominated record, whose d is no meaningful percentage)."""
-    from shakecli.metrics.sine import FUNDAMENTAL_SHARE_MIN, fundamental_share
+    """The "—" rule of ``run`` for the acceleration distortion (docs/metrics.md;
+    :func:`shakecli.metrics.sine.meaningful_distortion`): ``None`` with a note for a
+    vibration-dominated record."""
+    from shakecli.metrics.sine import meaningful_distortion
 
-    if d_acc is None or not math.isfinite(d_acc):
-        return None
-    share = fundamental_share(d_acc)
-    if share < FUNDAMENTAL_SHARE_MIN:
-        _note(f"distortion_accel_percent: null, the fundamental is {100 * share:.2g} % of the RMS acceleration ({what}; "
-              f"below {100 * FUNDAMENTAL_SHARE_MIN:g} %): the vibration dominates and the IEC distortion is not a "
-              "meaningful percentage")
-        return None
-    return d_acc
+    d, why = meaningful_distortion(d_acc, f"the RMS acceleration ({what})")
+    if why:
+        _note(f"distortion_accel_percent: {why}")
+    return d
 
 
 def _analyze_sine(columns: _Columns, fundamental, settle_time, thd_harmonics, thdn_band, quantity, json_out: bool,

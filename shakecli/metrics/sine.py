@@ -590,6 +590,21 @@ def fundamental_share(distortion_percent: float) -> float:
     return 1.0 / math.sqrt(1.0 + d * d) if math.isfinite(d) else float("nan")
 
 
+def meaningful_distortion(distortion_percent, what: str = "the RMS signal") -> tuple[float | None, str]:
+    """``(d, "")`` for an IEC distortion ``d`` [%] whose fundamental carries at least
+    :data:`FUNDAMENTAL_SHARE_MIN` of ``what``, else ``(None, why)`` with the one reason ``run``
+    and ``analyze`` both give (a vibration-dominated record: d is no meaningful percentage); a
+    ``None`` or non-finite ``d`` is ``(None, "")``."""
+    if distortion_percent is None or not math.isfinite(float(distortion_percent)):
+        return None, ""
+    share = fundamental_share(distortion_percent)
+    if share < FUNDAMENTAL_SHARE_MIN:
+        return None, (f"null, the fundamental is {100 * share:.2g} % of {what} (below "
+                      f"{100 * FUNDAMENTAL_SHARE_MIN:g} %): the vibration dominates and the IEC distortion is not a "
+                      "meaningful percentage")
+    return float(distortion_percent), ""
+
+
 def acceleration_distortion(
     t, x, fundamental_hz, *, settle_time=None, settle_cycles=None, max_frequency_hz=500.0
 ) -> float:
